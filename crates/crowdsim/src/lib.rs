@@ -1,0 +1,17 @@
+//! crowdsim: a fast, deterministic crowd simulator for socially-aware navigation.
+//!
+//! Pure and synchronous: no async, no I/O beyond parsing scenario text handed to it, no network.
+//! Humans move by ORCA (RVO2 semantics); the robot is driven by a `Policy`; the paper's two tasks
+//! (point-to-point and human following) come with the language events that change guidance mid-task,
+//! and the metrics that judge an episode against the ground-truth guidance.
+
+pub mod geometry;
+pub mod guidance;
+pub mod observation;
+pub mod policy;
+pub mod task;
+
+pub use geometry::Vec2;
+pub use guidance::{Field, Guidance, GuidancePatch, Norm, Point, Task};
+pub use observation::{HumanState, Observation, RobotState};
+pub use policy::Policy;
