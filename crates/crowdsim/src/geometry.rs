@@ -42,6 +42,42 @@ pub fn closest_approach(p1: Vec2, v1: Vec2, p2: Vec2, v2: Vec2, dt: f64) -> f64 
     dist_sq_point_segment(rel_start, rel_end, Vec2::zeros()).sqrt()
 }
 
+/// Smallest distance between segments `a0`-`a1` and `b0`-`b1` (0 when they cross).
+pub fn dist_segment_segment(a0: Vec2, a1: Vec2, b0: Vec2, b1: Vec2) -> f64 {
+    let crosses = {
+        let d1 = det(a1 - a0, b0 - a0);
+        let d2 = det(a1 - a0, b1 - a0);
+        let d3 = det(b1 - b0, a0 - b0);
+        let d4 = det(b1 - b0, a1 - b0);
+        d1 * d2 < 0.0 && d3 * d4 < 0.0
+    };
+    if crosses {
+        return 0.0;
+    }
+    [
+        dist_sq_point_segment(b0, b1, a0),
+        dist_sq_point_segment(b0, b1, a1),
+        dist_sq_point_segment(a0, a1, b0),
+        dist_sq_point_segment(a0, a1, b1),
+    ]
+    .into_iter()
+    .fold(f64::INFINITY, f64::min)
+    .sqrt()
+}
+
+/// True when `p` lies inside the polygon (even-odd rule; vertex order does not matter).
+pub fn point_in_polygon(p: Vec2, polygon: &[Vec2]) -> bool {
+    let mut inside = false;
+    let n = polygon.len();
+    for i in 0..n {
+        let (a, b) = (polygon[i], polygon[(i + 1) % n]);
+        if (a.y > p.y) != (b.y > p.y) && p.x < (b.x - a.x) * (p.y - a.y) / (b.y - a.y) + a.x {
+            inside = !inside;
+        }
+    }
+    inside
+}
+
 /// Angle of `v` in radians, in `(-pi, pi]`.
 #[inline]
 pub fn heading(v: Vec2) -> f64 {
@@ -90,6 +126,31 @@ mod tests {
             0.25,
         );
         assert!((d - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn crossing_segments_have_zero_distance_and_parallel_ones_their_gap() {
+        let d = dist_segment_segment(
+            Vec2::new(-1.0, 0.0),
+            Vec2::new(1.0, 0.0),
+            Vec2::new(0.0, -1.0),
+            Vec2::new(0.0, 1.0),
+        );
+        assert_eq!(d, 0.0);
+        let d = dist_segment_segment(
+            Vec2::new(0.0, 0.0),
+            Vec2::new(1.0, 0.0),
+            Vec2::new(0.0, 0.5),
+            Vec2::new(1.0, 0.5),
+        );
+        assert!((d - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn point_in_square() {
+        let sq = [Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2::new(1.0, 1.0), Vec2::new(0.0, 1.0)];
+        assert!(point_in_polygon(Vec2::new(0.5, 0.5), &sq));
+        assert!(!point_in_polygon(Vec2::new(1.5, 0.5), &sq));
     }
 
     #[test]

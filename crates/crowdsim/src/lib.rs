@@ -5,10 +5,18 @@
 //! (point-to-point and human following) come with the language events that change guidance mid-task,
 //! and the metrics that judge an episode against the ground-truth guidance.
 
+pub mod baselines;
+pub mod crowd;
+pub mod env;
 pub mod geometry;
 pub mod guidance;
+pub mod language;
+pub mod metrics;
 pub mod observation;
+pub mod orca;
 pub mod policy;
+pub mod render;
+pub mod scenario;
 pub mod task;
 
 pub use geometry::Vec2;

@@ -3,7 +3,8 @@
 //! inside the follow band and field of view" means.
 
 use crate::geometry::{Vec2, angle_between};
-use crate::guidance::{Guidance, Task};
+use crate::guidance::{Guidance, Norm, Task};
+use crate::metrics::Compliance;
 use crate::observation::{HumanState, Observation};
 
 /// Half-width (metres) of the band around the follow distance that counts as following.
@@ -11,6 +12,14 @@ pub const FOLLOW_BAND_HALF_WIDTH: f64 = 0.5;
 /// Field of view behind the user, full angle (radians): the robot is "behind" when the angle between
 /// (robot - user) and the user's backward direction is under half of it.
 pub const FOLLOW_FOV: f64 = 120.0 * std::f64::consts::PI / 180.0;
+/// Pedestrian-first: a pedestrian this far beyond the social distance (surface gap, metres) ...
+pub const YIELD_MARGIN: f64 = 0.5;
+/// ... inside this half-angle of the robot's heading (radians) ...
+pub const YIELD_CONE: f64 = std::f64::consts::FRAC_PI_4;
+/// ... must not be approached faster than this (m/s): the robot waits or steers away instead.
+pub const YIELD_APPROACH_SPEED: f64 = 0.25;
+/// Speeds within this of the limit count as respecting it (floating-point slack).
+const SPEED_SLACK: f64 = 1e-6;
 /// The user counts as moving above this speed (m/s); below it the backward direction is undefined.
 const MOVING_SPEED: f64 = 0.1;
 
@@ -53,6 +62,42 @@ pub fn is_following(robot: Vec2, user_pos: Vec2, user_vel: Vec2, follow_distance
     angle_between(robot - user_pos, -user_vel) <= FOLLOW_FOV / 2.0
 }
 
+/// Surface gap from the robot to the closest pedestrian (the user excluded).
+pub fn min_pedestrian_gap(obs: &Observation, guidance: &Guidance) -> f64 {
+    let p = obs.robot.position();
+    obs.pedestrians(guidance.user_id)
+        .map(|h| (h.position() - p).norm() - h.radius - obs.robot.radius)
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// True when moving at `velocity` breaks pedestrian-first: it closes in on a pedestrian who is near
+/// and ahead.
+pub fn violates_pedestrian_first(obs: &Observation, velocity: Vec2, guidance: &Guidance) -> bool {
+    let p = obs.robot.position();
+    obs.pedestrians(guidance.user_id).any(|h| {
+        let to = h.position() - p;
+        let dist = to.norm();
+        let gap = dist - h.radius - obs.robot.radius;
+        gap < guidance.social_distance_m + YIELD_MARGIN
+            && dist > 1e-9
+            && angle_between(velocity, to) < YIELD_CONE
+            && velocity.dot(&(to / dist)) > YIELD_APPROACH_SPEED
+    })
+}
+
+/// How a robot at `obs` (positions after the step) moving at `velocity` respects `guidance`.
+/// `follow_required` is true in HF once the robot has reached the user.
+pub fn judge(obs: &Observation, velocity: Vec2, guidance: &Guidance, follow_required: bool) -> Compliance {
+    let distance = min_pedestrian_gap(obs, guidance) >= guidance.social_distance_m;
+    let speed = velocity.norm() <= guidance.max_speed + SPEED_SLACK;
+    let norm = guidance.norm != Norm::PedestrianFirst || !violates_pedestrian_first(obs, velocity, guidance);
+    let follow = !follow_required
+        || obs.user(guidance.user_id).is_some_and(|u| {
+            is_following(obs.robot.position(), u.position(), u.velocity(), guidance.follow_distance_m)
+        });
+    Compliance { distance, speed, norm, follow }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -90,5 +135,40 @@ mod tests {
         assert!(is_following(Vec2::new(-1.0, 0.0), user, vel, 1.0));
         assert!(!is_following(Vec2::new(0.0, 1.0), user, vel, 1.0));
         assert!(!is_following(Vec2::new(-2.0, 0.0), user, vel, 1.0));
+    }
+}
+
+#[cfg(test)]
+mod judge_tests {
+    use super::*;
+    use crate::observation::RobotState;
+
+    fn scene(ped_x: f64) -> Observation {
+        Observation {
+            t: 0.0,
+            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 },
+            humans: vec![HumanState { id: 1, px: ped_x, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 }],
+            user_id: None,
+        }
+    }
+
+    #[test]
+    fn walking_at_a_close_pedestrian_breaks_pedestrian_first_but_not_robot_first() {
+        let obs = scene(1.4);
+        let mut g = Guidance::default_for(Task::P2p);
+        let v = Vec2::new(0.8, 0.0);
+        assert!(judge(&obs, v, &g, false).norm);
+        g.norm = Norm::PedestrianFirst;
+        assert!(!judge(&obs, v, &g, false).norm);
+        assert!(judge(&obs, Vec2::new(0.0, 0.8), &g, false).norm, "stepping aside is fine");
+    }
+
+    #[test]
+    fn distance_is_judged_against_the_active_social_distance() {
+        let obs = scene(1.6); // gap 1.0 m
+        let mut g = Guidance::default_for(Task::P2p);
+        assert!(judge(&obs, Vec2::zeros(), &g, false).distance);
+        g.social_distance_m = 1.5;
+        assert!(!judge(&obs, Vec2::zeros(), &g, false).distance);
     }
 }

@@ -1,0 +1,152 @@
+//! Crowd generation: where each seed puts the humans, the user and the robot, and where humans go
+//! next when they reach their goal. CrowdNav's circle- and square-crossing rules (start on the circle
+//! with jitter and head for the antipode; start on one side of the square and cross), with starts
+//! kept apart by the agents' radii plus a 0.2 m margin. Deterministic for a given RNG.
+
+use rand::Rng;
+
+use crate::geometry::Vec2;
+use crate::scenario::{CrowdKind, CrowdSpec, Scenario};
+
+/// Extra gap kept between generated starts and goals, metres (CrowdNav's discomfort distance).
+const PLACEMENT_MARGIN: f64 = 0.2;
+const MAX_PLACEMENT_TRIES: usize = 10_000;
+
+/// One human's initial state.
+#[derive(Debug, Clone, Copy)]
+pub struct HumanInit {
+    pub start: Vec2,
+    pub goal: Vec2,
+    pub radius: f64,
+    pub v_pref: f64,
+}
+
+/// The placed scene for one seed.
+#[derive(Debug, Clone)]
+pub struct Placement {
+    pub robot_start: Vec2,
+    /// Pedestrians first; the user is appended last by `place`.
+    pub humans: Vec<HumanInit>,
+    pub user_index: Option<usize>,
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "could not place {what} without overlap after {MAX_PLACEMENT_TRIES} tries; use fewer humans or a larger radius"
+)]
+pub struct PlacementError {
+    pub what: String,
+}
+
+/// Places robot, user and pedestrians. `hf` puts the user a few metres ahead of the robot with a
+/// destination across the arena; otherwise the user stands beside the robot's start (the person who
+/// sent it off) and their `goal` is their own position.
+pub fn place<R: Rng>(scenario: &Scenario, hf: bool, rng: &mut R) -> Result<Placement, PlacementError> {
+    let Some(crowd) = &scenario.crowd else { return Ok(explicit(scenario)) };
+    let r = crowd.radius;
+    let robot_start = scenario.robot.start.map(|p| Vec2::new(p[0], p[1])).unwrap_or(Vec2::new(0.0, -r));
+    let user_radius = scenario.user.radius;
+    let (user_start, user_goal) = if hf {
+        let a = rng.random_range(35f64..145.0).to_radians();
+        let d = rng.random_range(2.5..3.5);
+        let start = robot_start + Vec2::new(a.cos(), a.sin()) * d;
+        let b = rng.random_range(40f64..140.0).to_radians();
+        (start, Vec2::new(b.cos(), b.sin()) * (r - 1.0))
+    } else {
+        let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+        let p = robot_start + Vec2::new(1.2 * side, 0.2);
+        (p, p)
+    };
+    let mut taken: Vec<(Vec2, f64)> = vec![(robot_start, scenario.robot.radius), (user_start, user_radius)];
+    if hf {
+        taken.push((user_goal, user_radius));
+    }
+    let mut humans = Vec::with_capacity(crowd.humans + 1);
+    for i in 0..crowd.humans {
+        let (radius, v_pref) = attributes(crowd, rng);
+        let mut placed = None;
+        for _ in 0..MAX_PLACEMENT_TRIES {
+            let (start, goal) = draw(crowd, rng);
+            let clear =
+                |p: Vec2| taken.iter().all(|(q, qr)| (p - q).norm() >= radius + qr + PLACEMENT_MARGIN);
+            if clear(start) && clear(goal) {
+                placed = Some((start, goal));
+                break;
+            }
+        }
+        let (start, goal) = placed.ok_or_else(|| PlacementError { what: format!("human {i}") })?;
+        taken.push((start, radius));
+        taken.push((goal, radius));
+        humans.push(HumanInit { start, goal, radius, v_pref });
+    }
+    humans.push(HumanInit {
+        start: user_start,
+        goal: user_goal,
+        radius: user_radius,
+        v_pref: scenario.user.v_pref,
+    });
+    let user_index = Some(humans.len() - 1);
+    Ok(Placement { robot_start, humans, user_index })
+}
+
+fn explicit(scenario: &Scenario) -> Placement {
+    let robot_start = scenario.robot.start.map(|p| Vec2::new(p[0], p[1])).unwrap_or(Vec2::zeros());
+    let humans = scenario
+        .humans
+        .iter()
+        .map(|h| HumanInit {
+            start: Vec2::new(h.start[0], h.start[1]),
+            goal: Vec2::new(h.goal[0], h.goal[1]),
+            radius: h.radius,
+            v_pref: h.v_pref,
+        })
+        .collect();
+    Placement { robot_start, humans, user_index: scenario.user.human }
+}
+
+fn attributes<R: Rng>(crowd: &CrowdSpec, rng: &mut R) -> (f64, f64) {
+    if crowd.randomize_attributes {
+        (rng.random_range(0.3..0.5), rng.random_range(0.5..1.5))
+    } else {
+        (0.3, 1.0)
+    }
+}
+
+fn jitter<R: Rng>(noise: f64, rng: &mut R) -> f64 {
+    if noise > 0.0 { rng.random_range(-noise..noise) } else { 0.0 }
+}
+
+fn draw<R: Rng>(crowd: &CrowdSpec, rng: &mut R) -> (Vec2, Vec2) {
+    let r = crowd.radius;
+    match crowd.kind {
+        CrowdKind::CircleCrossing => {
+            let a = rng.random_range(0.0..std::f64::consts::TAU);
+            let start =
+                Vec2::new(r * a.cos() + jitter(crowd.noise, rng), r * a.sin() + jitter(crowd.noise, rng));
+            (start, -start)
+        }
+        CrowdKind::SquareCrossing => {
+            let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            let start = Vec2::new(rng.random_range(0.3..1.0) * r * sign, rng.random_range(-r..r));
+            let goal = Vec2::new(rng.random_range(0.3..1.0) * r * -sign, rng.random_range(-r..r));
+            (start, goal)
+        }
+    }
+}
+
+/// A new goal for a human who reached theirs (generated scenarios only).
+pub fn next_goal<R: Rng>(crowd: &CrowdSpec, position: Vec2, rng: &mut R) -> Vec2 {
+    match crowd.kind {
+        CrowdKind::CircleCrossing => {
+            let a = rng.random_range(0.0..std::f64::consts::TAU);
+            Vec2::new(a.cos(), a.sin()) * crowd.radius
+        }
+        CrowdKind::SquareCrossing => {
+            let sign = if position.x > 0.0 { -1.0 } else { 1.0 };
+            Vec2::new(
+                rng.random_range(0.3..1.0) * crowd.radius * sign,
+                rng.random_range(-crowd.radius..crowd.radius),
+            )
+        }
+    }
+}

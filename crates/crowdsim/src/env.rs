@@ -1,0 +1,576 @@
+//! The crowd environment: one episode of a task in a scenario, stepped by a robot velocity.
+//!
+//! Per step: the robot's command (clamped to its v_pref) and every human's ORCA velocity are computed
+//! from the same snapshot; collisions are checked continuously over the step (swept distance, as
+//! CrowdNav does); everyone moves; then the task rules (success, timeout, lost user) and the language
+//! events run. The env keeps the ground-truth guidance and judges every step against it; methods only
+//! ever see observations and utterance text. Same scenario + task + seed gives the same episode.
+
+use std::collections::BTreeMap;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::crowd::{self, PlacementError};
+use crate::geometry::{self, Vec2, clamp_norm, closest_approach};
+use crate::guidance::{Field, Guidance, Point, Task};
+use crate::language::{self, LanguageContext, Utterance};
+use crate::metrics::{self, EpisodeMetrics, EpisodeSummaryInput, FeedbackRecord, Outcome, StepRecord};
+use crate::observation::{HumanState, Observation, RobotState};
+use crate::orca::{ObstacleError, Obstacles, OrcaAgent, OrcaParams, OrcaScratch, compute_velocity};
+use crate::scenario::Scenario;
+use crate::task::{self, FOLLOW_BAND_HALF_WIDTH};
+
+/// HF: the user is lost when farther than this (centre distance, metres) ...
+pub const LOST_DISTANCE: f64 = 3.0;
+/// ... for longer than this (seconds).
+pub const LOST_TIME: f64 = 5.0;
+/// Probability that the mid-task feedback fires (the paper's 50 %).
+pub const FEEDBACK_PROBABILITY: f64 = 0.5;
+
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    #[error(transparent)]
+    Placement(#[from] PlacementError),
+    #[error("scenario obstacles: {0}")]
+    Obstacles(#[from] ObstacleError),
+    #[error("the {0} task needs a user; add a [user] table naming one of the humans")]
+    NoUser(Task),
+}
+
+/// One agent's state at one instant, for trajectories.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AgentFrame {
+    pub position: Vec2,
+    pub velocity: Vec2,
+}
+
+/// Everyone's state after a step (index 0 of `Env::frames` is the initial state).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    pub t: f64,
+    pub robot: AgentFrame,
+    pub humans: Vec<AgentFrame>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AgentKind {
+    Robot,
+    Human,
+    User,
+}
+
+#[derive(Debug, Clone)]
+struct Human {
+    position: Vec2,
+    velocity: Vec2,
+    goal: Vec2,
+    radius: f64,
+    v_pref: f64,
+}
+
+/// What a step reports.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepResult {
+    /// Set once the episode is over.
+    pub done: Option<Outcome>,
+    /// The mid-task feedback fired on this step; its utterance waits in `take_utterances`.
+    pub feedback_fired: bool,
+}
+
+pub struct Env {
+    scenario: Scenario,
+    task: Task,
+    seed: u64,
+    dt: f64,
+    rng: ChaCha8Rng,
+    t: f64,
+    robot_position: Vec2,
+    robot_velocity: Vec2,
+    robot_start: Vec2,
+    humans: Vec<Human>,
+    user: Option<usize>,
+    user_start: Vec2,
+    landmarks: BTreeMap<String, Point>,
+    obstacle_polygons: Vec<Vec<Vec2>>,
+    obstacles: Obstacles,
+    params: OrcaParams,
+    scratch: OrcaScratch,
+    neighbors: Vec<OrcaAgent>,
+    next_velocities: Vec<Vec2>,
+    truth: Guidance,
+    request: Utterance,
+    planned_feedback: Option<Utterance>,
+    feedback: Option<FeedbackRecord>,
+    pending: Vec<Utterance>,
+    initial_goal_distance: f64,
+    goal_change: Option<(f64, Vec2)>,
+    user_met: bool,
+    far_since: Option<f64>,
+    outcome: Option<Outcome>,
+    error: Option<String>,
+    records: Vec<StepRecord>,
+    path_length: f64,
+    recording: bool,
+    frames: Vec<Frame>,
+}
+
+impl Env {
+    pub fn new(scenario: &Scenario, task: Task, seed: u64) -> Result<Self, EnvError> {
+        let mut crowd_rng = ChaCha8Rng::seed_from_u64(seed);
+        crowd_rng.set_stream(1);
+        let mut language_rng = ChaCha8Rng::seed_from_u64(seed);
+        language_rng.set_stream(2);
+        let placement = crowd::place(scenario, task == Task::Hf, &mut crowd_rng)?;
+        if task == Task::Hf && placement.user_index.is_none() {
+            return Err(EnvError::NoUser(task));
+        }
+        let humans: Vec<Human> = placement
+            .humans
+            .iter()
+            .map(|h| Human {
+                position: h.start,
+                velocity: Vec2::zeros(),
+                goal: h.goal,
+                radius: h.radius,
+                v_pref: h.v_pref,
+            })
+            .collect();
+        let user = placement.user_index;
+        let user_start = user.map(|u| humans[u].position).unwrap_or_default();
+        let landmarks = scenario.landmark_points();
+        let obstacle_polygons: Vec<Vec<Vec2>> = scenario
+            .obstacles
+            .iter()
+            .map(|o| o.vertices.iter().map(|v| Vec2::new(v[0], v[1])).collect())
+            .collect();
+        let obstacles = Obstacles::new(&obstacle_polygons)?;
+        let mut params = OrcaParams::default();
+        if let Some(o) = &scenario.orca {
+            params.neighbor_dist = o.neighbor_dist.unwrap_or(params.neighbor_dist);
+            params.max_neighbors = o.max_neighbors.unwrap_or(params.max_neighbors);
+            params.time_horizon = o.time_horizon.unwrap_or(params.time_horizon);
+            params.time_horizon_obst = o.time_horizon_obst.unwrap_or(params.time_horizon_obst);
+        }
+        let robot_start = placement.robot_start;
+        let user_id = user.unwrap_or(0) as u32;
+        let ctx = LanguageContext {
+            task,
+            user_id,
+            landmarks: &landmarks,
+            arena_half_width: scenario.arena_half_width(),
+            robot_position: Point::from(robot_start),
+        };
+        let request = match (task, scenario.robot.goal) {
+            (Task::P2p, Some(goal)) => fixed_goal_request(goal, user),
+            _ => language::request(&mut language_rng, &ctx),
+        };
+        let truth = request.truth.clone();
+        let planned_feedback = language_rng
+            .random_bool(FEEDBACK_PROBABILITY)
+            .then(|| language::feedback(&mut language_rng, &ctx, &truth));
+        let initial_goal_distance = truth.goal_vec().map(|g| (g - robot_start).norm()).unwrap_or(0.0);
+        let mut env = Self {
+            scenario: scenario.clone(),
+            task,
+            seed,
+            dt: scenario.time_step,
+            rng: crowd_rng,
+            t: 0.0,
+            robot_position: robot_start,
+            robot_velocity: Vec2::zeros(),
+            robot_start,
+            humans,
+            user,
+            user_start,
+            landmarks,
+            obstacle_polygons,
+            obstacles,
+            params,
+            scratch: OrcaScratch::default(),
+            neighbors: Vec::new(),
+            next_velocities: Vec::new(),
+            truth,
+            pending: vec![request.clone()],
+            request,
+            planned_feedback,
+            feedback: None,
+            initial_goal_distance,
+            goal_change: None,
+            user_met: false,
+            far_since: None,
+            outcome: None,
+            error: None,
+            records: Vec::new(),
+            path_length: 0.0,
+            recording: true,
+            frames: Vec::new(),
+        };
+        env.frames.push(env.frame());
+        Ok(env)
+    }
+
+    /// Keep per-step frames for rendering and CSV (on by default; off for benchmarks and training).
+    pub fn set_recording(&mut self, on: bool) {
+        self.recording = on;
+        if !on {
+            self.frames.clear();
+        }
+    }
+
+    pub fn task(&self) -> Task {
+        self.task
+    }
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+    pub fn time_step(&self) -> f64 {
+        self.dt
+    }
+    pub fn is_done(&self) -> bool {
+        self.outcome.is_some()
+    }
+    pub fn outcome(&self) -> Option<&Outcome> {
+        self.outcome.as_ref()
+    }
+    /// The ground-truth guidance now (for metrics and training; never shown to a method under test).
+    pub fn truth(&self) -> &Guidance {
+        &self.truth
+    }
+    pub fn landmarks(&self) -> &BTreeMap<String, Point> {
+        &self.landmarks
+    }
+    pub fn user_id(&self) -> Option<u32> {
+        self.user.map(|u| u as u32)
+    }
+    pub fn frames(&self) -> &[Frame] {
+        &self.frames
+    }
+    pub fn obstacle_polygons(&self) -> &[Vec<Vec2>] {
+        &self.obstacle_polygons
+    }
+    pub fn feedback(&self) -> Option<&FeedbackRecord> {
+        self.feedback.as_ref()
+    }
+    pub fn request(&self) -> &Utterance {
+        &self.request
+    }
+    pub fn user_destination(&self) -> Option<Vec2> {
+        self.user.map(|u| self.humans[u].goal)
+    }
+    pub fn agent_kind(&self, human_index: usize) -> AgentKind {
+        if Some(human_index) == self.user { AgentKind::User } else { AgentKind::Human }
+    }
+    pub fn arena_half_width(&self) -> f64 {
+        self.scenario.arena_half_width()
+    }
+
+    /// Utterances not yet handed to the method: the request at the start, the feedback when it fires.
+    pub fn take_utterances(&mut self) -> Vec<Utterance> {
+        std::mem::take(&mut self.pending)
+    }
+
+    /// What the robot observes now.
+    pub fn observation(&self) -> Observation {
+        Observation {
+            t: self.t,
+            robot: RobotState {
+                px: self.robot_position.x,
+                py: self.robot_position.y,
+                vx: self.robot_velocity.x,
+                vy: self.robot_velocity.y,
+                radius: self.scenario.robot.radius,
+            },
+            humans: self
+                .humans
+                .iter()
+                .enumerate()
+                .map(|(i, h)| HumanState {
+                    id: i as u32,
+                    px: h.position.x,
+                    py: h.position.y,
+                    vx: h.velocity.x,
+                    vy: h.velocity.y,
+                    radius: h.radius,
+                })
+                .collect(),
+            user_id: self.user_id(),
+        }
+    }
+
+    /// Ends the episode because the method failed (e.g. a non-finite command). Never a success.
+    pub fn abort(&mut self, reason: impl Into<String>) {
+        if self.outcome.is_none() {
+            self.outcome = Some(Outcome::Error);
+            self.error = Some(reason.into());
+        }
+    }
+
+    /// Advances one time step with the robot commanded to `action` (m/s, world frame).
+    pub fn step(&mut self, action: Vec2) -> StepResult {
+        if let Some(done) = &self.outcome {
+            return StepResult { done: Some(done.clone()), feedback_fired: false };
+        }
+        if !geometry::is_finite(action) {
+            self.abort(format!("the policy returned a non-finite velocity ({}, {})", action.x, action.y));
+            return StepResult { done: self.outcome.clone(), feedback_fired: false };
+        }
+        let dt = self.dt;
+        let robot_v = clamp_norm(action, self.scenario.robot.v_pref);
+        self.compute_human_velocities();
+
+        let robot_radius = self.scenario.robot.radius;
+        let mut min_gap_all = f64::INFINITY;
+        let mut collided = false;
+        for (i, h) in self.humans.iter().enumerate() {
+            let d = closest_approach(self.robot_position, robot_v, h.position, self.next_velocities[i], dt);
+            let gap = d - robot_radius - h.radius;
+            min_gap_all = min_gap_all.min(gap);
+            collided |= gap < 0.0;
+        }
+        let robot_end = self.robot_position + robot_v * dt;
+        collided |= self.obstacle_polygons.iter().any(|poly| {
+            geometry::point_in_polygon(robot_end, poly)
+                || (0..poly.len()).any(|k| {
+                    let (a, b) = (poly[k], poly[(k + 1) % poly.len()]);
+                    geometry::dist_segment_segment(self.robot_position, robot_end, a, b) < robot_radius
+                })
+        });
+
+        self.robot_position = robot_end;
+        self.robot_velocity = robot_v;
+        self.path_length += robot_v.norm() * dt;
+        for (h, v) in self.humans.iter_mut().zip(&self.next_velocities) {
+            h.velocity = *v;
+            h.position += *v * dt;
+        }
+        self.t += dt;
+        self.retarget_humans();
+
+        let after_feedback = self.feedback.is_some();
+        let obs = self.observation();
+        let follow_required = self.task == Task::Hf && self.user_met;
+        let compliance = task::judge(&obs, robot_v, &self.truth, follow_required);
+        let gap_ped = task::min_pedestrian_gap(&obs, &self.truth);
+        self.records.push(StepRecord {
+            t: self.t,
+            vx: robot_v.x,
+            vy: robot_v.y,
+            min_gap_pedestrians: gap_ped,
+            min_gap_all,
+            intrusion: gap_ped < self.truth.social_distance_m,
+            compliant: compliance.all(),
+            after_feedback,
+        });
+
+        self.outcome = if collided { Some(Outcome::Collision) } else { self.task_outcome() };
+        let feedback_fired = self.outcome.is_none() && self.maybe_fire_feedback();
+        if self.recording {
+            let frame = self.frame();
+            self.frames.push(frame);
+        }
+        StepResult { done: self.outcome.clone(), feedback_fired }
+    }
+
+    fn compute_human_velocities(&mut self) {
+        let n = self.humans.len();
+        self.next_velocities.clear();
+        let hf_waiting = self.task == Task::Hf && !self.user_met;
+        for i in 0..n {
+            self.neighbors.clear();
+            for (j, other) in self.humans.iter().enumerate() {
+                if j != i {
+                    self.neighbors.push(OrcaAgent {
+                        position: other.position,
+                        velocity: other.velocity,
+                        pref_velocity: other.velocity,
+                        radius: other.radius,
+                        max_speed: other.v_pref,
+                    });
+                }
+            }
+            if self.scenario.robot_visible {
+                self.neighbors.push(OrcaAgent {
+                    position: self.robot_position,
+                    velocity: self.robot_velocity,
+                    pref_velocity: self.robot_velocity,
+                    radius: self.scenario.robot.radius,
+                    max_speed: self.scenario.robot.v_pref,
+                });
+            }
+            let h = &self.humans[i];
+            let waiting = Some(i) == self.user && hf_waiting;
+            let pref = if waiting { Vec2::zeros() } else { clamp_norm(h.goal - h.position, h.v_pref) };
+            let me = OrcaAgent {
+                position: h.position,
+                velocity: h.velocity,
+                pref_velocity: pref,
+                radius: h.radius,
+                max_speed: h.v_pref,
+            };
+            let v = compute_velocity(
+                &me,
+                &self.neighbors,
+                &self.obstacles,
+                &self.params,
+                self.dt,
+                &mut self.scratch,
+            );
+            self.next_velocities.push(v);
+        }
+    }
+
+    /// Generated crowds keep flowing: a pedestrian at their goal picks a new one. The user and
+    /// explicit scenarios' humans keep theirs.
+    fn retarget_humans(&mut self) {
+        let Some(crowd) = &self.scenario.crowd else { return };
+        for (i, h) in self.humans.iter_mut().enumerate() {
+            if Some(i) != self.user && (h.position - h.goal).norm() < h.radius {
+                h.goal = crowd::next_goal(crowd, h.position, &mut self.rng);
+            }
+        }
+    }
+
+    fn task_outcome(&mut self) -> Option<Outcome> {
+        let timed_out = self.t >= self.scenario.time_limit - 1e-9;
+        match self.task {
+            Task::P2p => {
+                let reached = self
+                    .truth
+                    .goal_vec()
+                    .is_some_and(|g| (g - self.robot_position).norm() < self.scenario.robot.radius);
+                if reached {
+                    Some(Outcome::Success)
+                } else if timed_out {
+                    Some(Outcome::Timeout)
+                } else {
+                    None
+                }
+            }
+            Task::Hf => {
+                let u = &self.humans[self.user?];
+                let dist = (u.position - self.robot_position).norm();
+                if !self.user_met && dist <= self.truth.follow_distance_m + FOLLOW_BAND_HALF_WIDTH {
+                    self.user_met = true;
+                }
+                if self.user_met {
+                    if dist > LOST_DISTANCE {
+                        let since = *self.far_since.get_or_insert(self.t);
+                        if self.t - since > LOST_TIME {
+                            return Some(Outcome::LostUser);
+                        }
+                    } else {
+                        self.far_since = None;
+                    }
+                    if (u.position - u.goal).norm() < u.radius {
+                        return Some(Outcome::Success);
+                    }
+                }
+                timed_out.then_some(Outcome::Timeout)
+            }
+        }
+    }
+
+    /// Fires the planned feedback once the task is half done (P2P: half the way to the goal; HF: the
+    /// user half way to their destination), or at half the time limit.
+    fn maybe_fire_feedback(&mut self) -> bool {
+        if self.planned_feedback.is_none() {
+            return false;
+        }
+        let half_time = self.t >= self.scenario.time_limit / 2.0;
+        let halfway = match self.task {
+            Task::P2p => self
+                .truth
+                .goal_vec()
+                .is_some_and(|g| (g - self.robot_position).norm() <= 0.5 * self.initial_goal_distance),
+            Task::Hf => self.user.is_some_and(|u| {
+                let h = &self.humans[u];
+                self.user_met && (h.goal - h.position).norm() <= 0.5 * (h.goal - self.user_start).norm()
+            }),
+        };
+        if !(halfway || half_time) {
+            return false;
+        }
+        let utterance = self.planned_feedback.take().expect("checked above");
+        let (_, changed) = self.truth.apply(&utterance.patch).unwrap_or((self.truth.clone(), Vec::new()));
+        if changed.contains(&Field::Goal) {
+            self.goal_change = Some((self.t, self.robot_position));
+        }
+        self.truth = utterance.truth.clone();
+        self.feedback = Some(FeedbackRecord {
+            step: self.records.len(),
+            t: self.t,
+            text: utterance.text.clone(),
+            template: utterance.template.to_string(),
+            changed,
+        });
+        self.pending.push(utterance);
+        true
+    }
+
+    fn frame(&self) -> Frame {
+        Frame {
+            t: self.t,
+            robot: AgentFrame { position: self.robot_position, velocity: self.robot_velocity },
+            humans: self
+                .humans
+                .iter()
+                .map(|h| AgentFrame { position: h.position, velocity: h.velocity })
+                .collect(),
+        }
+    }
+
+    fn straight_line_time(&self) -> f64 {
+        let v = self.scenario.robot.v_pref;
+        match self.task {
+            Task::P2p => {
+                let Some(goal) = self.truth.goal_vec() else { return 0.0 };
+                match self.goal_change {
+                    Some((t, p)) => t + (goal - p).norm() / v,
+                    None => (goal - self.robot_start).norm() / v,
+                }
+            }
+            Task::Hf => {
+                let Some(u) = self.user else { return 0.0 };
+                let h = &self.humans[u];
+                let approach =
+                    ((self.user_start - self.robot_start).norm() - self.truth.follow_distance_m).max(0.0);
+                approach / v + (h.goal - self.user_start).norm() / h.v_pref
+            }
+        }
+    }
+
+    /// The episode's metrics so far (final once `is_done`).
+    pub fn metrics(&self) -> EpisodeMetrics {
+        metrics::summarize(&EpisodeSummaryInput {
+            seed: self.seed,
+            task: self.task,
+            outcome: self.outcome.clone().unwrap_or(Outcome::Timeout),
+            error: self.error.clone(),
+            steps: &self.records,
+            time_step: self.dt,
+            time_taken: self.t,
+            path_length: self.path_length,
+            straight_line_time: self.straight_line_time(),
+            request: self.request.text.clone(),
+            feedback: self.feedback.clone(),
+        })
+    }
+}
+
+/// A scenario with a fixed robot goal gets a plain coordinate request, which every parser handles.
+fn fixed_goal_request(goal: [f64; 2], user: Option<usize>) -> Utterance {
+    let mut truth = Guidance::default_for(Task::P2p);
+    truth.goal = Some(Point::new(goal[0], goal[1]));
+    truth.user_id = user.map(|u| u as u32);
+    Utterance {
+        kind: language::UtteranceKind::Request,
+        text: format!("Please go to ({:.1}, {:.1}).", goal[0], goal[1]),
+        patch: crate::guidance::GuidancePatch { goal: truth.goal, ..Default::default() },
+        truth,
+        template: "fixed_goal",
+    }
+}

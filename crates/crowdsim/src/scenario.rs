@@ -1,0 +1,388 @@
+//! Scenarios: the situation an episode starts from, as data. Two forms share one TOML schema:
+//!
+//! * generated — a `[crowd]` table (`kind = "circle_crossing" | "square_crossing"`, `humans`,
+//!   `radius`, ...) from which each seed draws a different crowd, CrowdNav-style; humans who reach
+//!   their goal pick a new one;
+//! * explicit — `[[humans]]` tables with `start`, `goal`, `radius`, `v_pref`, an optional `[robot]`,
+//!   `[[obstacles]]` and `[user]`, so a user can replay an exact situation; humans keep their goal.
+//!
+//! Parsing refuses unknown keys, non-finite or negative values and impossible placements (agents
+//! overlapping at the start), naming the key and the file. Nothing here simulates.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::Deserialize;
+
+use crate::geometry::Vec2;
+use crate::guidance::Point;
+
+/// The default scenario: 10 humans + 1 user crossing a 6 m circle, as in the paper's setup.
+pub const CIRCLE_CROSSING_TOML: &str = include_str!("../../../scenarios/circle_crossing.toml");
+/// 10 humans + 1 user crossing a square.
+pub const SQUARE_CROSSING_TOML: &str = include_str!("../../../scenarios/square_crossing.toml");
+
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("{file}: {message}")]
+    Parse { file: String, message: String },
+    #[error("{file}: `{key}` {message}")]
+    Invalid { file: String, key: String, message: String },
+    #[error("cannot read scenario {file}: {source}")]
+    Io { file: String, source: std::io::Error },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CrowdKind {
+    CircleCrossing,
+    SquareCrossing,
+}
+
+fn default_time_step() -> f64 {
+    0.25
+}
+fn default_time_limit() -> f64 {
+    50.0
+}
+fn default_radius() -> f64 {
+    0.3
+}
+fn default_v_pref() -> f64 {
+    1.0
+}
+fn default_user_v_pref() -> f64 {
+    0.7
+}
+
+/// A generated crowd.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CrowdSpec {
+    pub kind: CrowdKind,
+    /// Pedestrians, not counting the user.
+    pub humans: usize,
+    /// Circle radius, or half the square's width, metres.
+    pub radius: f64,
+    /// Draw each human's radius from [0.3, 0.5] and v_pref from [0.5, 1.5] (CrowdNav's option).
+    #[serde(default)]
+    pub randomize_attributes: bool,
+    /// Jitter added to start positions, metres.
+    #[serde(default = "default_noise")]
+    pub noise: f64,
+}
+
+fn default_noise() -> f64 {
+    0.5
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HumanSpec {
+    pub start: [f64; 2],
+    pub goal: [f64; 2],
+    #[serde(default = "default_radius")]
+    pub radius: f64,
+    #[serde(default = "default_v_pref")]
+    pub v_pref: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotSpec {
+    /// Start position; generated scenarios default to (0, -radius).
+    #[serde(default)]
+    pub start: Option<[f64; 2]>,
+    /// A fixed P2P goal instead of one drawn per seed.
+    #[serde(default)]
+    pub goal: Option<[f64; 2]>,
+    #[serde(default = "default_radius")]
+    pub radius: f64,
+    #[serde(default = "default_v_pref")]
+    pub v_pref: f64,
+}
+
+impl Default for RobotSpec {
+    fn default() -> Self {
+        Self { start: None, goal: None, radius: default_radius(), v_pref: default_v_pref() }
+    }
+}
+
+/// The user. In explicit scenarios, `human` names which `[[humans]]` entry (0-based) is the user,
+/// and that human's goal is the user's destination.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UserSpec {
+    #[serde(default)]
+    pub human: Option<usize>,
+    #[serde(default = "default_radius")]
+    pub radius: f64,
+    /// Walking speed while leading the robot (HF), m/s: slower than the robot so it can keep up.
+    #[serde(default = "default_user_v_pref")]
+    pub v_pref: f64,
+}
+
+impl Default for UserSpec {
+    fn default() -> Self {
+        Self { human: None, radius: default_radius(), v_pref: default_user_v_pref() }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObstacleSpec {
+    pub vertices: Vec<[f64; 2]>,
+}
+
+/// ORCA parameter overrides for the humans.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OrcaSpec {
+    pub neighbor_dist: Option<f64>,
+    pub max_neighbors: Option<usize>,
+    pub time_horizon: Option<f64>,
+    pub time_horizon_obst: Option<f64>,
+}
+
+/// A parsed, validated scenario.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    #[serde(default)]
+    pub name: Option<String>,
+    #[serde(default = "default_time_step")]
+    pub time_step: f64,
+    #[serde(default = "default_time_limit")]
+    pub time_limit: f64,
+    /// Humans react to the robot (CrowdNav's default: they do not).
+    #[serde(default)]
+    pub robot_visible: bool,
+    #[serde(default)]
+    pub crowd: Option<CrowdSpec>,
+    #[serde(default)]
+    pub humans: Vec<HumanSpec>,
+    #[serde(default)]
+    pub robot: RobotSpec,
+    #[serde(default)]
+    pub user: UserSpec,
+    #[serde(default)]
+    pub obstacles: Vec<ObstacleSpec>,
+    /// Named places the language events and the guidance parser refer to.
+    #[serde(default)]
+    pub landmarks: BTreeMap<String, [f64; 2]>,
+    #[serde(default)]
+    pub orca: Option<OrcaSpec>,
+}
+
+impl Scenario {
+    /// Parses and validates TOML text; `file` names the source in errors.
+    pub fn from_toml(text: &str, file: &str) -> Result<Self, ScenarioError> {
+        let scenario: Scenario = toml::from_str(text)
+            .map_err(|e| ScenarioError::Parse { file: file.into(), message: e.to_string() })?;
+        scenario.validate(file)?;
+        Ok(scenario)
+    }
+
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ScenarioError::Io { file: file.clone(), source })?;
+        Self::from_toml(&text, &file)
+    }
+
+    /// The committed default (circle crossing).
+    pub fn default_circle() -> Self {
+        Self::from_toml(CIRCLE_CROSSING_TOML, "scenarios/circle_crossing.toml")
+            .expect("the committed default scenario is valid")
+    }
+
+    pub fn default_square() -> Self {
+        Self::from_toml(SQUARE_CROSSING_TOML, "scenarios/square_crossing.toml")
+            .expect("the committed square scenario is valid")
+    }
+
+    /// A generated scenario with `humans` pedestrians instead of the file's count.
+    pub fn with_humans(mut self, humans: usize) -> Self {
+        if let Some(c) = self.crowd.as_mut() {
+            c.humans = humans;
+        }
+        self
+    }
+
+    pub fn is_generated(&self) -> bool {
+        self.crowd.is_some()
+    }
+
+    /// Half-width of the square that holds the scene, for goal sampling and rendering.
+    pub fn arena_half_width(&self) -> f64 {
+        match &self.crowd {
+            Some(c) => c.radius,
+            None => {
+                let mut m: f64 = 1.0;
+                for h in &self.humans {
+                    for v in [h.start, h.goal] {
+                        m = m.max(v[0].abs()).max(v[1].abs());
+                    }
+                }
+                m
+            }
+        }
+    }
+
+    pub fn landmark_points(&self) -> BTreeMap<String, Point> {
+        self.landmarks.iter().map(|(k, v)| (k.clone(), Point::new(v[0], v[1]))).collect()
+    }
+
+    fn validate(&self, file: &str) -> Result<(), ScenarioError> {
+        let bad = |key: &str, message: &str| ScenarioError::Invalid {
+            file: file.into(),
+            key: key.into(),
+            message: message.into(),
+        };
+        let positive = |key: &str, v: f64| -> Result<(), ScenarioError> {
+            if !v.is_finite() || v <= 0.0 {
+                Err(bad(key, &format!("must be a positive finite number, got {v}")))
+            } else {
+                Ok(())
+            }
+        };
+        let finite_point = |key: &str, p: [f64; 2]| -> Result<(), ScenarioError> {
+            if p.iter().all(|c| c.is_finite()) {
+                Ok(())
+            } else {
+                Err(bad(key, "must hold finite coordinates"))
+            }
+        };
+        positive("time_step", self.time_step)?;
+        positive("time_limit", self.time_limit)?;
+        if self.time_step > 1.0 {
+            return Err(bad("time_step", "must be at most 1 s"));
+        }
+        positive("robot.radius", self.robot.radius)?;
+        positive("robot.v_pref", self.robot.v_pref)?;
+        positive("user.radius", self.user.radius)?;
+        positive("user.v_pref", self.user.v_pref)?;
+        if let Some(p) = self.robot.start {
+            finite_point("robot.start", p)?;
+        }
+        if let Some(p) = self.robot.goal {
+            finite_point("robot.goal", p)?;
+        }
+        match (&self.crowd, self.humans.is_empty()) {
+            (Some(_), false) => return Err(bad("humans", "cannot be combined with [crowd]; use one form")),
+            (None, true) => return Err(bad("humans", "is empty and there is no [crowd] table")),
+            _ => {}
+        }
+        if let Some(c) = &self.crowd {
+            positive("crowd.radius", c.radius)?;
+            if c.humans > 256 {
+                return Err(bad("crowd.humans", "must be at most 256"));
+            }
+            if !c.noise.is_finite() || c.noise < 0.0 {
+                return Err(bad("crowd.noise", "must be a finite number >= 0"));
+            }
+            if c.radius < 2.0 {
+                return Err(bad("crowd.radius", "must be at least 2 m to place the robot and the user"));
+            }
+        }
+        for (i, h) in self.humans.iter().enumerate() {
+            finite_point(&format!("humans[{i}].start"), h.start)?;
+            finite_point(&format!("humans[{i}].goal"), h.goal)?;
+            positive(&format!("humans[{i}].radius"), h.radius)?;
+            positive(&format!("humans[{i}].v_pref"), h.v_pref)?;
+        }
+        if let Some(u) = self.user.human
+            && u >= self.humans.len()
+        {
+            return Err(bad(
+                "user.human",
+                &format!("is {u} but there are only {} humans", self.humans.len()),
+            ));
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            if o.vertices.len() < 2 {
+                return Err(bad(&format!("obstacles[{i}].vertices"), "needs at least 2 vertices"));
+            }
+            for v in &o.vertices {
+                finite_point(&format!("obstacles[{i}].vertices"), *v)?;
+            }
+        }
+        for (name, p) in &self.landmarks {
+            finite_point(&format!("landmarks.{name}"), *p)?;
+        }
+        if let Some(o) = &self.orca {
+            for (key, v) in [
+                ("orca.neighbor_dist", o.neighbor_dist),
+                ("orca.time_horizon", o.time_horizon),
+                ("orca.time_horizon_obst", o.time_horizon_obst),
+            ] {
+                if let Some(v) = v {
+                    positive(key, v)?;
+                }
+            }
+        }
+        // Explicit placements must not start overlapping.
+        let mut discs: Vec<(String, Vec2, f64)> = self
+            .humans
+            .iter()
+            .enumerate()
+            .map(|(i, h)| (format!("humans[{i}].start"), Vec2::new(h.start[0], h.start[1]), h.radius))
+            .collect();
+        if let Some(p) = self.robot.start {
+            discs.push(("robot.start".into(), Vec2::new(p[0], p[1]), self.robot.radius));
+        }
+        for i in 0..discs.len() {
+            for j in i + 1..discs.len() {
+                let (ka, pa, ra) = &discs[i];
+                let (kb, pb, rb) = &discs[j];
+                if (pa - pb).norm() < ra + rb {
+                    return Err(bad(kb, &format!("overlaps {ka} at the start")));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn committed_scenarios_parse() {
+        assert_eq!(Scenario::default_circle().crowd.unwrap().humans, 10);
+        assert_eq!(Scenario::default_square().crowd.unwrap().kind, CrowdKind::SquareCrossing);
+    }
+
+    #[test]
+    fn an_unknown_key_is_named() {
+        let err = Scenario::from_toml(
+            "time_stepp = 0.25\n[crowd]\nkind='circle_crossing'\nhumans=3\nradius=4\n",
+            "x.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("x.toml") && err.contains("time_stepp"), "{err}");
+    }
+
+    #[test]
+    fn a_negative_radius_is_named() {
+        let text = "[[humans]]\nstart=[0,0]\ngoal=[1,1]\nradius=-0.3\n";
+        let err = Scenario::from_toml(text, "s.toml").unwrap_err().to_string();
+        assert!(err.contains("humans[0].radius"), "{err}");
+    }
+
+    #[test]
+    fn overlapping_starts_are_refused() {
+        let text = "[[humans]]\nstart=[0,0]\ngoal=[1,1]\n[[humans]]\nstart=[0.2,0]\ngoal=[2,2]\n";
+        let err = Scenario::from_toml(text, "s.toml").unwrap_err().to_string();
+        assert!(err.contains("humans[1].start") && err.contains("overlaps"), "{err}");
+    }
+
+    #[test]
+    fn a_nan_time_step_is_refused() {
+        let text = "time_step = nan\n[[humans]]\nstart=[0,0]\ngoal=[1,1]\n";
+        let err = Scenario::from_toml(text, "s.toml").unwrap_err().to_string();
+        assert!(err.contains("time_step"), "{err}");
+    }
+}

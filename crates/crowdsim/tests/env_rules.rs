@@ -1,0 +1,267 @@
+//! The env's task rules, collision checks, language events and determinism, pinned on small
+//! scenarios where the right answer is known.
+
+use crowdsim::baselines;
+use crowdsim::env::Env;
+use crowdsim::metrics::Outcome;
+use crowdsim::scenario::Scenario;
+use crowdsim::{Guidance, Observation, Policy, Task, Vec2};
+
+fn explicit(text: &str) -> Scenario {
+    Scenario::from_toml(text, "test.toml").unwrap()
+}
+
+/// Runs `policy` with the ground-truth guidance (these tests are about the env, not about parsing).
+fn run(env: &mut Env, policy: &mut dyn Policy) -> Outcome {
+    loop {
+        let obs = env.observation();
+        env.take_utterances();
+        let g = env.truth().clone();
+        let v = policy.act(&obs, &g);
+        if let Some(done) = env.step(v).done {
+            return done;
+        }
+    }
+}
+
+struct Still;
+impl Policy for Still {
+    fn name(&self) -> &str {
+        "still"
+    }
+    fn act(&mut self, _: &Observation, _: &Guidance) -> Vec2 {
+        Vec2::zeros()
+    }
+}
+
+struct Fixed(Vec2);
+impl Policy for Fixed {
+    fn name(&self) -> &str {
+        "fixed"
+    }
+    fn act(&mut self, _: &Observation, _: &Guidance) -> Vec2 {
+        self.0
+    }
+}
+
+const LONE_HUMAN_FAR_AWAY: &str = r#"
+[robot]
+start = [0.0, -4.0]
+goal = [0.0, 4.0]
+[[humans]]
+start = [20.0, 20.0]
+goal = [20.0, 20.0]
+"#;
+
+#[test]
+fn linear_reaches_a_fixed_goal_in_an_empty_space() {
+    let mut env = Env::new(&explicit(LONE_HUMAN_FAR_AWAY), Task::P2p, 0).unwrap();
+    let mut linear = baselines::by_name("linear", 0.25).unwrap();
+    assert_eq!(run(&mut env, linear.as_mut()), Outcome::Success);
+    let m = env.metrics();
+    // 8 m at 1 m/s, stopping within the robot radius of the goal.
+    assert!((m.time_s - 7.75).abs() < 0.3, "{}", m.time_s);
+    assert!(m.success && m.ss > 80.0, "{m:?}");
+}
+
+#[test]
+fn standing_still_times_out_at_the_time_limit() {
+    let mut env = Env::new(&explicit(LONE_HUMAN_FAR_AWAY), Task::P2p, 0).unwrap();
+    assert_eq!(run(&mut env, &mut Still), Outcome::Timeout);
+    assert!((env.time() - 50.0).abs() < 1e-9);
+    assert_eq!(env.metrics().ss, 0.0);
+}
+
+#[test]
+fn driving_into_a_standing_human_is_a_collision() {
+    let text = r#"
+[robot]
+start = [0.0, 0.0]
+goal = [0.0, 5.0]
+[[humans]]
+start = [0.0, 2.0]
+goal = [0.0, 2.0]
+"#;
+    let mut env = Env::new(&explicit(text), Task::P2p, 0).unwrap();
+    assert_eq!(run(&mut env, &mut Fixed(Vec2::new(0.0, 1.0))), Outcome::Collision);
+}
+
+#[test]
+fn a_human_crossing_between_two_samples_is_caught_by_the_swept_check() {
+    // One-second steps; the human jumps 3 m per step from one side of the robot to the other, so
+    // neither end of the step overlaps, but the path does.
+    let text = r#"
+time_step = 1.0
+[robot]
+start = [0.0, 0.0]
+goal = [0.0, 30.0]
+[[humans]]
+start = [-1.5, 0.0]
+goal = [30.0, 0.0]
+v_pref = 3.0
+"#;
+    let mut env = Env::new(&explicit(text), Task::P2p, 0).unwrap();
+    let r = env.step(Vec2::zeros());
+    assert_eq!(r.done, Some(Outcome::Collision));
+    let frame = env.frames().last().unwrap();
+    assert!((frame.humans[0].position - frame.robot.position).norm() > 0.6, "ends apart");
+}
+
+#[test]
+fn a_non_finite_command_ends_the_episode_with_an_error() {
+    let mut env = Env::new(&explicit(LONE_HUMAN_FAR_AWAY), Task::P2p, 0).unwrap();
+    let outcome = run(&mut env, &mut Fixed(Vec2::new(f64::NAN, 0.0)));
+    assert_eq!(outcome, Outcome::Error);
+    let m = env.metrics();
+    assert!(!m.success && m.error.unwrap().contains("non-finite"));
+}
+
+const FOLLOW_ALONE: &str = r#"
+[robot]
+start = [0.0, -5.0]
+[[humans]]
+start = [0.0, -3.0]
+goal = [0.0, 9.0]
+[user]
+human = 0
+v_pref = 0.7
+"#;
+
+#[test]
+fn following_the_user_to_their_destination_succeeds() {
+    let mut env = Env::new(&explicit(FOLLOW_ALONE), Task::Hf, 1).unwrap();
+    let mut linear = baselines::by_name("linear", 0.25).unwrap();
+    assert_eq!(run(&mut env, linear.as_mut()), Outcome::Success);
+    assert!(env.metrics().compliance > 0.8, "{:?}", env.metrics());
+}
+
+#[test]
+fn the_user_waits_until_the_robot_arrives() {
+    let mut env = Env::new(&explicit(FOLLOW_ALONE), Task::Hf, 1).unwrap();
+    for _ in 0..20 {
+        env.step(Vec2::zeros());
+    }
+    let user = env.observation().humans[0];
+    assert!((user.py + 3.0).abs() < 1e-9 && user.vy.abs() < 1e-9, "{user:?}");
+}
+
+#[test]
+fn stopping_after_meeting_the_user_loses_them() {
+    struct FollowThenStop(Box<dyn Policy>, usize);
+    impl Policy for FollowThenStop {
+        fn name(&self) -> &str {
+            "follow-then-stop"
+        }
+        fn act(&mut self, obs: &Observation, g: &Guidance) -> Vec2 {
+            self.1 += 1;
+            if self.1 < 12 { self.0.act(obs, g) } else { Vec2::zeros() }
+        }
+    }
+    let mut env = Env::new(&explicit(FOLLOW_ALONE), Task::Hf, 1).unwrap();
+    let mut p = FollowThenStop(baselines::by_name("linear", 0.25).unwrap(), 0);
+    assert_eq!(run(&mut env, &mut p), Outcome::LostUser);
+    // Lost: more than 5 s beyond 3 m, well before the time limit.
+    assert!(env.time() < 20.0, "{}", env.time());
+}
+
+#[test]
+fn the_same_seed_gives_the_same_episode() {
+    let scenario = Scenario::default_circle();
+    let a = {
+        let mut env = Env::new(&scenario, Task::P2p, 7).unwrap();
+        run(&mut env, baselines::by_name("orca", 0.25).unwrap().as_mut());
+        (env.metrics(), env.frames().to_vec())
+    };
+    let b = {
+        let mut env = Env::new(&scenario, Task::P2p, 7).unwrap();
+        run(&mut env, baselines::by_name("orca", 0.25).unwrap().as_mut());
+        (env.metrics(), env.frames().to_vec())
+    };
+    assert_eq!(a, b);
+}
+
+#[test]
+fn the_crowd_is_the_same_for_every_method() {
+    // The robot is invisible to humans by default, so their motion cannot depend on the method.
+    let scenario = Scenario::default_circle();
+    let humans = |name: &str, seed: u64| {
+        let mut env = Env::new(&scenario, Task::P2p, seed).unwrap();
+        let mut policy = baselines::by_name(name, 0.25).unwrap();
+        for _ in 0..40 {
+            let obs = env.observation();
+            let v = policy.act(&obs, &env.truth().clone());
+            if env.step(v).done.is_some() {
+                break;
+            }
+        }
+        env.frames().iter().map(|f| f.humans.clone()).collect::<Vec<_>>()
+    };
+    let mut compared = 0;
+    for seed in 0..20 {
+        let (a, b) = (humans("linear", seed), humans("social-force", seed));
+        let common = a.len().min(b.len());
+        assert_eq!(a[..common], b[..common], "seed {seed}");
+        compared += common;
+    }
+    assert!(compared > 200, "compared {compared} frames");
+}
+
+#[test]
+fn feedback_fires_in_about_half_the_episodes_and_changes_the_truth() {
+    // Nobody near the robot, so standing still always reaches half the time limit, where a planned
+    // feedback fires.
+    let scenario = explicit(LONE_HUMAN_FAR_AWAY);
+    let mut fired = 0;
+    for seed in 0..200 {
+        let mut env = Env::new(&scenario, Task::P2p, seed).unwrap();
+        let before = env.truth().clone();
+        run(&mut env, &mut Still);
+        if let Some(fb) = env.feedback() {
+            fired += 1;
+            assert!(!fb.text.is_empty());
+            if !fb.changed.is_empty() {
+                assert_ne!(env.truth(), &before, "seed {seed}");
+            }
+        }
+    }
+    assert!((70..=130).contains(&fired), "{fired} of 200");
+}
+
+#[test]
+fn every_episode_opens_with_a_request_whose_truth_is_valid() {
+    let scenario = Scenario::default_circle();
+    for task in [Task::P2p, Task::Hf] {
+        for seed in 0..50 {
+            let mut env = Env::new(&scenario, task, seed).unwrap();
+            let utterances = env.take_utterances();
+            assert_eq!(utterances.len(), 1);
+            assert!(!utterances[0].text.is_empty());
+            env.truth().validate().unwrap();
+            assert_eq!(env.truth().task, task);
+            if task == Task::P2p {
+                assert!(env.truth().goal.is_some(), "seed {seed}: {}", utterances[0].text);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_scenario_without_a_user_cannot_run_human_following() {
+    assert!(Env::new(&explicit(LONE_HUMAN_FAR_AWAY), Task::Hf, 0).is_err());
+}
+
+#[test]
+fn obstacles_count_as_collisions() {
+    let text = r#"
+[robot]
+start = [0.0, 0.0]
+goal = [0.0, 5.0]
+[[humans]]
+start = [20.0, 20.0]
+goal = [20.0, 20.0]
+[[obstacles]]
+vertices = [[-1.0, 1.0], [1.0, 1.0], [1.0, 1.5], [-1.0, 1.5]]
+"#;
+    let mut env = Env::new(&explicit(text), Task::P2p, 0).unwrap();
+    assert_eq!(run(&mut env, &mut Fixed(Vec2::new(0.0, 1.0))), Outcome::Collision);
+}
