@@ -1,0 +1,266 @@
+//! Server settings, documented in one place: the `settings!` table below. Each setting has a
+//! default (committed here), a key in the TOML file (`salm serve --config salm.toml`), an environment
+//! variable `SALM_<NAME>` and a flag `--<name>`; later sources win: default < file < environment <
+//! flag. The language backend's own settings (`--llm`, `SALM_LLM_*`) live with it in `llm::config`.
+//!
+//! This module only reads and checks settings; it opens no sockets and no files besides the TOML.
+
+use std::fmt;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+
+use serde::{Deserialize, Serialize};
+
+/// How an episode's navigator meets the language blocks (see DESIGN.md, "Real time").
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, utoipa::ToSchema,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// A command goes back at once; language results are used while fresh.
+    Realtime,
+    /// Each step waits for the language blocks (the paper's setting).
+    Lockstep,
+}
+
+impl Mode {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Realtime => "realtime",
+            Mode::Lockstep => "lockstep",
+        }
+    }
+}
+
+impl FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "realtime" => Ok(Mode::Realtime),
+            "lockstep" => Ok(Mode::Lockstep),
+            other => Err(format!("unknown mode `{other}` (expected realtime or lockstep)")),
+        }
+    }
+}
+
+/// A string that must never reach a log line (tokens). `Debug` prints `<redacted>`.
+#[derive(Clone, PartialEq, Eq, Deserialize)]
+#[serde(transparent)]
+pub struct Secret(pub String);
+
+impl fmt::Debug for Secret {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("<redacted>")
+    }
+}
+
+impl FromStr for Secret {
+    type Err = std::convert::Infallible;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Ok(Secret(s.to_string()))
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read config file {path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("config file {path}: {source}")]
+    Parse { path: PathBuf, source: Box<toml::de::Error> },
+    #[error("setting `{name}`: {reason}")]
+    Invalid { name: &'static str, reason: String },
+}
+
+/// Declares `Settings` (resolved values) and `SettingsLayer` (one source: file, or env + flags)
+/// from a single list, so a setting's doc, default, env var and flag cannot drift apart.
+/// `required` settings always have a value; `optional` ones default to unset.
+macro_rules! settings {
+    (
+        required { $( $(#[doc = $doc:literal])* $name:ident : $ty:ty = $default:expr, $env:literal; )* }
+        optional { $( $(#[doc = $odoc:literal])* $oname:ident : $oty:ty, $oenv:literal; )* }
+    ) => {
+        /// Every server setting, resolved. `Settings::default()` is the embedded configuration
+        /// `salm serve` runs on without a file.
+        #[derive(Debug, Clone)]
+        pub struct Settings {
+            $( $(#[doc = $doc])* pub $name: $ty, )*
+            $( $(#[doc = $odoc])* pub $oname: Option<$oty>, )*
+        }
+
+        impl Default for Settings {
+            fn default() -> Self {
+                Self { $( $name: $default, )* $( $oname: None, )* }
+            }
+        }
+
+        /// One source of settings; unset fields leave the value below them in place.
+        #[derive(Debug, Clone, Default, Deserialize, clap::Args)]
+        #[serde(deny_unknown_fields)]
+        pub struct SettingsLayer {
+            $( $(#[doc = $doc])* #[arg(long, env = $env)] pub $name: Option<$ty>, )*
+            $( $(#[doc = $odoc])* #[arg(long, env = $oenv)] pub $oname: Option<$oty>, )*
+        }
+
+        impl SettingsLayer {
+            /// `self` with every field that `over` sets replaced.
+            pub fn overlay(self, over: SettingsLayer) -> SettingsLayer {
+                SettingsLayer {
+                    $( $name: over.$name.or(self.$name), )*
+                    $( $oname: over.$oname.or(self.$oname), )*
+                }
+            }
+
+            fn apply(self, base: Settings) -> Settings {
+                Settings {
+                    $( $name: self.$name.unwrap_or(base.$name), )*
+                    $( $oname: self.$oname.or(base.$oname), )*
+                }
+            }
+        }
+    };
+}
+
+settings! {
+    required {
+        /// Address to listen on. Loopback by default: exposing a robot's controls is a decision.
+        bind: SocketAddr = SocketAddr::from(([127, 0, 0, 1], 8080)), "SALM_BIND";
+        /// SQLite database file (created with its migrations if missing; WAL mode).
+        db: PathBuf = PathBuf::from("salm.db"), "SALM_DB";
+        /// Deadline for one REST request, milliseconds (feedback may wait for an LLM parser).
+        request_timeout_ms: u64 = 15_000, "SALM_REQUEST_TIMEOUT_MS";
+        /// Largest REST request body, bytes (413 above it).
+        body_limit_bytes: usize = 64 * 1024, "SALM_BODY_LIMIT_BYTES";
+        /// Largest WebSocket frame, bytes: larger ones get an `error` frame and are skipped.
+        ws_max_frame_bytes: usize = 1024 * 1024, "SALM_WS_MAX_FRAME_BYTES";
+        /// Most humans one observation may carry.
+        max_humans: usize = 256, "SALM_MAX_HUMANS";
+        /// Longest feedback or opening request, in characters.
+        max_feedback_chars: usize = 2000, "SALM_MAX_FEEDBACK_CHARS";
+        /// Most episodes active at once (503 above it).
+        max_active_episodes: usize = 10_000, "SALM_MAX_ACTIVE_EPISODES";
+        /// Mode of an episode that does not name one.
+        default_mode: Mode = Mode::Realtime, "SALM_DEFAULT_MODE";
+        /// Control period the navigators plan with, seconds.
+        time_step_s: f64 = 0.25, "SALM_TIME_STEP_S";
+        /// Capacity of the step writer's queue; steps beyond it are dropped and counted.
+        step_queue: usize = 16_384, "SALM_STEP_QUEUE";
+        /// Most steps written in one SQLite transaction.
+        step_batch: usize = 512, "SALM_STEP_BATCH";
+        /// Capacity of one WebSocket's outbound queue (commands, guidance); a client that reads
+        /// slower than that loses commands, counted.
+        ws_outbox: usize = 64, "SALM_WS_OUTBOX";
+        /// Feedback sentences one episode may have waiting for its parser (503 above it).
+        feedback_queue: usize = 8, "SALM_FEEDBACK_QUEUE";
+    }
+    optional {
+        /// Method of an episode that does not name one. Unset: `salm`, or `orca` while this build
+        /// has no `salm` navigator.
+        default_method: String, "SALM_DEFAULT_METHOD";
+        /// Base URL clients reach this server at (for `ws_url`), e.g. `http://robot-gw:8080`.
+        /// Unset: taken from the request's `Host` header.
+        public_url: String, "SALM_PUBLIC_URL";
+        /// Token for `GET /v1/episodes` (listing) and reading or ending any episode. Unset: no
+        /// listing.
+        admin_token: Secret, "SALM_ADMIN_TOKEN";
+        /// Origin allowed by CORS (`*` for any). Unset: CORS off.
+        cors_allow_origin: String, "SALM_CORS_ALLOW_ORIGIN";
+    }
+}
+
+impl Settings {
+    /// Defaults, then the TOML file (if any), then `cli` (environment and flags, as clap read them).
+    pub fn load(file: Option<&Path>, cli: SettingsLayer) -> Result<Settings, ConfigError> {
+        let from_file = match file {
+            Some(path) => Self::read_file(path)?,
+            None => SettingsLayer::default(),
+        };
+        let settings = from_file.overlay(cli).apply(Settings::default());
+        settings.check()?;
+        Ok(settings)
+    }
+
+    fn read_file(path: &Path) -> Result<SettingsLayer, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
+        toml::from_str(&text)
+            .map_err(|source| ConfigError::Parse { path: path.to_path_buf(), source: Box::new(source) })
+    }
+
+    /// Ranges that would make the server unusable rather than merely strict.
+    pub fn check(&self) -> Result<(), ConfigError> {
+        let invalid = |name: &'static str, reason: &str| {
+            Err(ConfigError::Invalid { name, reason: reason.to_string() })
+        };
+        if self.request_timeout_ms == 0 {
+            return invalid("request_timeout_ms", "must be positive");
+        }
+        if self.body_limit_bytes < 1024 {
+            return invalid("body_limit_bytes", "must be at least 1024");
+        }
+        if self.ws_max_frame_bytes < 1024 {
+            return invalid("ws_max_frame_bytes", "must be at least 1024");
+        }
+        if !(self.time_step_s.is_finite() && self.time_step_s > 0.0) {
+            return invalid("time_step_s", "must be a positive number of seconds");
+        }
+        for (name, v) in [
+            ("step_queue", self.step_queue),
+            ("step_batch", self.step_batch),
+            ("ws_outbox", self.ws_outbox),
+            ("feedback_queue", self.feedback_queue),
+            ("max_active_episodes", self.max_active_episodes),
+        ] {
+            if v == 0 {
+                return invalid(name, "must be at least 1");
+            }
+        }
+        if let Some(url) = &self.public_url
+            && !(url.starts_with("http://") || url.starts_with("https://"))
+        {
+            return invalid("public_url", "must start with http:// or https://");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_embedded_defaults_bind_to_loopback_and_pass_their_own_checks() {
+        let s = Settings::default();
+        assert!(s.bind.ip().is_loopback());
+        s.check().unwrap();
+    }
+
+    #[test]
+    fn flags_win_over_the_file_and_the_file_over_defaults() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("salm.toml");
+        std::fs::write(&path, "db = \"from-file.db\"\nmax_humans = 10\n").unwrap();
+        let cli = SettingsLayer { max_humans: Some(20), ..Default::default() };
+        let s = Settings::load(Some(&path), cli).unwrap();
+        assert_eq!(s.db, PathBuf::from("from-file.db"));
+        assert_eq!(s.max_humans, 20);
+        assert_eq!(s.ws_max_frame_bytes, 1024 * 1024);
+    }
+
+    #[test]
+    fn an_unknown_key_in_the_file_is_an_error_not_a_silent_default() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("salm.toml");
+        std::fs::write(&path, "bnd = \"0.0.0.0:1\"\n").unwrap();
+        assert!(matches!(
+            Settings::load(Some(&path), SettingsLayer::default()),
+            Err(ConfigError::Parse { .. })
+        ));
+    }
+
+    #[test]
+    fn the_admin_token_never_shows_in_debug_output() {
+        let s = Settings { admin_token: Some(Secret("hunter2".into())), ..Default::default() };
+        assert!(!format!("{s:?}").contains("hunter2"));
+    }
+}

@@ -1,0 +1,285 @@
+//! The rows of the memory tables, as Rust values. `Raw*` mirror the SQL columns one to one;
+//! the public rows decode their JSON and enum columns once, here, so the API serves typed values.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use crowdsim::{Field, Guidance, Observation, Point, Task};
+use serde::Serialize;
+
+use super::MemoryError;
+use crate::config::Mode;
+use crate::navigator::Sources;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum EpisodeStatus {
+    Active,
+    Ended,
+}
+
+/// Where a feedback sentence came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Channel {
+    /// The `request` of `POST /v1/episodes`.
+    Request,
+    /// `POST /v1/episodes/{id}/feedback`.
+    Rest,
+    /// A WebSocket `feedback` frame.
+    Ws,
+}
+
+impl Channel {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Channel::Request => "request",
+            Channel::Rest => "rest",
+            Channel::Ws => "ws",
+        }
+    }
+
+    fn parse(s: &str) -> Result<Self, MemoryError> {
+        match s {
+            "request" => Ok(Channel::Request),
+            "rest" => Ok(Channel::Rest),
+            "ws" => Ok(Channel::Ws),
+            other => Err(corrupt("feedback", format!("unknown channel `{other}`"))),
+        }
+    }
+}
+
+/// A value the parser had to bring into range, as stored and served.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
+pub struct ClampRecord {
+    pub field: Field,
+    pub requested: f64,
+    pub applied: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct EpisodeRow {
+    pub id: String,
+    #[serde(skip)]
+    pub token_sha256: String,
+    pub task: Task,
+    pub method: String,
+    pub mode: Mode,
+    pub llm: String,
+    pub landmarks: BTreeMap<String, Point>,
+    pub status: EpisodeStatus,
+    pub created_at_ms: i64,
+    pub ended_at_ms: Option<i64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct GuidanceVersionRow {
+    pub version: u32,
+    pub guidance: Guidance,
+    /// The feedback that produced this version; absent for version 1.
+    pub feedback_id: Option<i64>,
+    pub created_at_ms: i64,
+}
+
+/// A feedback sentence to store.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FeedbackRecord {
+    pub episode_id: String,
+    pub channel: Channel,
+    pub text: String,
+    pub parser: String,
+    pub understood: String,
+    pub changed: Vec<Field>,
+    pub clamped: Vec<ClampRecord>,
+    /// The guidance version in force after this feedback.
+    pub guidance_version: u32,
+    pub error: Option<String>,
+    pub received_at_ms: i64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct FeedbackRow {
+    pub id: i64,
+    pub channel: Channel,
+    pub text: String,
+    pub parser: String,
+    pub understood: String,
+    pub changed: Vec<Field>,
+    pub clamped: Vec<ClampRecord>,
+    pub guidance_version: u32,
+    /// Set when the parser failed and the guidance stayed as it was.
+    pub error: Option<String>,
+    pub received_at_ms: i64,
+}
+
+/// One control step to store: what came in, what each block proposed, what went out.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepRecord {
+    pub episode_id: Arc<str>,
+    pub seq: u64,
+    pub t: f64,
+    /// The observation exactly as validated, re-serialised.
+    pub observation_json: String,
+    pub guidance_version: u32,
+    pub sources: Sources,
+    pub vx: f64,
+    pub vy: f64,
+    pub safety: String,
+    pub latency_us: u64,
+    pub created_at_ms: i64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct StepRow {
+    pub seq: u64,
+    pub t: f64,
+    pub observation: Observation,
+    pub guidance_version: u32,
+    pub sources: Sources,
+    pub vx: f64,
+    pub vy: f64,
+    pub safety: String,
+    pub latency_us: u64,
+    pub created_at_ms: i64,
+}
+
+#[derive(sqlx::FromRow)]
+pub(super) struct RawEpisode {
+    id: String,
+    token_sha256: String,
+    task: String,
+    method: String,
+    mode: String,
+    llm: String,
+    landmarks: String,
+    status: String,
+    created_at_ms: i64,
+    ended_at_ms: Option<i64>,
+}
+
+#[derive(sqlx::FromRow)]
+pub(super) struct RawGuidanceVersion {
+    version: i64,
+    guidance: String,
+    feedback_id: Option<i64>,
+    created_at_ms: i64,
+}
+
+#[derive(sqlx::FromRow)]
+pub(super) struct RawFeedback {
+    id: i64,
+    channel: String,
+    text: String,
+    parser: String,
+    understood: String,
+    changed: String,
+    clamped: String,
+    guidance_version: i64,
+    error: Option<String>,
+    received_at_ms: i64,
+}
+
+#[derive(sqlx::FromRow)]
+pub(super) struct RawStep {
+    seq: i64,
+    t: f64,
+    observation: String,
+    guidance_version: i64,
+    rl_vx: Option<f64>,
+    rl_vy: Option<f64>,
+    lm_vx: Option<f64>,
+    lm_vy: Option<f64>,
+    w_rl: Option<f64>,
+    w_lm: Option<f64>,
+    lm_age_s: Option<f64>,
+    vx: f64,
+    vy: f64,
+    safety: String,
+    latency_us: i64,
+    created_at_ms: i64,
+}
+
+fn corrupt(table: &'static str, reason: impl Into<String>) -> MemoryError {
+    MemoryError::Corrupt { table, reason: reason.into() }
+}
+
+fn parse_json<T: serde::de::DeserializeOwned>(table: &'static str, text: &str) -> Result<T, MemoryError> {
+    serde_json::from_str(text).map_err(|e| corrupt(table, e.to_string()))
+}
+
+fn pair(a: Option<f64>, b: Option<f64>) -> Option<[f64; 2]> {
+    Some([a?, b?])
+}
+
+impl TryFrom<RawEpisode> for EpisodeRow {
+    type Error = MemoryError;
+    fn try_from(r: RawEpisode) -> Result<Self, MemoryError> {
+        Ok(EpisodeRow {
+            task: r.task.parse().map_err(|e: String| corrupt("episodes", e))?,
+            mode: r.mode.parse().map_err(|e: String| corrupt("episodes", e))?,
+            status: r.status.parse().map_err(|e: String| corrupt("episodes", e))?,
+            landmarks: parse_json("episodes", &r.landmarks)?,
+            id: r.id,
+            token_sha256: r.token_sha256,
+            method: r.method,
+            llm: r.llm,
+            created_at_ms: r.created_at_ms,
+            ended_at_ms: r.ended_at_ms,
+        })
+    }
+}
+
+impl TryFrom<RawGuidanceVersion> for GuidanceVersionRow {
+    type Error = MemoryError;
+    fn try_from(r: RawGuidanceVersion) -> Result<Self, MemoryError> {
+        let guidance: Guidance = parse_json("guidance_versions", &r.guidance)?;
+        guidance.validate().map_err(|e| corrupt("guidance_versions", e.to_string()))?;
+        Ok(GuidanceVersionRow {
+            version: r.version as u32,
+            guidance,
+            feedback_id: r.feedback_id,
+            created_at_ms: r.created_at_ms,
+        })
+    }
+}
+
+impl TryFrom<RawFeedback> for FeedbackRow {
+    type Error = MemoryError;
+    fn try_from(r: RawFeedback) -> Result<Self, MemoryError> {
+        Ok(FeedbackRow {
+            id: r.id,
+            channel: Channel::parse(&r.channel)?,
+            changed: parse_json("feedback", &r.changed)?,
+            clamped: parse_json("feedback", &r.clamped)?,
+            text: r.text,
+            parser: r.parser,
+            understood: r.understood,
+            guidance_version: r.guidance_version as u32,
+            error: r.error,
+            received_at_ms: r.received_at_ms,
+        })
+    }
+}
+
+impl TryFrom<RawStep> for StepRow {
+    type Error = MemoryError;
+    fn try_from(r: RawStep) -> Result<Self, MemoryError> {
+        Ok(StepRow {
+            seq: r.seq as u64,
+            t: r.t,
+            observation: parse_json("steps", &r.observation)?,
+            guidance_version: r.guidance_version as u32,
+            sources: Sources {
+                rl: pair(r.rl_vx, r.rl_vy),
+                lm: pair(r.lm_vx, r.lm_vy),
+                weights: pair(r.w_rl, r.w_lm),
+                lm_age_s: r.lm_age_s,
+            },
+            vx: r.vx,
+            vy: r.vy,
+            safety: r.safety,
+            latency_us: r.latency_us as u64,
+            created_at_ms: r.created_at_ms,
+        })
+    }
+}
