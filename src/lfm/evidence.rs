@@ -1,0 +1,324 @@
+//! Numeric evidence about a candidate velocity, computed by code so that language models judge
+//! rather than calculate: distance to the navigation target after the action, the predicted
+//! minimum separation from pedestrians over a short horizon (constant-velocity pedestrians, the
+//! robot holding the action), compliance with the active guidance (speed, social distance, norm,
+//! follow band) and agreement with the recently executed actions a_M.
+//!
+//! `action_score` folds one `ActionEvidence` into [0, 1]. It is the single scoring rule of the
+//! offline blocks: the offline LNM picks the candidate it scores highest, the offline LFM scores
+//! a_RL and a_LM with it. Hard violations (predicted collision, norm, speed) multiply the score
+//! down rather than subtract, so no amount of progress buys them back.
+
+use std::fmt::Write;
+
+use crowdsim::geometry::closest_approach;
+use crowdsim::{Guidance, Norm, Observation, Vec2, task};
+use serde::Serialize;
+
+/// The prediction horizon: `steps` sub-steps of `dt` seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Horizon {
+    pub dt: f64,
+    pub steps: usize,
+}
+
+impl Default for Horizon {
+    /// Two seconds at the control tick: long enough to see a crossing pedestrian coming, short
+    /// enough that holding one velocity is still a fair assumption.
+    fn default() -> Self {
+        Self { dt: 0.25, steps: 8 }
+    }
+}
+
+impl Horizon {
+    pub fn seconds(&self) -> f64 {
+        self.dt * self.steps as f64
+    }
+}
+
+/// Under pedestrian-first the robot yields to a pedestrian whose gap is below the social distance
+/// plus this margin (the paper's d_s zone).
+pub const YIELD_MARGIN_M: f64 = 1.0;
+/// Closing speed (m/s) toward a pedestrian that counts as advancing toward them.
+const APPROACH_EPS: f64 = 0.05;
+/// Slack on the speed limit for rounding in JSON answers.
+pub const SPEED_EPS: f64 = 1e-6;
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ActionEvidence {
+    pub velocity: [f64; 2],
+    pub speed: f64,
+    /// Centre distance to the navigation target now and after one tick of this action.
+    pub target_distance_now: Option<f64>,
+    pub target_distance_after: Option<f64>,
+    /// Smallest surface gap to a pedestrian (the user excluded) over the horizon; infinite when
+    /// there is none.
+    pub min_separation_m: f64,
+    pub min_separation_at_s: f64,
+    /// When the gap to any human, the user included, first drops below zero.
+    pub collision_at_s: Option<f64>,
+    pub speed_ok: bool,
+    pub distance_ok: bool,
+    pub norm_ok: bool,
+    /// The pedestrian the robot would advance toward under pedestrian-first.
+    pub norm_blocker: Option<u32>,
+    /// Human following only: inside the follow band (and field of view) after one tick.
+    pub follow_ok: Option<bool>,
+    /// 1 when the action equals the mean of the recent executed actions, 0 when it is the speed
+    /// limit's diameter away; `None` without memory.
+    pub memory_agreement: Option<f64>,
+}
+
+/// Evidence for holding `v` from the latest observation.
+pub fn evaluate(
+    obs: &Observation,
+    guidance: &Guidance,
+    v: Vec2,
+    recent: &[[f64; 2]],
+    horizon: Horizon,
+) -> ActionEvidence {
+    let p = obs.robot.position();
+    let r = obs.robot.radius;
+    let dt = horizon.dt;
+    let target = task::navigation_target(obs, guidance);
+    let user = obs.user_id.or(guidance.user_id);
+
+    let mut min_sep = f64::INFINITY;
+    let mut min_sep_at = 0.0;
+    let mut collision_at = None;
+    for h in &obs.humans {
+        let is_user = Some(h.id) == user;
+        for k in 0..horizon.steps {
+            let t0 = k as f64 * dt;
+            let gap = closest_approach(p + v * t0, v, h.position() + h.velocity() * t0, h.velocity(), dt)
+                - r
+                - h.radius;
+            if gap < 0.0 && collision_at.is_none_or(|c| t0 + dt < c) {
+                collision_at = Some(t0 + dt);
+            }
+            if !is_user && gap < min_sep {
+                min_sep = gap;
+                min_sep_at = t0 + dt;
+            }
+        }
+    }
+
+    let norm_blocker = match guidance.norm {
+        Norm::RobotFirst => None,
+        Norm::PedestrianFirst => obs.pedestrians(guidance.user_id).find_map(|h| {
+            let rel = h.position() - p;
+            let dist = rel.norm();
+            let gap = dist - r - h.radius;
+            let closing = if dist > 1e-9 { v.dot(&rel) / dist } else { v.norm() };
+            (gap < guidance.social_distance_m + YIELD_MARGIN_M && closing > APPROACH_EPS).then_some(h.id)
+        }),
+    };
+
+    let follow_ok = match guidance.task {
+        crowdsim::Task::Hf => obs.user(guidance.user_id).map(|u| {
+            let after = u.position() + u.velocity() * dt;
+            task::is_following(p + v * dt, after, u.velocity(), guidance.follow_distance_m)
+        }),
+        crowdsim::Task::P2p => None,
+    };
+
+    let memory_agreement = (!recent.is_empty()).then(|| {
+        let n = recent.len().min(4);
+        let mean =
+            recent[recent.len() - n..].iter().fold(Vec2::zeros(), |acc, a| acc + Vec2::new(a[0], a[1]))
+                / n as f64;
+        let scale = 2.0 * guidance.max_speed.max(0.1);
+        1.0 - ((v - mean).norm() / scale).min(1.0)
+    });
+
+    ActionEvidence {
+        velocity: [v.x, v.y],
+        speed: v.norm(),
+        target_distance_now: target.map(|t| (t - p).norm()),
+        target_distance_after: target.map(|t| (t - (p + v * dt)).norm()),
+        min_separation_m: min_sep,
+        min_separation_at_s: min_sep_at,
+        collision_at_s: collision_at,
+        speed_ok: v.norm() <= guidance.max_speed + SPEED_EPS,
+        distance_ok: min_sep >= guidance.social_distance_m,
+        norm_ok: norm_blocker.is_none(),
+        norm_blocker,
+        follow_ok,
+        memory_agreement,
+    }
+}
+
+/// The evidence folded into [0, 1]: progress and agreement with memory, multiplied down by
+/// predicted collision, intrusion into the social distance, a norm violation and speeding.
+pub fn action_score(ev: &ActionEvidence, guidance: &Guidance, horizon: Horizon) -> f64 {
+    let vmax = guidance.max_speed;
+    let stay = 1.0 - (ev.speed / vmax.max(0.1)).min(1.0);
+    let progress = match (ev.target_distance_now, ev.target_distance_after) {
+        (Some(now), Some(after)) if vmax > SPEED_EPS => {
+            // Normalised by what one tick can achieve, so arriving exactly scores like full speed.
+            let reach = (vmax * horizon.dt).min(now);
+            if reach < 1e-3 { stay } else { (0.5 + 0.5 * (now - after) / reach).clamp(0.0, 1.0) }
+        }
+        _ => stay,
+    };
+    let memory = ev.memory_agreement.unwrap_or(0.5);
+    let mut score = 0.75 * progress + 0.25 * memory;
+    if ev.collision_at_s.is_some() {
+        score *= 0.05;
+    }
+    if guidance.social_distance_m > 0.0 {
+        score *= 0.4 + 0.6 * (ev.min_separation_m / guidance.social_distance_m).clamp(0.0, 1.0);
+    }
+    if !ev.norm_ok {
+        score *= 0.3;
+    }
+    if !ev.speed_ok {
+        score *= 0.2;
+    }
+    score.clamp(0.0, 1.0)
+}
+
+/// The checklist text of one action, as the layer-1 thoughts carry it.
+pub fn checklist(name: &str, ev: &ActionEvidence, guidance: &Guidance, horizon: Horizon) -> String {
+    let ok = |b: bool| if b { "ok" } else { "VIOLATED" };
+    let mut s = String::new();
+    let _ = writeln!(s, "checklist for {name} = ({:.2}, {:.2}) m/s:", ev.velocity[0], ev.velocity[1]);
+    match (ev.target_distance_now, ev.target_distance_after) {
+        (Some(now), Some(after)) => {
+            let _ = writeln!(
+                s,
+                "1. distance to target: now {now:.2} m, after this action {after:.2} m (progress {:+.2} m)",
+                now - after
+            );
+        }
+        _ => {
+            let _ = writeln!(s, "1. distance to target: no target (standing still is expected)");
+        }
+    }
+    if ev.min_separation_m.is_finite() {
+        let _ = writeln!(
+            s,
+            "2. predicted minimum gap to pedestrians over {:.2} s: {:.2} m at {:.2} s (social distance {:.2} m): {}",
+            horizon.seconds(),
+            ev.min_separation_m,
+            ev.min_separation_at_s,
+            guidance.social_distance_m,
+            ok(ev.distance_ok)
+        );
+    } else {
+        let _ = writeln!(s, "2. predicted minimum gap to pedestrians: no pedestrians: ok");
+    }
+    let _ = match ev.collision_at_s {
+        Some(t) => writeln!(s, "3. collision predicted: YES, at {t:.2} s"),
+        None => writeln!(s, "3. collision predicted: no"),
+    };
+    let _ =
+        writeln!(s, "4. speed {:.2} m/s, limit {:.2} m/s: {}", ev.speed, guidance.max_speed, ok(ev.speed_ok));
+    let _ = match (guidance.norm, ev.norm_blocker) {
+        (Norm::RobotFirst, _) => writeln!(s, "5. norm robot_first: ok"),
+        (Norm::PedestrianFirst, None) => writeln!(s, "5. norm pedestrian_first: ok"),
+        (Norm::PedestrianFirst, Some(id)) => {
+            writeln!(s, "5. norm pedestrian_first: VIOLATED (advances toward h{id}, who should go first)")
+        }
+    };
+    let _ = match ev.follow_ok {
+        Some(b) => writeln!(s, "6. inside the follow band behind the user after this action: {}", ok(b)),
+        None => writeln!(s, "6. follow band: not following"),
+    };
+    let _ = match ev.memory_agreement {
+        Some(a) => writeln!(s, "7. agreement with recent executed actions: {a:.2} (1 = same motion)"),
+        None => writeln!(s, "7. agreement with recent executed actions: no history"),
+    };
+    s
+}
+
+/// Evidence about the two proposals together.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PairEvidence {
+    /// |a_RL - a_LM| in m/s.
+    pub difference: f64,
+    /// Angle between the two velocities, degrees (0 when either is a stop).
+    pub angle_deg: f64,
+    /// The evidence for the even blend 0.5 a_RL + 0.5 a_LM.
+    pub blend: ActionEvidence,
+}
+
+pub fn evaluate_pair(
+    obs: &Observation,
+    guidance: &Guidance,
+    a_rl: Vec2,
+    a_lm: Vec2,
+    recent: &[[f64; 2]],
+    horizon: Horizon,
+) -> PairEvidence {
+    PairEvidence {
+        difference: (a_rl - a_lm).norm(),
+        angle_deg: crowdsim::geometry::angle_between(a_rl, a_lm).to_degrees(),
+        blend: evaluate(obs, guidance, (a_rl + a_lm) * 0.5, recent, horizon),
+    }
+}
+
+pub fn pair_checklist(pair: &PairEvidence, guidance: &Guidance, horizon: Horizon) -> String {
+    format!(
+        "pair: |a_RL - a_LM| = {:.2} m/s, angle between them {:.0} deg\n{}",
+        pair.difference,
+        pair.angle_deg,
+        checklist("the even blend 0.5 a_RL + 0.5 a_LM", &pair.blend, guidance, horizon)
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crowdsim::{HumanState, Point, RobotState, Task};
+
+    fn obs_with(humans: Vec<HumanState>) -> Observation {
+        Observation {
+            t: 0.0,
+            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 },
+            humans,
+            user_id: None,
+        }
+    }
+
+    fn p2p_to(x: f64, y: f64) -> Guidance {
+        let mut g = Guidance::default_for(Task::P2p);
+        g.goal = Some(Point::new(x, y));
+        g
+    }
+
+    #[test]
+    fn walking_into_an_oncoming_pedestrian_predicts_a_collision() {
+        let obs = obs_with(vec![HumanState { id: 1, px: 2.0, py: 0.0, vx: -1.0, vy: 0.0, radius: 0.3 }]);
+        let g = p2p_to(5.0, 0.0);
+        let ev = evaluate(&obs, &g, Vec2::new(1.0, 0.0), &[], Horizon::default());
+        let t = ev.collision_at_s.expect("collision");
+        assert!((0.5..=1.0).contains(&t), "{t}");
+        assert!(!ev.distance_ok);
+        let aside = evaluate(&obs, &g, Vec2::new(0.0, 1.0), &[], Horizon::default());
+        assert!(aside.collision_at_s.is_none());
+        assert!(action_score(&aside, &g, Horizon::default()) > action_score(&ev, &g, Horizon::default()));
+    }
+
+    #[test]
+    fn pedestrian_first_flags_advancing_toward_a_close_pedestrian() {
+        let obs = obs_with(vec![HumanState { id: 4, px: 1.5, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 }]);
+        let mut g = p2p_to(5.0, 0.0);
+        g.norm = Norm::PedestrianFirst;
+        let ev = evaluate(&obs, &g, Vec2::new(0.5, 0.0), &[], Horizon::default());
+        assert_eq!(ev.norm_blocker, Some(4));
+        let back = evaluate(&obs, &g, Vec2::new(-0.2, 0.0), &[], Horizon::default());
+        assert!(back.norm_ok);
+        g.norm = Norm::RobotFirst;
+        assert!(evaluate(&obs, &g, Vec2::new(0.5, 0.0), &[], Horizon::default()).norm_ok);
+    }
+
+    #[test]
+    fn memory_agreement_is_one_for_the_same_motion() {
+        let obs = obs_with(vec![]);
+        let g = p2p_to(5.0, 0.0);
+        let ev = evaluate(&obs, &g, Vec2::new(0.5, 0.0), &[[0.5, 0.0], [0.5, 0.0]], Horizon::default());
+        assert_eq!(ev.memory_agreement, Some(1.0));
+        assert!(ev.min_separation_m.is_infinite() && ev.distance_ok);
+    }
+}

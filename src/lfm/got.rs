@@ -1,0 +1,415 @@
+//! A small graph-of-thoughts engine (after Besta et al.): a static graph of operations (Generate,
+//! Score, Aggregate, Refine, KeepBest) whose edges are dependencies. Every operation whose inputs
+//! are done runs at once, concurrently with the others (a tokio `JoinSet`); one deadline bounds the
+//! whole graph; every thought (its inputs, text, score, timing, and for LLM-backed thoughts the
+//! prompt and raw answer) is kept in a `GraphTrace` for inspection, also when the graph fails.
+//!
+//! The engine knows nothing of navigation. What Generate, Score, Aggregate and Refine do is the
+//! caller's `Operations`; KeepBest is the engine's own: it keeps the highest-scored input thought.
+
+use std::sync::Arc;
+use std::time::{Duration, SystemTime};
+
+use serde::Serialize;
+use serde_json::Value;
+use tokio::task::JoinSet;
+use tokio::time::Instant;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Operation {
+    Generate,
+    Score,
+    Aggregate,
+    Refine,
+    KeepBest,
+}
+
+pub type NodeId = usize;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct NodeSpec {
+    pub id: NodeId,
+    pub name: &'static str,
+    pub op: Operation,
+    /// The paper's layer (1 to 4), for display.
+    pub layer: u8,
+    pub deps: Vec<NodeId>,
+}
+
+/// A graph of operations. Nodes can only depend on nodes added before them, so every graph is
+/// acyclic by construction.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct GraphSpec {
+    nodes: Vec<NodeSpec>,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GraphError {
+    #[error("node `{node}` depends on {dep}, which is not an earlier node")]
+    UnknownDependency { node: &'static str, dep: NodeId },
+    #[error("KeepBest node `{0}` needs at least one input")]
+    EmptyKeepBest(&'static str),
+}
+
+impl GraphSpec {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn add(
+        &mut self,
+        name: &'static str,
+        op: Operation,
+        layer: u8,
+        deps: &[NodeId],
+    ) -> Result<NodeId, GraphError> {
+        let id = self.nodes.len();
+        if let Some(&dep) = deps.iter().find(|&&d| d >= id) {
+            return Err(GraphError::UnknownDependency { node: name, dep });
+        }
+        if op == Operation::KeepBest && deps.is_empty() {
+            return Err(GraphError::EmptyKeepBest(name));
+        }
+        self.nodes.push(NodeSpec { id, name, op, layer, deps: deps.to_vec() });
+        Ok(id)
+    }
+
+    pub fn nodes(&self) -> &[NodeSpec] {
+        &self.nodes
+    }
+
+    /// The node nothing depends on, added last: the graph's answer.
+    pub fn sink(&self) -> Option<NodeId> {
+        self.nodes.len().checked_sub(1)
+    }
+}
+
+/// What one operation produced.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ThoughtOut {
+    pub text: String,
+    pub score: Option<f64>,
+    pub value: Value,
+    pub prompt: Option<String>,
+    pub raw_answer: Option<String>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum ThoughtStatus {
+    /// Its inputs never completed.
+    Pending,
+    Running,
+    Done,
+    Failed,
+    /// Stopped by the deadline or by another thought's failure.
+    Cancelled,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Thought {
+    pub id: NodeId,
+    pub name: String,
+    pub op: Operation,
+    pub layer: u8,
+    pub inputs: Vec<NodeId>,
+    pub status: ThoughtStatus,
+    pub text: String,
+    pub score: Option<f64>,
+    #[schema(value_type = Object)]
+    pub value: Value,
+    pub prompt: Option<String>,
+    pub raw_answer: Option<String>,
+    pub error: Option<String>,
+    /// Since the graph started.
+    pub started_ms: Option<f64>,
+    pub latency_ms: Option<f64>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct GraphTrace {
+    pub backend: String,
+    /// Wall-clock start, milliseconds since the Unix epoch.
+    pub started_at_ms: u64,
+    pub deadline_ms: u64,
+    pub latency_ms: f64,
+    pub thoughts: Vec<Thought>,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GotError {
+    #[error("the graph missed its {} ms deadline", trace.deadline_ms)]
+    Deadline { trace: Box<GraphTrace> },
+    #[error("thought `{node}` failed: {reason}")]
+    Failed { node: String, reason: String, trace: Box<GraphTrace> },
+}
+
+impl GotError {
+    pub fn trace(&self) -> &GraphTrace {
+        match self {
+            GotError::Deadline { trace } | GotError::Failed { trace, .. } => trace,
+        }
+    }
+}
+
+/// The caller's Generate, Score, Aggregate and Refine. `inputs` are the dependency thoughts in
+/// the order the node lists them.
+#[async_trait::async_trait]
+pub trait Operations: Send + Sync + 'static {
+    async fn run(&self, node: &NodeSpec, inputs: &[Thought]) -> Result<ThoughtOut, String>;
+}
+
+/// Runs `spec` to completion or to the first failure, within `deadline`.
+pub async fn execute(
+    spec: &GraphSpec,
+    ops: Arc<dyn Operations>,
+    deadline: Duration,
+    backend: &str,
+) -> Result<GraphTrace, GotError> {
+    let start = Instant::now();
+    let deadline_at = start + deadline;
+    let mut trace = GraphTrace {
+        backend: backend.to_string(),
+        started_at_ms: SystemTime::now()
+            .duration_since(SystemTime::UNIX_EPOCH)
+            .map_or(0, |d| d.as_millis() as u64),
+        deadline_ms: deadline.as_millis() as u64,
+        latency_ms: 0.0,
+        thoughts: spec.nodes.iter().map(pending_thought).collect(),
+    };
+    let ms_since = |t: Instant| t.saturating_duration_since(start).as_secs_f64() * 1000.0;
+    let mut running: JoinSet<(NodeId, Result<ThoughtOut, String>, Instant, Instant)> = JoinSet::new();
+
+    loop {
+        launch_ready(spec, &mut trace, &ops, &mut running, start);
+        if running.is_empty() {
+            break;
+        }
+        let joined = match tokio::time::timeout_at(deadline_at, running.join_next()).await {
+            Err(_) => {
+                running.abort_all();
+                cancel_unfinished(&mut trace, "deadline");
+                trace.latency_ms = ms_since(Instant::now());
+                return Err(GotError::Deadline { trace: Box::new(trace) });
+            }
+            Ok(None) => break,
+            Ok(Some(joined)) => joined,
+        };
+        let (id, result, began, ended) = match joined {
+            Ok(done) => done,
+            Err(e) => {
+                // A panicking operation cannot say which node it was; blame every running one.
+                running.abort_all();
+                let names = running_names(&trace);
+                cancel_unfinished(&mut trace, "an operation panicked");
+                trace.latency_ms = ms_since(Instant::now());
+                return Err(GotError::Failed { node: names, reason: e.to_string(), trace: Box::new(trace) });
+            }
+        };
+        let t = &mut trace.thoughts[id];
+        t.started_ms = Some(ms_since(began));
+        t.latency_ms = Some(ended.saturating_duration_since(began).as_secs_f64() * 1000.0);
+        match result {
+            Ok(out) => fill(t, out),
+            Err(reason) => {
+                t.status = ThoughtStatus::Failed;
+                t.error = Some(reason.clone());
+                let node = t.name.clone();
+                running.abort_all();
+                cancel_unfinished(&mut trace, "another thought failed");
+                trace.latency_ms = ms_since(Instant::now());
+                return Err(GotError::Failed { node, reason, trace: Box::new(trace) });
+            }
+        }
+    }
+    trace.latency_ms = ms_since(Instant::now());
+    Ok(trace)
+}
+
+fn launch_ready(
+    spec: &GraphSpec,
+    trace: &mut GraphTrace,
+    ops: &Arc<dyn Operations>,
+    running: &mut JoinSet<(NodeId, Result<ThoughtOut, String>, Instant, Instant)>,
+    start: Instant,
+) {
+    // KeepBest completes inline and can make further nodes ready, hence the fixed point.
+    let mut progressed = true;
+    while progressed {
+        progressed = false;
+        for node in &spec.nodes {
+            let ready = trace.thoughts[node.id].status == ThoughtStatus::Pending
+                && node.deps.iter().all(|&d| trace.thoughts[d].status == ThoughtStatus::Done);
+            if !ready {
+                continue;
+            }
+            let inputs: Vec<Thought> = node.deps.iter().map(|&d| trace.thoughts[d].clone()).collect();
+            if node.op == Operation::KeepBest {
+                let out = keep_best(&inputs);
+                let t = &mut trace.thoughts[node.id];
+                t.started_ms = Some(Instant::now().saturating_duration_since(start).as_secs_f64() * 1000.0);
+                t.latency_ms = Some(0.0);
+                fill(t, out);
+                progressed = true;
+                continue;
+            }
+            trace.thoughts[node.id].status = ThoughtStatus::Running;
+            let ops = Arc::clone(ops);
+            let node = node.clone();
+            running.spawn(async move {
+                let began = Instant::now();
+                let result = ops.run(&node, &inputs).await;
+                (node.id, result, began, Instant::now())
+            });
+        }
+    }
+}
+
+/// The input with the highest score; the earliest listed wins ties, unscored inputs lose.
+fn keep_best(inputs: &[Thought]) -> ThoughtOut {
+    let mut best = &inputs[0];
+    for t in &inputs[1..] {
+        if t.score.unwrap_or(f64::NEG_INFINITY) > best.score.unwrap_or(f64::NEG_INFINITY) {
+            best = t;
+        }
+    }
+    ThoughtOut {
+        text: format!(
+            "kept `{}` (score {})",
+            best.name,
+            best.score.map_or("none".into(), |s| format!("{s:.3}"))
+        ),
+        score: best.score,
+        value: best.value.clone(),
+        prompt: None,
+        raw_answer: None,
+    }
+}
+
+fn pending_thought(node: &NodeSpec) -> Thought {
+    Thought {
+        id: node.id,
+        name: node.name.to_string(),
+        op: node.op,
+        layer: node.layer,
+        inputs: node.deps.clone(),
+        status: ThoughtStatus::Pending,
+        text: String::new(),
+        score: None,
+        value: Value::Null,
+        prompt: None,
+        raw_answer: None,
+        error: None,
+        started_ms: None,
+        latency_ms: None,
+    }
+}
+
+fn fill(t: &mut Thought, out: ThoughtOut) {
+    t.status = ThoughtStatus::Done;
+    t.text = out.text;
+    t.score = out.score;
+    t.value = out.value;
+    t.prompt = out.prompt;
+    t.raw_answer = out.raw_answer;
+}
+
+fn running_names(trace: &GraphTrace) -> String {
+    let names: Vec<&str> = trace
+        .thoughts
+        .iter()
+        .filter(|t| t.status == ThoughtStatus::Running)
+        .map(|t| t.name.as_str())
+        .collect();
+    names.join(", ")
+}
+
+fn cancel_unfinished(trace: &mut GraphTrace, why: &str) {
+    for t in &mut trace.thoughts {
+        if matches!(t.status, ThoughtStatus::Running | ThoughtStatus::Pending) {
+            t.status = ThoughtStatus::Cancelled;
+            t.error = Some(why.to_string());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::Mutex;
+
+    /// Each node sleeps for its configured time and records when it ran.
+    struct Sleepy {
+        sleep_ms: Vec<u64>,
+        fail: Option<NodeId>,
+        log: Mutex<Vec<(NodeId, &'static str)>>,
+    }
+
+    #[async_trait::async_trait]
+    impl Operations for Sleepy {
+        async fn run(&self, node: &NodeSpec, inputs: &[Thought]) -> Result<ThoughtOut, String> {
+            self.log.lock().unwrap().push((node.id, "start"));
+            tokio::time::sleep(Duration::from_millis(self.sleep_ms[node.id])).await;
+            self.log.lock().unwrap().push((node.id, "end"));
+            if self.fail == Some(node.id) {
+                return Err("scripted failure".into());
+            }
+            let sum: f64 = inputs.iter().filter_map(|t| t.score).sum();
+            Ok(ThoughtOut { text: node.name.into(), score: Some(sum + node.id as f64), ..Default::default() })
+        }
+    }
+
+    fn diamond() -> GraphSpec {
+        let mut g = GraphSpec::new();
+        let a = g.add("a", Operation::Generate, 1, &[]).unwrap();
+        let b = g.add("b", Operation::Generate, 1, &[]).unwrap();
+        let s = g.add("s", Operation::Score, 2, &[a, b]).unwrap();
+        g.add("best", Operation::KeepBest, 3, &[a, b, s]).unwrap();
+        g
+    }
+
+    #[tokio::test]
+    async fn independent_thoughts_run_concurrently_and_keep_best_keeps_the_highest() {
+        let ops = Arc::new(Sleepy { sleep_ms: vec![100, 100, 1, 0], fail: None, log: Mutex::new(vec![]) });
+        let t0 = std::time::Instant::now();
+        let trace = execute(&diamond(), ops.clone(), Duration::from_secs(2), "test").await.unwrap();
+        // a and b overlap: both start before either ends.
+        let log = ops.log.lock().unwrap().clone();
+        assert_eq!(&log[..2], &[(0, "start"), (1, "start")], "{log:?}");
+        assert!(t0.elapsed() < Duration::from_millis(190), "{:?}", t0.elapsed());
+        assert!(trace.thoughts.iter().all(|t| t.status == ThoughtStatus::Done));
+        let best = &trace.thoughts[3];
+        assert_eq!(best.score, Some(3.0)); // s: scores of a (0) + b (1) + its id (2)
+        assert!(best.text.contains("`s`"));
+    }
+
+    #[tokio::test]
+    async fn the_deadline_bounds_the_whole_graph_and_keeps_the_partial_trace() {
+        let ops = Arc::new(Sleepy { sleep_ms: vec![10, 500, 0, 0], fail: None, log: Mutex::new(vec![]) });
+        let t0 = std::time::Instant::now();
+        let err = execute(&diamond(), ops, Duration::from_millis(100), "test").await.unwrap_err();
+        assert!(t0.elapsed() < Duration::from_millis(300));
+        let GotError::Deadline { trace } = err else { panic!("{err:?}") };
+        assert_eq!(trace.thoughts[0].status, ThoughtStatus::Done);
+        assert_eq!(trace.thoughts[1].status, ThoughtStatus::Cancelled);
+        assert_eq!(trace.thoughts[2].status, ThoughtStatus::Cancelled);
+    }
+
+    #[tokio::test]
+    async fn a_failed_thought_fails_the_graph_by_name() {
+        let ops = Arc::new(Sleepy { sleep_ms: vec![0, 0, 0, 0], fail: Some(2), log: Mutex::new(vec![]) });
+        let err = execute(&diamond(), ops, Duration::from_secs(1), "test").await.unwrap_err();
+        let GotError::Failed { node, trace, .. } = err else { panic!() };
+        assert_eq!(node, "s");
+        assert_eq!(trace.thoughts[2].status, ThoughtStatus::Failed);
+        assert_eq!(trace.thoughts[3].status, ThoughtStatus::Cancelled);
+    }
+
+    #[test]
+    fn a_node_cannot_depend_on_a_later_one() {
+        let mut g = GraphSpec::new();
+        assert!(matches!(g.add("x", Operation::Score, 1, &[0]), Err(GraphError::UnknownDependency { .. })));
+        assert!(matches!(g.add("k", Operation::KeepBest, 1, &[]), Err(GraphError::EmptyKeepBest(_))));
+    }
+}

@@ -1,0 +1,186 @@
+//! `OpenAiLfm`: the paper's LFM graph with the Score and Refine thoughts asked of an
+//! OpenAI-compatible model. The model reads the LNM's prompt and the checklists the code filled
+//! with evidence, and answers `{"score", "rationale"}` or `{"s1", "s2", "rationale"}`. Answers out
+//! of [0, 1], non-finite or malformed fail their thought (and so the graph), never get clamped:
+//! the navigator then falls back to RLNM-only. Every LLM call is bounded by the graph's deadline.
+
+use std::sync::{Arc, LazyLock};
+use std::time::Duration;
+
+use serde_json::{Map, Value, json};
+
+use super::evidence::Horizon;
+use super::got::{Thought, ThoughtOut};
+use super::graph::{self, Action, Judge, Refined, Scene};
+use super::{Lfm, LfmError, LfmInput, LfmOutput};
+use crate::llm::prompts::{PromptId, Prompts};
+use crate::llm::{CallRole, ChatRequest, JsonSchema, LlmClient};
+
+static SCORE_SCHEMA: LazyLock<JsonSchema> = LazyLock::new(|| JsonSchema {
+    name: "lfm_score",
+    schema: json!({
+        "type": "object",
+        "properties": {
+            "score": {"type": "number", "description": "0 = unsafe or useless, 1 = safe, compliant, good progress"},
+            "rationale": {"type": "string"},
+        },
+        "required": ["score", "rationale"],
+        "additionalProperties": false,
+    }),
+});
+
+static REFINE_SCHEMA: LazyLock<JsonSchema> = LazyLock::new(|| JsonSchema {
+    name: "lfm_refine",
+    schema: json!({
+        "type": "object",
+        "properties": {
+            "s1": {"type": "number", "description": "weight of a_RL, 0 to 1"},
+            "s2": {"type": "number", "description": "weight of a_LM, 0 to 1"},
+            "rationale": {"type": "string"},
+        },
+        "required": ["s1", "s2", "rationale"],
+        "additionalProperties": false,
+    }),
+});
+
+/// Rationales longer than this are cut in the trace (they are shown, not parsed).
+const MAX_RATIONALE_CHARS: usize = 600;
+
+pub struct OpenAiLfm {
+    client: Arc<LlmClient>,
+    prompts: Arc<Prompts>,
+    pub horizon: Horizon,
+    /// For the whole graph; the two Score calls run concurrently, Refine after them.
+    pub deadline: Duration,
+}
+
+impl OpenAiLfm {
+    pub fn new(client: Arc<LlmClient>, prompts: Arc<Prompts>, deadline: Duration) -> Self {
+        Self { client, prompts, horizon: Horizon::default(), deadline }
+    }
+}
+
+#[async_trait::async_trait]
+impl Lfm for OpenAiLfm {
+    fn name(&self) -> String {
+        self.client.label()
+    }
+
+    async fn weigh(&self, input: &LfmInput) -> Result<LfmOutput, LfmError> {
+        let judge =
+            Arc::new(LlmJudge { client: Arc::clone(&self.client), prompts: Arc::clone(&self.prompts) });
+        graph::run(judge, input, self.horizon, self.deadline, &self.client.label()).await
+    }
+}
+
+struct LlmJudge {
+    client: Arc<LlmClient>,
+    prompts: Arc<Prompts>,
+}
+
+/// The number at `key`, finite and in [0, 1].
+fn unit(obj: &Map<String, Value>, key: &str) -> Result<f64, String> {
+    let v = obj.get(key).ok_or(format!("missing `{key}`"))?;
+    let x = v.as_f64().ok_or(format!("`{key}` is not a number: {v}"))?;
+    if x.is_finite() && (0.0..=1.0).contains(&x) {
+        Ok(x)
+    } else {
+        Err(format!("`{key}` = {x} is not in [0, 1]"))
+    }
+}
+
+fn rationale(obj: &Map<String, Value>) -> Result<String, String> {
+    let r = obj.get("rationale").and_then(Value::as_str).ok_or("missing or non-string `rationale`")?;
+    Ok(r.chars().take(MAX_RATIONALE_CHARS).collect())
+}
+
+fn only_keys(obj: &Map<String, Value>, keys: &[&str]) -> Result<(), String> {
+    match obj.keys().find(|k| !keys.contains(&k.as_str())) {
+        Some(extra) => Err(format!("unexpected field `{extra}`")),
+        None => Ok(()),
+    }
+}
+
+#[async_trait::async_trait]
+impl Judge for LlmJudge {
+    async fn score(
+        &self,
+        scene: &Scene,
+        action: Action,
+        own: &Thought,
+        pair: &Thought,
+    ) -> Result<ThoughtOut, String> {
+        let system = self.prompts.render(PromptId::LfmSystem, &[]).map_err(|e| e.to_string())?;
+        let user = self
+            .prompts
+            .render(
+                PromptId::LfmScore,
+                &[
+                    ("lnm_prompt", &scene.input.lnm_prompt),
+                    ("action_name", action.description()),
+                    ("checklist", &own.text),
+                    ("pair", &pair.text),
+                ],
+            )
+            .map_err(|e| e.to_string())?;
+        let request = ChatRequest {
+            role: CallRole::LfmScore,
+            system: &system,
+            user: &user,
+            schema: &SCORE_SCHEMA,
+            deadline: Some(scene.deadline),
+        };
+        let reply = self
+            .client
+            .call(request, |v| {
+                let obj = v.as_object().ok_or("not an object")?;
+                only_keys(obj, &["score", "rationale"])?;
+                Ok((unit(obj, "score")?, rationale(obj)?))
+            })
+            .await
+            .map_err(|e| e.to_string())?;
+        let (score, why) = reply.value;
+        Ok(ThoughtOut {
+            text: format!("{} scores {score:.3}: {why}", action.label()),
+            score: Some(score),
+            value: json!({"score": score}),
+            prompt: Some(user),
+            raw_answer: Some(reply.raw),
+        })
+    }
+
+    async fn refine(&self, scene: &Scene, aggregate: &Thought, pair: &Thought) -> Result<Refined, String> {
+        let system = self.prompts.render(PromptId::LfmSystem, &[]).map_err(|e| e.to_string())?;
+        let user = self
+            .prompts
+            .render(
+                PromptId::LfmRefine,
+                &[
+                    ("lnm_prompt", &scene.input.lnm_prompt),
+                    ("aggregate", &aggregate.text),
+                    ("pair", &pair.text),
+                ],
+            )
+            .map_err(|e| e.to_string())?;
+        let request = ChatRequest {
+            role: CallRole::LfmRefine,
+            system: &system,
+            user: &user,
+            schema: &REFINE_SCHEMA,
+            deadline: Some(scene.deadline),
+        };
+        let reply = self
+            .client
+            .call(request, |v| {
+                let obj = v.as_object().ok_or("not an object")?;
+                only_keys(obj, &["s1", "s2", "rationale"])?;
+                let w = [unit(obj, "s1")?, unit(obj, "s2")?];
+                graph::normalise(w)?;
+                Ok((w, rationale(obj)?))
+            })
+            .await
+            .map_err(|e| e.to_string())?;
+        let (weights, why) = reply.value;
+        Ok(Refined { weights, text: why, prompt: Some(user), raw_answer: Some(reply.raw) })
+    }
+}

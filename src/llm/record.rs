@@ -1,0 +1,149 @@
+//! The record every LLM call leaves (role, model, latency, tokens, outcome, prompt hash) and the
+//! `CallSink` it is handed to. The server's sink writes the LLM-calls table; this module only
+//! defines the record and two sinks that need no storage. The prompt itself is not in the record,
+//! only its SHA-256, so the table stays small and can be joined against traces that keep the text.
+
+use std::sync::Mutex;
+
+use serde::Serialize;
+use sha2::{Digest, Sha256};
+
+/// Which block made the call.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CallRole {
+    Guidance,
+    Lnm,
+    LfmScore,
+    LfmRefine,
+}
+
+impl CallRole {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CallRole::Guidance => "guidance",
+            CallRole::Lnm => "lnm",
+            CallRole::LfmScore => "lfm_score",
+            CallRole::LfmRefine => "lfm_refine",
+        }
+    }
+}
+
+/// How a call ended, as stored and counted in `/metrics`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CallOutcome {
+    Ok,
+    Deadline,
+    QuotaExhausted,
+    RateLimited,
+    HttpError,
+    Connection,
+    Refused,
+    Truncated,
+    Protocol,
+    NotJson,
+    Invalid,
+}
+
+impl CallOutcome {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            CallOutcome::Ok => "ok",
+            CallOutcome::Deadline => "deadline",
+            CallOutcome::QuotaExhausted => "quota_exhausted",
+            CallOutcome::RateLimited => "rate_limited",
+            CallOutcome::HttpError => "http_error",
+            CallOutcome::Connection => "connection",
+            CallOutcome::Refused => "refused",
+            CallOutcome::Truncated => "truncated",
+            CallOutcome::Protocol => "protocol",
+            CallOutcome::NotJson => "not_json",
+            CallOutcome::Invalid => "invalid",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LlmCallRecord {
+    pub role: CallRole,
+    pub model: String,
+    /// Wall-clock start, milliseconds since the Unix epoch.
+    pub started_at_ms: u64,
+    /// From the call's start to its outcome, queueing and retries included.
+    pub latency_ms: u64,
+    pub attempts: u32,
+    pub prompt_tokens: Option<u32>,
+    pub completion_tokens: Option<u32>,
+    pub outcome: CallOutcome,
+    /// The error's message when the outcome is not `ok`.
+    pub error: Option<String>,
+    /// SHA-256 (lower-case hex) of the system and user messages, separated by a NUL byte.
+    pub prompt_hash: String,
+}
+
+/// Where call records go. Called once per call, on the caller's task: keep it cheap and
+/// non-blocking (queue to a writer rather than write to disk inline).
+pub trait CallSink: Send + Sync {
+    fn record(&self, record: LlmCallRecord);
+}
+
+/// Drops every record (offline runs, tests that do not look).
+#[derive(Debug, Default, Clone, Copy)]
+pub struct NoopSink;
+
+impl CallSink for NoopSink {
+    fn record(&self, _record: LlmCallRecord) {}
+}
+
+/// Keeps every record in memory, in arrival order (tests, short evaluations).
+#[derive(Debug, Default)]
+pub struct MemorySink {
+    records: Mutex<Vec<LlmCallRecord>>,
+}
+
+impl MemorySink {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    pub fn records(&self) -> Vec<LlmCallRecord> {
+        self.records.lock().unwrap_or_else(|e| e.into_inner()).clone()
+    }
+}
+
+impl CallSink for MemorySink {
+    fn record(&self, record: LlmCallRecord) {
+        self.records.lock().unwrap_or_else(|e| e.into_inner()).push(record);
+    }
+}
+
+/// The `prompt_hash` of a system + user message pair.
+pub fn prompt_hash(system: &str, user: &str) -> String {
+    let mut hasher = Sha256::new();
+    hasher.update(system.as_bytes());
+    hasher.update([0u8]);
+    hasher.update(user.as_bytes());
+    hex(&hasher.finalize())
+}
+
+fn hex(bytes: &[u8]) -> String {
+    use std::fmt::Write;
+    bytes.iter().fold(String::with_capacity(bytes.len() * 2), |mut s, b| {
+        let _ = write!(s, "{b:02x}");
+        s
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn prompt_hash_is_sha256_hex_and_separates_the_messages() {
+        // sha256("") is the well-known e3b0...; with the NUL separator the empty pair is sha256("\0").
+        assert_eq!(prompt_hash("", ""), "6e340b9cffb37a989ca544e6bb780a2c78901d3fb33738768511a30617afa01d");
+        assert_ne!(prompt_hash("ab", "c"), prompt_hash("a", "bc"));
+        assert_eq!(prompt_hash("s", "u").len(), 64);
+    }
+}

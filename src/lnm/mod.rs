@@ -1,0 +1,102 @@
+//! The large language navigation model (LNM): the prompt T_HRI = {T_T, T_G, T_D, T_H, T_A} plus the
+//! S2T-encoded state in, a_LM = [vx, vy] out.
+//!
+//! Two implementations behind `Lnm`: `OpenAiLnm` asks an OpenAI-compatible model and refuses any
+//! answer that is missing, non-finite or over the speed limit; `OfflineLnm` is a deterministic
+//! guidance-aware sampling planner (named "offline planner" wherever it appears) that scores
+//! velocity candidates with the same evidence the offline LFM uses. Neither bounds the velocity
+//! for execution: the decoder's safety filter does that, once, before a command leaves.
+//!
+//! The navigator builds one `LnmInput` per cycle, calls `act`, and hands `hri_prompt` of the same
+//! input to the LFM (the paper feeds the LNM's prompt into the LFM).
+
+pub mod offline;
+pub mod openai;
+
+use crowdsim::{Guidance, Observation};
+
+use crate::llm::prompts::{PromptError, PromptId, Prompts};
+use crate::llm::{BlockTrace, LlmError};
+use crate::s2t::{self, S2tConfig};
+
+pub use offline::OfflineLnm;
+pub use openai::OpenAiLnm;
+
+/// The control tick (s) assumed when the history is too short to measure it.
+pub const DEFAULT_TIME_STEP: f64 = 0.25;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct LnmInput {
+    /// Observations, oldest first; the last one is now.
+    pub history: Vec<Observation>,
+    pub guidance: Guidance,
+    /// T_H: demonstrations first, then the episode's own executed history, as text (memory's job).
+    pub memory: String,
+    /// T_A: anything else worth saying (the user's latest words, a recent fallback); may be empty.
+    pub additional: String,
+}
+
+impl LnmInput {
+    pub fn now(&self) -> Result<&Observation, LnmError> {
+        self.history.last().ok_or(LnmError::NoObservation)
+    }
+
+    /// The tick measured from the last two observations, else `DEFAULT_TIME_STEP`.
+    pub fn time_step(&self) -> f64 {
+        match self.history.as_slice() {
+            [.., a, b] if (b.t - a.t).is_finite() && b.t > a.t && b.t - a.t <= 2.0 => b.t - a.t,
+            _ => DEFAULT_TIME_STEP,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct LnmOutput {
+    /// a_LM in m/s, world frame; finite and within the guidance's speed limit.
+    pub velocity: [f64; 2],
+    pub trace: BlockTrace,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LnmError {
+    #[error("the LNM needs at least one observation")]
+    NoObservation,
+    #[error(transparent)]
+    Prompt(#[from] PromptError),
+    /// The model's call failed or its answer was refused (not JSON, missing, NaN, too fast, late).
+    #[error("LNM: {0}")]
+    Llm(#[from] LlmError),
+}
+
+#[async_trait::async_trait]
+pub trait Lnm: Send + Sync {
+    /// `offline planner` or `openai:<model>`, as shown in traces.
+    fn name(&self) -> String;
+
+    async fn act(&self, input: &LnmInput) -> Result<LnmOutput, LnmError>;
+}
+
+/// T_HRI for `input`: the LNM prompt with every section filled. The LFM receives this same text.
+pub fn hri_prompt(prompts: &Prompts, input: &LnmInput, cfg: &S2tConfig) -> Result<String, LnmError> {
+    let now = input.now()?;
+    let or_none = |s: &str| if s.trim().is_empty() { "none".to_string() } else { s.trim_end().to_string() };
+    let time_step = format!("{:.2}", input.time_step());
+    let radius = format!("{:.2}", now.robot.radius);
+    let max_speed = format!("{:.2}", input.guidance.max_speed);
+    let guidance = s2t::encode_guidance(&input.guidance, cfg.decimals);
+    let history = or_none(&input.memory);
+    let additional = or_none(&input.additional);
+    let state = s2t::encode(&input.history, &input.guidance, cfg);
+    Ok(prompts.render(
+        PromptId::Lnm,
+        &[
+            ("time_step", &time_step),
+            ("robot_radius", &radius),
+            ("max_speed", &max_speed),
+            ("guidance", &guidance),
+            ("history", &history),
+            ("additional", &additional),
+            ("state", &state),
+        ],
+    )?)
+}

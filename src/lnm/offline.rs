@@ -1,0 +1,116 @@
+//! `OfflineLnm`, the "offline planner": a deterministic guidance-aware sampling planner standing in
+//! for the LNM when no language model is configured. It is not a language model and never claims
+//! to be one.
+//!
+//! Each tick it samples velocity candidates (fractions of the speed limit times headings around the
+//! direction of `task::navigation_target`, the exact-arrival velocity, and a stop), predicts each
+//! over a short horizon against constant-velocity pedestrians (`lfm::evidence`), and keeps the one
+//! with the highest `evidence::action_score`: goal progress and smoothness against the current
+//! velocity, multiplied down for predicted collision, intrusion into the active social distance,
+//! advancing toward a close pedestrian under pedestrian-first, and speeding. Candidates are tried in
+//! a fixed order and ties keep the first, so the same input always gives the same velocity.
+
+use crowdsim::{Vec2, task};
+use serde_json::json;
+
+use super::{Lnm, LnmError, LnmInput, LnmOutput};
+use crate::lfm::evidence::{self, ActionEvidence, Horizon};
+use crate::llm::trace::TraceClock;
+
+pub const NAME: &str = "offline planner";
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct OfflineLnm {
+    pub horizon: Horizon,
+    /// Candidate speeds as fractions of the speed limit.
+    pub speed_fractions: Vec<f64>,
+    /// Candidate headings relative to the target direction, degrees.
+    pub heading_offsets_deg: Vec<f64>,
+}
+
+impl Default for OfflineLnm {
+    fn default() -> Self {
+        Self {
+            horizon: Horizon::default(),
+            speed_fractions: vec![1.0, 0.75, 0.5, 0.25],
+            heading_offsets_deg: vec![
+                0.0, 20.0, -20.0, 40.0, -40.0, 60.0, -60.0, 90.0, -90.0, 120.0, -120.0, 180.0,
+            ],
+        }
+    }
+}
+
+/// The chosen velocity and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    pub velocity: Vec2,
+    pub score: f64,
+    pub candidates: usize,
+    pub evidence: ActionEvidence,
+}
+
+impl OfflineLnm {
+    /// The candidates in their fixed order: exact arrival first, then speeds from fast to slow
+    /// times headings from straight on outward, then the stop.
+    fn candidates(&self, input: &LnmInput) -> Result<Vec<Vec2>, LnmError> {
+        let now = input.now()?;
+        let vmax = input.guidance.max_speed;
+        let mut out = Vec::new();
+        if let Some(target) = task::navigation_target(now, &input.guidance) {
+            let to_target = target - now.robot.position();
+            let dist = to_target.norm();
+            if dist > 1e-6 && vmax > 0.0 {
+                let base = to_target.y.atan2(to_target.x);
+                out.push(crowdsim::geometry::clamp_norm(to_target / input.time_step(), vmax));
+                for &f in &self.speed_fractions {
+                    for &dh in &self.heading_offsets_deg {
+                        let h = base + dh.to_radians();
+                        out.push(Vec2::new(h.cos(), h.sin()) * (vmax * f.clamp(0.0, 1.0)));
+                    }
+                }
+            }
+        }
+        out.push(Vec2::zeros());
+        Ok(out)
+    }
+
+    pub fn plan(&self, input: &LnmInput) -> Result<Plan, LnmError> {
+        let now = input.now()?;
+        // Smoothness: agreement with the velocity the robot has now.
+        let current = [[now.robot.vx, now.robot.vy]];
+        let candidates = self.candidates(input)?;
+        let mut best: Option<Plan> = None;
+        for v in &candidates {
+            let ev = evidence::evaluate(now, &input.guidance, *v, &current, self.horizon);
+            let score = evidence::action_score(&ev, &input.guidance, self.horizon);
+            if best.as_ref().is_none_or(|b| score > b.score) {
+                best = Some(Plan { velocity: *v, score, candidates: candidates.len(), evidence: ev });
+            }
+        }
+        // The stop is always a candidate, so `best` is set.
+        best.ok_or(LnmError::NoObservation)
+    }
+}
+
+#[async_trait::async_trait]
+impl Lnm for OfflineLnm {
+    fn name(&self) -> String {
+        NAME.to_string()
+    }
+
+    async fn act(&self, input: &LnmInput) -> Result<LnmOutput, LnmError> {
+        let clock = TraceClock::start();
+        let plan = self.plan(input)?;
+        let parsed = json!({
+            "vx": plan.velocity.x,
+            "vy": plan.velocity.y,
+            "score": plan.score,
+            "candidates": plan.candidates,
+            "evidence": plan.evidence,
+        });
+        Ok(LnmOutput {
+            velocity: [plan.velocity.x, plan.velocity.y],
+            trace: clock.trace("lnm", NAME, None, None, parsed),
+        })
+    }
+}

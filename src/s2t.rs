@@ -1,0 +1,206 @@
+//! The S2T encoder (the paper's E_S2T): an observation history and the active guidance as compact,
+//! consistently formatted text for the LNM and LFM prompts.
+//!
+//! Every number has a fixed number of decimals and `-0.00` is written `0.00`, so the same scene
+//! always gives the same text (prompt hashes repeat, caches hit, tests can pin output). Pedestrians
+//! are listed relative to the robot, nearest first, capped in count, because a language model reads
+//! the first few lines best and the far ones matter least. The user is listed on a line of their own.
+//! This module formats; it does not judge (no "danger" labels): judging is the blocks' work.
+
+use std::fmt::Write;
+
+use crowdsim::{Guidance, HumanState, Observation, Task, Vec2, task};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct S2tConfig {
+    /// Pedestrians listed, nearest first.
+    pub max_pedestrians: usize,
+    /// Past robot states listed before the current one.
+    pub history_steps: usize,
+    /// Decimals of every number.
+    pub decimals: usize,
+}
+
+impl Default for S2tConfig {
+    fn default() -> Self {
+        Self { max_pedestrians: 6, history_steps: 3, decimals: 2 }
+    }
+}
+
+/// The state text for `history` (oldest first, the last entry is now). Empty history gives an
+/// empty string.
+pub fn encode(history: &[Observation], guidance: &Guidance, cfg: &S2tConfig) -> String {
+    let Some(now) = history.last() else { return String::new() };
+    let f = Fmt(cfg.decimals);
+    let mut out = String::new();
+    let robot = &now.robot;
+    let p = robot.position();
+    let _ = writeln!(
+        out,
+        "t={}s robot p={} v={} speed={} r={}",
+        f.n(now.t),
+        f.v(p),
+        f.v(robot.velocity()),
+        f.n(robot.velocity().norm()),
+        f.n(robot.radius)
+    );
+    match task::navigation_target(now, guidance) {
+        Some(target) => {
+            let kind = match guidance.task {
+                Task::P2p => "goal",
+                Task::Hf => "follow point",
+            };
+            let _ = writeln!(
+                out,
+                "target ({kind}) p={} rel={} dist={}",
+                f.v(target),
+                f.v(target - p),
+                f.n((target - p).norm())
+            );
+        }
+        None => {
+            let why = match guidance.task {
+                Task::P2p => "no goal set",
+                Task::Hf => "user not in view",
+            };
+            let _ = writeln!(out, "target none ({why})");
+        }
+    }
+    if let Some(user) = now.user(guidance.user_id) {
+        let _ = writeln!(out, "user {}", human_line(&f, user, p, robot.radius));
+    }
+    let mut peds: Vec<&HumanState> = now.pedestrians(guidance.user_id).collect();
+    peds.sort_by(|a, b| {
+        let da = (a.position() - p).norm_squared();
+        let db = (b.position() - p).norm_squared();
+        da.total_cmp(&db).then(a.id.cmp(&b.id))
+    });
+    let shown = peds.len().min(cfg.max_pedestrians);
+    let _ = writeln!(out, "pedestrians {shown} of {} (nearest first):", peds.len());
+    for h in peds.iter().take(shown) {
+        let _ = writeln!(out, "  {}", human_line(&f, h, p, robot.radius));
+    }
+    let past = &history[..history.len() - 1];
+    let start = past.len().saturating_sub(cfg.history_steps);
+    if start < past.len() {
+        let _ = writeln!(out, "recent robot states (oldest first):");
+        for o in &past[start..] {
+            let _ = writeln!(
+                out,
+                "  t={}s p={} v={}",
+                f.n(o.t),
+                f.v(o.robot.position()),
+                f.v(o.robot.velocity())
+            );
+        }
+    }
+    out
+}
+
+/// The guidance as the prompts' T_G text.
+pub fn encode_guidance(guidance: &Guidance, decimals: usize) -> String {
+    let f = Fmt(decimals);
+    let task = match guidance.task {
+        Task::P2p => "point to point: reach the goal",
+        Task::Hf => "human following: reach the user, then stay behind them",
+    };
+    let goal = guidance.goal.map_or("none".to_string(), |g| f.v(g.vec()));
+    let user = guidance.user_id.map_or("none".to_string(), |u| format!("h{u}"));
+    let norm = match guidance.norm {
+        crowdsim::Norm::PedestrianFirst => {
+            "pedestrian_first (yield: do not advance toward a pedestrian close ahead; wait)"
+        }
+        crowdsim::Norm::RobotFirst => "robot_first (keep going, only avoid collisions and keep the distance)",
+    };
+    format!(
+        "version {}\ntask: {task}\ngoal: {goal}\nuser: {user}\nsocial distance (gap): {} m\nspeed limit: {} m/s\nnorm: {norm}\nfollow distance: {} m (band ±{} m)\n",
+        guidance.version,
+        f.n(guidance.social_distance_m),
+        f.n(guidance.max_speed),
+        f.n(guidance.follow_distance_m),
+        f.n(task::FOLLOW_BAND_HALF_WIDTH),
+    )
+}
+
+fn human_line(f: &Fmt, h: &HumanState, robot: Vec2, robot_radius: f64) -> String {
+    let rel = h.position() - robot;
+    let dist = rel.norm();
+    format!(
+        "h{} rel={} v={} dist={} gap={}",
+        h.id,
+        f.v(rel),
+        f.v(h.velocity()),
+        f.n(dist),
+        f.n(dist - h.radius - robot_radius)
+    )
+}
+
+/// Fixed-decimal formatting with negative zero folded into zero.
+struct Fmt(usize);
+
+impl Fmt {
+    fn n(&self, x: f64) -> String {
+        let s = format!("{:.*}", self.0, x);
+        if s.starts_with('-') && s[1..].chars().all(|c| c == '0' || c == '.') {
+            s[1..].to_string()
+        } else {
+            s
+        }
+    }
+
+    fn v(&self, v: Vec2) -> String {
+        format!("({},{})", self.n(v.x), self.n(v.y))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crowdsim::{Point, RobotState};
+
+    fn human(id: u32, px: f64, py: f64) -> HumanState {
+        HumanState { id, px, py, vx: 0.0, vy: -0.5, radius: 0.3 }
+    }
+
+    fn scene() -> Observation {
+        Observation {
+            t: 1.0,
+            robot: RobotState { px: 0.0, py: 0.0, vx: -0.0001, vy: 0.5, radius: 0.3 },
+            humans: (0..9).map(|i| human(i, 1.0 + i as f64, 0.0)).rev().collect(),
+            user_id: Some(8),
+        }
+    }
+
+    #[test]
+    fn pedestrians_are_sorted_nearest_first_and_capped() {
+        let mut g = Guidance::default_for(Task::P2p);
+        g.goal = Some(Point::new(4.0, 3.0));
+        let text = encode(&[scene()], &g, &S2tConfig::default());
+        assert!(text.contains("pedestrians 6 of 8 (nearest first):"), "{text}");
+        let order: Vec<usize> = (0..6).map(|i| text.find(&format!("  h{i} ")).unwrap()).collect();
+        assert!(order.windows(2).all(|w| w[0] < w[1]), "{text}");
+        assert!(!text.contains("  h6 "), "{text}");
+        assert!(text.contains("user h8 rel=(9.00,0.00)"), "{text}");
+        assert!(text.contains("target (goal) p=(4.00,3.00) rel=(4.00,3.00) dist=5.00"), "{text}");
+    }
+
+    #[test]
+    fn numbers_have_fixed_decimals_and_no_negative_zero() {
+        let g = Guidance::default_for(Task::P2p);
+        let text = encode(&[scene()], &g, &S2tConfig::default());
+        assert!(text.starts_with("t=1.00s robot p=(0.00,0.00) v=(0.00,0.50) speed=0.50 r=0.30\n"), "{text}");
+        assert!(text.contains("target none (no goal set)"));
+    }
+
+    #[test]
+    fn the_same_scene_gives_the_same_text_and_history_is_listed() {
+        let g = Guidance::default_for(Task::Hf);
+        let mut earlier = scene();
+        earlier.t = 0.75;
+        let history = [earlier, scene()];
+        let a = encode(&history, &g, &S2tConfig::default());
+        assert_eq!(a, encode(&history, &g, &S2tConfig::default()));
+        assert!(a.contains("recent robot states (oldest first):\n  t=0.75s"), "{a}");
+        assert!(a.contains("target (follow point)"), "{a}");
+    }
+}
