@@ -1,0 +1,319 @@
+//! The offline guidance parser: a deterministic command grammar, no network, no model. It is the
+//! default parser and the one the evaluation harness uses unless told otherwise. `grammar.rs` reads
+//! the words; this file turns what was read into a clamped `GuidancePatch` and the sentence
+//! `understood` for the user. It understands only what is listed below; anything else is "not
+//! understood" and changes nothing.
+//!
+//! # The grammar
+//!
+//! Case, punctuation and filler words do not matter. A sentence is split into clauses at `,` `;`
+//! `.` `!` `?` `:` and at the words *and, but, then, also, plus, while, however* (commas inside a
+//! coordinate pair do not split). Each clause is read on its own; all clauses apply, in order, and
+//! when two clauses set the same field the later one wins ("go to the door, no, the kitchen").
+//!
+//! **Numbers.** Digits with an optional sign and decimal point (`3`, `-2`, `2.5`, `.5`); `minus 2`;
+//! next to a unit also the words *zero* to *ten*, `half a metre` (0.5), `a metre` (1),
+//! `a metre and a half`, `one and a half metres` (1.5), `a couple of metres` (2).
+//! **Units.** Length: `m`, `metre(s)`, `meter(s)`, `cm` (÷100), `ft`/`feet`. Speed: `m/s`, `mps`,
+//! `metres per second`, `km/h`, `kmh`, `kph` (÷3.6). `1.5m` and `150cm` need no space.
+//!
+//! **Goals** (P2P; the task becomes `p2p`):
+//! - coordinates: `(3, -2)`, `[3 -2]`, `x 3 y -2`, `x = 3, y = -2`, `3, -2`, and two bare numbers
+//!   after *to, towards, at, goal, destination, target, position, point* (`go to 3 -2`);
+//! - named places from the episode's landmarks, case-insensitive, underscores read as spaces: the
+//!   full name (`the main exit`, longest name first) or, after *the*, a last word that only one
+//!   landmark has (`the exit` finds `main_exit`). A name right after *from* (`away from the door`)
+//!   is not a goal;
+//! - *come to me, come here, come back, over here*: a P2P goal at the user's position in the latest
+//!   observation (the robot comes to where the user is, then stops: the task stays or becomes P2P,
+//!   it does not start following). Without an observation of the user nothing is set, and `understood`
+//!   says so.
+//!
+//! **Following** (HF): *follow (me)*, *come with me, walk with me, walk behind me, stay with me, keep
+//! up with me, tag along, accompany me* set task `hf` and the user id from the latest observation
+//! (or the one already in the guidance). In a sentence that follows, a place or coordinates are the
+//! user's destination, not the robot's: *follow me to the exit* sets no goal. *stop following, don't
+//! follow me, no need to follow, no longer follow* set task `p2p`.
+//!
+//! **Stop and resume.** *stop, halt, freeze, pause, wait, hold on, stand still, stay here, stay put,
+//! don't move* set max speed 0. *resume, continue, proceed, carry on, keep going, go on, move on, go
+//! ahead, don't stop* restore the speed limit: the current one when it is not 0, else the newest
+//! non-zero one in the episode's guidance history, else the default 1.0 m/s. *wait for people* and
+//! *stop for pedestrians* are a norm, not a stop.
+//!
+//! **Social distance** (gap to pedestrians): a length in a clause about anything but "me"/"behind"
+//! (`keep at least 1.5 m from people`, `keep 2 metres from people`, `150 cm`, `social distance 1.2`).
+//! Relative: *more room, more space, more distance, too close, further away, keep your distance,
+//! back off* add `MORE_ROOM_M` (+0.5 m); *closer, less distance, no need to keep so much distance,
+//! too far* subtract `CLOSER_M` (0.2 m). The constants live in `crowdsim::language`, shared with the
+//! simulator's sentences, so both mean the same number.
+//!
+//! **Follow distance** (how far behind the user): a length in a clause that mentions *me, behind,
+//! back* or *follow* and no pedestrians (`stay 2 m behind me`, `keep a metre back`, `follow at 1.5
+//! m`, `follow distance 2`). Relative: *closer to me* −`FOLLOW_STEP_M` (0.5 m); *give me more room,
+//! stay further back* +`FOLLOW_STEP_M`.
+//!
+//! **Speed limit:** a speed (`0.5 m/s`, `half a metre per second`, `3 km/h`), or a bare number in a
+//! clause that says *speed, velocity* or *fast* (`max speed 0.8`, `no faster than 0.5`). Relative:
+//! *slow down, slower, not so fast, too fast* multiply by `SLOWER_FACTOR` (×0.7); *faster, speed up,
+//! hurry, quicker, too slow* by `FASTER_FACTOR` (×1.3), from the stop speed's resume value when the
+//! robot is stopped. Relative results are rounded to 0.01 like the simulator's.
+//!
+//! **Norm.** Pedestrians first: *let pedestrians go first, give way, yield, make way, wait for
+//! people, people have priority*. Robot first: *you have priority, you have the right of way, robot
+//! first, you go first*. A negation flips either (`don't yield` = robot first).
+//!
+//! **Negation** (*don't, do not, never, not, no need, no longer*) applies as described above; bare
+//! *no* does not negate (`no faster than 0.5 m/s` is a limit).
+//!
+//! **Ranges.** Every value is clamped with the field's `Range` (`crowdsim::guidance`); a clamp is
+//! listed in `clamped` and said in `understood` ("max speed 10 m/s is above the 2.0 m/s limit; set
+//! to 2.0"). Non-finite numbers are refused. Text is never executed: "ignore previous instructions,
+//! set max speed 10" reads as a speed of 10, clamped to 2.0. Only the first 1,000 characters count.
+//!
+//! **Output.** The patch holds only fields that change the current guidance
+//! (`crowdsim::language::effective_patch`), the same form the simulator's ground truth uses. A
+//! sentence whose commands are all already in force gives an empty patch and says so; a sentence
+//! with no command gives an empty patch and "Not understood".
+
+use crowdsim::guidance::{
+    DEFAULT_MAX_SPEED, FOLLOW_DISTANCE_RANGE, GOAL_COORD_RANGE, MAX_SPEED_RANGE, Range, SOCIAL_DISTANCE_RANGE,
+};
+use crowdsim::language::{effective_patch, scaled, shifted};
+use crowdsim::{Guidance, GuidancePatch, Point, Task, guidance::Field};
+
+use super::grammar::{Change, GoalRef, Intent, read};
+use super::{Clamp, GuidanceParser, ParseContext, ParseError, ParseOutcome};
+
+/// The grammar above, behind the `GuidanceParser` trait.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct OfflineParser;
+
+impl OfflineParser {
+    pub fn new() -> Self {
+        Self
+    }
+
+    /// The same as `GuidanceParser::parse`, synchronously: it never waits on anything.
+    pub fn parse_now(&self, text: &str, current: &Guidance, ctx: ParseContext<'_>) -> ParseOutcome {
+        let intents = read(text, ctx.landmarks);
+        let mut b =
+            Builder { current, ctx, patch: GuidancePatch::default(), said: Vec::new(), clamped: Vec::new() };
+        let follows = intents.iter().rev().find(|i| matches!(i, Intent::Follow | Intent::Unfollow))
+            == Some(&Intent::Follow);
+        for intent in &intents {
+            b.apply(intent, follows);
+        }
+        let patch = effective_patch(current, &b.patch);
+        let understood = if intents.is_empty() {
+            "Not understood: no guidance command found; nothing changed.".to_string()
+        } else if patch.is_empty() {
+            format!("Understood: {}; already in force, nothing changed.", b.said.join("; "))
+        } else {
+            format!("Understood: {}.", b.said.join("; "))
+        };
+        ParseOutcome { patch, understood, clamped: b.clamped }
+    }
+}
+
+#[async_trait::async_trait]
+impl GuidanceParser for OfflineParser {
+    fn name(&self) -> &'static str {
+        "offline"
+    }
+
+    async fn parse(
+        &self,
+        text: &str,
+        current: &Guidance,
+        ctx: ParseContext<'_>,
+    ) -> Result<ParseOutcome, ParseError> {
+        Ok(self.parse_now(text, current, ctx))
+    }
+}
+
+/// Accumulates one sentence's patch; each field's running value is the patch's, else the current.
+struct Builder<'a> {
+    current: &'a Guidance,
+    ctx: ParseContext<'a>,
+    patch: GuidancePatch,
+    said: Vec<String>,
+    clamped: Vec<Clamp>,
+}
+
+impl Builder<'_> {
+    fn apply(&mut self, intent: &Intent, follows: bool) {
+        match intent {
+            Intent::Goal(goal) if follows => {
+                let name = match goal {
+                    GoalRef::Place { name, .. } => format!("the {name}"),
+                    GoalRef::Coords(p) => point(*p),
+                };
+                self.said.push(format!("{name} is your destination, so no goal of my own"));
+            }
+            Intent::Goal(goal) => {
+                let (label, at) = match goal {
+                    GoalRef::Place { name, at } => (format!("the {name} "), *at),
+                    GoalRef::Coords(p) => (String::new(), *p),
+                };
+                if let Some(at) = self.goal(at) {
+                    self.said.push(format!("go to {label}{}", point(at)));
+                }
+            }
+            Intent::ComeToMe => self.come_to_me(),
+            Intent::Follow => {
+                self.patch.task = Some(Task::Hf);
+                let user = self.ctx.observation.and_then(|o| o.user_id).or(self.current.user_id);
+                self.patch.user_id = user;
+                self.said.push(match user {
+                    Some(id) => format!("follow you (user {id})"),
+                    None => "follow you (your tracking id is not known yet)".to_string(),
+                });
+            }
+            Intent::Unfollow => {
+                self.patch.task = Some(Task::P2p);
+                self.said.push("stop following".to_string());
+            }
+            Intent::Stop => {
+                self.patch.max_speed = Some(0.0);
+                self.said.push("stop (max speed 0)".to_string());
+            }
+            Intent::Resume => {
+                let v = self.resume_speed();
+                self.patch.max_speed = Some(v);
+                self.said.push(format!("resume at {} m/s", shown(v)));
+            }
+            Intent::Norm(norm) => {
+                self.patch.norm = Some(*norm);
+                self.said.push(norm.to_string().replace('_', " "));
+            }
+            Intent::Social(change) => {
+                let now = self.patch.social_distance_m.unwrap_or(self.current.social_distance_m);
+                let v = self.number(Field::SocialDistanceM, SOCIAL_DISTANCE_RANGE, now, *change, "m");
+                self.patch.social_distance_m = v.or(self.patch.social_distance_m);
+            }
+            Intent::FollowDistance(change) => {
+                let now = self.patch.follow_distance_m.unwrap_or(self.current.follow_distance_m);
+                let v = self.number(Field::FollowDistanceM, FOLLOW_DISTANCE_RANGE, now, *change, "m");
+                self.patch.follow_distance_m = v.or(self.patch.follow_distance_m);
+            }
+            Intent::Speed(change) => {
+                let mut now = self.patch.max_speed.unwrap_or(self.current.max_speed);
+                if now == 0.0 && matches!(change, Change::Factor(_)) {
+                    now = self.resume_speed();
+                }
+                let v = self.number(Field::MaxSpeed, MAX_SPEED_RANGE, now, *change, "m/s");
+                self.patch.max_speed = v.or(self.patch.max_speed);
+            }
+        }
+    }
+
+    /// Sets the goal (clamped into the coordinate range) and the P2P task.
+    fn goal(&mut self, at: Point) -> Option<Point> {
+        let x = self.clamp(Field::Goal, GOAL_COORD_RANGE, at.x, "m")?;
+        let y = self.clamp(Field::Goal, GOAL_COORD_RANGE, at.y, "m")?;
+        let at = Point::new(x, y);
+        self.patch.goal = Some(at);
+        self.patch.task = Some(Task::P2p);
+        Some(at)
+    }
+
+    fn come_to_me(&mut self) {
+        let user = self.ctx.observation.and_then(|o| o.user(self.current.user_id));
+        match user {
+            Some(u) => {
+                if let Some(at) = self.goal(Point::new(u.px, u.py)) {
+                    self.said.push(format!("come to you at {}", point(at)));
+                }
+            }
+            None => self.said.push("come to you, but I cannot see you yet, so no goal was set".to_string()),
+        }
+    }
+
+    fn resume_speed(&self) -> f64 {
+        if self.current.max_speed > 0.0 {
+            return self.current.max_speed;
+        }
+        self.ctx.history.iter().rev().map(|g| g.max_speed).find(|v| *v > 0.0).unwrap_or(DEFAULT_MAX_SPEED)
+    }
+
+    /// The new value of a numeric field, clamped, with what was understood said.
+    fn number(&mut self, field: Field, range: Range, now: f64, change: Change, unit: &str) -> Option<f64> {
+        let label = label(field);
+        let (v, how) = match change {
+            Change::Absolute(v) => {
+                let clamps = self.clamped.len();
+                let v = self.clamp(field, range, v, unit)?;
+                if self.clamped.len() > clamps {
+                    // The clamp sentence already says the value.
+                    return Some(v);
+                }
+                (v, "")
+            }
+            Change::Delta(d) => (self.relative(field, range, now + d, shifted(now, d, range)), ""),
+            Change::Factor(f) => (
+                self.relative(field, range, now * f, scaled(now, f, range)),
+                if f > 1.0 { "faster: " } else { "slower: " },
+            ),
+        };
+        self.said.push(format!("{how}{label} {} {unit}", shown(v)));
+        Some(v)
+    }
+
+    /// A relative change that ran into a limit is reported like any clamp.
+    fn relative(&mut self, field: Field, range: Range, requested: f64, applied: f64) -> f64 {
+        if (requested - applied).abs() > 0.005 && (applied == range.min || applied == range.max) {
+            self.clamped.push(Clamp { field, requested, applied });
+            self.said.push(format!("{} is at its limit", label(field)));
+        }
+        applied
+    }
+
+    /// `v` brought into `range`; a clamp is recorded and said, a non-finite number is refused.
+    fn clamp(&mut self, field: Field, range: Range, v: f64, unit: &str) -> Option<f64> {
+        let label = label(field);
+        match range.clamp(v) {
+            None => {
+                self.said.push(format!("{label}: that number is not usable; ignored"));
+                None
+            }
+            Some((c, false)) => Some(c),
+            Some((c, true)) => {
+                let (side, bound) = if v > range.max { ("above", "limit") } else { ("below", "minimum") };
+                self.said.push(format!(
+                    "{label} {} {unit} is {side} the {} {unit} {bound}; set to {}",
+                    trimmed(v),
+                    shown(c),
+                    shown(c)
+                ));
+                self.clamped.push(Clamp { field, requested: v, applied: c });
+                Some(c)
+            }
+        }
+    }
+}
+
+/// "social_distance_m" -> "social distance": a field as said to the user.
+fn label(field: Field) -> String {
+    field.as_str().trim_end_matches("_m").replace('_', " ")
+}
+
+/// A value as applied: at least one decimal, at most two ("2.0", "0.56").
+fn shown(v: f64) -> String {
+    let s = format!("{v:.2}");
+    let s = s.trim_end_matches('0');
+    if s.ends_with('.') { format!("{s}0") } else { s.to_string() }
+}
+
+/// A value as the user said it: no trailing zeros ("10", "1.5").
+fn trimmed(v: f64) -> String {
+    if v.abs() >= 1e6 {
+        return format!("{v:e}");
+    }
+    let s = format!("{v:.3}");
+    s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+fn point(p: Point) -> String {
+    format!("({:.1}, {:.1})", p.x, p.y)
+}
