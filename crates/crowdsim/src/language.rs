@@ -698,7 +698,8 @@ fn coords(rng: &mut dyn RngCore, p: Point, form: Part) -> String {
 /// A length in one of the ways people say it.
 fn length(rng: &mut dyn RngCore, v: f64) -> String {
     let n = num(v);
-    let mut forms = vec![format!("{n} m"), format!("{n} metres"), format!("{n} meters"), format!("{n}m")];
+    let s = if v == 1.0 { "" } else { "s" };
+    let mut forms = vec![format!("{n} m"), format!("{n} metre{s}"), format!("{n} meter{s}"), format!("{n}m")];
     forms.push(format!("{} cm", (v * 100.0).round()));
     let words: &[&str] = match (v * 10.0).round() as i64 {
         5 => &["half a metre"],
@@ -715,8 +716,9 @@ fn length(rng: &mut dyn RngCore, v: f64) -> String {
 /// A speed in one of the ways people say it.
 fn speed(rng: &mut dyn RngCore, v: f64) -> String {
     let n = num(v);
+    let s = if v == 1.0 { "" } else { "s" };
     let mut forms =
-        vec![format!("{n} m/s"), format!("{n} metres per second"), format!("{n} meters per second")];
+        vec![format!("{n} m/s"), format!("{n} metre{s} per second"), format!("{n} meter{s} per second")];
     match (v * 10.0).round() as i64 {
         5 => forms.push("half a metre per second".into()),
         10 => forms.push("one metre per second".into()),
