@@ -1,1 +1,28 @@
-fn main() {}
+//! The `salm` command line: one subcommand per job (serve, eval, sim, robot, ...). Each subcommand
+//! lives in `salm::cli::<name>` with its own `Args` and `run`; this file only dispatches.
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "salm", version, about = "SALM: human-in-loop socially-aware navigation (LLM + DRL)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a method on the crowd simulator and score it (the paper's metrics and social score).
+    Eval(salm::cli::eval::Args),
+    /// Run a scenario and write every agent's state per step to CSV.
+    Sim(salm::cli::sim::Args),
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    salm::cli::init_tracing();
+    match Cli::parse().command {
+        Command::Eval(args) => salm::cli::eval::run(args).await,
+        Command::Sim(args) => salm::cli::sim::run(args).await,
+    }
+}

@@ -1,0 +1,135 @@
+//! `salm eval`: score one method on one task over N seeded episodes, print the metrics table, and
+//! optionally write the JSON report and one SVG per episode.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args as ClapArgs;
+use crowdsim::Task;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::eval::{EvalPlan, EvalReport, evaluate};
+use crate::guidance::offline::OfflineParser;
+use crate::navigator::{self, NavigatorConfig};
+
+#[derive(Debug, ClapArgs)]
+pub struct Args {
+    /// Method to run (see `salm eval --help` for the list).
+    #[arg(long, default_value = "orca", value_parser = clap::builder::PossibleValuesParser::new(navigator::METHODS))]
+    pub method: String,
+    /// Task: p2p (point to point) or hf (human following).
+    #[arg(long, default_value = "p2p")]
+    pub task: Task,
+    /// Number of episodes; episode i uses seed `seed + i`.
+    #[arg(long, default_value_t = 50)]
+    pub episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Pedestrians in a generated crowd (the user comes on top).
+    #[arg(long)]
+    pub humans: Option<usize>,
+    /// Scenario TOML file (default: the committed circle crossing).
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Write the JSON report here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+    /// Write one SVG per episode into this directory.
+    #[arg(long)]
+    pub render: Option<PathBuf>,
+}
+
+pub async fn run(args: Args) -> anyhow::Result<()> {
+    let scenario = super::load_scenario(args.scenario.as_deref(), args.humans)?;
+    let cfg = NavigatorConfig { time_step: scenario.time_step };
+    let mut nav = navigator::build(&args.method, &cfg)?;
+    let parser = OfflineParser::new();
+    if let Some(dir) = &args.render {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("creating --render directory {}", dir.display()))?;
+    }
+    let bar = ProgressBar::new(args.episodes as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} episodes ({elapsed})")?
+            .progress_chars("=> "),
+    );
+    bar.set_message(format!("{} {}", args.method, args.task));
+    let plan = EvalPlan { scenario: &scenario, task: args.task, episodes: args.episodes, seed: args.seed };
+    let mut render_error = None;
+    let report = evaluate(
+        &plan,
+        nav.as_mut(),
+        &parser,
+        |_| bar.inc(1),
+        |env| {
+            if let Some(dir) = &args.render {
+                let path = dir.join(format!("{}_{}_seed{}.svg", args.method, args.task, env.seed()));
+                if let Err(e) = std::fs::write(&path, crowdsim::render::svg(env)) {
+                    render_error.get_or_insert(format!("{}: {e}", path.display()));
+                }
+            }
+        },
+    )
+    .await?;
+    bar.finish_and_clear();
+    if let Some(e) = render_error {
+        anyhow::bail!("writing SVG {e}");
+    }
+    print!("{}", table(&[&report]));
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&report)? + "\n")
+            .with_context(|| format!("writing --json {}", path.display()))?;
+    }
+    Ok(())
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    v.map(|x| format!("{x:.digits$}")).unwrap_or_else(|| "-".into())
+}
+
+/// The metrics table, one row per report.
+pub fn table(reports: &[&EvalReport]) -> String {
+    let mut out = String::new();
+    out.push_str(&format!(
+        "{:<14} {:<4} {:>4} {:>5} {:>5} {:>5} {:>5} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>5}\n",
+        "method",
+        "task",
+        "eps",
+        "SR",
+        "coll",
+        "tout",
+        "lost",
+        "time",
+        "path",
+        "intr",
+        "minsep",
+        "compl",
+        "jerk",
+        "SS"
+    ));
+    for r in reports {
+        let a = &r.aggregate;
+        out.push_str(&format!(
+            "{:<14} {:<4} {:>4} {:>5.2} {:>5.2} {:>5.2} {:>5.2} {:>6} {:>6} {:>6.3} {:>6.2} {:>6.3} {:>6.2} {:>5.1}\n",
+            r.method,
+            r.task.to_string(),
+            r.episodes,
+            a.sr,
+            a.collision_rate,
+            a.timeout_rate,
+            a.lost_rate,
+            opt(a.mean_time_s, 1),
+            opt(a.path_length_m, 1),
+            a.intrusion_ratio,
+            a.min_separation_m,
+            a.compliance,
+            a.jerk,
+            a.ss
+        ));
+    }
+    out.push_str(&format!(
+        "({} steps/s; SR, collision, timeout and lost are rates; time (s) and path (m) over successes; SS 0-100)\n",
+        reports.iter().map(|r| format!("{:.0}", r.steps_per_s)).collect::<Vec<_>>().join(", ")
+    ));
+    out
+}

@@ -1,0 +1,34 @@
+//! Command-line front ends. Each subcommand has its own module with `Args` (clap) and `run`; the
+//! work itself lives in the library modules they call.
+
+pub mod eval;
+pub mod sim;
+
+use std::path::Path;
+
+use anyhow::Context;
+use crowdsim::scenario::Scenario;
+
+/// Logs to stderr, filtered by `RUST_LOG` (default `info`).
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+}
+
+/// The scenario at `path`, or the committed default circle crossing; `humans` overrides the count of
+/// a generated crowd.
+pub fn load_scenario(path: Option<&Path>, humans: Option<usize>) -> anyhow::Result<Scenario> {
+    let scenario = match path {
+        Some(p) => Scenario::load(p).with_context(|| format!("loading scenario {}", p.display()))?,
+        None => Scenario::default_circle(),
+    };
+    match humans {
+        Some(n) if !scenario.is_generated() => {
+            anyhow::bail!("--humans {n}: the scenario lists its humans explicitly; edit the file instead")
+        }
+        Some(n) if n > 256 => anyhow::bail!("--humans {n}: at most 256 humans"),
+        Some(n) => Ok(scenario.with_humans(n)),
+        None => Ok(scenario),
+    }
+}

@@ -1,0 +1,109 @@
+//! `salm sim`: run a scenario and write every agent's state per step to CSV
+//! (`step,t,agent,kind,px,py,vx,vy`; step 0 is the initial state; `agent` is the human's index in
+//! the scenario's order, -1 for the robot). Without `--method` the humans run alone with plain RVO2
+//! semantics (all step together, preferred velocity toward the goal capped at v_pref, goals kept), so
+//! the output can be compared with RVO2 itself. With a method, the full env runs with the robot.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args as ClapArgs;
+use crowdsim::env::{AgentKind, Env};
+use crowdsim::orca::{Obstacles, OrcaAgent, OrcaParams, OrcaWorld};
+use crowdsim::{Task, Vec2, crowd, geometry::clamp_norm};
+use rand::SeedableRng;
+
+use crate::eval::run_episode;
+use crate::guidance::offline::OfflineParser;
+use crate::navigator::{self, NavigatorConfig};
+
+#[derive(Debug, ClapArgs)]
+pub struct Args {
+    /// Scenario TOML file (default: the committed circle crossing).
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Steps to simulate (without a method; with one the episode runs until it ends or this many steps).
+    #[arg(long, default_value_t = 200)]
+    pub steps: usize,
+    /// Drive a robot with this method; without it only the humans move.
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(navigator::METHODS))]
+    pub method: Option<String>,
+    #[arg(long, default_value = "p2p")]
+    pub task: Task,
+    /// Seed for generated crowds.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+const HEADER: &str = "step,t,agent,kind,px,py,vx,vy\n";
+
+fn row(csv: &mut String, step: usize, t: f64, agent: i64, kind: &str, p: Vec2, v: Vec2) {
+    let _ = writeln!(csv, "{step},{t:.4},{agent},{kind},{:.6},{:.6},{:.6},{:.6}", p.x, p.y, v.x, v.y);
+}
+
+pub async fn run(args: Args) -> anyhow::Result<()> {
+    let scenario = super::load_scenario(args.scenario.as_deref(), None)?;
+    let csv = match &args.method {
+        None => humans_alone(&scenario, args.seed, args.steps)?,
+        Some(method) => with_robot(&scenario, method, args.task, args.seed, args.steps).await?,
+    };
+    std::fs::write(&args.out, csv).with_context(|| format!("writing --out {}", args.out.display()))?;
+    Ok(())
+}
+
+fn humans_alone(scenario: &crowdsim::scenario::Scenario, seed: u64, steps: usize) -> anyhow::Result<String> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let placement = crowd::place(scenario, false, &mut rng)?;
+    let polygons: Vec<Vec<Vec2>> = scenario
+        .obstacles
+        .iter()
+        .map(|o| o.vertices.iter().map(|v| Vec2::new(v[0], v[1])).collect())
+        .collect();
+    let mut world = OrcaWorld::new(OrcaParams::default(), Obstacles::new(&polygons)?);
+    for h in &placement.humans {
+        world.add_agent(OrcaAgent::at_rest(h.start, h.radius, h.v_pref));
+    }
+    let kind = |i: usize| if Some(i) == placement.user_index { "user" } else { "human" };
+    let mut csv = String::from(HEADER);
+    let dt = scenario.time_step;
+    for step in 0..=steps {
+        for (i, a) in world.agents().iter().enumerate() {
+            row(&mut csv, step, step as f64 * dt, i as i64, kind(i), a.position, a.velocity);
+        }
+        if step == steps {
+            break;
+        }
+        for (i, h) in placement.humans.iter().enumerate() {
+            let pref = clamp_norm(h.goal - world.agent(i).position, h.v_pref);
+            world.set_pref_velocity(i, pref);
+        }
+        world.step(dt);
+    }
+    Ok(csv)
+}
+
+async fn with_robot(
+    scenario: &crowdsim::scenario::Scenario,
+    method: &str,
+    task: Task,
+    seed: u64,
+    steps: usize,
+) -> anyhow::Result<String> {
+    let mut limited = scenario.clone();
+    limited.time_limit = limited.time_limit.min(steps as f64 * scenario.time_step);
+    let mut env = Env::new(&limited, task, seed)?;
+    let mut nav = navigator::build(method, &NavigatorConfig { time_step: scenario.time_step })?;
+    run_episode(&mut env, nav.as_mut(), &OfflineParser::new()).await;
+    let mut csv = String::from(HEADER);
+    for (step, frame) in env.frames().iter().enumerate() {
+        row(&mut csv, step, frame.t, -1, "robot", frame.robot.position, frame.robot.velocity);
+        for (i, h) in frame.humans.iter().enumerate() {
+            let kind = if env.agent_kind(i) == AgentKind::User { "user" } else { "human" };
+            row(&mut csv, step, frame.t, i as i64, kind, h.position, h.velocity);
+        }
+    }
+    Ok(csv)
+}

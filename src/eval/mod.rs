@@ -1,0 +1,112 @@
+//! The evaluation harness: runs a navigator on the crowd simulator episode by episode and scores it
+//! with `crowdsim::metrics`. The method sees only what a deployed robot would: observations and the
+//! user's sentences, which its own guidance parser turns into guidance; the env judges against the
+//! ground truth. The server's episode actor drives navigators the same way, so what is measured
+//! here is what is served.
+
+use std::time::Instant;
+
+use crowdsim::env::{Env, EnvError};
+use crowdsim::metrics::{self, Aggregate, EpisodeMetrics};
+use crowdsim::scenario::Scenario;
+use crowdsim::{Guidance, Task};
+use serde::Serialize;
+
+use crate::fusion::safety::SafetyRule;
+use crate::guidance::{GuidanceParser, ParseContext};
+use crate::navigator::Navigator;
+
+/// A run's report, as `salm eval --json` writes it.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    pub method: String,
+    pub task: Task,
+    pub episodes: usize,
+    pub seed: u64,
+    pub parser: String,
+    #[serde(flatten)]
+    pub aggregate: Aggregate,
+    /// Simulator steps per wall-clock second over the whole run (timing; varies run to run).
+    pub steps_per_s: f64,
+    /// Wall-clock seconds for the whole run (timing).
+    pub wall_s: f64,
+    pub per_episode: Vec<EpisodeMetrics>,
+}
+
+/// One episode: the method parses each utterance as it arrives and drives the robot until the env
+/// says the episode is over.
+pub async fn run_episode(
+    env: &mut Env,
+    navigator: &mut dyn Navigator,
+    parser: &dyn GuidanceParser,
+) -> EpisodeMetrics {
+    navigator.reset();
+    let mut guidance = Guidance::default_for(env.task());
+    guidance.user_id = env.user_id();
+    let mut history: Vec<Guidance> = Vec::new();
+    loop {
+        let obs = env.observation();
+        for utterance in env.take_utterances() {
+            let ctx = ParseContext { landmarks: env.landmarks(), history: &history, observation: Some(&obs) };
+            // A parser failure leaves the guidance as it was, exactly as in the service.
+            if let Ok(outcome) = parser.parse(&utterance.text, &guidance, ctx).await
+                && let Ok((next, changed)) = guidance.apply(&outcome.patch)
+                && !changed.is_empty()
+            {
+                history.push(std::mem::replace(&mut guidance, next));
+            }
+        }
+        let decision = navigator.decide(&obs, &guidance).await;
+        if decision.safety == SafetyRule::NonFinite {
+            env.abort(format!("{} proposed a non-finite velocity", navigator.method()));
+            break;
+        }
+        if env.step(decision.velocity).done.is_some() {
+            break;
+        }
+    }
+    env.metrics()
+}
+
+/// Everything a run needs.
+pub struct EvalPlan<'a> {
+    pub scenario: &'a Scenario,
+    pub task: Task,
+    pub episodes: usize,
+    /// Episode `i` uses seed `seed + i`.
+    pub seed: u64,
+}
+
+/// Runs `plan` with a fresh env per episode, calling `on_episode` after each (progress bars) and
+/// `on_env` with each finished env (rendering).
+pub async fn evaluate(
+    plan: &EvalPlan<'_>,
+    navigator: &mut dyn Navigator,
+    parser: &dyn GuidanceParser,
+    mut on_episode: impl FnMut(&EpisodeMetrics),
+    mut on_env: impl FnMut(&Env),
+) -> Result<EvalReport, EnvError> {
+    let started = Instant::now();
+    let mut per_episode = Vec::with_capacity(plan.episodes);
+    let mut steps = 0usize;
+    for i in 0..plan.episodes {
+        let mut env = Env::new(plan.scenario, plan.task, plan.seed + i as u64)?;
+        let m = run_episode(&mut env, navigator, parser).await;
+        steps += m.steps;
+        on_episode(&m);
+        on_env(&env);
+        per_episode.push(m);
+    }
+    let wall_s = started.elapsed().as_secs_f64();
+    Ok(EvalReport {
+        method: navigator.method().to_string(),
+        task: plan.task,
+        episodes: plan.episodes,
+        seed: plan.seed,
+        parser: parser.name().to_string(),
+        aggregate: metrics::aggregate(&per_episode),
+        steps_per_s: if wall_s > 0.0 { steps as f64 / wall_s } else { 0.0 },
+        wall_s,
+        per_episode,
+    })
+}

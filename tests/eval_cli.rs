@@ -1,0 +1,129 @@
+//! `salm eval` and `salm sim` as a user runs them: the real binary, real files.
+
+use std::process::Command;
+
+fn salm() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_salm"))
+}
+
+fn eval_json(dir: &std::path::Path, name: &str, extra: &[&str]) -> serde_json::Value {
+    let out = dir.join(name);
+    let status = salm()
+        .args(["eval", "--method", "orca", "--episodes", "6", "--seed", "4", "--json"])
+        .arg(&out)
+        .args(extra)
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let stdout = String::from_utf8_lossy(&status.stdout);
+    assert!(stdout.contains("SR") && stdout.contains("orca"), "table printed: {stdout}");
+    serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap()
+}
+
+fn without_timing(mut v: serde_json::Value) -> serde_json::Value {
+    let o = v.as_object_mut().unwrap();
+    o.remove("steps_per_s");
+    o.remove("wall_s");
+    v
+}
+
+#[test]
+fn the_same_seed_gives_identical_json_apart_from_timing() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = eval_json(dir.path(), "a.json", &[]);
+    let b = eval_json(dir.path(), "b.json", &[]);
+    for key in [
+        "method",
+        "task",
+        "episodes",
+        "seed",
+        "sr",
+        "collision_rate",
+        "timeout_rate",
+        "lost_rate",
+        "mean_time_s",
+        "path_length_m",
+        "intrusion_ratio",
+        "min_separation_m",
+        "compliance",
+        "jerk",
+        "ss",
+        "steps_per_s",
+        "per_episode",
+    ] {
+        assert!(a.get(key).is_some(), "report lacks {key}");
+    }
+    assert_eq!(a["per_episode"].as_array().unwrap().len(), 6);
+    assert_eq!(without_timing(a), without_timing(b));
+}
+
+#[test]
+fn human_following_runs_and_rates_are_fractions() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = eval_json(dir.path(), "hf.json", &["--task", "hf"]);
+    assert_eq!(r["task"], "hf");
+    let sum: f64 = ["sr", "collision_rate", "timeout_rate", "lost_rate", "error_rate"]
+        .iter()
+        .map(|k| r[*k].as_f64().unwrap())
+        .sum();
+    assert!((sum - 1.0).abs() < 1e-9, "outcome rates add up to 1: {sum}");
+    let ss = r["ss"].as_f64().unwrap();
+    assert!((0.0..=100.0).contains(&ss));
+}
+
+#[test]
+fn render_writes_one_svg_per_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let render = dir.path().join("svg");
+    let status = salm()
+        .args(["eval", "--method", "social-force", "--episodes", "3", "--render"])
+        .arg(&render)
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let files: Vec<_> = std::fs::read_dir(&render).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(files.len(), 3);
+    let svg = std::fs::read_to_string(&files[0]).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("polyline"));
+}
+
+#[test]
+fn a_bad_scenario_key_is_named_with_its_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bad.toml");
+    std::fs::write(&path, "[crowd]\nkind = 'circle_crossing'\nhumans = 4\nradius = 5\nspeed = 3\n").unwrap();
+    let out = salm().args(["eval", "--episodes", "1", "--scenario"]).arg(&path).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.toml") && err.contains("speed"), "{err}");
+}
+
+#[test]
+fn sim_writes_the_csv_with_the_initial_state_first() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("traj.csv");
+    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/corridor_explicit.toml");
+    let status =
+        salm().args(["sim", "--scenario", scenario, "--steps", "40", "--out"]).arg(&out).output().unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let csv = std::fs::read_to_string(&out).unwrap();
+    let mut lines = csv.lines();
+    assert_eq!(lines.next(), Some("step,t,agent,kind,px,py,vx,vy"));
+    let first: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(&first[..4], &["0", "0.0000", "0", "human"]);
+    assert_eq!(first[4].parse::<f64>().unwrap(), -3.0, "human 0 starts where the file says");
+    // 5 humans (the last one the user) for 41 states.
+    assert_eq!(csv.lines().count(), 1 + 5 * 41);
+    assert!(csv.contains(",4,user,"));
+}
+
+#[test]
+fn sim_with_a_method_includes_the_robot() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("traj.csv");
+    let status =
+        salm().args(["sim", "--method", "orca", "--steps", "20", "--out"]).arg(&out).output().unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let csv = std::fs::read_to_string(&out).unwrap();
+    assert!(csv.lines().nth(1).unwrap().starts_with("0,0.0000,-1,robot,"));
+}
