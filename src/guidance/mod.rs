@@ -8,6 +8,7 @@
 
 mod grammar;
 pub mod offline;
+pub mod openai;
 
 use std::collections::BTreeMap;
 
