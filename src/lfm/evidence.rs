@@ -51,8 +51,8 @@ pub struct ActionEvidence {
     /// Centre distance to the navigation target now and after one tick of this action.
     pub target_distance_now: Option<f64>,
     pub target_distance_after: Option<f64>,
-    /// Smallest surface gap to a pedestrian (the user excluded) over the horizon; infinite when
-    /// there is none.
+    /// Smallest surface gap to a pedestrian (the user excluded) at the ticks of the horizon;
+    /// infinite when there is none.
     pub min_separation_m: f64,
     pub min_separation_at_s: f64,
     /// When the gap to any human, the user included, first drops below zero.
@@ -90,12 +90,15 @@ pub fn evaluate(
         let is_user = Some(h.id) == user;
         for k in 0..horizon.steps {
             let t0 = k as f64 * dt;
-            let gap = closest_approach(p + v * t0, v, h.position() + h.velocity() * t0, h.velocity(), dt)
-                - r
-                - h.radius;
-            if gap < 0.0 && collision_at.is_none_or(|c| t0 + dt < c) {
+            let (pr, ph) = (p + v * t0, h.position() + h.velocity() * t0);
+            // Collision: the swept check over the whole sub-step, the present included.
+            let swept = closest_approach(pr, v, ph, h.velocity(), dt) - r - h.radius;
+            if swept < 0.0 && collision_at.is_none() {
                 collision_at = Some(t0 + dt);
             }
+            // Separation: the gap at each future tick. The present gap is the same for every
+            // candidate, so leaving it out is what lets a robot inside the distance back out.
+            let gap = ((ph + h.velocity() * dt) - (pr + v * dt)).norm() - r - h.radius;
             if !is_user && gap < min_sep {
                 min_sep = gap;
                 min_sep_at = t0 + dt;
@@ -105,13 +108,21 @@ pub fn evaluate(
 
     let norm_blocker = match guidance.norm {
         Norm::RobotFirst => None,
-        Norm::PedestrianFirst => obs.pedestrians(guidance.user_id).find_map(|h| {
-            let rel = h.position() - p;
-            let dist = rel.norm();
-            let gap = dist - r - h.radius;
-            let closing = if dist > 1e-9 { v.dot(&rel) / dist } else { v.norm() };
-            (gap < guidance.social_distance_m + YIELD_MARGIN_M && closing > APPROACH_EPS).then_some(h.id)
-        }),
+        Norm::PedestrianFirst => {
+            // "Ahead" is toward the target (or along the motion when there is none); yielding
+            // means neither closing on such a pedestrian nor making progress past them.
+            let ahead_dir = target.map(|t| t - p).filter(|d| d.norm() > 1e-6).unwrap_or(v);
+            let ahead_dir = if ahead_dir.norm() > 1e-9 { ahead_dir.normalize() } else { Vec2::zeros() };
+            obs.pedestrians(guidance.user_id).find_map(|h| {
+                let rel = h.position() - p;
+                let dist = rel.norm();
+                let gap = dist - r - h.radius;
+                let closing = if dist > 1e-9 { v.dot(&rel) / dist } else { v.norm() };
+                let ahead = rel.dot(&ahead_dir) > 0.0;
+                let advancing = closing > APPROACH_EPS || v.dot(&ahead_dir) > APPROACH_EPS;
+                (gap < guidance.social_distance_m + YIELD_MARGIN_M && ahead && advancing).then_some(h.id)
+            })
+        }
     };
 
     let follow_ok = match guidance.task {
@@ -167,7 +178,9 @@ pub fn action_score(ev: &ActionEvidence, guidance: &Guidance, horizon: Horizon) 
         score *= 0.05;
     }
     if guidance.social_distance_m > 0.0 {
-        score *= 0.4 + 0.6 * (ev.min_separation_m / guidance.social_distance_m).clamp(0.0, 1.0);
+        // Steep below the requested distance: a 10 % intrusion costs more than a 40 degree detour.
+        let ratio = (ev.min_separation_m / guidance.social_distance_m).clamp(0.0, 1.0);
+        score *= 0.15 + 0.85 * ratio.powi(4);
     }
     if !ev.norm_ok {
         score *= 0.3;
