@@ -58,6 +58,27 @@ pub enum LfmError {
     NoWeights(String),
 }
 
+impl LfmError {
+    /// A short label for counting fallbacks (`/metrics`).
+    pub fn kind(&self) -> &'static str {
+        match self {
+            LfmError::NoObservation => "no_observation",
+            LfmError::NonFiniteAction(_) => "non_finite_action",
+            LfmError::Graph(GotError::Deadline { .. }) => "deadline",
+            LfmError::Graph(GotError::Failed { .. }) => "thought_failed",
+            LfmError::NoWeights(_) => "no_weights",
+        }
+    }
+
+    /// The graph as far as it got, when it ran at all.
+    pub fn graph(&self) -> Option<&GraphTrace> {
+        match self {
+            LfmError::Graph(e) => Some(e.trace()),
+            _ => None,
+        }
+    }
+}
+
 #[async_trait::async_trait]
 pub trait Lfm: Send + Sync {
     /// `offline` or `openai:<model>`, as shown in traces.

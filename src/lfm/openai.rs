@@ -101,6 +101,31 @@ fn only_keys(obj: &Map<String, Value>, keys: &[&str]) -> Result<(), String> {
     }
 }
 
+impl LlmJudge {
+    /// Renders `prompt`, asks the model under the graph's deadline, and parses with `parse`;
+    /// returns the value, the user prompt and the raw answer for the thought.
+    async fn ask<T>(
+        &self,
+        scene: &Scene,
+        role: CallRole,
+        prompt: PromptId,
+        slots: &[(&str, &str)],
+        schema: &JsonSchema,
+        parse: impl FnOnce(&Map<String, Value>) -> Result<T, String>,
+    ) -> Result<(T, String, String), String> {
+        let system = self.prompts.render(PromptId::LfmSystem, &[]).map_err(|e| e.to_string())?;
+        let user = self.prompts.render(prompt, slots).map_err(|e| e.to_string())?;
+        let request =
+            ChatRequest { role, system: &system, user: &user, schema, deadline: Some(scene.deadline) };
+        let reply = self
+            .client
+            .call(request, |v| parse(v.as_object().ok_or("not an object")?))
+            .await
+            .map_err(|e| e.to_string())?;
+        Ok((reply.value, user, reply.raw))
+    }
+}
+
 #[async_trait::async_trait]
 impl Judge for LlmJudge {
     async fn score(
@@ -110,77 +135,41 @@ impl Judge for LlmJudge {
         own: &Thought,
         pair: &Thought,
     ) -> Result<ThoughtOut, String> {
-        let system = self.prompts.render(PromptId::LfmSystem, &[]).map_err(|e| e.to_string())?;
-        let user = self
-            .prompts
-            .render(
-                PromptId::LfmScore,
-                &[
-                    ("lnm_prompt", &scene.input.lnm_prompt),
-                    ("action_name", action.description()),
-                    ("checklist", &own.text),
-                    ("pair", &pair.text),
-                ],
-            )
-            .map_err(|e| e.to_string())?;
-        let request = ChatRequest {
-            role: CallRole::LfmScore,
-            system: &system,
-            user: &user,
-            schema: &SCORE_SCHEMA,
-            deadline: Some(scene.deadline),
-        };
-        let reply = self
-            .client
-            .call(request, |v| {
-                let obj = v.as_object().ok_or("not an object")?;
+        let slots = [
+            ("lnm_prompt", scene.input.lnm_prompt.as_str()),
+            ("action_name", action.description()),
+            ("checklist", own.text.as_str()),
+            ("pair", pair.text.as_str()),
+        ];
+        let ((score, why), user, raw) = self
+            .ask(scene, CallRole::LfmScore, PromptId::LfmScore, &slots, &SCORE_SCHEMA, |obj| {
                 only_keys(obj, &["score", "rationale"])?;
                 Ok((unit(obj, "score")?, rationale(obj)?))
             })
-            .await
-            .map_err(|e| e.to_string())?;
-        let (score, why) = reply.value;
+            .await?;
         Ok(ThoughtOut {
             text: format!("{} scores {score:.3}: {why}", action.label()),
             score: Some(score),
             value: json!({"score": score}),
             prompt: Some(user),
-            raw_answer: Some(reply.raw),
+            raw_answer: Some(raw),
         })
     }
 
     async fn refine(&self, scene: &Scene, aggregate: &Thought, pair: &Thought) -> Result<Refined, String> {
-        let system = self.prompts.render(PromptId::LfmSystem, &[]).map_err(|e| e.to_string())?;
-        let user = self
-            .prompts
-            .render(
-                PromptId::LfmRefine,
-                &[
-                    ("lnm_prompt", &scene.input.lnm_prompt),
-                    ("aggregate", &aggregate.text),
-                    ("pair", &pair.text),
-                ],
-            )
-            .map_err(|e| e.to_string())?;
-        let request = ChatRequest {
-            role: CallRole::LfmRefine,
-            system: &system,
-            user: &user,
-            schema: &REFINE_SCHEMA,
-            deadline: Some(scene.deadline),
-        };
-        let reply = self
-            .client
-            .call(request, |v| {
-                let obj = v.as_object().ok_or("not an object")?;
+        let slots = [
+            ("lnm_prompt", scene.input.lnm_prompt.as_str()),
+            ("aggregate", aggregate.text.as_str()),
+            ("pair", pair.text.as_str()),
+        ];
+        let ((weights, why), user, raw) = self
+            .ask(scene, CallRole::LfmRefine, PromptId::LfmRefine, &slots, &REFINE_SCHEMA, |obj| {
                 only_keys(obj, &["s1", "s2", "rationale"])?;
                 let w = [unit(obj, "s1")?, unit(obj, "s2")?];
                 graph::normalise(w)?;
                 Ok((w, rationale(obj)?))
             })
-            .await
-            .map_err(|e| e.to_string())?;
-        let (weights, why) = reply.value;
-        Ok(Refined { weights, text: why, prompt: Some(user), raw_answer: Some(reply.raw) })
+            .await?;
+        Ok(Refined { weights, text: why, prompt: Some(user), raw_answer: Some(raw) })
     }
 }

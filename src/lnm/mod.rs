@@ -68,6 +68,17 @@ pub enum LnmError {
     Llm(#[from] LlmError),
 }
 
+impl LnmError {
+    /// A short label for counting fallbacks (`/metrics`): the call outcome for LLM failures.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            LnmError::NoObservation => "no_observation",
+            LnmError::Prompt(_) => "prompt",
+            LnmError::Llm(e) => e.outcome().as_str(),
+        }
+    }
+}
+
 #[async_trait::async_trait]
 pub trait Lnm: Send + Sync {
     /// `offline planner` or `openai:<model>`, as shown in traces.
