@@ -12,3 +12,6 @@ pub mod memory;
 pub mod lfm;
 pub mod lnm;
 pub mod s2t;
+pub mod episode;
+pub mod api;
+pub mod app;

@@ -22,8 +22,8 @@ use crate::config::Mode;
 use crate::llm::record::LlmCallRecord;
 
 pub use records::{
-    Channel, EpisodeRow, EpisodeStatus, FeedbackRecord, FeedbackRow, GuidanceVersionRow, StepRecord,
-    StepRow,
+    Channel, ClampRecord, EpisodeRow, EpisodeStatus, FeedbackRecord, FeedbackRow, GuidanceVersionRow,
+    StepRecord, StepRow,
 };
 pub use writer::StepWriter;
 
@@ -141,11 +141,13 @@ impl Store {
 
     /// Marks an episode ended. Returns false when it was not active.
     pub async fn end_episode(&self, id: &str, ended_at_ms: i64) -> Result<bool, MemoryError> {
-        let done = sqlx::query("UPDATE episodes SET status = 'ended', ended_at_ms = ? WHERE id = ? AND status = 'active'")
-            .bind(ended_at_ms)
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
+        let done = sqlx::query(
+            "UPDATE episodes SET status = 'ended', ended_at_ms = ? WHERE id = ? AND status = 'active'",
+        )
+        .bind(ended_at_ms)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
         Ok(done.rows_affected() == 1)
     }
 

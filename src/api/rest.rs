@@ -1,0 +1,296 @@
+//! REST handlers under `/v1`, plus health, readiness and metrics. Each handler checks access, asks
+//! the registry or the episode, and shapes the answer; state and ordering live in `episode/`.
+
+use std::sync::atomic::Ordering;
+
+use axum::extract::ws::WebSocketUpgrade;
+use axum::extract::ws::rejection::WebSocketUpgradeRejection;
+use axum::extract::{Path, State};
+use axum::http::{HeaderMap, StatusCode, header};
+use axum::response::{IntoResponse, Response};
+use crowdsim::{Field, Guidance};
+use serde::{Deserialize, Serialize};
+
+use super::AppState;
+use super::auth::authorize;
+use super::error::{ApiError, ErrorBody, Json, Query};
+use crate::config::Mode;
+use crate::episode::{CreateEpisode, EpisodeView, FeedbackReply, Lookup};
+use crate::memory::{Channel, EpisodeRow, FeedbackRow, GuidanceVersionRow, StepRow};
+
+/// Largest page of `GET /v1/episodes/{id}/memory`, and the default.
+const MAX_PAGE: u32 = 1000;
+const DEFAULT_PAGE: u32 = 100;
+
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct CreatedEpisode {
+    pub id: String,
+    /// Bearer token for this episode; shown once.
+    pub token: String,
+    pub guidance: Guidance,
+    /// Where to open the WebSocket (send the token as `Authorization: Bearer` or `?token=`).
+    pub ws_url: String,
+    pub method: String,
+    pub mode: Mode,
+    pub llm: String,
+    /// What the opening `request` was understood as.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub understood: Option<String>,
+}
+
+#[derive(Debug, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct FeedbackRequest {
+    /// What the user said, at most 2,000 characters (configurable).
+    pub text: String,
+}
+
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct FeedbackResponse {
+    pub guidance: Guidance,
+    pub understood: String,
+    pub changed: Vec<Field>,
+    pub clamped: Vec<crate::memory::ClampRecord>,
+}
+
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct MemoryQuery {
+    /// Return steps with `seq` greater than this.
+    pub after: Option<u64>,
+    /// Page size, 1 to 1000 (default 100).
+    pub limit: Option<u32>,
+}
+
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct MemoryPage {
+    pub episode_id: String,
+    pub guidance_versions: Vec<GuidanceVersionRow>,
+    pub feedback: Vec<FeedbackRow>,
+    pub steps: Vec<StepRow>,
+    /// Pass as `after` for the next page; absent on the last page.
+    pub next_after: Option<u64>,
+}
+
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct EpisodeList {
+    pub episodes: Vec<EpisodeRow>,
+}
+
+#[derive(Debug, Deserialize, utoipa::IntoParams)]
+#[into_params(parameter_in = Query)]
+pub struct TokenQuery {
+    /// The episode token, for WebSocket clients that cannot set headers.
+    pub token: Option<String>,
+}
+
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct Health {
+    pub status: String,
+}
+
+#[utoipa::path(post, path = "/v1/episodes", tag = "episodes", request_body = CreateEpisode,
+    responses(
+        (status = 201, description = "Episode created and stored", body = CreatedEpisode),
+        (status = 400, description = "Malformed JSON", body = ErrorBody),
+        (status = 413, description = "Body over the limit", body = ErrorBody),
+        (status = 422, description = "Out-of-range or unknown values", body = ErrorBody),
+        (status = 503, description = "Too many active episodes", body = ErrorBody)))]
+pub async fn create_episode(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+    Json(req): Json<CreateEpisode>,
+) -> Result<(StatusCode, axum::Json<CreatedEpisode>), ApiError> {
+    let created = state.registry.create(req).await?;
+    let ws_url = ws_url(&state, &headers, &created.id);
+    Ok((
+        StatusCode::CREATED,
+        axum::Json(CreatedEpisode {
+            id: created.id,
+            token: created.token,
+            guidance: created.guidance,
+            ws_url,
+            method: created.method,
+            mode: created.mode,
+            llm: created.llm,
+            understood: created.understood,
+        }),
+    ))
+}
+
+#[utoipa::path(get, path = "/v1/episodes", tag = "episodes",
+    security(("bearer" = [])),
+    responses(
+        (status = 200, description = "The latest 1000 episodes, newest first (admin token)", body = EpisodeList),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody)))]
+pub async fn list_episodes(
+    State(state): State<AppState>,
+    headers: HeaderMap,
+) -> Result<axum::Json<EpisodeList>, ApiError> {
+    authorize(&state, &headers, None, None)?;
+    let episodes =
+        state.registry.store().episodes(MAX_PAGE).await.map_err(|e| ApiError::Internal(e.to_string()))?;
+    Ok(axum::Json(EpisodeList { episodes }))
+}
+
+#[utoipa::path(get, path = "/v1/episodes/{id}", tag = "episodes",
+    security(("bearer" = [])),
+    params(("id" = String, Path, description = "Episode id")),
+    responses(
+        (status = 200, body = EpisodeView),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody), (status = 404, body = ErrorBody)))]
+pub async fn get_episode(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<axum::Json<EpisodeView>, ApiError> {
+    let found = state.registry.lookup(&id).await?;
+    authorize(&state, &headers, None, Some(&found))?;
+    Ok(axum::Json(state.registry.view(&found).await?))
+}
+
+#[utoipa::path(delete, path = "/v1/episodes/{id}", tag = "episodes",
+    security(("bearer" = [])),
+    params(("id" = String, Path, description = "Episode id")),
+    responses(
+        (status = 202, description = "Stored as ended; the actor stops in the background", body = EpisodeView),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 409, description = "Already ended", body = ErrorBody)))]
+pub async fn delete_episode(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<(StatusCode, axum::Json<EpisodeView>), ApiError> {
+    let found = state.registry.lookup(&id).await?;
+    authorize(&state, &headers, None, Some(&found))?;
+    Ok((StatusCode::ACCEPTED, axum::Json(state.registry.end(found).await?)))
+}
+
+#[utoipa::path(post, path = "/v1/episodes/{id}/feedback", tag = "episodes",
+    security(("bearer" = [])),
+    params(("id" = String, Path, description = "Episode id")),
+    request_body = FeedbackRequest,
+    responses(
+        (status = 200, description = "Stored and in force", body = FeedbackResponse),
+        (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+        (status = 404, body = ErrorBody), (status = 409, description = "Episode ended", body = ErrorBody),
+        (status = 413, body = ErrorBody), (status = 422, description = "Text too long or empty", body = ErrorBody),
+        (status = 503, description = "Too much feedback waiting", body = ErrorBody)))]
+pub async fn post_feedback(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+    Json(req): Json<FeedbackRequest>,
+) -> Result<axum::Json<FeedbackResponse>, ApiError> {
+    let found = state.registry.lookup(&id).await?;
+    authorize(&state, &headers, None, Some(&found))?;
+    let Lookup::Active(episode) = found else {
+        return Err(ApiError::Conflict(format!("episode `{id}` has ended")));
+    };
+    state.registry.check_text(&req.text)?;
+    let FeedbackReply { guidance, understood, changed, clamped } =
+        episode.feedback(req.text, Channel::Rest).await?;
+    Ok(axum::Json(FeedbackResponse { guidance, understood, changed, clamped }))
+}
+
+#[utoipa::path(get, path = "/v1/episodes/{id}/memory", tag = "episodes",
+    security(("bearer" = [])),
+    params(("id" = String, Path, description = "Episode id"), MemoryQuery),
+    responses(
+        (status = 200, description = "Guidance versions, feedback, and one page of steps", body = MemoryPage),
+        (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
+        (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
+pub async fn get_memory(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    Query(q): Query<MemoryQuery>,
+    headers: HeaderMap,
+) -> Result<axum::Json<MemoryPage>, ApiError> {
+    let limit = q.limit.unwrap_or(DEFAULT_PAGE);
+    if !(1..=MAX_PAGE).contains(&limit) {
+        return Err(ApiError::Invalid(format!("limit must be 1 to {MAX_PAGE}")));
+    }
+    let found = state.registry.lookup(&id).await?;
+    authorize(&state, &headers, None, Some(&found))?;
+    let store = state.registry.store();
+    let internal = |e: crate::memory::MemoryError| ApiError::Internal(e.to_string());
+    // Read-your-writes: steps the writer still holds are committed before the page is read.
+    state.registry.writer().flush().await.map_err(internal)?;
+    let steps = store.steps(&id, q.after, limit).await.map_err(internal)?;
+    let next_after = (steps.len() as u32 == limit).then(|| steps.last().map(|s| s.seq)).flatten();
+    Ok(axum::Json(MemoryPage {
+        episode_id: id.clone(),
+        guidance_versions: store.guidance_versions(&id).await.map_err(internal)?,
+        feedback: store.feedback(&id).await.map_err(internal)?,
+        steps,
+        next_after,
+    }))
+}
+
+#[utoipa::path(get, path = "/v1/episodes/{id}/ws", tag = "stream",
+    security(("bearer" = [])),
+    params(("id" = String, Path, description = "Episode id"), TokenQuery),
+    responses(
+        (status = 101, description = "WebSocket. Client sends `ClientFrame`s (observation, feedback); the server \
+            sends `ServerFrame`s (command, guidance, error). Both are JSON text tagged by `type`; schemas in \
+            components."),
+        (status = 400, description = "Not a WebSocket request", body = ErrorBody),
+        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody), (status = 404, body = ErrorBody),
+        (status = 409, description = "Episode ended", body = ErrorBody)))]
+pub async fn open_stream(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    Query(q): Query<TokenQuery>,
+    headers: HeaderMap,
+    upgrade: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
+) -> Result<Response, ApiError> {
+    let found = state.registry.lookup(&id).await?;
+    authorize(&state, &headers, q.token.as_deref(), Some(&found))?;
+    let Lookup::Active(episode) = found else {
+        return Err(ApiError::Conflict(format!("episode `{id}` has ended")));
+    };
+    let upgrade = upgrade.map_err(|e| ApiError::BadRequest(e.body_text()))?;
+    let limits = state.frame_limits;
+    let shutdown = state.shutdown.clone();
+    // The protocol limit sits well above the frame limit so an oversized frame is read and
+    // answered with an `error` frame instead of closing the connection.
+    let protocol_max = limits.max_bytes.saturating_mul(16);
+    Ok(upgrade
+        .max_message_size(protocol_max)
+        .max_frame_size(protocol_max)
+        .on_upgrade(move |socket| super::socket::serve(socket, episode, limits, shutdown)))
+}
+
+#[utoipa::path(get, path = "/healthz", tag = "ops", responses((status = 200, description = "The process answers", body = Health)))]
+pub async fn healthz() -> axum::Json<Health> {
+    axum::Json(Health { status: "ok".into() })
+}
+
+#[utoipa::path(get, path = "/readyz", tag = "ops",
+    responses((status = 200, description = "Storage answers and the server is not shutting down", body = Health),
+              (status = 503, body = ErrorBody)))]
+pub async fn readyz(State(state): State<AppState>) -> Result<axum::Json<Health>, ApiError> {
+    if !state.ready.load(Ordering::Relaxed) {
+        return Err(ApiError::Unavailable("shutting down".into()));
+    }
+    state.registry.store().ping().await.map_err(|e| ApiError::Unavailable(format!("storage: {e}")))?;
+    Ok(axum::Json(Health { status: "ready".into() }))
+}
+
+#[utoipa::path(get, path = "/metrics", tag = "ops",
+    responses((status = 200, description = "Prometheus text exposition", content_type = "text/plain", body = String)))]
+pub async fn metrics(State(state): State<AppState>) -> impl IntoResponse {
+    metrics::gauge!("salm_episodes_active").set(state.registry.active_count() as f64);
+    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], state.metrics.render())
+}
+
+fn ws_url(state: &AppState, headers: &HeaderMap, id: &str) -> String {
+    let base = match &state.public_url {
+        Some(url) => url.trim_end_matches('/').replacen("http", "ws", 1),
+        None => {
+            let host = headers.get(header::HOST).and_then(|h| h.to_str().ok()).unwrap_or("127.0.0.1");
+            format!("ws://{host}")
+        }
+    };
+    format!("{base}/v1/episodes/{id}/ws")
+}

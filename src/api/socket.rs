@@ -1,0 +1,107 @@
+//! One WebSocket connection: reads text frames, has `ws::decode` check them, hands observations and
+//! feedback to the episode, and writes what the episode sends back. A refused frame is answered by
+//! an `error` frame and the connection carries on. It ends when the client closes, when a newer
+//! connection to the same episode takes over, when the episode ends, or at server shutdown.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use axum::extract::ws::{CloseFrame, Message, WebSocket};
+use futures_util::{SinkExt, StreamExt};
+use tokio::sync::watch;
+
+use super::frames::{ClientFrame, ErrorFrame, ServerFrame};
+use super::ws::{FrameError, FrameLimits, decode};
+use crate::episode::{Counters, EpisodeError, EpisodeHandle};
+
+/// Close codes: 1001 going away (shutdown), 4000 replaced by a newer connection or episode ended.
+const GOING_AWAY: u16 = 1001;
+const TAKEN_OVER: u16 = 4000;
+
+pub async fn serve(
+    socket: WebSocket,
+    episode: Arc<EpisodeHandle>,
+    limits: FrameLimits,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let (mut tx, mut rx) = socket.split();
+    let Ok(attachment) = episode.attach().await else {
+        let _ = tx.send(close(TAKEN_OVER, "episode has ended")).await;
+        return;
+    };
+    let conn = attachment.conn;
+    let mut outbox = attachment.outbox;
+    metrics::gauge!("salm_ws_connections").increment(1.0);
+    loop {
+        tokio::select! {
+            incoming = rx.next() => {
+                let msg = match incoming {
+                    Some(Ok(msg)) => msg,
+                    // A broken or closed socket: nothing left to answer.
+                    Some(Err(_)) | None => break,
+                };
+                let reply = match msg {
+                    Message::Text(text) => on_text(&episode, text.as_str(), &limits),
+                    Message::Binary(_) => Err(FrameError::Binary.to_frame()),
+                    Message::Close(_) => break,
+                    // Pings are answered by the protocol layer.
+                    Message::Ping(_) | Message::Pong(_) => Ok(()),
+                };
+                if let Err(frame) = reply {
+                    Counters::bump(&episode.counters.rejected_frames);
+                    metrics::counter!("salm_frames_rejected_total", "code" => frame.code.clone()).increment(1);
+                    if send(&mut tx, &ServerFrame::Error(frame)).await.is_err() {
+                        break;
+                    }
+                }
+            }
+            out = outbox.recv() => match out {
+                Some(out) => {
+                    if send(&mut tx, &ServerFrame::from(out)).await.is_err() {
+                        break;
+                    }
+                }
+                None => {
+                    let _ = tx.send(close(TAKEN_OVER, "replaced by a newer connection, or the episode ended")).await;
+                    break;
+                }
+            },
+            _ = shutdown.changed() => {
+                let _ = tx.send(close(GOING_AWAY, "server shutting down")).await;
+                break;
+            }
+        }
+    }
+    episode.detach(conn);
+    metrics::gauge!("salm_ws_connections").decrement(1.0);
+}
+
+fn on_text(episode: &EpisodeHandle, text: &str, limits: &FrameLimits) -> Result<(), ErrorFrame> {
+    let received = Instant::now();
+    match decode(text, limits).map_err(|e| e.to_frame())? {
+        ClientFrame::Observation(obs) => {
+            episode.observe(obs, received);
+            Ok(())
+        }
+        ClientFrame::Feedback(f) => episode.feedback_nowait(f.text).map_err(|e| {
+            let code = match e {
+                EpisodeError::Busy(_) => "busy",
+                EpisodeError::Ended(_) => "episode_ended",
+                _ => "internal",
+            };
+            ErrorFrame { code: code.to_string(), message: e.to_string() }
+        }),
+    }
+}
+
+async fn send<S>(tx: &mut S, frame: &ServerFrame) -> Result<(), axum::Error>
+where
+    S: futures_util::Sink<Message, Error = axum::Error> + Unpin,
+{
+    let text = serde_json::to_string(frame).unwrap_or_default();
+    tx.send(Message::Text(text.into())).await
+}
+
+fn close(code: u16, reason: &str) -> Message {
+    Message::Close(Some(CloseFrame { code, reason: reason.into() }))
+}

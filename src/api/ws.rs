@@ -1,0 +1,196 @@
+//! Decoding and validating WebSocket frames, and nothing else: text in, a `ClientFrame` whose every
+//! number is finite and in range out, or a `FrameError` with a stable code. What a frame means is
+//! the episode's business (`episode/`); moving frames over the socket is `api::socket`'s.
+
+use std::collections::HashSet;
+
+use crowdsim::Observation;
+
+use super::frames::{ClientFrame, ErrorFrame};
+
+/// Limits a frame must respect.
+#[derive(Debug, Clone, Copy)]
+pub struct FrameLimits {
+    pub max_bytes: usize,
+    pub max_humans: usize,
+    pub max_text_chars: usize,
+}
+
+/// Coordinates (m) beyond this are a unit or frame mistake, not a place.
+const MAX_COORD_M: f64 = 10_000.0;
+/// Speeds (m/s) beyond this are a tracking glitch, not a pedestrian or a service robot.
+const MAX_SPEED_MPS: f64 = 50.0;
+/// Agent radii (m) outside (0, MAX_RADIUS_M].
+const MAX_RADIUS_M: f64 = 10.0;
+/// Episode time (s): 0 up to about 30 years, enough for any clock that starts at the episode.
+const MAX_T_S: f64 = 1e9;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FrameError {
+    #[error("frame is {size} bytes; at most {max} are accepted")]
+    TooLarge { size: usize, max: usize },
+    #[error("binary frames are not supported; send JSON text")]
+    Binary,
+    #[error("not valid JSON: {0}")]
+    BadJson(String),
+    #[error("not a valid frame: {0}")]
+    BadFrame(String),
+    #[error("{0} must be a finite number")]
+    NotFinite(String),
+    #[error("{field} = {value} is outside [{min}, {max}]")]
+    OutOfRange { field: String, value: f64, min: f64, max: f64 },
+    #[error("{n} humans; at most {max} are accepted")]
+    TooManyHumans { n: usize, max: usize },
+    #[error("human id {0} appears twice")]
+    DuplicateHuman(u32),
+    #[error("feedback is {len} characters; at most {max} are accepted")]
+    TextTooLong { len: usize, max: usize },
+    #[error("feedback text is empty")]
+    EmptyText,
+}
+
+impl FrameError {
+    pub fn code(&self) -> &'static str {
+        match self {
+            FrameError::TooLarge { .. } => "frame_too_large",
+            FrameError::Binary => "binary_not_supported",
+            FrameError::BadJson(_) => "bad_json",
+            FrameError::BadFrame(_) | FrameError::DuplicateHuman(_) | FrameError::EmptyText => "bad_frame",
+            FrameError::NotFinite(_) => "not_finite",
+            FrameError::OutOfRange { .. } => "out_of_range",
+            FrameError::TooManyHumans { .. } => "too_many_humans",
+            FrameError::TextTooLong { .. } => "text_too_long",
+        }
+    }
+
+    pub fn to_frame(&self) -> ErrorFrame {
+        ErrorFrame { code: self.code().to_string(), message: self.to_string() }
+    }
+}
+
+/// Decodes one text frame and checks it against `limits`.
+pub fn decode(text: &str, limits: &FrameLimits) -> Result<ClientFrame, FrameError> {
+    if text.len() > limits.max_bytes {
+        return Err(FrameError::TooLarge { size: text.len(), max: limits.max_bytes });
+    }
+    let frame: ClientFrame = serde_json::from_str(text).map_err(classify)?;
+    match &frame {
+        ClientFrame::Observation(obs) => validate_observation(obs, limits)?,
+        ClientFrame::Feedback(f) => {
+            let len = f.text.chars().count();
+            if len > limits.max_text_chars {
+                return Err(FrameError::TextTooLong { len, max: limits.max_text_chars });
+            }
+            if f.text.trim().is_empty() {
+                return Err(FrameError::EmptyText);
+            }
+        }
+    }
+    Ok(frame)
+}
+
+fn classify(e: serde_json::Error) -> FrameError {
+    let msg = e.to_string();
+    // JSON has no NaN or infinity; a literal too large for f64 is the only way to send one.
+    if msg.contains("number out of range") {
+        return FrameError::NotFinite(format!("a number ({msg})"));
+    }
+    match e.classify() {
+        serde_json::error::Category::Data => FrameError::BadFrame(msg),
+        _ => FrameError::BadJson(msg),
+    }
+}
+
+pub fn validate_observation(obs: &Observation, limits: &FrameLimits) -> Result<(), FrameError> {
+    if obs.humans.len() > limits.max_humans {
+        return Err(FrameError::TooManyHumans { n: obs.humans.len(), max: limits.max_humans });
+    }
+    check("t", obs.t, 0.0, MAX_T_S)?;
+    let r = &obs.robot;
+    agent("robot", [r.px, r.py], [r.vx, r.vy], r.radius)?;
+    let mut seen = HashSet::with_capacity(obs.humans.len());
+    for (i, h) in obs.humans.iter().enumerate() {
+        agent(&format!("humans[{i}]"), [h.px, h.py], [h.vx, h.vy], h.radius)?;
+        if !seen.insert(h.id) {
+            return Err(FrameError::DuplicateHuman(h.id));
+        }
+    }
+    Ok(())
+}
+
+fn agent(name: &str, p: [f64; 2], v: [f64; 2], radius: f64) -> Result<(), FrameError> {
+    check(&format!("{name}.px"), p[0], -MAX_COORD_M, MAX_COORD_M)?;
+    check(&format!("{name}.py"), p[1], -MAX_COORD_M, MAX_COORD_M)?;
+    check(&format!("{name}.vx"), v[0], -MAX_SPEED_MPS, MAX_SPEED_MPS)?;
+    check(&format!("{name}.vy"), v[1], -MAX_SPEED_MPS, MAX_SPEED_MPS)?;
+    check(&format!("{name}.radius"), radius, f64::MIN_POSITIVE, MAX_RADIUS_M)
+}
+
+fn check(field: &str, value: f64, min: f64, max: f64) -> Result<(), FrameError> {
+    if !value.is_finite() {
+        return Err(FrameError::NotFinite(field.to_string()));
+    }
+    if value < min || value > max {
+        return Err(FrameError::OutOfRange { field: field.to_string(), value, min, max });
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const LIMITS: FrameLimits = FrameLimits { max_bytes: 1 << 20, max_humans: 256, max_text_chars: 2000 };
+
+    fn obs_json(humans: &str) -> String {
+        format!(
+            r#"{{"type":"observation","t":0.5,"robot":{{"px":0,"py":0,"vx":0,"vy":0,"radius":0.3}},"humans":[{humans}]}}"#
+        )
+    }
+
+    #[test]
+    fn a_well_formed_observation_decodes() {
+        let f = decode(&obs_json(r#"{"id":1,"px":1,"py":2,"vx":0,"vy":0,"radius":0.3}"#), &LIMITS).unwrap();
+        assert!(matches!(f, ClientFrame::Observation(o) if o.humans.len() == 1 && o.t == 0.5));
+    }
+
+    #[test]
+    fn a_number_too_large_for_a_double_is_reported_as_not_finite() {
+        let text = obs_json(r#"{"id":1,"px":1e999,"py":2,"vx":0,"vy":0,"radius":0.3}"#);
+        assert_eq!(decode(&text, &LIMITS).unwrap_err().code(), "not_finite");
+    }
+
+    #[test]
+    fn a_nan_literal_is_bad_json() {
+        let text = obs_json(r#"{"id":1,"px":NaN,"py":2,"vx":0,"vy":0,"radius":0.3}"#);
+        assert_eq!(decode(&text, &LIMITS).unwrap_err().code(), "bad_json");
+    }
+
+    #[test]
+    fn an_unknown_frame_type_and_a_wrong_type_are_bad_frames() {
+        assert_eq!(decode(r#"{"type":"teleport","x":1}"#, &LIMITS).unwrap_err().code(), "bad_frame");
+        let wrong = r#"{"type":"observation","t":"soon","robot":{},"humans":[]}"#;
+        assert_eq!(decode(wrong, &LIMITS).unwrap_err().code(), "bad_frame");
+    }
+
+    #[test]
+    fn too_many_humans_and_duplicate_ids_are_refused() {
+        let one = r#"{"id":1,"px":1,"py":2,"vx":0,"vy":0,"radius":0.3}"#;
+        let many = vec![one; 257].join(",");
+        assert_eq!(decode(&obs_json(&many), &LIMITS).unwrap_err().code(), "too_many_humans");
+        let twice = [one, one].join(",");
+        assert_eq!(decode(&obs_json(&twice), &LIMITS).unwrap_err(), FrameError::DuplicateHuman(1));
+    }
+
+    #[test]
+    fn a_negative_radius_is_out_of_range() {
+        let text = obs_json(r#"{"id":1,"px":1,"py":2,"vx":0,"vy":0,"radius":-0.3}"#);
+        assert_eq!(decode(&text, &LIMITS).unwrap_err().code(), "out_of_range");
+    }
+
+    #[test]
+    fn feedback_over_the_limit_is_refused() {
+        let text = format!(r#"{{"type":"feedback","text":"{}"}}"#, "a".repeat(2001));
+        assert_eq!(decode(&text, &LIMITS).unwrap_err().code(), "text_too_long");
+    }
+}

@@ -1,0 +1,215 @@
+//! Putting the server together and taking it apart: open memory, start the step writer, build the
+//! registry and router, listen, and on the shutdown signal stop in order — stop accepting, close
+//! every WebSocket, stop every episode actor, flush the step writer, checkpoint and close SQLite.
+//! `salm serve` and the integration tests both start the server through `Server::start`.
+
+use std::collections::BTreeMap;
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
+
+use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
+use tokio::sync::watch;
+use tokio::task::JoinHandle;
+
+use crate::api::{self, AppState, ws::FrameLimits};
+use crate::config::Settings;
+use crate::episode::{Registry, RegistryConfig, token_digest};
+use crate::guidance::GuidanceParser;
+use crate::guidance::offline::OfflineParser;
+use crate::memory::{MemoryError, StepWriter, Store};
+use crate::navigator::{self, NavigatorConfig};
+
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    #[error("memory: {0}")]
+    Memory(#[from] MemoryError),
+    #[error("cannot listen on {addr}: {source}")]
+    Bind { addr: SocketAddr, source: std::io::Error },
+    #[error("default method: {0}")]
+    Method(String),
+    #[error("default language backend `{0}` has no guidance parser")]
+    Llm(String),
+}
+
+/// The guidance parsers every server has: the offline grammar, under `offline`.
+pub fn default_parsers() -> BTreeMap<String, Arc<dyn GuidanceParser>> {
+    let offline: Arc<dyn GuidanceParser> = Arc::new(OfflineParser::new());
+    BTreeMap::from([("offline".to_string(), offline)])
+}
+
+/// The Prometheus recorder, installed once per process (metrics are process-global).
+pub fn metrics_handle() -> PrometheusHandle {
+    static HANDLE: OnceLock<PrometheusHandle> = OnceLock::new();
+    HANDLE
+        .get_or_init(|| {
+            // Command latency buckets from 50 µs to 1 s: the target (p99 <= 5 ms) sits mid-range.
+            let buckets =
+                [0.00005, 0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 1.0];
+            let builder = PrometheusBuilder::new()
+                .set_buckets_for_metric(Matcher::Suffix("_seconds".to_string()), &buckets)
+                .expect("bucket list is not empty");
+            let recorder = builder.build_recorder();
+            let handle = recorder.handle();
+            // Another recorder (a test harness's) may already be installed; rendering then shows
+            // only what this one saw, which is nothing, but the server still runs.
+            if metrics::set_global_recorder(recorder).is_err() {
+                tracing::warn!("a metrics recorder was already installed; /metrics will be empty");
+            }
+            describe_metrics();
+            handle
+        })
+        .clone()
+}
+
+fn describe_metrics() {
+    use metrics::{Unit, describe_counter, describe_gauge, describe_histogram};
+    describe_gauge!("salm_episodes_active", "Episodes with a running actor");
+    describe_gauge!("salm_ws_connections", "Open episode WebSockets");
+    describe_counter!("salm_observations_total", "Observations received");
+    describe_counter!("salm_observations_dropped_total", "Observations replaced by a newer one before use");
+    describe_counter!("salm_commands_dropped_total", "Commands not sent because the client was not reading");
+    describe_histogram!(
+        "salm_command_latency_seconds",
+        Unit::Seconds,
+        "Observation received to command ready"
+    );
+    describe_counter!("salm_frames_rejected_total", "WebSocket frames refused, by error code");
+    describe_counter!("salm_feedback_total", "Feedback sentences interpreted, by channel");
+    describe_counter!("salm_errors_total", "Block failures, by role");
+    describe_counter!("salm_http_errors_total", "REST error responses, by code");
+    describe_counter!("salm_steps_written_total", "Steps committed to memory");
+    describe_counter!("salm_steps_dropped_total", "Steps lost (writer queue full or write failed)");
+    describe_counter!("salm_llm_records_dropped_total", "LLM call records lost");
+}
+
+/// A running server.
+pub struct Server {
+    pub addr: SocketAddr,
+    trigger: watch::Sender<bool>,
+    task: JoinHandle<()>,
+}
+
+impl Server {
+    /// Opens memory, binds `settings.bind` and serves until `shutdown` is called (or the future
+    /// from `wait` is dropped with the runtime).
+    pub async fn start(
+        settings: &Settings,
+        parsers: BTreeMap<String, Arc<dyn GuidanceParser>>,
+    ) -> Result<Server, AppError> {
+        let store = Store::open(&settings.db).await?;
+        let (writer, writer_task) =
+            StepWriter::spawn(store.clone(), settings.step_queue, settings.step_batch);
+        let default_method = match &settings.default_method {
+            Some(m) => m.clone(),
+            None if navigator::METHODS.contains(&"salm") => "salm".to_string(),
+            None => "orca".to_string(),
+        };
+        let nav_cfg = NavigatorConfig { time_step: settings.time_step_s };
+        navigator::build(&default_method, &nav_cfg).map_err(|e| AppError::Method(e.to_string()))?;
+        let default_llm = "offline".to_string();
+        if !parsers.contains_key(&default_llm) {
+            return Err(AppError::Llm(default_llm));
+        }
+        let registry = Arc::new(Registry::new(
+            store.clone(),
+            writer.clone(),
+            parsers,
+            RegistryConfig {
+                default_method,
+                default_mode: settings.default_mode,
+                default_llm,
+                max_active: settings.max_active_episodes,
+                max_text_chars: settings.max_feedback_chars,
+                outbox_capacity: settings.ws_outbox,
+                feedback_queue: settings.feedback_queue,
+                navigator: nav_cfg,
+            },
+        ));
+        let (trigger, shutdown) = watch::channel(false);
+        let ready = Arc::new(AtomicBool::new(true));
+        let metrics = metrics_handle();
+        let state = AppState {
+            registry: registry.clone(),
+            metrics: metrics.clone(),
+            frame_limits: FrameLimits {
+                max_bytes: settings.ws_max_frame_bytes,
+                max_humans: settings.max_humans,
+                max_text_chars: settings.max_feedback_chars,
+            },
+            public_url: settings.public_url.clone(),
+            admin_token_sha256: settings.admin_token.as_ref().map(|t| token_digest(&t.0)),
+            shutdown: shutdown.clone(),
+            ready: ready.clone(),
+        };
+        let router = api::router(state, settings);
+        let listener = tokio::net::TcpListener::bind(settings.bind)
+            .await
+            .map_err(|source| AppError::Bind { addr: settings.bind, source })?;
+        let addr = listener.local_addr().map_err(|source| AppError::Bind { addr: settings.bind, source })?;
+        let mut stop = shutdown.clone();
+        let task = tokio::spawn(async move {
+            // Histograms and summaries age out only when upkeep runs; without an HTTP listener
+            // nothing else runs it.
+            let upkeep_handle = metrics.clone();
+            let upkeep = tokio::spawn(async move {
+                let mut tick = tokio::time::interval(std::time::Duration::from_secs(5));
+                loop {
+                    tick.tick().await;
+                    upkeep_handle.run_upkeep();
+                }
+            });
+            let signal = async move {
+                let _ = stop.wait_for(|s| *s).await;
+                ready.store(false, Ordering::Relaxed);
+            };
+            if let Err(e) = axum::serve(listener, router).with_graceful_shutdown(signal).await {
+                tracing::error!(error = %e, "server failed");
+            }
+            registry.shutdown().await;
+            if let Err(e) = writer.close().await {
+                tracing::warn!(error = %e, "step writer was already closed");
+            }
+            let _ = writer_task.await;
+            store.close().await;
+            upkeep.abort();
+            tracing::info!("shut down cleanly");
+        });
+        tracing::info!(%addr, "listening");
+        Ok(Server { addr, trigger, task })
+    }
+
+    /// Begins graceful shutdown and waits until storage is flushed and closed.
+    pub async fn shutdown(self) {
+        let _ = self.trigger.send(true);
+        let _ = self.task.await;
+    }
+
+    /// Serves until SIGINT or SIGTERM, then shuts down gracefully.
+    pub async fn run_until_signal(self) {
+        wait_for_signal().await;
+        tracing::info!("signal received; shutting down");
+        self.shutdown().await;
+    }
+}
+
+async fn wait_for_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+}

@@ -1,0 +1,27 @@
+//! `salm serve`: the SALM server on embedded defaults, a TOML file, `SALM_*` variables and flags
+//! (see `config::Settings` for every setting). Runs until SIGINT or SIGTERM, then shuts down
+//! gracefully: WebSockets closed, episode actors stopped, steps flushed, SQLite checkpointed.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use crate::app::{Server, default_parsers};
+use crate::config::{Settings, SettingsLayer};
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// TOML settings file (keys as the flags below, with underscores).
+    #[arg(long, env = "SALM_CONFIG")]
+    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub settings: SettingsLayer,
+}
+
+pub async fn run(args: Args) -> anyhow::Result<()> {
+    let settings = Settings::load(args.config.as_deref(), args.settings).context("loading settings")?;
+    let server = Server::start(&settings, default_parsers()).await.context("starting the server")?;
+    println!("salm listening on http://{} (docs at /docs)", server.addr);
+    server.run_until_signal().await;
+    Ok(())
+}

@@ -1,0 +1,415 @@
+//! The episode actor: a tokio task that owns one episode and serialises everything that changes it.
+//! Observations arrive through the latest-value slot and are answered one command each; feedback
+//! arrives as messages and is interpreted in a side task (one at a time, so each sentence sees the
+//! guidance the previous one left) while commands keep flowing; the new guidance is swapped in only
+//! once stored. Every queue here is bounded.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
+use std::time::Instant;
+
+use crowdsim::{Guidance, Observation, Point, Task};
+use tokio::sync::{mpsc, oneshot};
+use tokio::task::JoinHandle;
+
+use super::feedback::{Interpreted, Sentence, interpret};
+use super::slot::ObservationSlot;
+use super::{Command, Counters, EpisodeError, FeedbackReply, GuidanceUpdate, Notice, Outbound};
+use crate::config::Mode;
+use crate::guidance::GuidanceParser;
+use crate::memory::{Channel, StepRecord, StepWriter, Store, now_ms};
+use crate::navigator::Navigator;
+
+type FeedbackResult = Result<FeedbackReply, EpisodeError>;
+
+pub(super) enum Control {
+    Feedback { text: String, channel: Channel, reply: Option<oneshot::Sender<FeedbackResult>> },
+    Attach { reply: oneshot::Sender<Attachment> },
+    Detach { conn: u64 },
+    Snapshot { reply: oneshot::Sender<Snapshot> },
+    Stop { reply: oneshot::Sender<()> },
+}
+
+/// A WebSocket's end of the episode: its outbound queue. A newer attachment replaces it, which
+/// closes this queue (a robot that reconnects takes over from its stale connection).
+pub struct Attachment {
+    pub conn: u64,
+    pub outbox: mpsc::Receiver<Outbound>,
+}
+
+pub(super) struct Snapshot {
+    pub guidance: Guidance,
+    pub connected: bool,
+    pub last_command: Option<Command>,
+}
+
+/// Fixed facts about an episode, readable without asking the actor.
+#[derive(Debug, Clone)]
+pub struct EpisodeMeta {
+    pub id: Arc<str>,
+    pub token_sha256: String,
+    pub task: Task,
+    pub method: String,
+    pub mode: Mode,
+    pub llm: String,
+    pub landmarks: Arc<BTreeMap<String, Point>>,
+    pub created_at_ms: i64,
+}
+
+/// How callers reach a running episode. Cheap to share; holds no lock across episodes.
+pub struct EpisodeHandle {
+    pub meta: EpisodeMeta,
+    pub counters: Arc<Counters>,
+    ctrl: mpsc::Sender<Control>,
+    slot: Arc<ObservationSlot>,
+    task: std::sync::Mutex<Option<JoinHandle<()>>>,
+}
+
+impl EpisodeHandle {
+    /// Hands an observation to the episode; the newest one wins.
+    pub fn observe(&self, obs: Observation, received: Instant) {
+        Counters::bump(&self.counters.observations);
+        metrics::counter!("salm_observations_total").increment(1);
+        if self.slot.put(obs, received) {
+            Counters::bump(&self.counters.dropped_observations);
+            metrics::counter!("salm_observations_dropped_total").increment(1);
+        }
+    }
+
+    /// Interprets a sentence and waits until it is stored and in force.
+    pub async fn feedback(&self, text: String, channel: Channel) -> FeedbackResult {
+        let (reply, wait) = oneshot::channel();
+        self.send(Control::Feedback { text, channel, reply: Some(reply) })?;
+        wait.await.map_err(|_| self.ended())?
+    }
+
+    /// Queues a sentence whose answer goes to the attached WebSocket as a `guidance` frame.
+    pub fn feedback_nowait(&self, text: String) -> Result<(), EpisodeError> {
+        self.send(Control::Feedback { text, channel: Channel::Ws, reply: None })
+    }
+
+    pub async fn attach(&self) -> Result<Attachment, EpisodeError> {
+        let (reply, wait) = oneshot::channel();
+        self.send(Control::Attach { reply })?;
+        wait.await.map_err(|_| self.ended())
+    }
+
+    pub fn detach(&self, conn: u64) {
+        let _ = self.ctrl.try_send(Control::Detach { conn });
+    }
+
+    pub(super) async fn snapshot(&self) -> Result<Snapshot, EpisodeError> {
+        let (reply, wait) = oneshot::channel();
+        self.send(Control::Snapshot { reply })?;
+        wait.await.map_err(|_| self.ended())
+    }
+
+    /// Stops the actor after the feedback in flight, and waits for it to end.
+    pub(super) async fn stop(&self) {
+        let (reply, wait) = oneshot::channel();
+        if self.ctrl.send(Control::Stop { reply }).await.is_ok() {
+            let _ = wait.await;
+        }
+        let task = self.task.lock().unwrap_or_else(|e| e.into_inner()).take();
+        if let Some(task) = task {
+            let _ = task.await;
+        }
+    }
+
+    fn send(&self, msg: Control) -> Result<(), EpisodeError> {
+        self.ctrl.try_send(msg).map_err(|e| match e {
+            mpsc::error::TrySendError::Full(_) => {
+                EpisodeError::Busy(format!("episode `{}` is busy; try again", self.meta.id))
+            }
+            mpsc::error::TrySendError::Closed(_) => self.ended(),
+        })
+    }
+
+    fn ended(&self) -> EpisodeError {
+        EpisodeError::Ended(self.meta.id.to_string())
+    }
+}
+
+/// Everything an actor starts from.
+pub(super) struct ActorInit {
+    pub meta: EpisodeMeta,
+    /// Every guidance version so far, oldest first; never empty.
+    pub history: Vec<Guidance>,
+    pub navigator: Box<dyn Navigator>,
+    pub parser: Arc<dyn GuidanceParser>,
+    pub store: Store,
+    pub writer: StepWriter,
+    pub next_seq: u64,
+    pub outbox_capacity: usize,
+    pub feedback_queue: usize,
+}
+
+pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
+    // Control messages are few (feedback, attach, snapshots); 32 absorbs bursts without letting a
+    // misbehaving client queue unbounded work.
+    let (ctrl_tx, ctrl_rx) = mpsc::channel(32);
+    let slot = Arc::new(ObservationSlot::default());
+    let counters = Arc::new(Counters::default());
+    let handle = Arc::new(EpisodeHandle {
+        meta: init.meta.clone(),
+        counters: counters.clone(),
+        ctrl: ctrl_tx,
+        slot: slot.clone(),
+        task: std::sync::Mutex::new(None),
+    });
+    let actor = Actor {
+        history: init.history,
+        navigator: init.navigator,
+        parser: init.parser,
+        store: init.store,
+        writer: init.writer,
+        next_seq: init.next_seq,
+        outbox_capacity: init.outbox_capacity,
+        feedback_limit: init.feedback_queue,
+        meta: init.meta,
+        counters,
+        slot,
+        outbox: None,
+        next_conn: 0,
+        last_obs: None,
+        last_command: None,
+        waiting: VecDeque::new(),
+    };
+    let task = tokio::spawn(actor.run(ctrl_rx));
+    *handle.task.lock().unwrap_or_else(|e| e.into_inner()) = Some(task);
+    handle
+}
+
+struct Waiting {
+    text: String,
+    channel: Channel,
+    reply: Option<oneshot::Sender<FeedbackResult>>,
+}
+
+type InFlight = JoinHandle<(Waiting, Result<Interpreted, EpisodeError>)>;
+
+struct Actor {
+    meta: EpisodeMeta,
+    history: Vec<Guidance>,
+    navigator: Box<dyn Navigator>,
+    parser: Arc<dyn GuidanceParser>,
+    store: Store,
+    writer: StepWriter,
+    counters: Arc<Counters>,
+    slot: Arc<ObservationSlot>,
+    next_seq: u64,
+    outbox_capacity: usize,
+    feedback_limit: usize,
+    outbox: Option<(u64, mpsc::Sender<Outbound>)>,
+    next_conn: u64,
+    last_obs: Option<Observation>,
+    last_command: Option<Command>,
+    waiting: VecDeque<Waiting>,
+}
+
+impl Actor {
+    async fn run(mut self, mut ctrl: mpsc::Receiver<Control>) {
+        let mut in_flight: Option<InFlight> = None;
+        let slot = self.slot.clone();
+        let stop_reply = loop {
+            tokio::select! {
+                // Control first: a stop or a feedback must not wait behind a stream of observations.
+                biased;
+                msg = ctrl.recv() => match msg {
+                    None => break None,
+                    Some(Control::Stop { reply }) => break Some(reply),
+                    Some(msg) => self.handle(msg),
+                },
+                done = async { in_flight.as_mut().expect("guarded").await }, if in_flight.is_some() => {
+                    in_flight = None;
+                    self.finish(done);
+                },
+                (obs, received) = slot.take() => self.step(obs, received).await,
+            }
+            if in_flight.is_none() {
+                in_flight = self.start_next();
+            }
+        };
+        // The sentence being interpreted may already be committing; let it finish so what is
+        // stored and what was answered agree.
+        if let Some(task) = in_flight {
+            self.finish(task.await);
+        }
+        for w in self.waiting.drain(..) {
+            if let Some(reply) = w.reply {
+                let _ = reply.send(Err(EpisodeError::Ended(self.meta.id.to_string())));
+            }
+        }
+        if let Some(reply) = stop_reply {
+            let _ = reply.send(());
+        }
+    }
+
+    fn guidance(&self) -> &Guidance {
+        self.history.last().expect("an episode always has a guidance version")
+    }
+
+    fn handle(&mut self, msg: Control) {
+        match msg {
+            Control::Feedback { text, channel, reply } => {
+                if self.waiting.len() >= self.feedback_limit {
+                    let err = format!("{} feedback sentences are already waiting", self.waiting.len());
+                    match reply {
+                        Some(reply) => {
+                            let _ = reply.send(Err(EpisodeError::Busy(err)));
+                        }
+                        None => self.push(Outbound::Error(Notice { code: "busy", message: err })),
+                    }
+                } else {
+                    self.waiting.push_back(Waiting { text, channel, reply });
+                }
+            }
+            Control::Attach { reply } => {
+                let (tx, rx) = mpsc::channel(self.outbox_capacity);
+                let conn = self.next_conn;
+                self.next_conn += 1;
+                // Tell the new connection where things stand before any command.
+                let _ = tx.try_send(Outbound::Guidance(GuidanceUpdate {
+                    guidance: self.guidance().clone(),
+                    understood: None,
+                    changed: vec![],
+                }));
+                self.outbox = Some((conn, tx));
+                let _ = reply.send(Attachment { conn, outbox: rx });
+            }
+            Control::Detach { conn } => {
+                if self.outbox.as_ref().is_some_and(|(c, _)| *c == conn) {
+                    self.outbox = None;
+                }
+            }
+            Control::Snapshot { reply } => {
+                let _ = reply.send(Snapshot {
+                    guidance: self.guidance().clone(),
+                    connected: self.outbox.as_ref().is_some_and(|(_, tx)| !tx.is_closed()),
+                    last_command: self.last_command.clone(),
+                });
+            }
+            Control::Stop { .. } => unreachable!("handled in run"),
+        }
+    }
+
+    async fn step(&mut self, obs: Observation, received: Instant) {
+        let guidance = self.history.last().expect("an episode always has a guidance version");
+        let decision = self.navigator.decide(&obs, guidance).await;
+        let latency = received.elapsed();
+        let guidance_version = self.guidance().version;
+        let command = Command {
+            seq: self.next_seq,
+            t: obs.t,
+            vx: decision.velocity.x,
+            vy: decision.velocity.y,
+            method: self.meta.method.clone(),
+            guidance_version,
+            sources: decision.sources,
+            safety: decision.safety,
+            latency_us: latency.as_micros() as u64,
+        };
+        self.next_seq += 1;
+        Counters::bump(&self.counters.commands);
+        metrics::histogram!("salm_command_latency_seconds").record(latency.as_secs_f64());
+        self.writer.submit(StepRecord {
+            episode_id: self.meta.id.clone(),
+            seq: command.seq,
+            t: obs.t,
+            observation_json: serde_json::to_string(&obs).unwrap_or_default(),
+            guidance_version,
+            sources: command.sources.clone(),
+            vx: command.vx,
+            vy: command.vy,
+            safety: safety_name(&command),
+            latency_us: command.latency_us,
+            created_at_ms: now_ms(),
+        });
+        self.last_obs = Some(obs);
+        self.last_command = Some(command.clone());
+        self.push(Outbound::Command(command));
+    }
+
+    /// Sends to the attached connection without waiting; a full queue means the client is not
+    /// reading, and the frame is dropped and counted rather than stall the episode.
+    fn push(&mut self, out: Outbound) {
+        let Some((_, tx)) = &self.outbox else { return };
+        match tx.try_send(out) {
+            Ok(()) => {}
+            Err(mpsc::error::TrySendError::Full(_)) => {
+                Counters::bump(&self.counters.dropped_commands);
+                metrics::counter!("salm_commands_dropped_total").increment(1);
+            }
+            Err(mpsc::error::TrySendError::Closed(_)) => self.outbox = None,
+        }
+    }
+
+    fn start_next(&mut self) -> Option<InFlight> {
+        let w = self.waiting.pop_front()?;
+        let parser = self.parser.clone();
+        let store = self.store.clone();
+        let history = self.history.clone();
+        let landmarks = self.meta.landmarks.clone();
+        let observation = self.last_obs.clone();
+        let episode_id = self.meta.id.clone();
+        Some(tokio::spawn(async move {
+            let sentence = Sentence {
+                episode_id: &episode_id,
+                text: &w.text,
+                channel: w.channel,
+                history: &history,
+                landmarks: &landmarks,
+                observation: observation.as_ref(),
+            };
+            let result = interpret(parser.as_ref(), &store, sentence).await;
+            (w, result)
+        }))
+    }
+
+    fn finish(&mut self, done: Result<(Waiting, Result<Interpreted, EpisodeError>), tokio::task::JoinError>) {
+        let (w, result) = match done {
+            Ok(pair) => pair,
+            Err(e) => {
+                // A panicking parser loses its sentence (and its reply), never the episode.
+                tracing::error!(episode = %self.meta.id, error = %e, "feedback task failed");
+                return;
+            }
+        };
+        Counters::bump(&self.counters.feedback);
+        match result {
+            Ok(done) => {
+                if !done.changed.is_empty() {
+                    self.history.push(done.guidance.clone());
+                }
+                if !done.changed.is_empty() || done.channel == Channel::Ws {
+                    self.push(Outbound::Guidance(GuidanceUpdate {
+                        guidance: done.guidance.clone(),
+                        understood: Some(done.understood.clone()),
+                        changed: done.changed.clone(),
+                    }));
+                }
+                if let Some(reply) = w.reply {
+                    let _ = reply.send(Ok(FeedbackReply {
+                        guidance: done.guidance,
+                        understood: done.understood,
+                        changed: done.changed,
+                        clamped: done.clamped,
+                    }));
+                }
+            }
+            Err(e) => match w.reply {
+                Some(reply) => {
+                    let _ = reply.send(Err(e));
+                }
+                None => self.push(Outbound::Error(Notice { code: "internal", message: e.to_string() })),
+            },
+        }
+    }
+}
+
+fn safety_name(command: &Command) -> String {
+    match serde_json::to_value(command.safety) {
+        Ok(serde_json::Value::String(s)) => s,
+        other => format!("{other:?}"),
+    }
+}

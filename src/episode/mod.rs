@@ -1,0 +1,204 @@
+//! Episodes: one actor task per episode owns its state (guidance and its versions, the navigator,
+//! the latest observation and command, counters) and the order things happen in. Handlers and
+//! WebSocket connections talk to it by message through an `EpisodeHandle`; nothing on the control
+//! path (observation -> command) takes a lock shared between episodes.
+//!
+//! What the API acknowledges is committed first: an episode and its first guidance before
+//! `create` returns, every feedback sentence and the guidance version it produced before the
+//! reply. Steps go to the batching writer. This module knows nothing of HTTP or JSON frames.
+
+mod actor;
+mod feedback;
+mod registry;
+mod slot;
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use crowdsim::{Field, Guidance, Norm, Point, Task};
+use serde::{Deserialize, Serialize};
+
+use crate::config::Mode;
+use crate::fusion::safety::SafetyRule;
+use crate::memory::{ClampRecord, EpisodeStatus, MemoryError};
+use crate::navigator::Sources;
+
+pub use actor::{Attachment, EpisodeHandle};
+pub use registry::{Created, Lookup, Registry, RegistryConfig, token_digest};
+
+/// What `POST /v1/episodes` asks for.
+#[derive(Debug, Clone, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct CreateEpisode {
+    pub task: Task,
+    /// P2P destination, world frame, metres.
+    #[serde(default)]
+    pub goal: Option<Point>,
+    /// Tracking id of the user among the observed humans.
+    #[serde(default)]
+    pub user_id: Option<u32>,
+    /// The user's opening sentence, parsed like feedback ("follow me, and keep 1 m from people").
+    #[serde(default)]
+    pub request: Option<String>,
+    #[serde(default)]
+    pub preferences: Option<Preferences>,
+    /// Named places the user may refer to ("the door"), world frame, metres.
+    #[serde(default)]
+    pub landmarks: Option<BTreeMap<String, Point>>,
+    /// Navigation method (`salm` by default, or a baseline / ablation).
+    #[serde(default)]
+    pub method: Option<String>,
+    #[serde(default)]
+    pub mode: Option<Mode>,
+    /// Language backend for this episode's guidance parser (`offline` by default).
+    #[serde(default)]
+    pub llm: Option<String>,
+}
+
+/// Starting preferences; unset fields take the task's defaults.
+#[derive(Debug, Clone, Default, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Preferences {
+    pub social_distance_m: Option<f64>,
+    pub max_speed: Option<f64>,
+    pub norm: Option<Norm>,
+    pub follow_distance_m: Option<f64>,
+}
+
+/// The velocity sent back for one observation.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct Command {
+    /// Per-episode command number, from 0, continuing across a server restart.
+    pub seq: u64,
+    /// The `t` of the observation this answers.
+    pub t: f64,
+    /// m/s, world frame; finite and within the active `max_speed`.
+    pub vx: f64,
+    pub vy: f64,
+    pub method: String,
+    pub guidance_version: u32,
+    pub sources: Sources,
+    pub safety: SafetyRule,
+    /// Server time from receiving the observation to this command, microseconds.
+    pub latency_us: u64,
+}
+
+/// A guidance as pushed to the robot: after every change, in answer to WebSocket feedback, and
+/// once when a connection attaches.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct GuidanceUpdate {
+    pub guidance: Guidance,
+    /// What the parser understood, when this answers feedback.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub understood: Option<String>,
+    /// Fields whose value changed (empty when nothing did).
+    pub changed: Vec<Field>,
+}
+
+/// An asynchronous failure reported to the connection (e.g. a feedback queue that was full).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Notice {
+    pub code: &'static str,
+    pub message: String,
+}
+
+/// What an episode sends to its WebSocket.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outbound {
+    Command(Command),
+    Guidance(GuidanceUpdate),
+    Error(Notice),
+}
+
+/// The answer to a feedback sentence, after it and its guidance version are stored.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct FeedbackReply {
+    pub guidance: Guidance,
+    pub understood: String,
+    pub changed: Vec<Field>,
+    /// Values brought into range rather than applied as asked.
+    pub clamped: Vec<ClampRecord>,
+}
+
+/// Counters since the episode's actor started (a restart begins them again).
+#[derive(Debug, Default)]
+pub struct Counters {
+    pub observations: AtomicU64,
+    pub commands: AtomicU64,
+    pub dropped_observations: AtomicU64,
+    pub dropped_commands: AtomicU64,
+    pub rejected_frames: AtomicU64,
+    pub feedback: AtomicU64,
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct CountersView {
+    pub observations: u64,
+    pub commands: u64,
+    /// Observations replaced by a newer one before the episode got to them.
+    pub dropped_observations: u64,
+    /// Commands not sent because the client was not reading.
+    pub dropped_commands: u64,
+    pub rejected_frames: u64,
+    pub feedback: u64,
+}
+
+impl Counters {
+    pub fn view(&self) -> CountersView {
+        let get = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        CountersView {
+            observations: get(&self.observations),
+            commands: get(&self.commands),
+            dropped_observations: get(&self.dropped_observations),
+            dropped_commands: get(&self.dropped_commands),
+            rejected_frames: get(&self.rejected_frames),
+            feedback: get(&self.feedback),
+        }
+    }
+
+    pub fn bump(c: &AtomicU64) {
+        c.fetch_add(1, Ordering::Relaxed);
+    }
+}
+
+/// An episode as `GET /v1/episodes/{id}` shows it.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct EpisodeView {
+    pub id: String,
+    pub status: EpisodeStatus,
+    pub task: Task,
+    pub method: String,
+    pub mode: Mode,
+    pub llm: String,
+    pub landmarks: BTreeMap<String, Point>,
+    pub created_at_ms: i64,
+    pub ended_at_ms: Option<i64>,
+    pub guidance: Guidance,
+    /// Absent for an ended episode.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub counters: Option<CountersView>,
+    /// Whether a WebSocket is attached now.
+    pub connected: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub last_command: Option<Command>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EpisodeError {
+    #[error("no episode `{0}`")]
+    NotFound(String),
+    #[error("episode `{0}` has ended")]
+    Ended(String),
+    #[error("{0}")]
+    Invalid(String),
+    #[error("{0}")]
+    UnknownMethod(String),
+    #[error("unknown language backend `{name}` (available: {available})")]
+    UnknownLlm { name: String, available: String },
+    #[error("text is {len} characters; at most {max} are accepted")]
+    TextTooLong { len: usize, max: usize },
+    #[error("{0}")]
+    Busy(String),
+    #[error("storage failed: {0}")]
+    Store(#[from] MemoryError),
+}

@@ -1,0 +1,383 @@
+//! The registry: which episodes are running, and the only place episodes are created, revived and
+//! ended. Its map is touched when a request or connection first finds its episode, never per
+//! observation. After a restart an active episode is revived from memory on first use, with its
+//! latest guidance and its step numbering continuing.
+
+use std::collections::{BTreeMap, HashMap};
+use std::sync::{Arc, RwLock};
+
+use crowdsim::guidance::{GOAL_COORD_RANGE, GuidanceError};
+use crowdsim::{Guidance, Point};
+use sha2::{Digest, Sha256};
+use tokio::task::JoinHandle;
+
+use super::actor::{ActorInit, EpisodeMeta, spawn};
+use super::feedback::{Sentence, interpret};
+use super::{CreateEpisode, EpisodeError, EpisodeHandle, EpisodeView};
+use crate::config::Mode;
+use crate::guidance::GuidanceParser;
+use crate::memory::{Channel, EpisodeRow, EpisodeStatus, NewEpisode, StepWriter, Store, now_ms};
+use crate::navigator::{self, NavigatorConfig};
+
+/// Most landmarks one episode may name, and the longest name.
+const MAX_LANDMARKS: usize = 256;
+const MAX_LANDMARK_NAME: usize = 64;
+
+#[derive(Debug, Clone)]
+pub struct RegistryConfig {
+    pub default_method: String,
+    pub default_mode: Mode,
+    pub default_llm: String,
+    pub max_active: usize,
+    pub max_text_chars: usize,
+    pub outbox_capacity: usize,
+    pub feedback_queue: usize,
+    pub navigator: NavigatorConfig,
+}
+
+/// An episode found by id.
+pub enum Lookup {
+    Active(Arc<EpisodeHandle>),
+    Ended(EpisodeRow),
+}
+
+impl Lookup {
+    pub fn token_sha256(&self) -> &str {
+        match self {
+            Lookup::Active(h) => &h.meta.token_sha256,
+            Lookup::Ended(row) => &row.token_sha256,
+        }
+    }
+}
+
+/// What `create` hands back; the token is shown this once and stored only as a digest.
+#[derive(Debug, Clone)]
+pub struct Created {
+    pub id: String,
+    pub token: String,
+    pub guidance: Guidance,
+    pub method: String,
+    pub mode: Mode,
+    pub llm: String,
+    /// What the opening request was understood as, when there was one.
+    pub understood: Option<String>,
+}
+
+pub struct Registry {
+    episodes: RwLock<HashMap<String, Arc<EpisodeHandle>>>,
+    stopping: std::sync::Mutex<Vec<JoinHandle<()>>>,
+    store: Store,
+    writer: StepWriter,
+    parsers: BTreeMap<String, Arc<dyn GuidanceParser>>,
+    cfg: RegistryConfig,
+}
+
+/// SHA-256 (hex) of a bearer token, as stored.
+pub fn token_digest(token: &str) -> String {
+    Sha256::digest(token.as_bytes()).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+impl Registry {
+    /// `parsers` maps each language backend name (`offline`, ...) to its guidance parser.
+    pub fn new(
+        store: Store,
+        writer: StepWriter,
+        parsers: BTreeMap<String, Arc<dyn GuidanceParser>>,
+        cfg: RegistryConfig,
+    ) -> Registry {
+        Registry {
+            episodes: RwLock::new(HashMap::new()),
+            stopping: std::sync::Mutex::new(Vec::new()),
+            store,
+            writer,
+            parsers,
+            cfg,
+        }
+    }
+
+    pub fn store(&self) -> &Store {
+        &self.store
+    }
+
+    pub fn writer(&self) -> &StepWriter {
+        &self.writer
+    }
+
+    pub fn active_count(&self) -> usize {
+        self.read().len()
+    }
+
+    pub async fn create(&self, req: CreateEpisode) -> Result<Created, EpisodeError> {
+        if self.active_count() >= self.cfg.max_active {
+            return Err(EpisodeError::Busy(format!(
+                "{} episodes are active; end one first",
+                self.cfg.max_active
+            )));
+        }
+        let landmarks = req.landmarks.unwrap_or_default();
+        check_landmarks(&landmarks)?;
+        if let Some(text) = &req.request {
+            self.check_text(text)?;
+        }
+        let method = req.method.unwrap_or_else(|| self.cfg.default_method.clone());
+        let navigator = navigator::build(&method, &self.cfg.navigator)
+            .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
+        let llm = req.llm.unwrap_or_else(|| self.cfg.default_llm.clone());
+        let parser = self.parser(&llm)?;
+        let mode = req.mode.unwrap_or(self.cfg.default_mode);
+        let prefs = req.preferences.unwrap_or_default();
+        let defaults = Guidance::default_for(req.task);
+        let guidance = Guidance::new(
+            req.task,
+            req.goal,
+            req.user_id,
+            prefs.social_distance_m.unwrap_or(defaults.social_distance_m),
+            prefs.max_speed.unwrap_or(defaults.max_speed),
+            prefs.norm.unwrap_or(defaults.norm),
+            prefs.follow_distance_m.unwrap_or(defaults.follow_distance_m),
+        )
+        .map_err(invalid_guidance)?;
+
+        let id = uuid::Uuid::new_v4().to_string();
+        let token: String = rand::random::<[u8; 32]>().iter().map(|b| format!("{b:02x}")).collect();
+        let token_sha256 = token_digest(&token);
+        let created_at_ms = now_ms();
+        self.store
+            .create_episode(
+                &NewEpisode {
+                    id: &id,
+                    token_sha256: &token_sha256,
+                    task: req.task,
+                    method: &method,
+                    mode,
+                    llm: &llm,
+                    landmarks: &landmarks,
+                    created_at_ms,
+                },
+                &guidance,
+            )
+            .await?;
+        let mut history = vec![guidance];
+        let mut understood = None;
+        if let Some(text) = &req.request {
+            let sentence = Sentence {
+                episode_id: &id,
+                text,
+                channel: Channel::Request,
+                history: &history,
+                landmarks: &landmarks,
+                observation: None,
+            };
+            let done = interpret(parser.as_ref(), &self.store, sentence).await?;
+            if !done.changed.is_empty() {
+                history.push(done.guidance);
+            }
+            understood = Some(done.understood);
+        }
+        let current = history.last().cloned().expect("history starts with version 1");
+        let meta = EpisodeMeta {
+            id: Arc::from(id.as_str()),
+            token_sha256,
+            task: req.task,
+            method: method.clone(),
+            mode,
+            llm: llm.clone(),
+            landmarks: Arc::new(landmarks),
+            created_at_ms,
+        };
+        let handle = spawn(self.actor_init(meta, history, navigator, parser, 0));
+        self.write().insert(id.clone(), handle);
+        metrics::gauge!("salm_episodes_active").set(self.active_count() as f64);
+        tracing::info!(episode = %id, method = %method, mode = mode.as_str(), "episode created");
+        Ok(Created { id, token, guidance: current, method, mode, llm, understood })
+    }
+
+    /// The running episode `id`, reviving it from memory if the server restarted since.
+    pub async fn lookup(&self, id: &str) -> Result<Lookup, EpisodeError> {
+        if let Some(h) = self.read().get(id) {
+            return Ok(Lookup::Active(h.clone()));
+        }
+        let row = self.store.episode(id).await?.ok_or_else(|| EpisodeError::NotFound(id.to_string()))?;
+        if row.status == EpisodeStatus::Ended {
+            return Ok(Lookup::Ended(row));
+        }
+        let history: Vec<Guidance> =
+            self.store.guidance_versions(id).await?.into_iter().map(|v| v.guidance).collect();
+        if history.is_empty() {
+            return Err(EpisodeError::Invalid(format!("episode `{id}` has no stored guidance")));
+        }
+        let next_seq = self.store.last_seq(id).await?.map_or(0, |s| s + 1);
+        let navigator = navigator::build(&row.method, &self.cfg.navigator)
+            .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
+        let parser = self.parser(&row.llm)?;
+        let meta = EpisodeMeta {
+            id: Arc::from(row.id.as_str()),
+            token_sha256: row.token_sha256,
+            task: row.task,
+            method: row.method,
+            mode: row.mode,
+            llm: row.llm,
+            landmarks: Arc::new(row.landmarks),
+            created_at_ms: row.created_at_ms,
+        };
+        let init = self.actor_init(meta, history, navigator, parser, next_seq);
+        let handle = {
+            let mut map = self.write();
+            // Another request may have revived it while this one read the database.
+            map.entry(id.to_string()).or_insert_with(|| spawn(init)).clone()
+        };
+        metrics::gauge!("salm_episodes_active").set(self.active_count() as f64);
+        tracing::info!(episode = %id, next_seq, "episode revived from memory");
+        Ok(Lookup::Active(handle))
+    }
+
+    pub async fn view(&self, found: &Lookup) -> Result<EpisodeView, EpisodeError> {
+        match found {
+            Lookup::Active(h) => {
+                let snap = h.snapshot().await?;
+                let m = &h.meta;
+                Ok(EpisodeView {
+                    id: m.id.to_string(),
+                    status: EpisodeStatus::Active,
+                    task: m.task,
+                    method: m.method.clone(),
+                    mode: m.mode,
+                    llm: m.llm.clone(),
+                    landmarks: (*m.landmarks).clone(),
+                    created_at_ms: m.created_at_ms,
+                    ended_at_ms: None,
+                    guidance: snap.guidance,
+                    counters: Some(h.counters.view()),
+                    connected: snap.connected,
+                    last_command: snap.last_command,
+                })
+            }
+            Lookup::Ended(row) => {
+                let versions = self.store.guidance_versions(&row.id).await?;
+                let guidance = versions.into_iter().next_back().map(|v| v.guidance).ok_or_else(|| {
+                    EpisodeError::Invalid(format!("episode `{}` has no stored guidance", row.id))
+                })?;
+                Ok(EpisodeView {
+                    id: row.id.clone(),
+                    status: EpisodeStatus::Ended,
+                    task: row.task,
+                    method: row.method.clone(),
+                    mode: row.mode,
+                    llm: row.llm.clone(),
+                    landmarks: row.landmarks.clone(),
+                    created_at_ms: row.created_at_ms,
+                    ended_at_ms: row.ended_at_ms,
+                    guidance,
+                    counters: None,
+                    connected: false,
+                    last_command: None,
+                })
+            }
+        }
+    }
+
+    /// Ends an episode: stored as ended before this returns; its actor finishes the feedback in
+    /// flight and stops in the background (its WebSocket is closed).
+    pub async fn end(&self, found: Lookup) -> Result<EpisodeView, EpisodeError> {
+        let handle = match found {
+            Lookup::Ended(row) => return Err(EpisodeError::Ended(row.id)),
+            Lookup::Active(h) => h,
+        };
+        let id = handle.meta.id.to_string();
+        if !self.store.end_episode(&id, now_ms()).await? {
+            return Err(EpisodeError::Ended(id));
+        }
+        self.write().remove(&id);
+        metrics::gauge!("salm_episodes_active").set(self.active_count() as f64);
+        let stopping = tokio::spawn(async move { handle.stop().await });
+        self.stopping.lock().unwrap_or_else(|e| e.into_inner()).push(stopping);
+        tracing::info!(episode = %id, "episode ended");
+        let row = self.store.episode(&id).await?.ok_or_else(|| EpisodeError::NotFound(id.clone()))?;
+        self.view(&Lookup::Ended(row)).await
+    }
+
+    /// Stops every actor (graceful shutdown). Episodes stay active in memory, so a restarted server
+    /// revives them.
+    pub async fn shutdown(&self) {
+        let handles: Vec<_> = self.write().drain().map(|(_, h)| h).collect();
+        for h in &handles {
+            h.stop().await;
+        }
+        let stopping: Vec<_> = self.stopping.lock().unwrap_or_else(|e| e.into_inner()).drain(..).collect();
+        for task in stopping {
+            let _ = task.await;
+        }
+        metrics::gauge!("salm_episodes_active").set(0.0);
+    }
+
+    pub fn check_text(&self, text: &str) -> Result<(), EpisodeError> {
+        let len = text.chars().count();
+        if len > self.cfg.max_text_chars {
+            return Err(EpisodeError::TextTooLong { len, max: self.cfg.max_text_chars });
+        }
+        if text.trim().is_empty() {
+            return Err(EpisodeError::Invalid("text is empty".to_string()));
+        }
+        Ok(())
+    }
+
+    fn parser(&self, llm: &str) -> Result<Arc<dyn GuidanceParser>, EpisodeError> {
+        self.parsers.get(llm).cloned().ok_or_else(|| EpisodeError::UnknownLlm {
+            name: llm.to_string(),
+            available: self.parsers.keys().cloned().collect::<Vec<_>>().join(", "),
+        })
+    }
+
+    fn actor_init(
+        &self,
+        meta: EpisodeMeta,
+        history: Vec<Guidance>,
+        navigator: Box<dyn navigator::Navigator>,
+        parser: Arc<dyn GuidanceParser>,
+        next_seq: u64,
+    ) -> ActorInit {
+        ActorInit {
+            meta,
+            history,
+            navigator,
+            parser,
+            store: self.store.clone(),
+            writer: self.writer.clone(),
+            next_seq,
+            outbox_capacity: self.cfg.outbox_capacity,
+            feedback_queue: self.cfg.feedback_queue,
+        }
+    }
+
+    fn read(&self) -> std::sync::RwLockReadGuard<'_, HashMap<String, Arc<EpisodeHandle>>> {
+        self.episodes.read().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn write(&self) -> std::sync::RwLockWriteGuard<'_, HashMap<String, Arc<EpisodeHandle>>> {
+        self.episodes.write().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+fn invalid_guidance(e: GuidanceError) -> EpisodeError {
+    EpisodeError::Invalid(format!("guidance: {e}"))
+}
+
+fn check_landmarks(landmarks: &BTreeMap<String, Point>) -> Result<(), EpisodeError> {
+    if landmarks.len() > MAX_LANDMARKS {
+        return Err(EpisodeError::Invalid(format!("{} landmarks; at most {MAX_LANDMARKS}", landmarks.len())));
+    }
+    for (name, p) in landmarks {
+        if name.trim().is_empty() || name.chars().count() > MAX_LANDMARK_NAME {
+            return Err(EpisodeError::Invalid(format!(
+                "landmark names must have 1 to {MAX_LANDMARK_NAME} characters"
+            )));
+        }
+        if !(GOAL_COORD_RANGE.contains(p.x) && GOAL_COORD_RANGE.contains(p.y)) {
+            return Err(EpisodeError::Invalid(format!(
+                "landmark `{name}` must have finite coordinates within ±{} m",
+                GOAL_COORD_RANGE.max
+            )));
+        }
+    }
+    Ok(())
+}
