@@ -8,6 +8,7 @@
 pub mod baselines;
 pub mod crowd;
 pub mod env;
+pub mod features;
 pub mod geometry;
 pub mod guidance;
 pub mod language;
