@@ -121,11 +121,11 @@ pub struct TargetFrame {
 }
 
 impl TargetFrame {
-    fn to_local(&self, v: Vec2) -> Vec2 {
+    fn to_local(self, v: Vec2) -> Vec2 {
         Vec2::new(v.dot(&self.axis), self.axis.x * v.y - self.axis.y * v.x)
     }
 
-    fn to_world(&self, v: Vec2) -> Vec2 {
+    fn to_world(self, v: Vec2) -> Vec2 {
         Vec2::new(self.axis.x * v.x - self.axis.y * v.y, self.axis.y * v.x + self.axis.x * v.y)
     }
 
