@@ -13,9 +13,7 @@ use std::str::FromStr;
 use serde::{Deserialize, Serialize};
 
 /// How an episode's navigator meets the language blocks (see DESIGN.md, "Real time").
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, utoipa::ToSchema,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
     /// A command goes back at once; language results are used while fresh.
@@ -189,9 +187,8 @@ impl Settings {
 
     /// Ranges that would make the server unusable rather than merely strict.
     pub fn check(&self) -> Result<(), ConfigError> {
-        let invalid = |name: &'static str, reason: &str| {
-            Err(ConfigError::Invalid { name, reason: reason.to_string() })
-        };
+        let invalid =
+            |name: &'static str, reason: &str| Err(ConfigError::Invalid { name, reason: reason.to_string() });
         if self.request_timeout_ms == 0 {
             return invalid("request_timeout_ms", "must be positive");
         }

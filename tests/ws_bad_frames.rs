@@ -1,0 +1,60 @@
+//! Every bad frame gets an `error` frame with its code, and the same connection then still answers
+//! a good observation with a command.
+
+mod common;
+
+use common::{next_frame, next_of, observation, send, send_text};
+use futures_util::SinkExt;
+use serde_json::json;
+use tokio_tungstenite::tungstenite::Message;
+
+#[tokio::test]
+async fn each_bad_frame_is_answered_with_its_error_and_the_connection_stays_usable() {
+    let t = common::start().await;
+    let (id, token) = t.create_p2p().await;
+    let mut ws = t.ws(&id, &token).await;
+
+    let good = observation(0.0, 1).to_string();
+    let nan = good.replace("\"vx\":-0.5", "\"vx\":NaN");
+    assert_ne!(nan, good, "the NaN was spliced in");
+    let huge = good.replace("\"px\":2.0", "\"px\":1e999");
+    let too_many = observation(0.0, 257).to_string();
+    let oversized = json!({"type": "feedback", "text": "a".repeat(1_100_000)}).to_string();
+    let long_feedback = json!({"type": "feedback", "text": "b".repeat(2001)}).to_string();
+    let cases = [
+        ("{\"type\": \"observation\", ", "bad_json"),
+        (r#"{"type": "teleport", "x": 1}"#, "bad_frame"),
+        (r#"{"type": "observation", "t": "now", "robot": {}, "humans": []}"#, "bad_frame"),
+        (r#"{"type": "feedback"}"#, "bad_frame"),
+        (nan.as_str(), "bad_json"),
+        (huge.as_str(), "not_finite"),
+        (too_many.as_str(), "too_many_humans"),
+        (oversized.as_str(), "frame_too_large"),
+        (long_feedback.as_str(), "text_too_long"),
+    ];
+    for (i, (text, code)) in cases.iter().enumerate() {
+        send_text(&mut ws, text.to_string()).await;
+        let err = next_frame(&mut ws).await;
+        assert_eq!(err["type"], "error", "case {i}: {err}");
+        assert_eq!(err["code"], *code, "case {i}: {}", err["message"]);
+        send(&mut ws, &observation(i as f64, 1)).await;
+        let cmd = next_of(&mut ws, "command").await;
+        assert_eq!(cmd["t"], i as f64, "case {i}: the connection still works");
+    }
+
+    ws.send(Message::Binary(vec![1, 2, 3].into())).await.unwrap();
+    assert_eq!(next_frame(&mut ws).await["code"], "binary_not_supported");
+
+    let view: serde_json::Value = t
+        .http
+        .get(t.url(&format!("/v1/episodes/{id}")))
+        .bearer_auth(&token)
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(view["counters"]["rejected_frames"], cases.len() + 1);
+    t.server.shutdown().await;
+}
