@@ -25,6 +25,9 @@ use crate::task::{self, FOLLOW_BAND_HALF_WIDTH};
 pub const LOST_DISTANCE: f64 = 3.0;
 /// ... for longer than this (seconds).
 pub const LOST_TIME: f64 = 5.0;
+/// Humans plan with their radius plus this margin (metres), as CrowdNav does with RVO2, so ORCA's
+/// discrete-time overlap never makes two true discs touch.
+pub const ORCA_PLANNING_MARGIN: f64 = 0.01;
 /// Probability that the mid-task feedback fires (the paper's 50 %).
 pub const FEEDBACK_PROBABILITY: f64 = 0.5;
 
@@ -387,7 +390,7 @@ impl Env {
                         position: other.position,
                         velocity: other.velocity,
                         pref_velocity: other.velocity,
-                        radius: other.radius,
+                        radius: other.radius + ORCA_PLANNING_MARGIN,
                         max_speed: other.v_pref,
                     });
                 }
@@ -408,7 +411,7 @@ impl Env {
                 position: h.position,
                 velocity: h.velocity,
                 pref_velocity: pref,
-                radius: h.radius,
+                radius: h.radius + ORCA_PLANNING_MARGIN,
                 max_speed: h.v_pref,
             };
             let v = compute_velocity(

@@ -66,7 +66,9 @@ pub fn svg(env: &Env) -> String {
     if let Some(goal) = env.truth().goal_vec() {
         star(&mut s, goal, "#d62728", "goal");
     }
-    if let Some(dest) = env.user_destination() {
+    if env.task() == crate::guidance::Task::Hf
+        && let Some(dest) = env.user_destination()
+    {
         star(&mut s, dest, "#1f5fd6", "user destination");
     }
     if let Some(fb) = env.feedback()

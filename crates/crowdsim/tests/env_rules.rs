@@ -265,3 +265,26 @@ vertices = [[-1.0, 1.0], [1.0, 1.0], [1.0, 1.5], [-1.0, 1.5]]
     let mut env = Env::new(&explicit(text), Task::P2p, 0).unwrap();
     assert_eq!(run(&mut env, &mut Fixed(Vec2::new(0.0, 1.0))), Outcome::Collision);
 }
+
+#[test]
+fn ten_crossing_humans_never_overlap_by_more_than_a_centimetre_over_1000_steps() {
+    // The robot waits far outside the circle so nothing ends the episode early.
+    let mut scenario = Scenario::default_circle();
+    scenario.time_limit = 1000.0 * scenario.time_step;
+    scenario.robot.start = Some([40.0, 40.0]);
+    for seed in 0..3 {
+        let mut env = Env::new(&scenario, Task::P2p, seed).unwrap();
+        let mut worst: f64 = 0.0;
+        for _ in 0..1000 {
+            assert!(env.step(Vec2::zeros()).done.is_none() || env.time() >= 250.0 - 1e-9);
+            let obs = env.observation();
+            for (i, a) in obs.humans.iter().enumerate() {
+                for b in &obs.humans[i + 1..] {
+                    let overlap = a.radius + b.radius - (a.position() - b.position()).norm();
+                    worst = worst.max(overlap);
+                }
+            }
+        }
+        assert!(worst <= 0.01, "seed {seed}: worst overlap {worst:.4} m");
+    }
+}
