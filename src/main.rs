@@ -16,6 +16,8 @@ enum Command {
     Eval(salm::cli::eval::Args),
     /// Run a scenario and write every agent's state per step to CSV.
     Sim(salm::cli::sim::Args),
+    /// Serve the SALM API (REST, WebSocket, OpenAPI at /openapi.json, docs at /docs).
+    Serve(Box<salm::cli::serve::Args>),
 }
 
 #[tokio::main]
@@ -24,5 +26,6 @@ async fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Eval(args) => salm::cli::eval::run(args).await,
         Command::Sim(args) => salm::cli::sim::run(args).await,
+        Command::Serve(args) => salm::cli::serve::run(*args).await,
     }
 }

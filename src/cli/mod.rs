@@ -3,6 +3,7 @@
 
 pub mod eval;
 pub mod sim;
+pub mod serve;
 
 use std::path::Path;
 
