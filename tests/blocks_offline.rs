@@ -239,3 +239,41 @@ async fn pedestrian_first_lets_the_pedestrian_pass_then_goes_on() {
     assert!(reached, "the robot never went on after the pedestrian passed");
     assert!(gap > 0.3, "came within {gap:.2} m while yielding");
 }
+
+/// The planner alone (ground-truth guidance, no parser) on the committed circle-crossing scene.
+fn successes(task: Task, seeds: u64) -> usize {
+    use crowdsim::env::Env;
+    use crowdsim::metrics::Outcome;
+    let planner = OfflineLnm::default();
+    let mut ok = 0;
+    for seed in 0..seeds {
+        let mut env = Env::new(&crowdsim::scenario::Scenario::default_circle(), task, seed).unwrap();
+        let mut history: Vec<Observation> = Vec::new();
+        let outcome = loop {
+            history.push(env.observation());
+            if history.len() > 4 {
+                history.remove(0);
+            }
+            let input = LnmInput {
+                history: history.clone(),
+                guidance: env.truth().clone(),
+                memory: String::new(),
+                additional: String::new(),
+            };
+            let v = planner.plan(&input).unwrap().velocity;
+            if let Some(o) = env.step(v).done {
+                break o;
+            }
+        };
+        ok += usize::from(outcome == Outcome::Success);
+    }
+    ok
+}
+
+#[test]
+fn the_offline_planner_succeeds_in_most_circle_crossing_episodes() {
+    // Measured at 30/30 (P2P) and 27/30 (HF) over seeds 0..30; the bounds leave room for
+    // simulator changes without hiding a broken planner.
+    assert!(successes(Task::P2p, 10) >= 9);
+    assert!(successes(Task::Hf, 10) >= 7);
+}
