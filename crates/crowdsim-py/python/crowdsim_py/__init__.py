@@ -1,0 +1,120 @@
+"""crowdsim as gymnasium environments for training the SALM RLNM.
+
+`CrowdEnv` is a `gymnasium.Env` (one episode at a time); `VecCrowdEnv` steps `n` episodes per call in
+Rust with auto-reset. Both return the policy input exactly as `crowdsim::features` computes it for the
+server (layout documented there): a dict of float32 arrays `human [H, N_MAX, F_H]`, `mask [H, N_MAX]`,
+`robot [F_R]`, `guidance [F_G]` (with a leading batch axis in the vector env). Actions are `[ax, ay]` in
+[-1, 1], in the frame whose x axis points at the navigation target, scaled by the speed limit.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import gymnasium as gym
+import numpy as np
+
+from ._native import ACTION_DIM, F_G, F_H, F_R, FEATURE_SPEC, H, N_MAX, NativeVecEnv
+
+__all__ = [
+    "CrowdEnv",
+    "VecCrowdEnv",
+    "FEATURE_SPEC",
+    "H",
+    "N_MAX",
+    "F_H",
+    "F_R",
+    "F_G",
+    "ACTION_DIM",
+    "OUTCOMES",
+    "observation_space",
+]
+
+#: `info["outcome"]` codes.
+OUTCOMES = {0: "running", 1: "success", 2: "collision", 3: "timeout", 4: "lost_user", 5: "error"}
+
+
+def observation_space() -> gym.spaces.Dict:
+    """The space of one observation (no batch axis)."""
+    inf = np.float32(np.inf)
+    return gym.spaces.Dict(
+        {
+            "human": gym.spaces.Box(-inf, inf, (H, N_MAX, F_H), np.float32),
+            "mask": gym.spaces.Box(0.0, 1.0, (H, N_MAX), np.float32),
+            "robot": gym.spaces.Box(-inf, inf, (F_R,), np.float32),
+            "guidance": gym.spaces.Box(-inf, inf, (F_G,), np.float32),
+        }
+    )
+
+
+def _action_space() -> gym.spaces.Box:
+    return gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
+
+
+class CrowdEnv(gym.Env):
+    """One crowd-navigation episode at a time (P2P, HF or mixed), the reward in `RewardConfig`.
+
+    Keyword arguments are those of `VecCrowdEnv` except `n` and `autoreset`.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__()
+        self._native = NativeVecEnv(1, autoreset=False, **kwargs)
+        self.observation_space = observation_space()
+        self.action_space = _action_space()
+        self._next_seed: Optional[int] = None
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        super().reset(seed=seed)
+        if seed is None:
+            # Without a seed, draw one from the env's own generator (seeded by the last reset(seed)).
+            seed = int(self.np_random.integers(0, 2**63 - 1))
+        obs = self._native.reset(int(seed))
+        return {k: v[0] for k, v in obs.items()}, {"seed": int(seed)}
+
+    def step(self, action):
+        action = np.asarray(action, dtype=np.float32).reshape(1, ACTION_DIM)
+        obs, reward, terminated, truncated, info = self._native.step(action)
+        info = {k: v[0].item() for k, v in info.items()}
+        info["outcome_name"] = OUTCOMES[info["outcome"]]
+        return (
+            {k: v[0] for k, v in obs.items()},
+            float(reward[0]),
+            bool(terminated[0]),
+            bool(truncated[0]),
+            info,
+        )
+
+    def guidance(self) -> str:
+        """The guidance the policy is conditioned on now, as JSON."""
+        return self._native.guidance_json(0)
+
+
+class VecCrowdEnv:
+    """`n` episodes stepped together in Rust, auto-reset (the obs of a finished env is the first of its
+    next episode; `info` describes the step that ended the old one).
+
+    Args: n; task ("p2p", "hf", "mixed": P2P on even seeds, HF on odd); guidance_conditioned (False:
+    the NaviSTAR variant, fixed social distance 0.4 and speed 1.0 in features and reward);
+    randomize_guidance (chance an episode's initial social distance, speed, norm are re-drawn);
+    scenario_toml (a scenario file's text; default circle crossing); reward (dict of weights).
+    Env `i`'s `k`-th episode after `reset(seed)` runs seed `seed + i + k * n`.
+    """
+
+    def __init__(self, n: int, autoreset: bool = True, **kwargs: Any) -> None:
+        self._native = NativeVecEnv(n, autoreset=autoreset, **kwargs)
+        self.num_envs = n
+        self.single_observation_space = observation_space()
+        self.single_action_space = _action_space()
+
+    def reset(self, seed: int = 0):
+        return self._native.reset(int(seed)), {}
+
+    def step(self, actions):
+        actions = np.asarray(actions, dtype=np.float32).reshape(self.num_envs, ACTION_DIM)
+        return self._native.step(actions)
+
+    def guidance(self, i: int) -> str:
+        return self._native.guidance_json(i)

@@ -1,0 +1,328 @@
+//! One training episode: a `crowdsim::Env`, the feature history the policy reads, the guidance the
+//! policy is conditioned on, and the reward bookkeeping. Pure Rust, so the Python classes in `lib.rs`
+//! only move arrays; nothing here knows about Python.
+//!
+//! The guidance is the env's ground truth (the policy is trained on what the user meant; the parser
+//! is tested separately), optionally with the initial social distance, speed limit and norm
+//! re-drawn per episode (`randomize_guidance`) so the policy sees the whole range. A field that the
+//! mid-episode feedback changes takes the env's new value from then on, as the real feedback does.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crowdsim::env::Env;
+use crowdsim::features::{
+    Conditioning, FeatureConfig, FeatureError, FeatureHistory, FeatureSlices, TargetFrame,
+};
+use crowdsim::metrics::Outcome;
+use crowdsim::scenario::Scenario;
+use crowdsim::task::{self, FOLLOW_BAND_HALF_WIDTH};
+use crowdsim::{Field, Guidance, Norm, Observation, Task};
+
+use crate::reward::{self, RewardConfig, RewardTerms, Transition};
+
+/// Which task an episode runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TaskChoice {
+    P2p,
+    Hf,
+    /// P2P for even episode seeds, HF for odd ones: one policy for both tasks, reproducibly.
+    Mixed,
+}
+
+impl TaskChoice {
+    pub fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "p2p" => Ok(TaskChoice::P2p),
+            "hf" => Ok(TaskChoice::Hf),
+            "mixed" => Ok(TaskChoice::Mixed),
+            other => Err(format!("unknown task `{other}` (expected p2p, hf or mixed)")),
+        }
+    }
+
+    pub fn for_seed(self, seed: u64) -> Task {
+        match self {
+            TaskChoice::P2p => Task::P2p,
+            TaskChoice::Hf => Task::Hf,
+            TaskChoice::Mixed if seed % 2 == 0 => Task::P2p,
+            TaskChoice::Mixed => Task::Hf,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct EpisodeConfig {
+    pub scenario: Scenario,
+    pub task: TaskChoice,
+    pub conditioning: Conditioning,
+    /// Probability that an episode's initial social distance, speed limit and norm are re-drawn.
+    pub randomize_guidance: f64,
+    pub reward: RewardConfig,
+}
+
+/// Social distances (m) and speed limits (m/s) the re-draw picks from: the useful part of each range
+/// on a 0.1 grid (speeds above the robot's 1 m/s v_pref would change nothing).
+const SOCIAL_DISTANCE_CHOICES: [f64; 14] =
+    [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5];
+const SPEED_CHOICES: [f64; 7] = [0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0];
+/// Share of re-drawn episodes that ask for pedestrian-first.
+const PEDESTRIAN_FIRST_SHARE: f64 = 0.3;
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Override {
+    social_distance_m: Option<f64>,
+    max_speed: Option<f64>,
+    norm: Option<Norm>,
+}
+
+/// What a step reports besides the next observation.
+#[derive(Debug, Clone)]
+pub struct StepReport {
+    pub reward: f64,
+    pub terms: RewardTerms,
+    pub outcome: Option<Outcome>,
+    pub feedback_fired: bool,
+    /// Smallest surface gap to a pedestrian after the step (m).
+    pub min_gap: f64,
+    /// A pedestrian is inside the active social distance after the step.
+    pub intrusion: bool,
+}
+
+pub struct TrainingEpisode {
+    seed: u64,
+    env: Env,
+    history: FeatureHistory,
+    conditioning: Conditioning,
+    reward_cfg: RewardConfig,
+    overrides: Override,
+    frame: Option<TargetFrame>,
+    user_met: bool,
+    pub episode_return: f64,
+    pub steps: usize,
+    pub intrusions: usize,
+}
+
+impl TrainingEpisode {
+    pub fn start(cfg: &EpisodeConfig, seed: u64) -> Result<Self, String> {
+        let task = cfg.task.for_seed(seed);
+        let mut env = Env::new(&cfg.scenario, task, seed).map_err(|e| e.to_string())?;
+        env.set_recording(false);
+        env.take_utterances();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(7);
+        let overrides = if rng.random_bool(cfg.randomize_guidance.clamp(0.0, 1.0)) {
+            Override {
+                social_distance_m: Some(
+                    SOCIAL_DISTANCE_CHOICES[rng.random_range(0..SOCIAL_DISTANCE_CHOICES.len())],
+                ),
+                max_speed: Some(SPEED_CHOICES[rng.random_range(0..SPEED_CHOICES.len())]),
+                norm: Some(if rng.random_bool(PEDESTRIAN_FIRST_SHARE) {
+                    Norm::PedestrianFirst
+                } else {
+                    Norm::RobotFirst
+                }),
+            }
+        } else {
+            Override::default()
+        };
+        let feature_cfg = FeatureConfig { v_pref: cfg.scenario.robot.v_pref, conditioning: cfg.conditioning };
+        let mut history = FeatureHistory::new(feature_cfg);
+        history.push(&env.observation()).map_err(|e| e.to_string())?;
+        Ok(Self {
+            seed,
+            env,
+            history,
+            conditioning: cfg.conditioning,
+            reward_cfg: cfg.reward,
+            overrides,
+            frame: None,
+            user_met: false,
+            episode_return: 0.0,
+            steps: 0,
+            intrusions: 0,
+        })
+    }
+
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    pub fn task(&self) -> Task {
+        self.env.task()
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.env.is_done()
+    }
+
+    /// The active guidance: ground truth with this episode's re-drawn preferences, before conditioning.
+    pub fn active_guidance(&self) -> Guidance {
+        let mut g = self.env.truth().clone();
+        let changed: &[Field] = self.env.feedback().map_or(&[], |f| f.changed.as_slice());
+        if let Some(v) = self.overrides.social_distance_m
+            && !changed.contains(&Field::SocialDistanceM)
+        {
+            g.social_distance_m = v;
+        }
+        if let Some(v) = self.overrides.max_speed
+            && !changed.contains(&Field::MaxSpeed)
+        {
+            g.max_speed = v;
+        }
+        if let Some(n) = self.overrides.norm
+            && !changed.contains(&Field::Norm)
+        {
+            g.norm = n;
+        }
+        g
+    }
+
+    /// The guidance the policy is given and rewarded against.
+    pub fn policy_guidance(&self) -> Guidance {
+        self.conditioning.apply(&self.active_guidance())
+    }
+
+    /// Writes the current policy input into `out`.
+    pub fn write_observation(&mut self, out: FeatureSlices<'_>) -> Result<(), FeatureError> {
+        let frame = self.history.encode_into(&self.active_guidance(), out)?;
+        self.frame = Some(frame);
+        Ok(())
+    }
+
+    /// Moves the robot by the policy action (target frame, `[-1, 1]`), decoded in the frame of the
+    /// last observation written.
+    pub fn step(&mut self, action: [f32; 2]) -> Result<StepReport, String> {
+        if self.env.is_done() {
+            return Err("the episode is over: reset before stepping again".into());
+        }
+        let frame = self.frame.ok_or("no observation was written for this step")?;
+        let velocity = frame.decode(action).map_err(|e| e.to_string())?;
+        let before: Observation = self.env.observation();
+        let result = self.env.step(velocity);
+        let after = self.env.observation();
+        let follow_required = self.env.task() == Task::Hf && self.user_met;
+        if self.env.task() == Task::Hf
+            && let Some(user) = after.user(self.env.user_id())
+        {
+            let dist = (user.position() - after.robot.position()).norm();
+            self.user_met |= dist <= self.env.truth().follow_distance_m + FOLLOW_BAND_HALF_WIDTH;
+        }
+        let g = self.policy_guidance();
+        let terms = reward::reward(
+            &self.reward_cfg,
+            &Transition {
+                before: &before,
+                after: &after,
+                velocity: after.robot.velocity(),
+                guidance: &g,
+                follow_required,
+                outcome: result.done.as_ref(),
+            },
+        );
+        let min_gap = task::min_pedestrian_gap(&after, &g);
+        let intrusion = min_gap < g.social_distance_m;
+        self.history.push(&after).map_err(|e| e.to_string())?;
+        let reward = terms.total();
+        self.episode_return += reward;
+        self.steps += 1;
+        self.intrusions += usize::from(intrusion);
+        Ok(StepReport {
+            reward,
+            terms,
+            outcome: result.done,
+            feedback_fired: result.feedback_fired,
+            min_gap,
+            intrusion,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crowdsim::features::{F_G, F_H, F_R, H, N_MAX};
+
+    fn cfg(task: TaskChoice, randomize: f64) -> EpisodeConfig {
+        EpisodeConfig {
+            scenario: Scenario::default_circle(),
+            task,
+            conditioning: Conditioning::Guided,
+            randomize_guidance: randomize,
+            reward: RewardConfig::default(),
+        }
+    }
+
+    fn observe(ep: &mut TrainingEpisode) -> Vec<f32> {
+        let (mut h, mut m, mut r, mut g) =
+            (vec![0.0; H * N_MAX * F_H], vec![0.0; H * N_MAX], [0.0; F_R], [0.0; F_G]);
+        ep.write_observation(FeatureSlices { human: &mut h, mask: &mut m, robot: &mut r, guidance: &mut g })
+            .unwrap();
+        h.extend(m);
+        h.extend(r);
+        h.extend(g);
+        h
+    }
+
+    #[test]
+    fn walking_forward_makes_progress_and_eventually_ends() {
+        let mut ep = TrainingEpisode::start(&cfg(TaskChoice::P2p, 0.0), 3).unwrap();
+        let mut total_progress = 0.0;
+        let mut end = None;
+        for _ in 0..400 {
+            observe(&mut ep);
+            let r = ep.step([1.0, 0.0]).unwrap();
+            total_progress += r.terms.progress;
+            if r.outcome.is_some() {
+                end = r.outcome;
+                break;
+            }
+        }
+        assert!(end.is_some(), "an episode ends within its time limit");
+        assert!(total_progress > 1.0, "heading for the target pays: {total_progress}");
+        assert!(ep.step([0.0, 0.0]).is_err());
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_episode() {
+        let run = |seed| {
+            let mut ep = TrainingEpisode::start(&cfg(TaskChoice::Mixed, 0.5), seed).unwrap();
+            let mut trace = Vec::new();
+            for k in 0..30 {
+                trace.extend(observe(&mut ep));
+                let r = ep.step([0.5, if k % 2 == 0 { 0.3 } else { -0.3 }]).unwrap();
+                trace.push(r.reward as f32);
+                if r.outcome.is_some() {
+                    break;
+                }
+            }
+            trace
+        };
+        assert_eq!(run(11), run(11));
+        assert_ne!(run(11), run(12));
+    }
+
+    #[test]
+    fn randomized_guidance_is_what_the_policy_sees() {
+        let seeds: Vec<u64> = (0..40).collect();
+        let distances: std::collections::BTreeSet<u64> = seeds
+            .iter()
+            .map(|&s| {
+                let mut ep = TrainingEpisode::start(&cfg(TaskChoice::P2p, 1.0), s).unwrap();
+                let obs = observe(&mut ep);
+                let g0 = obs[obs.len() - F_G];
+                assert_eq!(g0 as f64, ep.policy_guidance().social_distance_m as f32 as f64);
+                (g0 * 10.0).round() as u64
+            })
+            .collect();
+        assert!(distances.len() > 5, "{distances:?}");
+    }
+
+    #[test]
+    fn the_navistar_variant_is_rewarded_against_the_fixed_defaults() {
+        let mut c = cfg(TaskChoice::P2p, 1.0);
+        c.conditioning = Conditioning::Fixed;
+        let ep = TrainingEpisode::start(&c, 5).unwrap();
+        let g = ep.policy_guidance();
+        assert_eq!((g.social_distance_m, g.max_speed, g.norm), (0.4, 1.0, Norm::RobotFirst));
+    }
+}

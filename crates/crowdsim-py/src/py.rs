@@ -1,0 +1,323 @@
+//! The Python module `crowdsim_py._native`: one class, `NativeVecEnv`, that steps `n` training
+//! episodes per call in Rust (the GIL released) and hands back numpy arrays. The gymnasium-facing
+//! classes (`CrowdEnv`, `VecCrowdEnv`) are thin Python in `python/crowdsim_py/__init__.py`; the
+//! single env is this class with `n = 1` and no auto-reset.
+//!
+//! Episode seeds: env `i`'s `k`-th episode after `reset(seed)` runs seed `seed + i + k * n`, so a
+//! vector env replays exactly the episodes single envs reset with those seeds would.
+
+use std::collections::HashMap;
+
+use numpy::{AllowTypeChange, PyArray1, PyArrayLike2, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crowdsim::features::{self, Conditioning, FeatureSlices};
+use crowdsim::metrics::Outcome;
+use crowdsim::scenario::Scenario;
+
+use crate::episode::{EpisodeConfig, TaskChoice, TrainingEpisode};
+use crate::reward::RewardConfig;
+
+const HUMAN_LEN: usize = features::H * features::N_MAX * features::F_H;
+const MASK_LEN: usize = features::H * features::N_MAX;
+
+/// Outcome codes in `info["outcome"]`: 0 while the episode runs.
+fn outcome_code(o: Option<&Outcome>) -> i8 {
+    match o {
+        None => 0,
+        Some(Outcome::Success) => 1,
+        Some(Outcome::Collision) => 2,
+        Some(Outcome::Timeout) => 3,
+        Some(Outcome::LostUser) => 4,
+        Some(Outcome::Error) => 5,
+    }
+}
+
+fn reward_config(weights: Option<HashMap<String, f64>>) -> PyResult<RewardConfig> {
+    let mut cfg = RewardConfig::default();
+    for (key, value) in weights.unwrap_or_default() {
+        if !value.is_finite() {
+            return Err(PyValueError::new_err(format!("reward weight `{key}` is not finite")));
+        }
+        let slot = match key.as_str() {
+            "success" => &mut cfg.success,
+            "collision" => &mut cfg.collision,
+            "lost_user" => &mut cfg.lost_user,
+            "timeout" => &mut cfg.timeout,
+            "progress" => &mut cfg.progress,
+            "intrusion" => &mut cfg.intrusion,
+            "discomfort" => &mut cfg.discomfort,
+            "speeding" => &mut cfg.speeding,
+            "norm_violation" => &mut cfg.norm_violation,
+            "follow_band" => &mut cfg.follow_band,
+            "step" => &mut cfg.step,
+            other => return Err(PyValueError::new_err(format!("unknown reward weight `{other}`"))),
+        };
+        *slot = value;
+    }
+    Ok(cfg)
+}
+
+/// Per-env results of one call, before they become numpy arrays.
+#[derive(Default)]
+struct Batch {
+    human: Vec<f32>,
+    mask: Vec<f32>,
+    robot: Vec<f32>,
+    guidance: Vec<f32>,
+    reward: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    outcome: Vec<i8>,
+    episode_return: Vec<f32>,
+    episode_length: Vec<i32>,
+    episode_intrusion_ratio: Vec<f32>,
+    episode_seed: Vec<u64>,
+    task_hf: Vec<bool>,
+    feedback_fired: Vec<bool>,
+    min_gap: Vec<f32>,
+    intrusion: Vec<bool>,
+}
+
+impl Batch {
+    fn new(n: usize) -> Self {
+        Self {
+            human: vec![0.0; n * HUMAN_LEN],
+            mask: vec![0.0; n * MASK_LEN],
+            robot: vec![0.0; n * features::F_R],
+            guidance: vec![0.0; n * features::F_G],
+            ..Default::default()
+        }
+    }
+
+    fn slices(&mut self, i: usize) -> FeatureSlices<'_> {
+        FeatureSlices {
+            human: &mut self.human[i * HUMAN_LEN..(i + 1) * HUMAN_LEN],
+            mask: &mut self.mask[i * MASK_LEN..(i + 1) * MASK_LEN],
+            robot: &mut self.robot[i * features::F_R..(i + 1) * features::F_R],
+            guidance: &mut self.guidance[i * features::F_G..(i + 1) * features::F_G],
+        }
+    }
+
+    fn observation<'py>(&mut self, py: Python<'py>, n: usize) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let h = (features::H, features::N_MAX);
+        d.set_item(
+            "human",
+            PyArray1::from_vec(py, std::mem::take(&mut self.human)).reshape([n, h.0, h.1, features::F_H])?,
+        )?;
+        d.set_item("mask", PyArray1::from_vec(py, std::mem::take(&mut self.mask)).reshape([n, h.0, h.1])?)?;
+        d.set_item(
+            "robot",
+            PyArray1::from_vec(py, std::mem::take(&mut self.robot)).reshape([n, features::F_R])?,
+        )?;
+        d.set_item(
+            "guidance",
+            PyArray1::from_vec(py, std::mem::take(&mut self.guidance)).reshape([n, features::F_G])?,
+        )?;
+        Ok(d)
+    }
+}
+
+#[pyclass(module = "crowdsim_py._native")]
+pub struct NativeVecEnv {
+    config: EpisodeConfig,
+    autoreset: bool,
+    base_seed: u64,
+    episodes_started: Vec<u64>,
+    episodes: Vec<Option<TrainingEpisode>>,
+}
+
+impl NativeVecEnv {
+    fn n(&self) -> usize {
+        self.episodes.len()
+    }
+
+    fn next_episode(&mut self, i: usize) -> Result<(), String> {
+        let k = self.episodes_started[i];
+        let seed = self.base_seed.wrapping_add(i as u64).wrapping_add(k.wrapping_mul(self.n() as u64));
+        self.episodes[i] = Some(TrainingEpisode::start(&self.config, seed)?);
+        self.episodes_started[i] = k + 1;
+        Ok(())
+    }
+
+    fn reset_all(&mut self, seed: u64) -> Result<Batch, String> {
+        self.base_seed = seed;
+        self.episodes_started.iter_mut().for_each(|k| *k = 0);
+        let n = self.n();
+        let mut batch = Batch::new(n);
+        for i in 0..n {
+            self.next_episode(i)?;
+            let ep = self.episodes[i].as_mut().expect("just started");
+            ep.write_observation(batch.slices(i)).map_err(|e| e.to_string())?;
+        }
+        Ok(batch)
+    }
+
+    fn step_all(&mut self, actions: &[f32]) -> Result<Batch, String> {
+        let n = self.n();
+        let mut b = Batch::new(n);
+        for i in 0..n {
+            let ep = self.episodes[i].as_mut().ok_or("call reset() before step()")?;
+            let report = ep.step([actions[2 * i], actions[2 * i + 1]])?;
+            let done = report.outcome.is_some();
+            b.reward.push(report.reward as f32);
+            b.terminated.push(done && report.outcome != Some(Outcome::Timeout));
+            b.truncated.push(report.outcome == Some(Outcome::Timeout));
+            b.outcome.push(outcome_code(report.outcome.as_ref()));
+            b.episode_return.push(ep.episode_return as f32);
+            b.episode_length.push(ep.steps as i32);
+            b.episode_intrusion_ratio.push(ep.intrusions as f32 / ep.steps.max(1) as f32);
+            b.episode_seed.push(ep.seed());
+            b.task_hf.push(ep.task() == crowdsim::Task::Hf);
+            b.feedback_fired.push(report.feedback_fired);
+            b.min_gap.push(report.min_gap.min(f64::from(f32::MAX)) as f32);
+            b.intrusion.push(report.intrusion);
+            if done && self.autoreset {
+                self.next_episode(i)?;
+            }
+            // Without auto-reset a finished env still reports its final observation.
+            let ep = self.episodes[i].as_mut().expect("present");
+            ep.write_observation(b.slices(i)).map_err(|e| e.to_string())?;
+        }
+        Ok(b)
+    }
+}
+
+#[pymethods]
+impl NativeVecEnv {
+    /// `n` episodes of `task` ("p2p", "hf" or "mixed") in the default circle-crossing scenario or
+    /// the one in `scenario_toml`. `guidance_conditioned=False` is the NaviSTAR variant (fixed
+    /// social distance 0.4 and speed 1.0 in features and reward). `randomize_guidance` is the chance
+    /// that an episode's initial social distance, speed limit and norm are re-drawn. `reward` maps
+    /// weight names (see `RewardConfig`) to values.
+    #[new]
+    #[pyo3(signature = (n, task = "mixed", guidance_conditioned = true, randomize_guidance = 0.0,
+        autoreset = true, scenario_toml = None, reward = None))]
+    fn new(
+        n: usize,
+        task: &str,
+        guidance_conditioned: bool,
+        randomize_guidance: f64,
+        autoreset: bool,
+        scenario_toml: Option<&str>,
+        reward: Option<HashMap<String, f64>>,
+    ) -> PyResult<Self> {
+        if n == 0 {
+            return Err(PyValueError::new_err("n must be at least 1"));
+        }
+        if !(0.0..=1.0).contains(&randomize_guidance) {
+            return Err(PyValueError::new_err("randomize_guidance is a probability in [0, 1]"));
+        }
+        let scenario = match scenario_toml {
+            Some(text) => Scenario::from_toml(text, "scenario_toml")
+                .map_err(|e| PyValueError::new_err(e.to_string()))?,
+            None => Scenario::default_circle(),
+        };
+        let config = EpisodeConfig {
+            scenario,
+            task: TaskChoice::parse(task).map_err(PyValueError::new_err)?,
+            conditioning: if guidance_conditioned { Conditioning::Guided } else { Conditioning::Fixed },
+            randomize_guidance,
+            reward: reward_config(reward)?,
+        };
+        Ok(Self {
+            config,
+            autoreset,
+            base_seed: 0,
+            episodes_started: vec![0; n],
+            episodes: (0..n).map(|_| None).collect(),
+        })
+    }
+
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.n()
+    }
+
+    /// Starts every env afresh (env `i` on seed `seed + i`); returns the batched observation.
+    fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyDict>> {
+        let mut batch = py.detach(|| self.reset_all(seed)).map_err(PyRuntimeError::new_err)?;
+        batch.observation(py, self.n())
+    }
+
+    /// Steps every env by its action row (`[n, 2]`, target frame, in `[-1, 1]`). Returns
+    /// `(obs, reward, terminated, truncated, info)`; with auto-reset an env that finished starts its
+    /// next episode and `obs` is that episode's first observation, while `info` still describes the
+    /// step that ended the old one.
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyArrayLike2<'py, f32, AllowTypeChange>,
+    ) -> PyResult<(
+        Bound<'py, PyDict>,
+        Bound<'py, PyAny>,
+        Bound<'py, PyAny>,
+        Bound<'py, PyAny>,
+        Bound<'py, PyDict>,
+    )> {
+        let n = self.n();
+        if actions.shape() != [n, 2] {
+            return Err(PyValueError::new_err(format!(
+                "actions must have shape ({n}, 2), got {:?}",
+                actions.shape()
+            )));
+        }
+        let flat: Vec<f32> = actions.as_array().iter().copied().collect();
+        if !flat.iter().all(|a| a.is_finite()) {
+            return Err(PyValueError::new_err("actions must be finite"));
+        }
+        let mut b = py.detach(|| self.step_all(&flat)).map_err(PyRuntimeError::new_err)?;
+        let obs = b.observation(py, n)?;
+        let info = PyDict::new(py);
+        info.set_item("outcome", PyArray1::from_vec(py, std::mem::take(&mut b.outcome)))?;
+        info.set_item("episode_return", PyArray1::from_vec(py, std::mem::take(&mut b.episode_return)))?;
+        info.set_item("episode_length", PyArray1::from_vec(py, std::mem::take(&mut b.episode_length)))?;
+        info.set_item(
+            "episode_intrusion_ratio",
+            PyArray1::from_vec(py, std::mem::take(&mut b.episode_intrusion_ratio)),
+        )?;
+        info.set_item("episode_seed", PyArray1::from_vec(py, std::mem::take(&mut b.episode_seed)))?;
+        info.set_item("task_hf", PyArray1::from_vec(py, std::mem::take(&mut b.task_hf)))?;
+        info.set_item("feedback_fired", PyArray1::from_vec(py, std::mem::take(&mut b.feedback_fired)))?;
+        info.set_item("min_gap", PyArray1::from_vec(py, std::mem::take(&mut b.min_gap)))?;
+        info.set_item("intrusion", PyArray1::from_vec(py, std::mem::take(&mut b.intrusion)))?;
+        Ok((
+            obs,
+            PyArray1::from_vec(py, b.reward).into_any(),
+            PyArray1::from_vec(py, b.terminated).into_any(),
+            PyArray1::from_vec(py, b.truncated).into_any(),
+            info,
+        ))
+    }
+
+    /// The guidance env `i` is conditioned on now, as JSON (for debugging and tests).
+    fn guidance_json(&self, i: usize) -> PyResult<String> {
+        let ep = self
+            .episodes
+            .get(i)
+            .and_then(|e| e.as_ref())
+            .ok_or_else(|| PyValueError::new_err("no such episode"))?;
+        let g = ep.policy_guidance();
+        Ok(format!(
+            "{{\"task\": \"{}\", \"social_distance_m\": {}, \"max_speed\": {}, \"norm\": \"{}\", \"follow_distance_m\": {}}}",
+            g.task, g.social_distance_m, g.max_speed, g.norm, g.follow_distance_m
+        ))
+    }
+}
+
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<NativeVecEnv>()?;
+    m.add("FEATURE_SPEC", features::FEATURE_SPEC)?;
+    m.add("H", features::H)?;
+    m.add("N_MAX", features::N_MAX)?;
+    m.add("F_H", features::F_H)?;
+    m.add("F_R", features::F_R)?;
+    m.add("F_G", features::F_G)?;
+    m.add("ACTION_DIM", features::ACTION_DIM)?;
+    Ok(())
+}
