@@ -17,6 +17,9 @@ use crate::config::Settings;
 use crate::episode::{Registry, RegistryConfig, token_digest};
 use crate::guidance::GuidanceParser;
 use crate::guidance::offline::OfflineParser;
+use crate::llm::blocks::LanguageBlocks;
+use crate::llm::config::LlmBackend;
+use crate::llm::prompts::Prompts;
 use crate::memory::{MemoryError, StepWriter, Store};
 use crate::navigator::{self, NavigatorConfig};
 
@@ -30,6 +33,8 @@ pub enum AppError {
     Method(String),
     #[error("default language backend `{0}` has no guidance parser")]
     Llm(String),
+    #[error("language backend: {0}")]
+    LlmConfig(#[from] crate::llm::config::LlmConfigError),
 }
 
 /// The guidance parsers every server has: the offline grammar, under `offline`.
@@ -97,17 +102,35 @@ impl Server {
         settings: &Settings,
         parsers: BTreeMap<String, Arc<dyn GuidanceParser>>,
     ) -> Result<Server, AppError> {
+        Self::start_with_llm(settings, parsers, &LlmBackend::Offline).await
+    }
+
+    /// As `start`, with the language blocks (guidance parser, LNM, LFM) of `backend` as the default;
+    /// on `openai` the offline parser stays available to episodes that ask for it, and every LLM
+    /// call is recorded in memory.
+    pub async fn start_with_llm(
+        settings: &Settings,
+        mut parsers: BTreeMap<String, Arc<dyn GuidanceParser>>,
+        backend: &LlmBackend,
+    ) -> Result<Server, AppError> {
         let store = Store::open(&settings.db).await?;
         let (writer, writer_task) =
             StepWriter::spawn(store.clone(), settings.step_queue, settings.step_batch);
+        let blocks = LanguageBlocks::new(backend, Arc::new(Prompts::embedded()), Arc::new(writer.clone()))?;
+        parsers.entry(backend.name().to_string()).or_insert_with(|| blocks.parser.clone());
         let default_method = match &settings.default_method {
             Some(m) => m.clone(),
             None if navigator::METHODS.contains(&"salm") => "salm".to_string(),
             None => "orca".to_string(),
         };
-        let nav_cfg = NavigatorConfig { time_step: settings.time_step_s };
+        let nav_cfg = NavigatorConfig {
+            time_step: settings.time_step_s,
+            mode: settings.default_mode,
+            language: Some(blocks),
+            ..NavigatorConfig::default()
+        };
         navigator::build(&default_method, &nav_cfg).map_err(|e| AppError::Method(e.to_string()))?;
-        let default_llm = "offline".to_string();
+        let default_llm = backend.name().to_string();
         if !parsers.contains_key(&default_llm) {
             return Err(AppError::Llm(default_llm));
         }

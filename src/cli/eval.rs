@@ -2,14 +2,19 @@
 //! optionally write the JSON report and one SVG per episode.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 
 use anyhow::Context;
 use clap::Args as ClapArgs;
 use crowdsim::Task;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::config::Mode;
 use crate::eval::{EvalPlan, EvalReport, evaluate};
-use crate::guidance::offline::OfflineParser;
+use crate::llm::blocks::LanguageBlocks;
+use crate::llm::config::LlmArgs;
+use crate::llm::prompts::Prompts;
+use crate::llm::record::NoopSink;
 use crate::navigator::{self, NavigatorConfig};
 
 #[derive(Debug, ClapArgs)]
@@ -37,13 +42,25 @@ pub struct Args {
     /// Write one SVG per episode into this directory.
     #[arg(long)]
     pub render: Option<PathBuf>,
+    /// lockstep (the paper's setting: simulated time waits for the language blocks) or realtime.
+    #[arg(long, value_enum, default_value = "lockstep")]
+    pub mode: Mode,
+    #[command(flatten)]
+    pub llm: LlmArgs,
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
     let scenario = super::load_scenario(args.scenario.as_deref(), args.humans)?;
-    let cfg = NavigatorConfig { time_step: scenario.time_step };
+    let backend = args.llm.to_backend().context("language backend")?;
+    let blocks = LanguageBlocks::new(&backend, Arc::new(Prompts::embedded()), Arc::new(NoopSink))?;
+    let parser = blocks.parser.clone();
+    let cfg = NavigatorConfig {
+        time_step: scenario.time_step,
+        mode: args.mode,
+        language: Some(blocks),
+        ..NavigatorConfig::default()
+    };
     let mut nav = navigator::build(&args.method, &cfg)?;
-    let parser = OfflineParser::new();
     if let Some(dir) = &args.render {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating --render directory {}", dir.display()))?;
@@ -59,7 +76,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let report = evaluate(
         &plan,
         nav.as_mut(),
-        &parser,
+        parser.as_ref(),
         |_| bar.inc(1),
         |env| {
             if let Some(dir) = &args.render {

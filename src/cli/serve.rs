@@ -8,6 +8,7 @@ use anyhow::Context;
 
 use crate::app::{Server, default_parsers};
 use crate::config::{Settings, SettingsLayer};
+use crate::llm::config::LlmArgs;
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
@@ -16,11 +17,16 @@ pub struct Args {
     pub config: Option<PathBuf>,
     #[command(flatten)]
     pub settings: SettingsLayer,
+    #[command(flatten)]
+    pub llm: LlmArgs,
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
     let settings = Settings::load(args.config.as_deref(), args.settings).context("loading settings")?;
-    let server = Server::start(&settings, default_parsers()).await.context("starting the server")?;
+    let backend = args.llm.to_backend().context("language backend")?;
+    let server = Server::start_with_llm(&settings, default_parsers(), &backend)
+        .await
+        .context("starting the server")?;
     println!("salm listening on http://{} (docs at /docs)", server.addr);
     server.run_until_signal().await;
     Ok(())

@@ -95,7 +95,10 @@ async fn with_robot(
     let mut limited = scenario.clone();
     limited.time_limit = limited.time_limit.min(steps as f64 * scenario.time_step);
     let mut env = Env::new(&limited, task, seed)?;
-    let mut nav = navigator::build(method, &NavigatorConfig { time_step: scenario.time_step })?;
+    let mut nav = navigator::build(
+        method,
+        &NavigatorConfig { time_step: scenario.time_step, ..NavigatorConfig::default() },
+    )?;
     run_episode(&mut env, nav.as_mut(), &OfflineParser::new()).await;
     let mut csv = String::from(HEADER);
     for (step, frame) in env.frames().iter().enumerate() {

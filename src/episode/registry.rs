@@ -120,11 +120,11 @@ impl Registry {
             self.check_text(text)?;
         }
         let method = req.method.unwrap_or_else(|| self.cfg.default_method.clone());
-        let navigator = navigator::build(&method, &self.cfg.navigator)
+        let mode = req.mode.unwrap_or(self.cfg.default_mode);
+        let navigator = navigator::build(&method, &self.navigator_config(mode))
             .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let llm = req.llm.unwrap_or_else(|| self.cfg.default_llm.clone());
         let parser = self.parser(&llm)?;
-        let mode = req.mode.unwrap_or(self.cfg.default_mode);
         let prefs = req.preferences.unwrap_or_default();
         let defaults = Guidance::default_for(req.task);
         let guidance = Guidance::new(
@@ -207,7 +207,7 @@ impl Registry {
             return Err(EpisodeError::Invalid(format!("episode `{id}` has no stored guidance")));
         }
         let next_seq = self.store.last_seq(id).await?.map_or(0, |s| s + 1);
-        let navigator = navigator::build(&row.method, &self.cfg.navigator)
+        let navigator = navigator::build(&row.method, &self.navigator_config(row.mode))
             .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let parser = self.parser(&row.llm)?;
         let meta = EpisodeMeta {
@@ -319,6 +319,11 @@ impl Registry {
             return Err(EpisodeError::Invalid("text is empty".to_string()));
         }
         Ok(())
+    }
+
+    /// The navigator settings for an episode in `mode`.
+    fn navigator_config(&self, mode: Mode) -> navigator::NavigatorConfig {
+        navigator::NavigatorConfig { mode, ..self.cfg.navigator.clone() }
     }
 
     fn parser(&self, llm: &str) -> Result<Arc<dyn GuidanceParser>, EpisodeError> {

@@ -1,10 +1,19 @@
 //! The safety filter: the one place velocities are bounded. Whatever a policy, planner or LLM
 //! proposed, what comes out is finite and no faster than the active speed limit, and the command says
-//! which rule acted. Rules that need the scene (pedestrian-first stop, one-step collision check)
-//! extend `SafetyRule` here so every caller gets them.
+//! which rule acted.
+//!
+//! `limit` is the minimum every navigator applies (finite, speed limit). `filter`, the SALM decoder's
+//! full filter, adds the scene rules: a pedestrian-first full stop when a pedestrian close ahead would
+//! be approached (the same test the simulator judges compliance with), and a one-step collision check
+//! against constant-velocity pedestrians that falls back to the safer of the other proposals and a
+//! stop.
 
-use crowdsim::{Guidance, Vec2, geometry};
+use crowdsim::geometry::{self, closest_approach};
+use crowdsim::{Guidance, Norm, Observation, Vec2, task};
 use serde::Serialize;
+
+/// Extra clearance (metres) the one-step collision check asks for beyond touching.
+pub const COLLISION_MARGIN: f64 = 0.05;
 
 /// Which rule of the safety filter shaped the command, if any.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
@@ -16,6 +25,10 @@ pub enum SafetyRule {
     SpeedLimit,
     /// The proposal was NaN or infinite; the robot stops.
     NonFinite,
+    /// Pedestrian-first: a pedestrian close ahead would have been approached; the robot stops.
+    PedestrianFirst,
+    /// The proposal would have hit someone within one step; the safest alternative went out.
+    CollisionFallback,
 }
 
 /// `proposal` made safe under `guidance`: finite, `|v| <= guidance.max_speed`.
@@ -31,10 +44,63 @@ pub fn limit(proposal: Vec2, guidance: &Guidance) -> (Vec2, SafetyRule) {
     }
 }
 
+/// Smallest predicted surface gap to any human over one step at `velocity` (humans keep theirs).
+pub fn predicted_gap(obs: &Observation, velocity: Vec2, dt: f64) -> f64 {
+    let p = obs.robot.position();
+    obs.humans
+        .iter()
+        .map(|h| closest_approach(p, velocity, h.position(), h.velocity(), dt) - h.radius - obs.robot.radius)
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The full filter: `limit`, then pedestrian-first, then the one-step collision check. `alternatives`
+/// are the other proposals (a_RL, a_LM) the collision fallback may choose from; a stop is always one.
+pub fn filter(
+    proposal: Vec2,
+    alternatives: &[Vec2],
+    obs: &Observation,
+    guidance: &Guidance,
+    dt: f64,
+) -> (Vec2, SafetyRule) {
+    let (mut v, mut rule) = limit(proposal, guidance);
+    if guidance.norm == Norm::PedestrianFirst && task::violates_pedestrian_first(obs, v, guidance) {
+        v = Vec2::zeros();
+        rule = SafetyRule::PedestrianFirst;
+    }
+    if predicted_gap(obs, v, dt) >= COLLISION_MARGIN {
+        return (v, rule);
+    }
+    let mut best = (predicted_gap(obs, v, dt), v);
+    for &alt in alternatives.iter().chain(std::iter::once(&Vec2::zeros())) {
+        let (alt, _) = limit(alt, guidance);
+        if guidance.norm == Norm::PedestrianFirst && task::violates_pedestrian_first(obs, alt, guidance) {
+            continue;
+        }
+        let gap = predicted_gap(obs, alt, dt);
+        if gap > best.0 {
+            best = (gap, alt);
+        }
+    }
+    if best.1 == v { (v, rule) } else { (best.1, SafetyRule::CollisionFallback) }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crowdsim::Task;
+    use crowdsim::{HumanState, RobotState, Task};
+
+    fn scene(humans: Vec<HumanState>) -> Observation {
+        Observation {
+            t: 0.0,
+            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 },
+            humans,
+            user_id: None,
+        }
+    }
+
+    fn human(px: f64, py: f64, vx: f64, vy: f64) -> HumanState {
+        HumanState { id: 1, px, py, vx, vy, radius: 0.3 }
+    }
 
     #[test]
     fn a_nan_proposal_becomes_a_stop() {
@@ -56,5 +122,34 @@ mod tests {
         let mut g = Guidance::default_for(Task::P2p);
         g.max_speed = 0.0;
         assert_eq!(limit(Vec2::new(0.2, 0.0), &g).0, Vec2::zeros());
+    }
+
+    #[test]
+    fn walking_into_a_pedestrian_falls_back_to_the_alternative_that_steps_aside() {
+        let obs = scene(vec![human(0.8, 0.0, 0.0, 0.0)]);
+        let g = Guidance::default_for(Task::P2p);
+        let (v, rule) = filter(Vec2::new(1.0, 0.0), &[Vec2::new(0.0, 1.0)], &obs, &g, 0.25);
+        assert_eq!(rule, SafetyRule::CollisionFallback);
+        assert_eq!(v, Vec2::new(0.0, 1.0));
+    }
+
+    #[test]
+    fn pedestrian_first_stops_before_a_close_pedestrian_ahead() {
+        let obs = scene(vec![human(1.5, 0.0, 0.0, 0.0)]);
+        let mut g = Guidance::default_for(Task::P2p);
+        let (_, rule) = filter(Vec2::new(0.8, 0.0), &[], &obs, &g, 0.25);
+        assert_eq!(rule, SafetyRule::None, "robot-first keeps going");
+        g.norm = Norm::PedestrianFirst;
+        assert_eq!(
+            filter(Vec2::new(0.8, 0.0), &[], &obs, &g, 0.25),
+            (Vec2::zeros(), SafetyRule::PedestrianFirst)
+        );
+    }
+
+    #[test]
+    fn a_clear_path_goes_out_unchanged() {
+        let obs = scene(vec![human(5.0, 5.0, 0.0, 0.0)]);
+        let g = Guidance::default_for(Task::P2p);
+        assert_eq!(filter(Vec2::new(0.5, 0.0), &[], &obs, &g, 0.25), (Vec2::new(0.5, 0.0), SafetyRule::None));
     }
 }

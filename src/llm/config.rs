@@ -208,7 +208,7 @@ pub struct LlmArgs {
     #[arg(long = "llm-temperature", default_value_t = 0.0)]
     pub temperature: f64,
     /// Sampling seed sent with every call, for backends that honour it.
-    #[arg(long = "llm-seed", default_value_t = 0)]
+    #[arg(id = "llm_seed", long = "llm-seed", default_value_t = 0)]
     pub seed: u64,
     /// Per-call deadline in milliseconds (queueing, retries and backoff included).
     #[arg(long = "llm-deadline-ms", default_value_t = 4000)]

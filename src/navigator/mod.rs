@@ -1,12 +1,22 @@
 //! Navigator: the per-episode pipeline that turns an observation and the current guidance into a
 //! safe velocity. The server's episode actor and `salm eval` both drive one through this trait, so
 //! what is measured is what is served. Baseline policies from `crowdsim::baselines` are wrapped by
-//! `PolicyNavigator`; the SALM pipeline (RLNM || LNM -> LFM -> decoder) implements the same trait.
+//! `PolicyNavigator`; the language-backed methods (`sa-lnm`, and the fused SALM pipeline once the
+//! RLNM is there) are `language::LanguageNavigator`.
+
+pub mod language;
+
+use std::sync::Arc;
 
 use crowdsim::{Guidance, Observation, Policy, Vec2, baselines};
 use serde::Serialize;
 
+use crate::config::Mode;
 use crate::fusion::safety::{self, SafetyRule};
+use crate::llm::blocks::LanguageBlocks;
+use crate::llm::config::LlmBackend;
+use crate::llm::prompts::Prompts;
+use crate::llm::record::NoopSink;
 
 /// Where the command came from, per block (absent when the block did not run).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]
@@ -41,15 +51,34 @@ pub trait Navigator: Send {
 }
 
 /// Settings every navigator is built from.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct NavigatorConfig {
     /// Control period, seconds.
     pub time_step: f64,
+    /// Realtime (never wait for the language blocks) or lockstep (wait every `lockstep_every` ticks).
+    pub mode: Mode,
+    /// Realtime: a language result's weight halves every this many seconds of observation time.
+    pub lm_half_life_s: f64,
+    pub lockstep_every: u32,
+    /// The language blocks; `None` builds the offline ones.
+    pub language: Option<LanguageBlocks>,
+}
+
+impl std::fmt::Debug for NavigatorConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("NavigatorConfig")
+            .field("time_step", &self.time_step)
+            .field("mode", &self.mode)
+            .field("lm_half_life_s", &self.lm_half_life_s)
+            .field("lockstep_every", &self.lockstep_every)
+            .field("language", &self.language.as_ref().map(|l| l.backend.name()).unwrap_or("offline"))
+            .finish()
+    }
 }
 
 impl Default for NavigatorConfig {
     fn default() -> Self {
-        Self { time_step: 0.25 }
+        Self { time_step: 0.25, mode: Mode::Realtime, lm_half_life_s: 1.0, lockstep_every: 1, language: None }
     }
 }
 
@@ -58,13 +87,37 @@ impl Default for NavigatorConfig {
 pub struct UnknownMethod(pub String);
 
 /// Every method name `build` accepts.
-pub const METHODS: &[&str] = baselines::NAMES;
+pub const METHODS: &[&str] = &["linear", "orca", "social-force", "sa-lnm"];
 
 /// The navigator for `method`.
 pub fn build(method: &str, cfg: &NavigatorConfig) -> Result<Box<dyn Navigator>, UnknownMethod> {
-    let policy =
-        baselines::by_name(method, cfg.time_step).ok_or_else(|| UnknownMethod(method.to_string()))?;
-    Ok(Box::new(PolicyNavigator { policy }))
+    if let Some(policy) = baselines::by_name(method, cfg.time_step) {
+        return Ok(Box::new(PolicyNavigator { policy }));
+    }
+    match method {
+        "sa-lnm" => {
+            // Offline blocks need no configuration, so building them cannot fail.
+            let blocks = match &cfg.language {
+                Some(b) => b.clone(),
+                None => LanguageBlocks::new(
+                    &LlmBackend::Offline,
+                    Arc::new(Prompts::embedded()),
+                    Arc::new(NoopSink),
+                )
+                .map_err(|e| UnknownMethod(format!("{method}: {e}")))?,
+            };
+            Ok(Box::new(language::LanguageNavigator::new(
+                method,
+                language::Fusion::LnmOnly,
+                None,
+                blocks.lnm,
+                blocks.lfm,
+                blocks.prompts,
+                cfg.clone(),
+            )))
+        }
+        _ => Err(UnknownMethod(method.to_string())),
+    }
 }
 
 /// A synchronous `crowdsim::Policy` behind the navigator interface, with the safety filter applied.

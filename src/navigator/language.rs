@@ -1,0 +1,269 @@
+//! Navigators that use the language blocks: `sa-lnm` (the LNM alone) and the fused pipeline
+//! (`salm`: RLNM || LNM -> LFM -> decoder; `sa-lfm`: fixed 0.5/0.5 weights), which takes its a_RL
+//! from any `RlSource`.
+//!
+//! Two modes (DESIGN.md, "Real time"). Lockstep: every k-th tick waits for the LNM (run concurrently
+//! with the RL source) and then the LFM. Realtime: a language cycle runs in a background task, at most
+//! one in flight; each tick uses the latest finished result while it is fresh, its weight halving
+//! every `lm_half_life_s` of observation time, and never waits. A guidance change cancels a cycle
+//! begun under the old guidance. Every proposal ends in `fusion::safety::filter`.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use crowdsim::{Guidance, Observation, Policy, Vec2};
+use tokio::task::JoinHandle;
+
+use super::{Decision, Navigator, NavigatorConfig, Sources};
+use crate::config::Mode;
+use crate::fusion::{decoder, safety};
+use crate::lfm::{Lfm, LfmInput};
+use crate::llm::prompts::Prompts;
+use crate::lnm::{self, Lnm, LnmInput};
+use crate::s2t::S2tConfig;
+
+/// Observations kept for the prompts (S2T uses the last few).
+const HISTORY: usize = 8;
+/// Executed actions kept as a_M for the LFM and T_H.
+const RECENT_ACTIONS: usize = 5;
+/// `sa-lnm` drives on an a_LM at most this many half-lives old, then stops until a newer one arrives.
+const LNM_ONLY_MAX_HALF_LIVES: f64 = 2.0;
+
+/// How the language result is combined with a_RL.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fusion {
+    /// `sa-lnm`: a_LM alone.
+    LnmOnly,
+    /// `sa-lfm`: fixed (0.5, 0.5).
+    Fixed,
+    /// `salm`: the LFM's weights.
+    Lfm,
+}
+
+/// A source of a_RL (the RLNM; any policy behind the `Policy` trait).
+pub type RlSource = Box<dyn Policy>;
+
+struct CycleResult {
+    a_lm: [f64; 2],
+    weights: [f64; 2],
+    obs_t: f64,
+}
+
+struct Cycle {
+    handle: JoinHandle<Option<CycleResult>>,
+    guidance_version: u32,
+}
+
+struct Blocks {
+    lnm: Arc<dyn Lnm>,
+    lfm: Arc<dyn Lfm>,
+    prompts: Arc<Prompts>,
+}
+
+pub struct LanguageNavigator {
+    method: String,
+    fusion: Fusion,
+    rl: Option<RlSource>,
+    blocks: Arc<Blocks>,
+    cfg: NavigatorConfig,
+    history: VecDeque<Observation>,
+    recent_actions: VecDeque<[f64; 2]>,
+    latest: Option<CycleResult>,
+    latest_version: u32,
+    in_flight: Option<Cycle>,
+    ticks: u64,
+}
+
+impl LanguageNavigator {
+    pub fn new(
+        method: &str,
+        fusion: Fusion,
+        rl: Option<RlSource>,
+        lnm: Arc<dyn Lnm>,
+        lfm: Arc<dyn Lfm>,
+        prompts: Arc<Prompts>,
+        cfg: NavigatorConfig,
+    ) -> Self {
+        Self {
+            method: method.to_string(),
+            fusion,
+            rl,
+            blocks: Arc::new(Blocks { lnm, lfm, prompts }),
+            cfg,
+            history: VecDeque::with_capacity(HISTORY),
+            recent_actions: VecDeque::with_capacity(RECENT_ACTIONS),
+            latest: None,
+            latest_version: 0,
+            in_flight: None,
+            ticks: 0,
+        }
+    }
+
+    /// T_H: the episode's own executed actions, oldest first.
+    fn memory_text(&self) -> String {
+        let n = self.recent_actions.len();
+        self.recent_actions
+            .iter()
+            .enumerate()
+            .map(|(i, a)| format!("step -{}: executed ({:.2}, {:.2})", n - i, a[0], a[1]))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+
+    fn cycle_inputs(&self, guidance: &Guidance, a_rl: [f64; 2]) -> (LnmInput, Vec<[f64; 2]>, [f64; 2]) {
+        let input = LnmInput {
+            history: self.history.iter().cloned().collect(),
+            guidance: guidance.clone(),
+            memory: self.memory_text(),
+            additional: String::new(),
+        };
+        (input, self.recent_actions.iter().copied().collect(), a_rl)
+    }
+
+    fn clear_language(&mut self) {
+        if let Some(c) = self.in_flight.take() {
+            c.handle.abort();
+        }
+        self.latest = None;
+    }
+}
+
+/// One language cycle: the LNM, then (for `salm`) the LFM on the pair. A failure of either falls
+/// back (no result: RLNM only; LFM failure: the decoder keeps RLNM only for this cycle).
+async fn run_cycle(
+    blocks: Arc<Blocks>,
+    fusion: Fusion,
+    input: LnmInput,
+    recent: Vec<[f64; 2]>,
+    a_rl: [f64; 2],
+) -> Option<CycleResult> {
+    let obs_t = input.history.last()?.t;
+    let lm = match blocks.lnm.act(&input).await {
+        Ok(out) => out,
+        Err(e) => {
+            metrics::counter!("salm_llm_fallbacks_total", "role" => "lnm", "kind" => e.kind()).increment(1);
+            return None;
+        }
+    };
+    let weights = match fusion {
+        Fusion::LnmOnly => [0.0, 1.0],
+        Fusion::Fixed => [0.5, 0.5],
+        Fusion::Lfm => {
+            let prompt = lnm::hri_prompt(&blocks.prompts, &input, &S2tConfig::default()).unwrap_or_default();
+            let lfm_input = LfmInput {
+                history: input.history.clone(),
+                guidance: input.guidance.clone(),
+                a_rl,
+                a_lm: lm.velocity,
+                recent_actions: recent,
+                lnm_prompt: prompt,
+            };
+            match blocks.lfm.weigh(&lfm_input).await {
+                Ok(out) => out.weights,
+                Err(e) => {
+                    metrics::counter!("salm_llm_fallbacks_total", "role" => "lfm", "kind" => e.kind())
+                        .increment(1);
+                    [1.0, 0.0]
+                }
+            }
+        }
+    };
+    Some(CycleResult { a_lm: lm.velocity, weights, obs_t })
+}
+
+#[async_trait::async_trait]
+impl Navigator for LanguageNavigator {
+    fn method(&self) -> &str {
+        &self.method
+    }
+
+    fn reset(&mut self) {
+        self.clear_language();
+        self.history.clear();
+        self.recent_actions.clear();
+        self.ticks = 0;
+        if let Some(rl) = self.rl.as_mut() {
+            rl.reset();
+        }
+    }
+
+    async fn decide(&mut self, obs: &Observation, guidance: &Guidance) -> Decision {
+        if self.history.len() == HISTORY {
+            self.history.pop_front();
+        }
+        self.history.push_back(obs.clone());
+        if guidance.version != self.latest_version {
+            self.clear_language();
+            self.latest_version = guidance.version;
+        }
+        let a_rl = self.rl.as_mut().map(|rl| rl.act(obs, guidance));
+        let a_rl_arr = a_rl.map(|v| [v.x, v.y]).unwrap_or([0.0, 0.0]);
+
+        let lockstep_tick = self.cfg.mode == Mode::Lockstep
+            && self.ticks.is_multiple_of(u64::from(self.cfg.lockstep_every.max(1)));
+        self.ticks += 1;
+        if lockstep_tick {
+            let (input, recent, a_rl_in) = self.cycle_inputs(guidance, a_rl_arr);
+            self.latest = run_cycle(self.blocks.clone(), self.fusion, input, recent, a_rl_in).await;
+        } else {
+            if self.in_flight.as_ref().is_some_and(|c| c.handle.is_finished()) {
+                let cycle = self.in_flight.take().expect("checked");
+                if let Ok(Some(result)) = cycle.handle.await
+                    && cycle.guidance_version == guidance.version
+                {
+                    self.latest = Some(result);
+                }
+            }
+            if self.cfg.mode == Mode::Realtime && self.in_flight.is_none() {
+                let (input, recent, a_rl_in) = self.cycle_inputs(guidance, a_rl_arr);
+                let handle =
+                    tokio::spawn(run_cycle(self.blocks.clone(), self.fusion, input, recent, a_rl_in));
+                self.in_flight = Some(Cycle { handle, guidance_version: guidance.version });
+            }
+        }
+
+        let half_life = self.cfg.lm_half_life_s;
+        let (proposal, sources) = match (&self.latest, a_rl) {
+            (Some(r), rl) => {
+                let age = (obs.t - r.obs_t).max(0.0);
+                let a_lm = Vec2::new(r.a_lm[0], r.a_lm[1]);
+                let (proposal, weights) = match rl {
+                    Some(a_rl) => {
+                        let w = decoder::aged(r.weights, age, half_life);
+                        (decoder::fuse(a_rl, a_lm, w), Some(w))
+                    }
+                    None if age <= LNM_ONLY_MAX_HALF_LIVES * half_life || lockstep_tick => (a_lm, None),
+                    None => (Vec2::zeros(), None),
+                };
+                let sources =
+                    Sources { rl: rl.map(|v| [v.x, v.y]), lm: Some(r.a_lm), weights, lm_age_s: Some(age) };
+                (proposal, sources)
+            }
+            (None, Some(a_rl)) => (
+                a_rl,
+                Sources { rl: Some([a_rl.x, a_rl.y]), weights: Some([1.0, 0.0]), ..Default::default() },
+            ),
+            // The LNM alone with no answer yet: stand still rather than guess.
+            (None, None) => (Vec2::zeros(), Sources::default()),
+        };
+        let mut alternatives = Vec::with_capacity(2);
+        alternatives.extend(a_rl);
+        if let Some(r) = &self.latest {
+            alternatives.push(Vec2::new(r.a_lm[0], r.a_lm[1]));
+        }
+        let (velocity, safety) = safety::filter(proposal, &alternatives, obs, guidance, self.cfg.time_step);
+        if self.recent_actions.len() == RECENT_ACTIONS {
+            self.recent_actions.pop_front();
+        }
+        self.recent_actions.push_back([velocity.x, velocity.y]);
+        Decision { velocity, sources, safety }
+    }
+}
+
+impl Drop for LanguageNavigator {
+    fn drop(&mut self) {
+        if let Some(c) = self.in_flight.take() {
+            c.handle.abort();
+        }
+    }
+}
