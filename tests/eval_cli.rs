@@ -127,3 +127,37 @@ fn sim_with_a_method_includes_the_robot() {
     let csv = std::fs::read_to_string(&out).unwrap();
     assert!(csv.lines().nth(1).unwrap().starts_with("0,0.0000,-1,robot,"));
 }
+
+#[test]
+fn table_writes_the_grid_as_json_markdown_and_a_chart() {
+    let dir = tempfile::tempdir().unwrap();
+    let (json, md, svg) = (dir.path().join("t.json"), dir.path().join("t.md"), dir.path().join("t.svg"));
+    let out = salm()
+        .args(["table", "--episodes", "2", "--methods", "orca,linear", "--json"])
+        .arg(&json)
+        .arg("--markdown")
+        .arg(&md)
+        .arg("--plot")
+        .arg(&svg)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!((t["episodes"].as_u64(), t["seed"].as_u64()), (Some(2), Some(0)));
+    assert_eq!((t["llm"].as_str(), t["mode"].as_str()), (Some("offline"), Some("lockstep")));
+    let rows = t["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for row in rows {
+        for task in ["p2p", "hf"] {
+            let sr = row[task]["sr"].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&sr));
+            assert!((0.0..=100.0).contains(&row[task]["ss"].as_f64().unwrap()));
+        }
+        let avg = (row["p2p"]["sr"].as_f64().unwrap() + row["hf"]["sr"].as_f64().unwrap()) / 2.0;
+        assert!((row["avg"]["sr"].as_f64().unwrap() - avg).abs() < 1e-12);
+    }
+    assert_eq!(rows[0]["paper"]["sr"][0], 42.0, "ORCA carries the paper's figures");
+    let markdown = std::fs::read_to_string(&md).unwrap();
+    assert!(markdown.contains("| ORCA | ") && markdown.contains("[42]"), "{markdown}");
+    assert!(std::fs::read_to_string(&svg).unwrap().starts_with("<svg"));
+}

@@ -16,6 +16,8 @@ use crate::fusion::safety::SafetyRule;
 use crate::guidance::{GuidanceParser, ParseContext};
 use crate::navigator::Navigator;
 
+pub mod table;
+
 /// A run's report, as `salm eval --json` writes it.
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalReport {
