@@ -1,0 +1,117 @@
+//! Realtime mode with a slow language model: commands never wait for it. The LNM here takes 1 s per
+//! answer (a scripted latency); the navigator must answer every tick at once from its RL source,
+//! pick the language result up when it lands, age it, and drop it when the guidance changes.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crowdsim::{Guidance, HumanState, Observation, RobotState, Task, baselines, guidance::Point};
+use salm::config::Mode;
+use salm::lfm::OfflineLfm;
+use salm::llm::{BlockTrace, Prompts};
+use salm::lnm::{Lnm, LnmError, LnmInput, LnmOutput};
+use salm::navigator::language::{Fusion, LanguageNavigator};
+use salm::navigator::{Navigator, NavigatorConfig};
+
+const LLM_LATENCY: Duration = Duration::from_secs(1);
+
+/// Answers "walk east at 0.5 m/s" after `LLM_LATENCY`.
+struct SlowLnm;
+
+#[async_trait::async_trait]
+impl Lnm for SlowLnm {
+    fn name(&self) -> String {
+        "scripted 1 s".into()
+    }
+    async fn act(&self, _: &LnmInput) -> Result<LnmOutput, LnmError> {
+        tokio::time::sleep(LLM_LATENCY).await;
+        let trace = BlockTrace {
+            block: "lnm".into(),
+            backend: self.name(),
+            prompt: None,
+            raw_answer: None,
+            parsed: serde_json::Value::Null,
+            started_at_ms: 0,
+            latency_ms: LLM_LATENCY.as_secs_f64() * 1e3,
+        };
+        Ok(LnmOutput { velocity: [0.5, 0.0], trace })
+    }
+}
+
+fn obs(t: f64) -> Observation {
+    Observation {
+        t,
+        robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 },
+        humans: vec![HumanState { id: 1, px: 8.0, py: 8.0, vx: 0.0, vy: 0.0, radius: 0.3 }],
+        user_id: None,
+    }
+}
+
+fn navigator(mode: Mode) -> LanguageNavigator {
+    let cfg = NavigatorConfig { mode, ..NavigatorConfig::default() };
+    LanguageNavigator::new(
+        "fixed-fusion-test",
+        Fusion::Fixed,
+        baselines::by_name("linear", 0.25),
+        Arc::new(SlowLnm),
+        Arc::new(OfflineLfm::default()),
+        Arc::new(Prompts::embedded()),
+        cfg,
+    )
+}
+
+fn guidance() -> Guidance {
+    let mut g = Guidance::default_for(Task::P2p);
+    g.goal = Some(Point::new(0.0, 5.0));
+    g
+}
+
+#[tokio::test]
+async fn no_command_waits_for_a_slow_language_model() {
+    let mut nav = navigator(Mode::Realtime);
+    let g = guidance();
+    let started = Instant::now();
+    let mut slowest = Duration::ZERO;
+    let mut with_lm = 0;
+    // 3 s of ticks at 4 Hz, paced like a robot.
+    for k in 0..12 {
+        let tick = Instant::now();
+        let d = nav.decide(&obs(k as f64 * 0.25), &g).await;
+        slowest = slowest.max(tick.elapsed());
+        assert!(d.velocity.norm() <= g.max_speed + 1e-9);
+        if d.sources.lm.is_some() {
+            with_lm += 1;
+            assert!(d.sources.lm_age_s.unwrap() >= 0.0);
+        }
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+    assert!(slowest < Duration::from_millis(100), "a tick took {slowest:?} with a 1 s LLM");
+    assert!(with_lm > 0, "the language result was picked up once it landed");
+    assert!(started.elapsed() < Duration::from_secs(5));
+}
+
+#[tokio::test]
+async fn a_guidance_change_drops_the_result_computed_under_the_old_one() {
+    let mut nav = navigator(Mode::Realtime);
+    let mut g = guidance();
+    for k in 0..8 {
+        nav.decide(&obs(k as f64 * 0.25), &g).await;
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+    assert!(nav.decide(&obs(2.0), &g).await.sources.lm.is_some());
+    g.version += 1;
+    g.social_distance_m = 1.0;
+    let d = nav.decide(&obs(2.25), &g).await;
+    assert_eq!(d.sources.lm, None, "old-guidance result dropped");
+    assert_eq!(d.sources.weights, Some([1.0, 0.0]), "RL only until a new result lands");
+}
+
+#[tokio::test]
+async fn lockstep_waits_for_the_language_model_every_tick() {
+    let mut nav = navigator(Mode::Lockstep);
+    let tick = Instant::now();
+    let d = nav.decide(&obs(0.0), &guidance()).await;
+    assert!(tick.elapsed() >= LLM_LATENCY);
+    assert_eq!(d.sources.lm, Some([0.5, 0.0]));
+    assert_eq!(d.sources.weights, Some([0.5, 0.5]));
+}
