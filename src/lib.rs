@@ -7,6 +7,7 @@ pub mod fusion;
 pub mod guidance;
 pub mod llm;
 pub mod navigator;
+pub mod rlnm;
 pub mod config;
 pub mod memory;
 pub mod lfm;

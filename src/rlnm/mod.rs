@@ -1,0 +1,85 @@
+//! RLNM, the paper's DRL block: a NaviSTAR-style spatio-temporal transformer policy trained with PPO
+//! (`training/`), exported to ONNX and served here through ONNX Runtime. The policy input is built by
+//! `crowdsim::features` only, from the last `H` observations and the guidance; the model file's
+//! metadata must name the same feature spec, or it is refused at load.
+//!
+//! * `model`: loading the ONNX Runtime library (`ort` with `load-dynamic`, path from the settings or
+//!   `ORT_DYLIB_PATH`) and a model, the metadata check, one batched run;
+//! * `engine`: the dedicated inference thread per model that micro-batches decisions of all episodes;
+//! * `policy`: one episode's view: feature history -> engine -> world velocity, as an async call
+//!   (`RlnmNavigator`, methods `sa-rlnm` and `navistar`) or a `crowdsim::Policy` (a_RL for SALM).
+//!
+//! Nothing here bounds velocities: every caller passes them through `fusion::safety`.
+
+pub mod engine;
+pub mod model;
+pub mod policy;
+
+use std::path::{Path, PathBuf};
+
+pub use engine::RlnmEngine;
+pub use model::{ModelInfo, PolicyOutput, RlnmModel};
+pub use policy::{RlnmNavigator, RlnmPolicy};
+
+/// The committed models, relative to the repository root (see models/README.md).
+pub const DEFAULT_RLNM_MODEL: &str = "models/rlnm.onnx";
+pub const DEFAULT_NAVISTAR_MODEL: &str = "models/navistar.onnx";
+
+const FIX_LIBRARY: &str = "install the ONNX Runtime wheel (`pip install onnxruntime==1.31.1`) and point ORT_DYLIB_PATH \
+     (or the rlnm library setting) at its onnxruntime/capi/libonnxruntime.so.1.31.1";
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RlnmError {
+    #[error("no ONNX Runtime library configured: {FIX_LIBRARY}")]
+    NoLibrary,
+    #[error("cannot load the ONNX Runtime library {path}: {reason}; {FIX_LIBRARY}")]
+    Library { path: PathBuf, reason: String },
+    #[error(
+        "RLNM model {path} does not exist: export one with training/export.py (models/README.md) or set the model path"
+    )]
+    MissingModel { path: PathBuf },
+    #[error("RLNM model {path} cannot be loaded: {reason}; re-export it with training/export.py")]
+    Model { path: PathBuf, reason: String },
+    #[error(
+        "RLNM model {path}: metadata `{key}` is {found:?}, this build needs {expected:?}; the model was exported for \
+         another feature layout: retrain and export with this commit's training/ (models/README.md)"
+    )]
+    Metadata { path: PathBuf, key: &'static str, found: Option<String>, expected: String },
+    #[error("RLNM input refused: {0}")]
+    Features(#[from] crowdsim::features::FeatureError),
+    #[error("RLNM inference failed: {0}")]
+    Inference(String),
+    #[error("the RLNM inference thread has stopped")]
+    Closed,
+}
+
+/// Where a model and the runtime come from, and how inference runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RlnmConfig {
+    pub model: PathBuf,
+    /// The ONNX Runtime shared library; `None` reads `ORT_DYLIB_PATH`.
+    pub library: Option<PathBuf>,
+    /// ONNX Runtime intra-op threads per model.
+    pub threads: usize,
+    /// Largest micro-batch the inference thread forms.
+    pub max_batch: usize,
+}
+
+impl RlnmConfig {
+    pub fn new(model: impl Into<PathBuf>) -> Self {
+        Self { model: model.into(), library: None, threads: 1, max_batch: 64 }
+    }
+}
+
+/// Loads the model (and, on the first call, the runtime), checks it, and starts its inference
+/// thread. Call once per model at start; share the engine between episodes.
+pub fn load(cfg: &RlnmConfig) -> Result<RlnmEngine, RlnmError> {
+    let library = model::library_path(cfg.library.as_deref())?;
+    let model = RlnmModel::load(&cfg.model, &library, cfg.threads)?;
+    RlnmEngine::start(model, cfg.max_batch)
+}
+
+/// `path` resolved against `root` when relative (settings name models relative to the repository).
+pub fn resolve(root: &Path, path: &Path) -> PathBuf {
+    if path.is_absolute() { path.to_path_buf() } else { root.join(path) }
+}
