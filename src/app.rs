@@ -20,7 +20,11 @@ use crate::guidance::offline::OfflineParser;
 use crate::llm::blocks::LanguageBlocks;
 use crate::llm::config::LlmBackend;
 use crate::llm::prompts::Prompts;
+use crate::memory::demos::DemoBank;
 use crate::memory::{MemoryError, StepWriter, Store};
+
+/// Demonstrations loaded into memory at start for T_H lookups.
+const MAX_DEMONSTRATIONS: u32 = 20_000;
 use crate::navigator::{self, NavigatorConfig};
 
 #[derive(Debug, thiserror::Error)]
@@ -127,6 +131,7 @@ impl Server {
             time_step: settings.time_step_s,
             mode: settings.default_mode,
             language: Some(blocks),
+            demos: Some(Arc::new(DemoBank::new(store.demonstrations(MAX_DEMONSTRATIONS).await?))),
             ..NavigatorConfig::default()
         };
         navigator::build(&default_method, &nav_cfg).map_err(|e| AppError::Method(e.to_string()))?;

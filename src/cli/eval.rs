@@ -45,6 +45,9 @@ pub struct Args {
     /// lockstep (the paper's setting: simulated time waits for the language blocks) or realtime.
     #[arg(long, value_enum, default_value = "lockstep")]
     pub mode: Mode,
+    /// Demonstrations for the LNM's T_H, from a database filled by `salm demos record`.
+    #[arg(long)]
+    pub demos: Option<PathBuf>,
     #[command(flatten)]
     pub llm: LlmArgs,
 }
@@ -58,6 +61,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         time_step: scenario.time_step,
         mode: args.mode,
         language: Some(blocks),
+        demos: super::load_demos(args.demos.as_deref()).await?,
         ..NavigatorConfig::default()
     };
     let mut nav = navigator::build(&args.method, &cfg)?;

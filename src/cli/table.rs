@@ -40,6 +40,9 @@ pub struct Args {
     /// SVG bar chart of the average SR and SS, ours beside the paper's.
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Demonstrations for the LNM's T_H, from a database filled by `salm demos record`.
+    #[arg(long)]
+    pub demos: Option<PathBuf>,
     #[command(flatten)]
     pub llm: LlmArgs,
 }
@@ -65,6 +68,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         time_step: scenario.time_step,
         mode: args.mode,
         language: Some(blocks),
+        demos: super::load_demos(args.demos.as_deref()).await?,
         ..NavigatorConfig::default()
     };
     let bar = ProgressBar::new((methods.len() * 2 * args.episodes) as u64);

@@ -9,7 +9,7 @@ use std::time::Instant;
 use crowdsim::env::{Env, EnvError};
 use crowdsim::metrics::{self, Aggregate, EpisodeMetrics};
 use crowdsim::scenario::Scenario;
-use crowdsim::{Guidance, Task};
+use crowdsim::{Guidance, Observation, Task, Vec2};
 use serde::Serialize;
 
 use crate::fusion::safety::SafetyRule;
@@ -42,6 +42,17 @@ pub async fn run_episode(
     navigator: &mut dyn Navigator,
     parser: &dyn GuidanceParser,
 ) -> EpisodeMetrics {
+    run_episode_observed(env, navigator, parser, &mut |_, _, _| {}).await
+}
+
+/// `run_episode`, calling `on_step(observation, the method's guidance, executed velocity)` at every
+/// tick (demonstration recording).
+pub async fn run_episode_observed(
+    env: &mut Env,
+    navigator: &mut dyn Navigator,
+    parser: &dyn GuidanceParser,
+    on_step: &mut (dyn FnMut(&Observation, &Guidance, Vec2) + Send),
+) -> EpisodeMetrics {
     navigator.reset();
     let mut guidance = Guidance::default_for(env.task());
     guidance.user_id = env.user_id();
@@ -63,6 +74,7 @@ pub async fn run_episode(
             env.abort(format!("{} proposed a non-finite velocity", navigator.method()));
             break;
         }
+        on_step(&obs, &guidance, decision.velocity);
         if env.step(decision.velocity).done.is_some() {
             break;
         }

@@ -6,6 +6,7 @@
 //! rate, go through `writer::StepWriter`, a batching task off the control path. Every statement binds
 //! its values; no SQL is ever built from text.
 
+pub mod demos;
 mod records;
 pub mod writer;
 
@@ -275,6 +276,73 @@ impl Store {
         }
         tx.commit().await?;
         Ok(())
+    }
+
+    /// Stores demonstrations in one transaction.
+    pub async fn insert_demonstrations(&self, demos: &[demos::Demonstration]) -> Result<(), MemoryError> {
+        let now = now_ms();
+        let mut tx = self.pool.begin().await?;
+        for d in demos {
+            let s = &d.situation;
+            sqlx::query(
+                "INSERT INTO demonstrations (method, task, seed, step, target_distance, nearest_gap, \
+                 nearest_bearing, social_distance, max_speed, norm, forward, lateral, created_at_ms) \
+                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(&d.method)
+            .bind(s.task.to_string())
+            .bind(d.seed as i64)
+            .bind(d.step as i64)
+            .bind(s.target_distance)
+            .bind(s.nearest_gap)
+            .bind(s.nearest_bearing)
+            .bind(s.social_distance)
+            .bind(s.max_speed)
+            .bind(s.norm.to_string())
+            .bind(d.forward)
+            .bind(d.lateral)
+            .bind(now)
+            .execute(&mut *tx)
+            .await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Up to `limit` demonstrations, oldest first.
+    pub async fn demonstrations(&self, limit: u32) -> Result<Vec<demos::Demonstration>, MemoryError> {
+        let rows = sqlx::query("SELECT * FROM demonstrations ORDER BY id LIMIT ?")
+            .bind(i64::from(limit))
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter()
+            .map(|r| {
+                let corrupt = |reason: String| MemoryError::Corrupt { table: "demonstrations", reason };
+                let task: String = r.try_get("task")?;
+                let norm: String = r.try_get("norm")?;
+                let norm = match norm.as_str() {
+                    "pedestrian_first" => crowdsim::Norm::PedestrianFirst,
+                    "robot_first" => crowdsim::Norm::RobotFirst,
+                    other => return Err(corrupt(format!("norm `{other}`"))),
+                };
+                Ok(demos::Demonstration {
+                    method: r.try_get("method")?,
+                    seed: r.try_get::<i64, _>("seed")? as u64,
+                    step: r.try_get::<i64, _>("step")? as u64,
+                    situation: demos::Situation {
+                        task: Task::from_str(&task).map_err(corrupt)?,
+                        target_distance: r.try_get("target_distance")?,
+                        nearest_gap: r.try_get("nearest_gap")?,
+                        nearest_bearing: r.try_get("nearest_bearing")?,
+                        social_distance: r.try_get("social_distance")?,
+                        max_speed: r.try_get("max_speed")?,
+                        norm,
+                    },
+                    forward: r.try_get("forward")?,
+                    lateral: r.try_get("lateral")?,
+                })
+            })
+            .collect()
     }
 
     /// How many LLM calls are stored (for tests and `/readyz`-style checks).

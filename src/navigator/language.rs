@@ -20,12 +20,15 @@ use crate::fusion::{decoder, safety};
 use crate::lfm::{Lfm, LfmInput};
 use crate::llm::prompts::Prompts;
 use crate::lnm::{self, Lnm, LnmInput};
+use crate::memory::demos::Situation;
 use crate::s2t::S2tConfig;
 
 /// Observations kept for the prompts (S2T uses the last few).
 const HISTORY: usize = 8;
 /// Executed actions kept as a_M for the LFM and T_H.
 const RECENT_ACTIONS: usize = 5;
+/// Demonstrations shown in T_H while the episode's own history is short.
+const DEMONSTRATIONS_SHOWN: usize = 3;
 /// `sa-lnm` drives on an a_LM at most this many half-lives old, then stops until a newer one arrives.
 const LNM_ONLY_MAX_HALF_LIVES: f64 = 2.0;
 
@@ -99,22 +102,36 @@ impl LanguageNavigator {
         }
     }
 
-    /// T_H: the episode's own executed actions, oldest first.
-    fn memory_text(&self) -> String {
+    /// T_H, the memory mechanism: for the first ticks, the demonstrations nearest the current
+    /// situation; then the episode's own executed actions, oldest first, which replace them.
+    fn memory_text(&self, obs: &Observation, guidance: &Guidance) -> String {
+        let mut lines = Vec::new();
+        if self.recent_actions.len() < RECENT_ACTIONS
+            && let Some(bank) = &self.cfg.demos
+        {
+            let situation = Situation::of(obs, guidance);
+            lines.extend(bank.nearest(&situation, DEMONSTRATIONS_SHOWN).into_iter().map(|d| d.text()));
+        }
         let n = self.recent_actions.len();
-        self.recent_actions
-            .iter()
-            .enumerate()
-            .map(|(i, a)| format!("step -{}: executed ({:.2}, {:.2})", n - i, a[0], a[1]))
-            .collect::<Vec<_>>()
-            .join("\n")
+        lines.extend(
+            self.recent_actions
+                .iter()
+                .enumerate()
+                .map(|(i, a)| format!("step -{}: executed ({:.2}, {:.2})", n - i, a[0], a[1])),
+        );
+        lines.join("\n")
     }
 
-    fn cycle_inputs(&self, guidance: &Guidance, a_rl: [f64; 2]) -> (LnmInput, Vec<[f64; 2]>, [f64; 2]) {
+    fn cycle_inputs(
+        &self,
+        obs: &Observation,
+        guidance: &Guidance,
+        a_rl: [f64; 2],
+    ) -> (LnmInput, Vec<[f64; 2]>, [f64; 2]) {
         let input = LnmInput {
             history: self.history.iter().cloned().collect(),
             guidance: guidance.clone(),
-            memory: self.memory_text(),
+            memory: self.memory_text(obs, guidance),
             additional: String::new(),
         };
         (input, self.recent_actions.iter().copied().collect(), a_rl)
@@ -203,7 +220,7 @@ impl Navigator for LanguageNavigator {
             && self.ticks.is_multiple_of(u64::from(self.cfg.lockstep_every.max(1)));
         self.ticks += 1;
         if lockstep_tick {
-            let (input, recent, a_rl_in) = self.cycle_inputs(guidance, a_rl_arr);
+            let (input, recent, a_rl_in) = self.cycle_inputs(obs, guidance, a_rl_arr);
             self.latest = run_cycle(self.blocks.clone(), self.fusion, input, recent, a_rl_in).await;
         } else {
             if self.in_flight.as_ref().is_some_and(|c| c.handle.is_finished()) {
@@ -215,7 +232,7 @@ impl Navigator for LanguageNavigator {
                 }
             }
             if self.cfg.mode == Mode::Realtime && self.in_flight.is_none() {
-                let (input, recent, a_rl_in) = self.cycle_inputs(guidance, a_rl_arr);
+                let (input, recent, a_rl_in) = self.cycle_inputs(obs, guidance, a_rl_arr);
                 let handle =
                     tokio::spawn(run_cycle(self.blocks.clone(), self.fusion, input, recent, a_rl_in));
                 self.in_flight = Some(Cycle { handle, guidance_version: guidance.version });

@@ -17,6 +17,7 @@ use crate::llm::blocks::LanguageBlocks;
 use crate::llm::config::LlmBackend;
 use crate::llm::prompts::Prompts;
 use crate::llm::record::NoopSink;
+use crate::memory::demos::DemoBank;
 
 /// Where the command came from, per block (absent when the block did not run).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]
@@ -62,6 +63,8 @@ pub struct NavigatorConfig {
     pub lockstep_every: u32,
     /// The language blocks; `None` builds the offline ones.
     pub language: Option<LanguageBlocks>,
+    /// Demonstrations for the first ticks' T_H (the memory mechanism); `None` or empty: own history only.
+    pub demos: Option<Arc<DemoBank>>,
 }
 
 impl std::fmt::Debug for NavigatorConfig {
@@ -72,13 +75,21 @@ impl std::fmt::Debug for NavigatorConfig {
             .field("lm_half_life_s", &self.lm_half_life_s)
             .field("lockstep_every", &self.lockstep_every)
             .field("language", &self.language.as_ref().map(|l| l.backend.name()).unwrap_or("offline"))
+            .field("demos", &self.demos.as_ref().map_or(0, |d| d.len()))
             .finish()
     }
 }
 
 impl Default for NavigatorConfig {
     fn default() -> Self {
-        Self { time_step: 0.25, mode: Mode::Realtime, lm_half_life_s: 1.0, lockstep_every: 1, language: None }
+        Self {
+            time_step: 0.25,
+            mode: Mode::Realtime,
+            lm_half_life_s: 1.0,
+            lockstep_every: 1,
+            language: None,
+            demos: None,
+        }
     }
 }
 
