@@ -1,0 +1,59 @@
+//! RLNM inference cost per decision through ONNX Runtime: batch 1 (one episode ticking alone) and
+//! batch 32 (32 episodes micro-batched into one run), on the committed model and real policy inputs
+//! (the parity fixture's env states). Features are encoded beforehand; this is the model's cost.
+//!
+//! Run: `ORT_DYLIB_PATH=.../libonnxruntime.so.1.31.1 cargo bench --bench rlnm_inference`
+//! (criterion's throughput line is decisions per second; time per iteration / batch = per decision).
+
+use std::path::Path;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use crowdsim::Vec2;
+use crowdsim::features::{Features, TargetFrame};
+use salm::rlnm::{RlnmModel, model};
+
+fn inputs() -> Vec<Features> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("tests/fixtures/rlnm_parity.json")).expect("parity fixture");
+    let json: serde_json::Value = serde_json::from_str(&text).expect("fixture JSON");
+    let b = json["batch"].as_u64().expect("batch") as usize;
+    let split = |key: &str| -> Vec<Vec<f32>> {
+        let all: Vec<f32> = json["inputs"][key]
+            .as_array()
+            .expect(key)
+            .iter()
+            .map(|x| x.as_f64().unwrap_or(0.0) as f32)
+            .collect();
+        let per = all.len() / b;
+        all.chunks(per).map(<[f32]>::to_vec).collect()
+    };
+    let (h, m, r, g) = (split("human"), split("mask"), split("robot"), split("guidance"));
+    let frame = TargetFrame { axis: Vec2::new(1.0, 0.0), speed_scale: 1.0 };
+    (0..b)
+        .map(|i| Features {
+            human: h[i].clone(),
+            mask: m[i].clone(),
+            robot: r[i].clone(),
+            guidance: g[i].clone(),
+            frame,
+        })
+        .collect()
+}
+
+fn inference(c: &mut Criterion) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let library =
+        model::library_path(None).expect("set ORT_DYLIB_PATH to libonnxruntime.so (pip onnxruntime==1.31.1)");
+    let mut rlnm = RlnmModel::load(&root.join("models/rlnm-smoke.onnx"), &library, 1).expect("model loads");
+    let pool = inputs();
+    let mut group = c.benchmark_group("rlnm_inference");
+    for batch in [1usize, 32] {
+        let refs: Vec<&Features> = (0..batch).map(|i| &pool[i % pool.len()]).collect();
+        group.throughput(Throughput::Elements(batch as u64));
+        group.bench_function(format!("batch_{batch}"), |b| b.iter(|| rlnm.run(&refs).expect("inference")));
+    }
+    group.finish();
+}
+
+criterion_group!(benches, inference);
+criterion_main!(benches);
