@@ -16,3 +16,4 @@ pub mod s2t;
 pub mod episode;
 pub mod api;
 pub mod app;
+pub mod robot_client;

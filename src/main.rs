@@ -18,6 +18,10 @@ enum Command {
     Sim(salm::cli::sim::Args),
     /// Serve the SALM API (REST, WebSocket, OpenAPI at /openapi.json, docs at /docs).
     Serve(Box<salm::cli::serve::Args>),
+    /// Drive a simulated robot through one episode against a running server.
+    Robot(salm::cli::robot::Args),
+    /// Stream many simulated robots to a running server on this machine and measure latency.
+    Loadtest(salm::cli::loadtest::Args),
 }
 
 #[tokio::main]
@@ -27,5 +31,7 @@ async fn main() -> anyhow::Result<()> {
         Command::Eval(args) => salm::cli::eval::run(args).await,
         Command::Sim(args) => salm::cli::sim::run(args).await,
         Command::Serve(args) => salm::cli::serve::run(*args).await,
+        Command::Robot(args) => salm::cli::robot::run(args).await,
+        Command::Loadtest(args) => salm::cli::loadtest::run(args).await,
     }
 }

@@ -4,6 +4,8 @@
 pub mod eval;
 pub mod sim;
 pub mod serve;
+pub mod robot;
+pub mod loadtest;
 
 use std::path::Path;
 

@@ -1,0 +1,104 @@
+//! `salm loadtest`: many simulated robots streaming to a running SALM server on this machine at a
+//! fixed rate; prints observation->command latency (p50/p99/max), commands, unanswered and dropped
+//! frames, and errors. Loopback only and bounded (see `robot_client::load`).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args as ClapArgs;
+use crowdsim::Task;
+
+use crate::robot_client::load::{self, Latency, LoadPlan, LoadReport};
+
+#[derive(Debug, ClapArgs)]
+pub struct Args {
+    /// Base URL of the SALM server (a loopback address).
+    #[arg(long, default_value = "http://127.0.0.1:8080")]
+    pub url: String,
+    /// Concurrent robots, each with its own episode and WebSocket.
+    #[arg(long, default_value_t = 10)]
+    pub sessions: usize,
+    /// Observations per second per robot.
+    #[arg(long, default_value_t = 4.0)]
+    pub hz: f64,
+    /// How long to stream, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Method to ask the server for (default: the server's default method).
+    #[arg(long)]
+    pub method: Option<String>,
+    /// Task of every robot's episodes.
+    #[arg(long, default_value = "p2p")]
+    pub task: Task,
+    /// Robot i starts from scene seed + i.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Scenario TOML file (default: the committed circle crossing).
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Write the report as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+pub async fn run(args: Args) -> anyhow::Result<()> {
+    let scenario = super::load_scenario(args.scenario.as_deref(), None)?;
+    let plan = LoadPlan {
+        sessions: args.sessions,
+        hz: args.hz,
+        seconds: args.seconds,
+        method: args.method.clone(),
+        task: args.task,
+        seed: args.seed,
+    };
+    let report = load::run(&args.url, &scenario, &plan)
+        .await
+        .with_context(|| format!("load test against {}", args.url))?;
+    print!("{}", summary(&args, &report));
+    if let Some(path) = &args.json {
+        std::fs::write(path, serde_json::to_string_pretty(&report)? + "\n")
+            .with_context(|| format!("writing --json {}", path.display()))?;
+    }
+    if report.connected == 0 {
+        anyhow::bail!("no session could be set up");
+    }
+    Ok(())
+}
+
+fn ms(us: u64) -> String {
+    format!("{:.2} ms", us as f64 / 1000.0)
+}
+
+fn latency(l: &Latency) -> String {
+    format!("p50 {}  p99 {}  max {}  ({} samples)", ms(l.p50_us), ms(l.p99_us), ms(l.max_us), l.samples)
+}
+
+fn summary(args: &Args, r: &LoadReport) -> String {
+    let mut out = format!(
+        "loadtest: {} sessions ({} connected) at {} Hz for {} s against {}, method {}\n",
+        r.sessions,
+        r.connected,
+        r.hz,
+        r.seconds,
+        args.url,
+        args.method.as_deref().unwrap_or("(server default)")
+    );
+    out.push_str(&format!("observation -> command, at the client: {}\n", latency(&r.round_trip)));
+    out.push_str(&format!("observation -> command, server side:   {}\n", latency(&r.server)));
+    out.push_str(&format!(
+        "commands {} for {} observations; unanswered by the next tick {}, late {}; \
+         server dropped {} observations and {} commands; {} errands completed; errors {}\n",
+        r.commands,
+        r.observations_sent,
+        r.unanswered,
+        r.late_commands,
+        r.server_dropped_observations,
+        r.server_dropped_commands,
+        r.errands_completed,
+        r.errors
+    ));
+    for e in &r.error_samples {
+        out.push_str(&format!("  error: {e}\n"));
+    }
+    out
+}

@@ -1,0 +1,298 @@
+//! One simulated robot through one crowdsim episode over the service, as `salm robot` runs it: the
+//! env's opening request creates the episode, every observation goes over the WebSocket and waits
+//! for its command, the command moves the simulated robot, the env's feedback sentences go as
+//! `feedback` frames and scripted ones (`--feedback-at`) by REST, and the episode is deleted at the
+//! end. Simulated time waits for the server, so a run is reproducible from its seed.
+//!
+//! The server only ever sees what a real robot would send; the env judges the run against its own
+//! ground truth (`crowdsim::metrics`), exactly as `salm eval` does in process.
+
+use std::time::{Duration, Instant};
+
+use crowdsim::env::Env;
+use crowdsim::metrics::{EpisodeMetrics, Outcome};
+use crowdsim::scenario::Scenario;
+use crowdsim::{Guidance, Observation, Task, Vec2};
+use serde::Serialize;
+
+use super::{Api, ClientError, CommandFrame, NewEpisode, ServerFrame, Stream, check_command};
+
+/// What to run.
+#[derive(Debug, Clone)]
+pub struct RobotPlan {
+    pub task: Task,
+    pub seed: u64,
+    /// Method to ask for; `None` takes the server's default.
+    pub method: Option<String>,
+    /// `(step, text)`: say `text` by REST just before observation `step` is sent.
+    pub feedback_at: Vec<(usize, String)>,
+    /// Longest wait for any one answer from the server.
+    pub frame_timeout: Duration,
+}
+
+impl RobotPlan {
+    pub fn new(task: Task, seed: u64) -> RobotPlan {
+        RobotPlan {
+            task,
+            seed,
+            method: None,
+            feedback_at: Vec::new(),
+            frame_timeout: Duration::from_secs(10),
+        }
+    }
+}
+
+/// How a sentence reached the server.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Channel {
+    /// A `feedback` frame on the WebSocket (the env's own mid-task feedback).
+    Ws,
+    /// `POST /v1/episodes/{id}/feedback` (`--feedback-at`).
+    Rest,
+}
+
+/// One sentence said during the run and what the server made of it.
+#[derive(Debug, Clone, Serialize)]
+pub struct FeedbackLog {
+    pub step: usize,
+    pub channel: Channel,
+    pub text: String,
+    pub understood: String,
+    pub changed: Vec<String>,
+    /// Guidance version in force afterwards.
+    pub version: u32,
+}
+
+/// One control tick as the robot saw it.
+#[derive(Debug, Clone, Serialize)]
+pub struct StepLog {
+    pub step: usize,
+    pub t: f64,
+    pub vx: f64,
+    pub vy: f64,
+    pub guidance_version: u32,
+    /// The active limits when the command was made.
+    pub max_speed: f64,
+    pub social_distance_m: f64,
+    /// Surface gap from the robot to the closest pedestrian (the user excluded), metres.
+    pub min_pedestrian_gap_m: f64,
+    pub safety: String,
+    /// Server-side latency the command reports.
+    pub latency_us: u64,
+    /// Observation sent to command received, at the robot.
+    pub round_trip_us: u64,
+}
+
+/// A finished run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RobotRun {
+    pub episode_id: String,
+    pub method: String,
+    pub task: Task,
+    pub seed: u64,
+    pub outcome: Outcome,
+    pub observations: usize,
+    pub commands: usize,
+    pub guidance: Guidance,
+    pub feedback: Vec<FeedbackLog>,
+    pub metrics: EpisodeMetrics,
+    pub steps: Vec<StepLog>,
+}
+
+impl RobotRun {
+    /// Share of steps from `from_step` on with a pedestrian closer than `distance_m` (surface gap).
+    pub fn share_closer_than(&self, distance_m: f64, from_step: usize) -> f64 {
+        let after: Vec<_> = self.steps.iter().filter(|s| s.step >= from_step).collect();
+        if after.is_empty() {
+            return 0.0;
+        }
+        after.iter().filter(|s| s.min_pedestrian_gap_m < distance_m).count() as f64 / after.len() as f64
+    }
+}
+
+/// Runs one episode of `plan` in `scenario` against the server at `base_url`. The episode is
+/// deleted at the end, also when the run fails part way.
+pub async fn run(base_url: &str, scenario: &Scenario, plan: &RobotPlan) -> Result<RobotRun, ClientError> {
+    let api = Api::new(base_url)?;
+    let mut env = Env::new(scenario, plan.task, plan.seed)?;
+    let (body, said) = NewEpisode::for_env(&mut env, plan.method.clone());
+    let created = api.create(&body).await?;
+    let driven = drive(&api, &created, &mut env, said, plan).await;
+    let deleted = api.delete(&created.id, &created.token).await;
+    let run = driven?;
+    deleted?;
+    Ok(run)
+}
+
+async fn drive(
+    api: &Api,
+    created: &super::Created,
+    env: &mut Env,
+    mut said: Vec<String>,
+    plan: &RobotPlan,
+) -> Result<RobotRun, ClientError> {
+    let (mut stream, hello) = Stream::connect(&created.ws_url, &created.token, plan.frame_timeout).await?;
+    if hello.guidance != created.guidance {
+        return Err(ClientError::BadAnswer {
+            what: "the guidance stated on connect".into(),
+            reason: format!(
+                "{:?} differs from the one create returned, {:?}",
+                hello.guidance, created.guidance
+            ),
+        });
+    }
+    let mut guidance = hello.guidance;
+    let mut feedback = Vec::new();
+    let mut steps = Vec::new();
+    for step in 0.. {
+        let obs = env.observation();
+        for text in said.drain(..) {
+            let log = say_over_ws(&mut stream, &mut guidance, step, text).await?;
+            feedback.push(log);
+        }
+        for (_, text) in plan.feedback_at.iter().filter(|(s, _)| *s == step) {
+            let log = say_over_rest(api, created, &mut stream, &mut guidance, step, text).await?;
+            feedback.push(log);
+        }
+        let sent = Instant::now();
+        stream.send_observation(&obs).await?;
+        let cmd = await_command(&mut stream, &mut guidance, &obs).await?;
+        let round_trip_us = sent.elapsed().as_micros() as u64;
+        check_command(&cmd, &guidance)?;
+        steps.push(StepLog {
+            step,
+            t: obs.t,
+            vx: cmd.vx,
+            vy: cmd.vy,
+            guidance_version: cmd.guidance_version,
+            max_speed: guidance.max_speed,
+            social_distance_m: guidance.social_distance_m,
+            min_pedestrian_gap_m: min_pedestrian_gap(&obs),
+            safety: cmd.safety.clone(),
+            latency_us: cmd.latency_us,
+            round_trip_us,
+        });
+        let result = env.step(Vec2::new(cmd.vx, cmd.vy));
+        said.extend(env.take_utterances().into_iter().map(|u| u.text));
+        if result.done.is_some() {
+            break;
+        }
+    }
+    stream.close().await;
+    let metrics = env.metrics();
+    Ok(RobotRun {
+        episode_id: created.id.clone(),
+        method: created.method.clone(),
+        task: env.task(),
+        seed: env.seed(),
+        outcome: metrics.outcome.clone(),
+        observations: steps.len(),
+        commands: steps.len(),
+        guidance,
+        feedback,
+        metrics,
+        steps,
+    })
+}
+
+/// Sends a `feedback` frame and waits for the `guidance` frame that answers it.
+async fn say_over_ws(
+    stream: &mut Stream,
+    guidance: &mut Guidance,
+    step: usize,
+    text: String,
+) -> Result<FeedbackLog, ClientError> {
+    stream.send_feedback(&text).await?;
+    let what = "waiting for the answer to a feedback frame";
+    loop {
+        match stream.next(what).await? {
+            ServerFrame::Guidance(g) => {
+                *guidance = g.guidance;
+                if let Some(understood) = g.understood {
+                    let version = guidance.version;
+                    return Ok(FeedbackLog {
+                        step,
+                        channel: Channel::Ws,
+                        text,
+                        understood,
+                        changed: g.changed,
+                        version,
+                    });
+                }
+            }
+            ServerFrame::Error(e) => return Err(refused(what, e)),
+            ServerFrame::Command(c) => return Err(unexpected(what, &c)),
+        }
+    }
+}
+
+/// Posts feedback by REST; once it changed something, waits for the `guidance` frame the server
+/// pushes for it, so later frames on the stream are in the order they were caused.
+async fn say_over_rest(
+    api: &Api,
+    created: &super::Created,
+    stream: &mut Stream,
+    guidance: &mut Guidance,
+    step: usize,
+    text: &str,
+) -> Result<FeedbackLog, ClientError> {
+    let answer = api.feedback(&created.id, &created.token, text).await?;
+    let version = answer.guidance.version;
+    if !answer.changed.is_empty() {
+        let what = "waiting for the guidance frame pushed after REST feedback";
+        loop {
+            match stream.next(what).await? {
+                ServerFrame::Guidance(g) if g.guidance.version == version => break,
+                ServerFrame::Guidance(_) => continue,
+                ServerFrame::Error(e) => return Err(refused(what, e)),
+                ServerFrame::Command(c) => return Err(unexpected(what, &c)),
+            }
+        }
+    }
+    *guidance = answer.guidance;
+    Ok(FeedbackLog {
+        step,
+        channel: Channel::Rest,
+        text: text.to_string(),
+        understood: answer.understood,
+        changed: answer.changed,
+        version,
+    })
+}
+
+/// The command answering `obs`; guidance frames on the way are taken into account.
+async fn await_command(
+    stream: &mut Stream,
+    guidance: &mut Guidance,
+    obs: &Observation,
+) -> Result<CommandFrame, ClientError> {
+    let what = "waiting for the command";
+    loop {
+        match stream.next(what).await? {
+            ServerFrame::Command(c) if c.t == obs.t => return Ok(c),
+            ServerFrame::Command(c) => return Err(unexpected(what, &c)),
+            ServerFrame::Guidance(g) => *guidance = g.guidance,
+            ServerFrame::Error(e) => return Err(refused(what, e)),
+        }
+    }
+}
+
+fn refused(what: &str, e: super::ErrorFrame) -> ClientError {
+    ClientError::Refused { what: what.into(), code: e.code, message: e.message }
+}
+
+fn unexpected(what: &str, c: &CommandFrame) -> ClientError {
+    ClientError::BadAnswer {
+        what: what.into(),
+        reason: format!("a command (seq {}, t {}) that answers no observation in flight", c.seq, c.t),
+    }
+}
+
+/// Surface gap to the closest pedestrian, the user excluded (infinite when there is none).
+pub fn min_pedestrian_gap(obs: &Observation) -> f64 {
+    let p = obs.robot.position();
+    obs.pedestrians(obs.user_id)
+        .map(|h| (h.position() - p).norm() - h.radius - obs.robot.radius)
+        .fold(f64::INFINITY, f64::min)
+}

@@ -1,0 +1,358 @@
+//! The load tool behind `salm loadtest`: N simulated robots, each with its own episode and
+//! WebSocket, each sending one observation per tick of its own clock (`hz`), measuring the time from
+//! sending an observation to reading its command. The observations are real crowdsim scenes (a
+//! robot walking through a circle-crossing crowd, moved by the commands it gets), so the server does
+//! the work it does in service. When a robot's errand ends, the user gives it the next one by
+//! `feedback` frame and a fresh scene begins.
+//!
+//! Bounded by construction: at most `MAX_SESSIONS` robots for at most `MAX_SECONDS`, and only
+//! against a loopback address. A command that has not come by the next tick counts as unanswered
+//! (the robot keeps its last velocity, as a real one would); one that comes later still is late.
+
+use std::net::IpAddr;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crowdsim::env::Env;
+use crowdsim::scenario::Scenario;
+use crowdsim::{Task, Vec2};
+use futures_util::StreamExt;
+use serde::Serialize;
+use tokio::time::MissedTickBehavior;
+
+use super::{Api, ClientError, Created, NewEpisode, ServerCounters, ServerFrame, Stream};
+
+pub const MAX_SESSIONS: usize = 2000;
+pub const MAX_SECONDS: f64 = 600.0;
+pub const MAX_HZ: f64 = 50.0;
+/// Episodes created and connected at once while setting up.
+const SETUP_CONCURRENCY: usize = 16;
+/// Error messages kept for the report; the rest are only counted.
+const ERROR_SAMPLES: usize = 10;
+
+#[derive(Debug, Clone)]
+pub struct LoadPlan {
+    pub sessions: usize,
+    pub hz: f64,
+    pub seconds: f64,
+    /// Method to ask for; `None` takes the server's default.
+    pub method: Option<String>,
+    pub task: Task,
+    /// Robot `i` starts from scene `seed + i`; its next errands from `seed + i + k * sessions`.
+    pub seed: u64,
+}
+
+/// Latency percentiles, microseconds (nearest rank).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Latency {
+    pub samples: usize,
+    pub p50_us: u64,
+    pub p99_us: u64,
+    pub max_us: u64,
+}
+
+impl Latency {
+    pub fn of(mut samples: Vec<u64>) -> Latency {
+        if samples.is_empty() {
+            return Latency::default();
+        }
+        samples.sort_unstable();
+        let rank = |q: f64| samples[((q * samples.len() as f64).ceil() as usize).clamp(1, samples.len()) - 1];
+        Latency { samples: samples.len(), p50_us: rank(0.50), p99_us: rank(0.99), max_us: rank(1.0) }
+    }
+}
+
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct LoadReport {
+    pub sessions: usize,
+    /// Sessions that were created and connected.
+    pub connected: usize,
+    pub hz: f64,
+    pub seconds: f64,
+    pub observations_sent: u64,
+    pub commands: u64,
+    /// Observations whose command had not come by the next tick.
+    pub unanswered: u64,
+    /// Commands that came after their tick was over.
+    pub late_commands: u64,
+    /// Observations the server replaced by a newer one before deciding (its counters).
+    pub server_dropped_observations: u64,
+    /// Commands the server did not send because the client was not reading (its counters).
+    pub server_dropped_commands: u64,
+    /// Errands finished and begun again during the run.
+    pub errands_completed: u64,
+    pub errors: u64,
+    pub error_samples: Vec<String>,
+    /// Observation sent to command read, at the client.
+    pub round_trip: Latency,
+    /// Observation received to command ready, as the server reports it in each command.
+    pub server: Latency,
+}
+
+impl LoadReport {
+    fn error(&mut self, e: impl std::fmt::Display) {
+        self.errors += 1;
+        if self.error_samples.len() < ERROR_SAMPLES {
+            self.error_samples.push(e.to_string());
+        }
+    }
+
+    fn merge(&mut self, s: SessionStats) {
+        self.observations_sent += s.sent;
+        self.commands += s.commands;
+        self.unanswered += s.unanswered;
+        self.late_commands += s.late;
+        self.errands_completed += s.errands;
+        for e in s.errors {
+            self.error(e);
+        }
+    }
+}
+
+/// Refuses anything but a loopback server and a bounded plan.
+pub fn check(api: &Api, plan: &LoadPlan) -> Result<(), ClientError> {
+    let host = api.host().unwrap_or_default();
+    let ip = host.trim_start_matches('[').trim_end_matches(']').parse::<IpAddr>().ok();
+    if !(host == "localhost" || ip.is_some_and(|ip| ip.is_loopback())) {
+        return Err(ClientError::Url {
+            url: host,
+            reason: "the load tool only sends traffic to a loopback address (127.0.0.1, ::1, localhost)"
+                .into(),
+        });
+    }
+    let bad = |reason: String| Err(ClientError::Url { url: "(plan)".into(), reason });
+    if plan.sessions == 0 || plan.sessions > MAX_SESSIONS {
+        return bad(format!("--sessions must be 1 to {MAX_SESSIONS}"));
+    }
+    if !(plan.hz > 0.0 && plan.hz <= MAX_HZ) {
+        return bad(format!("--hz must be above 0 and at most {MAX_HZ}"));
+    }
+    if !(plan.seconds > 0.0 && plan.seconds <= MAX_SECONDS) {
+        return bad(format!("--seconds must be above 0 and at most {MAX_SECONDS}"));
+    }
+    Ok(())
+}
+
+/// Runs `plan` against the server at `base_url` and reports what it measured. Failures of single
+/// sessions are counted in the report; only a server that cannot be reached at all is an error.
+pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result<LoadReport, ClientError> {
+    let api = Api::new(base_url)?;
+    check(&api, plan)?;
+    api.healthz().await?;
+    let scenario = Arc::new(scenario.clone());
+    let mut report =
+        LoadReport { sessions: plan.sessions, hz: plan.hz, seconds: plan.seconds, ..Default::default() };
+
+    let setups: Vec<_> = futures_util::stream::iter(0..plan.sessions)
+        .map(|i| setup(&api, &scenario, plan, plan.seed + i as u64))
+        .buffer_unordered(SETUP_CONCURRENCY)
+        .collect()
+        .await;
+    let mut sessions = Vec::with_capacity(setups.len());
+    for s in setups {
+        match s {
+            Ok(s) => sessions.push(s),
+            Err(e) => report.error(e),
+        }
+    }
+    report.connected = sessions.len();
+
+    // Robots are not synchronised: spread their ticks evenly over one period.
+    let period = Duration::from_secs_f64(1.0 / plan.hz);
+    let start = tokio::time::Instant::now() + Duration::from_millis(200);
+    let deadline = start + Duration::from_secs_f64(plan.seconds);
+    let n = sessions.len().max(1) as u32;
+    let mut tasks = tokio::task::JoinSet::new();
+    for (i, session) in sessions.into_iter().enumerate() {
+        let clock = Clock { start: start + period * i as u32 / n, period, deadline };
+        let scenario = scenario.clone();
+        let next_seed_step = plan.sessions as u64;
+        tasks.spawn(stream(session, scenario, clock, next_seed_step));
+    }
+    let mut finished = Vec::new();
+    let mut rtt = Vec::new();
+    let mut server = Vec::new();
+    while let Some(done) = tasks.join_next().await {
+        match done {
+            Ok((session, mut stats)) => {
+                rtt.append(&mut stats.rtt_us);
+                server.append(&mut stats.server_us);
+                report.merge(stats);
+                finished.push(session);
+            }
+            Err(e) => report.error(format!("a session task failed: {e}")),
+        }
+    }
+    report.round_trip = Latency::of(rtt);
+    report.server = Latency::of(server);
+
+    let teardowns: Vec<_> = futures_util::stream::iter(finished)
+        .map(|s| teardown(&api, s))
+        .buffer_unordered(SETUP_CONCURRENCY)
+        .collect()
+        .await;
+    for t in teardowns {
+        match t {
+            Ok(c) => {
+                report.server_dropped_observations += c.dropped_observations;
+                report.server_dropped_commands += c.dropped_commands;
+            }
+            Err(e) => report.error(e),
+        }
+    }
+    Ok(report)
+}
+
+struct Session {
+    created: Created,
+    stream: Stream,
+    env: Env,
+}
+
+#[derive(Clone, Copy)]
+struct Clock {
+    start: tokio::time::Instant,
+    period: Duration,
+    deadline: tokio::time::Instant,
+}
+
+#[derive(Default)]
+struct SessionStats {
+    sent: u64,
+    commands: u64,
+    unanswered: u64,
+    late: u64,
+    errands: u64,
+    errors: Vec<String>,
+    rtt_us: Vec<u64>,
+    server_us: Vec<u64>,
+}
+
+async fn setup(api: &Api, scenario: &Scenario, plan: &LoadPlan, seed: u64) -> Result<Session, ClientError> {
+    let mut env = Env::new(scenario, plan.task, seed)?;
+    // Sentences beyond the opening request come later, mid-errand; the load tool does not say them.
+    let (body, _) = NewEpisode::for_env(&mut env, plan.method.clone());
+    let created = api.create(&body).await?;
+    // Generous: 200 connections at once on a small machine take a while to be accepted.
+    let (stream, _) = Stream::connect(&created.ws_url, &created.token, Duration::from_secs(30)).await?;
+    Ok(Session { created, stream, env })
+}
+
+/// One robot's stream until the deadline: an observation per tick, its command applied on arrival.
+async fn stream(
+    mut s: Session,
+    scenario: Arc<Scenario>,
+    clock: Clock,
+    next_seed_step: u64,
+) -> (Session, SessionStats) {
+    let mut stats = SessionStats::default();
+    let mut tick = tokio::time::interval_at(clock.start, clock.period);
+    tick.set_missed_tick_behavior(MissedTickBehavior::Skip);
+    let mut awaiting: Option<(f64, Instant)> = None;
+    let mut last_v = Vec2::zeros();
+    let end = tokio::time::sleep_until(clock.deadline);
+    tokio::pin!(end);
+    loop {
+        tokio::select! {
+            _ = &mut end => break,
+            _ = tick.tick() => {
+                if awaiting.take().is_some() {
+                    stats.unanswered += 1;
+                    if let Err(e) = advance(&mut s, &scenario, last_v, next_seed_step, &mut stats).await {
+                        stats.errors.push(e.to_string());
+                        break;
+                    }
+                }
+                let obs = s.env.observation();
+                // The clock starts before the frame is encoded: encoding is part of what a robot waits.
+                let sent = Instant::now();
+                if let Err(e) = s.stream.send_observation(&obs).await {
+                    stats.errors.push(e.to_string());
+                    break;
+                }
+                stats.sent += 1;
+                awaiting = Some((obs.t, sent));
+            }
+            frame = s.stream.next_untimed("reading frames") => match frame {
+                Ok(ServerFrame::Command(c)) => {
+                    stats.commands += 1;
+                    stats.server_us.push(c.latency_us);
+                    match awaiting {
+                        Some((t, sent)) if t == c.t => {
+                            stats.rtt_us.push(sent.elapsed().as_micros() as u64);
+                            awaiting = None;
+                            last_v = Vec2::new(c.vx, c.vy);
+                            if !last_v.iter().all(|v| v.is_finite()) {
+                                stats.errors.push(format!("command {} has a non-finite velocity", c.seq));
+                                last_v = Vec2::zeros();
+                            }
+                            if let Err(e) = advance(&mut s, &scenario, last_v, next_seed_step, &mut stats).await {
+                                stats.errors.push(e.to_string());
+                                break;
+                            }
+                        }
+                        _ => stats.late += 1,
+                    }
+                }
+                Ok(ServerFrame::Guidance(_)) => {}
+                Ok(ServerFrame::Error(e)) => stats.errors.push(format!("error frame `{}`: {}", e.code, e.message)),
+                Err(e) => {
+                    stats.errors.push(e.to_string());
+                    break;
+                }
+            },
+        }
+    }
+    // The last observation gets up to a second to be answered before it counts as unanswered.
+    if let Some((t, sent)) = awaiting {
+        let last = tokio::time::timeout(Duration::from_secs(1), async {
+            loop {
+                match s.stream.next_untimed("reading the last command").await {
+                    Ok(ServerFrame::Command(c)) if c.t == t => return Some(c),
+                    Ok(_) => continue,
+                    Err(_) => return None,
+                }
+            }
+        })
+        .await;
+        match last {
+            Ok(Some(c)) => {
+                stats.commands += 1;
+                stats.server_us.push(c.latency_us);
+                stats.rtt_us.push(sent.elapsed().as_micros() as u64);
+            }
+            _ => stats.unanswered += 1,
+        }
+    }
+    (s, stats)
+}
+
+/// Moves the simulated robot one step; when its errand is over, a new scene begins and the user
+/// says the new request over the WebSocket.
+async fn advance(
+    s: &mut Session,
+    scenario: &Scenario,
+    v: Vec2,
+    next_seed_step: u64,
+    stats: &mut SessionStats,
+) -> Result<(), ClientError> {
+    if s.env.step(v).done.is_none() {
+        return Ok(());
+    }
+    stats.errands += 1;
+    let seed = s.env.seed() + next_seed_step;
+    s.env = Env::new(scenario, s.env.task(), seed)?;
+    if let (NewEpisode { request: Some(text), .. }, _) = NewEpisode::for_env(&mut s.env, None) {
+        s.stream.send_feedback(&text).await?;
+    }
+    Ok(())
+}
+
+async fn teardown(api: &Api, s: Session) -> Result<ServerCounters, ClientError> {
+    let counters = api.counters(&s.created.id, &s.created.token).await;
+    let deleted = api.delete(&s.created.id, &s.created.token).await;
+    s.stream.close().await;
+    let counters = counters?;
+    deleted?;
+    Ok(counters)
+}
