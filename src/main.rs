@@ -16,6 +16,10 @@ enum Command {
     Eval(salm::cli::eval::Args),
     /// Run a scenario and write every agent's state per step to CSV.
     Sim(salm::cli::sim::Args),
+    /// Record demonstrations (the memory mechanism's initial T_H) from a method's successful episodes.
+    Demos(salm::cli::demos::Args),
+    /// Reproduce the paper's Table 1: every method on P2P and HF, SR and SS beside the paper's.
+    Table(salm::cli::table::Args),
     /// Serve the SALM API (REST, WebSocket, OpenAPI at /openapi.json, docs at /docs).
     Serve(Box<salm::cli::serve::Args>),
     /// Drive a simulated robot through one episode against a running server.
@@ -30,8 +34,20 @@ async fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Eval(args) => salm::cli::eval::run(args).await,
         Command::Sim(args) => salm::cli::sim::run(args).await,
+        Command::Demos(args) => salm::cli::demos::run(args).await,
+        Command::Table(args) => salm::cli::table::run(args).await,
         Command::Serve(args) => salm::cli::serve::run(*args).await,
         Command::Robot(args) => salm::cli::robot::run(args).await,
         Command::Loadtest(args) => salm::cli::loadtest::run(args).await,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::CommandFactory;
+
+    #[test]
+    fn every_subcommand_has_unique_well_formed_arguments() {
+        super::Cli::command().debug_assert();
     }
 }

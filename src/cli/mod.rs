@@ -1,16 +1,35 @@
 //! Command-line front ends. Each subcommand has its own module with `Args` (clap) and `run`; the
 //! work itself lives in the library modules they call.
 
+pub mod demos;
 pub mod eval;
-pub mod sim;
-pub mod serve;
-pub mod robot;
 pub mod loadtest;
+pub mod robot;
+pub mod serve;
+pub mod sim;
+pub mod table;
 
 use std::path::Path;
 
 use anyhow::Context;
 use crowdsim::scenario::Scenario;
+
+use crate::memory::Store;
+use crate::memory::demos::DemoBank;
+
+/// The demonstrations in the database at `path`, for `--demos`.
+pub async fn load_demos(path: Option<&Path>) -> anyhow::Result<Option<std::sync::Arc<DemoBank>>> {
+    let Some(path) = path else { return Ok(None) };
+    anyhow::ensure!(
+        path.exists(),
+        "--demos {}: no such database (fill one with `salm demos record`)",
+        path.display()
+    );
+    let store = Store::open(path).await.with_context(|| format!("--demos {}", path.display()))?;
+    let demos = store.demonstrations(u32::MAX).await?;
+    store.close().await;
+    Ok(Some(std::sync::Arc::new(DemoBank::new(demos))))
+}
 
 /// Logs to stderr, filtered by `RUST_LOG` (default `info`).
 pub fn init_tracing() {
