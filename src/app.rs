@@ -122,16 +122,31 @@ impl Server {
             StepWriter::spawn(store.clone(), settings.step_queue, settings.step_batch);
         let blocks = LanguageBlocks::new(backend, Arc::new(Prompts::embedded()), Arc::new(writer.clone()))?;
         parsers.entry(backend.name().to_string()).or_insert_with(|| blocks.parser.clone());
+        let (rlnm, navistar, problems) = navigator::load_models(
+            navigator::METHODS,
+            &settings.rlnm_model,
+            &settings.navistar_model,
+            settings.ort_library.as_deref(),
+        );
+        for problem in &problems {
+            tracing::warn!("{problem}; the methods that need this model are unavailable");
+        }
+        // SALM itself when its model loaded; otherwise the best method that needs no model.
         let default_method = match &settings.default_method {
             Some(m) => m.clone(),
-            None if navigator::METHODS.contains(&"salm") => "salm".to_string(),
-            None => "orca".to_string(),
+            None if rlnm.is_some() => "salm".to_string(),
+            None => {
+                tracing::warn!("no RLNM model: episodes default to `orca` instead of `salm`");
+                "orca".to_string()
+            }
         };
         let nav_cfg = NavigatorConfig {
             time_step: settings.time_step_s,
             mode: settings.default_mode,
             language: Some(blocks),
             demos: Some(Arc::new(DemoBank::new(store.demonstrations(MAX_DEMONSTRATIONS).await?))),
+            rlnm,
+            navistar,
             ..NavigatorConfig::default()
         };
         navigator::build(&default_method, &nav_cfg).map_err(|e| AppError::Method(e.to_string()))?;

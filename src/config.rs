@@ -150,10 +150,15 @@ settings! {
         ws_outbox: usize = 64, "SALM_WS_OUTBOX";
         /// Feedback sentences one episode may have waiting for its parser (503 above it).
         feedback_queue: usize = 8, "SALM_FEEDBACK_QUEUE";
+        /// The guidance-conditioned RLNM (methods `sa-rlnm`, `sa-lfm`, `salm`); relative paths are
+        /// relative to the working directory. A missing file makes those methods unavailable.
+        rlnm_model: PathBuf = PathBuf::from(crate::rlnm::DEFAULT_RLNM_MODEL), "SALM_RLNM_MODEL";
+        /// The NaviSTAR model (method `navistar`).
+        navistar_model: PathBuf = PathBuf::from(crate::rlnm::DEFAULT_NAVISTAR_MODEL), "SALM_NAVISTAR_MODEL";
     }
     optional {
-        /// Method of an episode that does not name one. Unset: `salm`, or `orca` while this build
-        /// has no `salm` navigator.
+        /// Method of an episode that does not name one. Unset: `salm`, or `orca` when the RLNM model
+        /// could not be loaded (the log says why).
         default_method: String, "SALM_DEFAULT_METHOD";
         /// Base URL clients reach this server at (for `ws_url`), e.g. `http://robot-gw:8080`.
         /// Unset: taken from the request's `Host` header.
@@ -163,6 +168,9 @@ settings! {
         admin_token: Secret, "SALM_ADMIN_TOKEN";
         /// Origin allowed by CORS (`*` for any). Unset: CORS off.
         cors_allow_origin: String, "SALM_CORS_ALLOW_ORIGIN";
+        /// The ONNX Runtime shared library (`libonnxruntime.so.*` from the `onnxruntime` wheel).
+        /// Unset: `ORT_DYLIB_PATH`.
+        ort_library: PathBuf, "SALM_ORT_LIBRARY";
     }
 }
 

@@ -53,6 +53,8 @@ pub struct RecordArgs {
     pub db: PathBuf,
     #[arg(long)]
     pub scenario: Option<PathBuf>,
+    #[command(flatten)]
+    pub models: super::ModelArgs,
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
@@ -71,7 +73,8 @@ async fn record(args: RecordArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.every >= 1, "--every must be at least 1");
     let scenario = super::load_scenario(args.scenario.as_deref(), None)?;
     let store = Store::open(&args.db).await.with_context(|| format!("opening {}", args.db.display()))?;
-    let cfg = NavigatorConfig { time_step: scenario.time_step, ..NavigatorConfig::default() };
+    let mut cfg = NavigatorConfig { time_step: scenario.time_step, ..NavigatorConfig::default() };
+    args.models.load_into(&[args.method.as_str()], &mut cfg)?;
     let mut nav = navigator::build(&args.method, &cfg)?;
     let parser = OfflineParser::new();
     let tasks = match args.task {

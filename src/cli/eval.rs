@@ -50,6 +50,8 @@ pub struct Args {
     pub demos: Option<PathBuf>,
     #[command(flatten)]
     pub llm: LlmArgs,
+    #[command(flatten)]
+    pub models: super::ModelArgs,
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
@@ -57,13 +59,14 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let backend = args.llm.to_backend().context("language backend")?;
     let blocks = LanguageBlocks::new(&backend, Arc::new(Prompts::embedded()), Arc::new(NoopSink))?;
     let parser = blocks.parser.clone();
-    let cfg = NavigatorConfig {
+    let mut cfg = NavigatorConfig {
         time_step: scenario.time_step,
         mode: args.mode,
         language: Some(blocks),
         demos: super::load_demos(args.demos.as_deref()).await?,
         ..NavigatorConfig::default()
     };
+    args.models.load_into(&[args.method.as_str()], &mut cfg)?;
     let mut nav = navigator::build(&args.method, &cfg)?;
     if let Some(dir) = &args.render {
         std::fs::create_dir_all(dir)

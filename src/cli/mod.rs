@@ -17,6 +17,42 @@ use crowdsim::scenario::Scenario;
 use crate::memory::Store;
 use crate::memory::demos::DemoBank;
 
+/// Where the RLNM models and the ONNX Runtime library are (`salm eval`, `table`, `sim`, `demos`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct ModelArgs {
+    /// The guidance-conditioned RLNM (`sa-rlnm`, `sa-lfm`, `salm`).
+    #[arg(long, env = "SALM_RLNM_MODEL", default_value = crate::rlnm::DEFAULT_RLNM_MODEL)]
+    pub rlnm_model: std::path::PathBuf,
+    /// The NaviSTAR model (`navistar`).
+    #[arg(long, env = "SALM_NAVISTAR_MODEL", default_value = crate::rlnm::DEFAULT_NAVISTAR_MODEL)]
+    pub navistar_model: std::path::PathBuf,
+    /// ONNX Runtime shared library (default: `ORT_DYLIB_PATH`).
+    #[arg(long, env = "SALM_ORT_LIBRARY")]
+    pub ort_library: Option<std::path::PathBuf>,
+}
+
+impl ModelArgs {
+    /// Loads what `methods` need into `cfg`; a model that is needed and cannot load is an error.
+    pub fn load_into(
+        &self,
+        methods: &[&str],
+        cfg: &mut crate::navigator::NavigatorConfig,
+    ) -> anyhow::Result<()> {
+        let (rlnm, navistar, problems) = crate::navigator::load_models(
+            methods,
+            &self.rlnm_model,
+            &self.navistar_model,
+            self.ort_library.as_deref(),
+        );
+        if let Some(problem) = problems.first() {
+            anyhow::bail!("{problem}");
+        }
+        cfg.rlnm = rlnm;
+        cfg.navistar = navistar;
+        Ok(())
+    }
+}
+
 /// The demonstrations in the database at `path`, for `--demos`.
 pub async fn load_demos(path: Option<&Path>) -> anyhow::Result<Option<std::sync::Arc<DemoBank>>> {
     let Some(path) = path else { return Ok(None) };

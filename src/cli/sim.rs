@@ -36,6 +36,8 @@ pub struct Args {
     pub seed: u64,
     #[arg(long)]
     pub out: PathBuf,
+    #[command(flatten)]
+    pub models: super::ModelArgs,
 }
 
 const HEADER: &str = "step,t,agent,kind,px,py,vx,vy\n";
@@ -48,7 +50,11 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let scenario = super::load_scenario(args.scenario.as_deref(), None)?;
     let csv = match &args.method {
         None => humans_alone(&scenario, args.seed, args.steps)?,
-        Some(method) => with_robot(&scenario, method, args.task, args.seed, args.steps).await?,
+        Some(method) => {
+            let mut cfg = NavigatorConfig { time_step: scenario.time_step, ..NavigatorConfig::default() };
+            args.models.load_into(&[method.as_str()], &mut cfg)?;
+            with_robot(&scenario, method, args.task, args.seed, args.steps, &cfg).await?
+        }
     };
     std::fs::write(&args.out, csv).with_context(|| format!("writing --out {}", args.out.display()))?;
     Ok(())
@@ -91,14 +97,12 @@ async fn with_robot(
     task: Task,
     seed: u64,
     steps: usize,
+    cfg: &NavigatorConfig,
 ) -> anyhow::Result<String> {
     let mut limited = scenario.clone();
     limited.time_limit = limited.time_limit.min(steps as f64 * scenario.time_step);
     let mut env = Env::new(&limited, task, seed)?;
-    let mut nav = navigator::build(
-        method,
-        &NavigatorConfig { time_step: scenario.time_step, ..NavigatorConfig::default() },
-    )?;
+    let mut nav = navigator::build(method, cfg)?;
     run_episode(&mut env, nav.as_mut(), &OfflineParser::new()).await;
     let mut csv = String::from(HEADER);
     for (step, frame) in env.frames().iter().enumerate() {

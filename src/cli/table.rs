@@ -45,6 +45,8 @@ pub struct Args {
     pub demos: Option<PathBuf>,
     #[command(flatten)]
     pub llm: LlmArgs,
+    #[command(flatten)]
+    pub models: super::ModelArgs,
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
@@ -64,13 +66,14 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let backend = args.llm.to_backend().context("language backend")?;
     let blocks = LanguageBlocks::new(&backend, Arc::new(Prompts::embedded()), Arc::new(NoopSink))?;
     let parser = blocks.parser.clone();
-    let cfg = NavigatorConfig {
+    let mut cfg = NavigatorConfig {
         time_step: scenario.time_step,
         mode: args.mode,
         language: Some(blocks),
         demos: super::load_demos(args.demos.as_deref()).await?,
         ..NavigatorConfig::default()
     };
+    args.models.load_into(&methods.iter().map(String::as_str).collect::<Vec<_>>(), &mut cfg)?;
     let bar = ProgressBar::new((methods.len() * 2 * args.episodes) as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg:>16} [{bar:30}] {pos}/{len} episodes ({elapsed})")?

@@ -6,6 +6,7 @@
 
 pub mod language;
 
+use std::path::Path;
 use std::sync::Arc;
 
 use crowdsim::{Guidance, Observation, Policy, Vec2, baselines};
@@ -18,6 +19,7 @@ use crate::llm::config::LlmBackend;
 use crate::llm::prompts::Prompts;
 use crate::llm::record::NoopSink;
 use crate::memory::demos::DemoBank;
+use crate::rlnm::{self, RlnmConfig, RlnmEngine, RlnmNavigator, RlnmPolicy};
 
 /// Where the command came from, per block (absent when the block did not run).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]
@@ -65,6 +67,12 @@ pub struct NavigatorConfig {
     pub language: Option<LanguageBlocks>,
     /// Demonstrations for the first ticks' T_H (the memory mechanism); `None` or empty: own history only.
     pub demos: Option<Arc<DemoBank>>,
+    /// The guidance-conditioned RLNM, when loaded (`sa-rlnm`, `sa-lfm`, `salm`).
+    pub rlnm: Option<RlnmEngine>,
+    /// The NaviSTAR model, when loaded (`navistar`).
+    pub navistar: Option<RlnmEngine>,
+    /// The robot's preferred speed (m/s), which observations do not carry.
+    pub robot_v_pref: f64,
 }
 
 impl std::fmt::Debug for NavigatorConfig {
@@ -76,6 +84,8 @@ impl std::fmt::Debug for NavigatorConfig {
             .field("lockstep_every", &self.lockstep_every)
             .field("language", &self.language.as_ref().map(|l| l.backend.name()).unwrap_or("offline"))
             .field("demos", &self.demos.as_ref().map_or(0, |d| d.len()))
+            .field("rlnm", &self.rlnm.as_ref().map(|e| e.info().path.display().to_string()))
+            .field("navistar", &self.navistar.as_ref().map(|e| e.info().path.display().to_string()))
             .finish()
     }
 }
@@ -89,45 +99,98 @@ impl Default for NavigatorConfig {
             lockstep_every: 1,
             language: None,
             demos: None,
+            rlnm: None,
+            navistar: None,
+            robot_v_pref: 1.0,
         }
     }
 }
 
 #[derive(Debug, Clone, thiserror::Error)]
-#[error("unknown method `{0}` (known: {known})", known = METHODS.join(", "))]
-pub struct UnknownMethod(pub String);
+pub enum BuildError {
+    #[error("unknown method `{0}` (known: {known})", known = METHODS.join(", "))]
+    Unknown(String),
+    #[error("method `{method}` is not available: {reason}")]
+    Unavailable { method: String, reason: String },
+}
 
-/// Every method name `build` accepts.
-pub const METHODS: &[&str] = &["linear", "orca", "social-force", "sa-lnm"];
+/// Every method name `build` accepts; the RLNM-based ones need their model loaded.
+pub const METHODS: &[&str] =
+    &["linear", "orca", "social-force", "sa-lnm", "sa-rlnm", "navistar", "sa-lfm", "salm"];
+
+/// Methods that run the guidance-conditioned RLNM.
+pub fn needs_rlnm(method: &str) -> bool {
+    matches!(method, "sa-rlnm" | "sa-lfm" | "salm")
+}
+
+/// Loads the RLNM models a set of methods needs (each at most once). A model that cannot be loaded
+/// is left out with the reason, so the methods that need it fail with that reason when built.
+pub fn load_models(
+    methods: &[&str],
+    rlnm_model: &Path,
+    navistar_model: &Path,
+    library: Option<&Path>,
+) -> (Option<RlnmEngine>, Option<RlnmEngine>, Vec<String>) {
+    let mut problems = Vec::new();
+    let mut load = |path: &Path| {
+        let mut cfg = RlnmConfig::new(path);
+        cfg.library = library.map(Path::to_path_buf);
+        rlnm::load(&cfg).map_err(|e| problems.push(e.to_string())).ok()
+    };
+    let rlnm = methods.iter().any(|m| needs_rlnm(m)).then(|| load(rlnm_model)).flatten();
+    let navistar = methods.contains(&"navistar").then(|| load(navistar_model)).flatten();
+    (rlnm, navistar, problems)
+}
+
+fn engine(method: &str, engine: &Option<RlnmEngine>, which: &str) -> Result<RlnmEngine, BuildError> {
+    engine.clone().ok_or_else(|| BuildError::Unavailable {
+        method: method.to_string(),
+        reason: format!(
+            "the {which} model is not loaded (see models/README.md; the server logs why at start)"
+        ),
+    })
+}
 
 /// The navigator for `method`.
-pub fn build(method: &str, cfg: &NavigatorConfig) -> Result<Box<dyn Navigator>, UnknownMethod> {
+pub fn build(method: &str, cfg: &NavigatorConfig) -> Result<Box<dyn Navigator>, BuildError> {
     if let Some(policy) = baselines::by_name(method, cfg.time_step) {
         return Ok(Box::new(PolicyNavigator { policy }));
     }
+    let rlnm_policy = |engine: RlnmEngine| RlnmPolicy::new(method, engine, cfg.robot_v_pref);
+    let language = |fusion, rl: Option<language::RlSource>| -> Result<Box<dyn Navigator>, BuildError> {
+        // Offline blocks need no configuration, so building them only fails on a broken build.
+        let blocks = match &cfg.language {
+            Some(b) => b.clone(),
+            None => LanguageBlocks::new(
+                &LlmBackend::Offline,
+                Arc::new(Prompts::embedded()),
+                Arc::new(NoopSink),
+            )
+            .map_err(|e| BuildError::Unavailable { method: method.to_string(), reason: e.to_string() })?,
+        };
+        Ok(Box::new(language::LanguageNavigator::new(
+            method,
+            fusion,
+            rl,
+            blocks.lnm,
+            blocks.lfm,
+            blocks.prompts,
+            cfg.clone(),
+        )))
+    };
     match method {
-        "sa-lnm" => {
-            // Offline blocks need no configuration, so building them cannot fail.
-            let blocks = match &cfg.language {
-                Some(b) => b.clone(),
-                None => LanguageBlocks::new(
-                    &LlmBackend::Offline,
-                    Arc::new(Prompts::embedded()),
-                    Arc::new(NoopSink),
-                )
-                .map_err(|e| UnknownMethod(format!("{method}: {e}")))?,
-            };
-            Ok(Box::new(language::LanguageNavigator::new(
-                method,
-                language::Fusion::LnmOnly,
-                None,
-                blocks.lnm,
-                blocks.lfm,
-                blocks.prompts,
-                cfg.clone(),
-            )))
+        "sa-lnm" => language(language::Fusion::LnmOnly, None),
+        "sa-lfm" => {
+            language(language::Fusion::Fixed, Some(Box::new(rlnm_policy(engine(method, &cfg.rlnm, "RLNM")?))))
         }
-        _ => Err(UnknownMethod(method.to_string())),
+        "salm" => {
+            language(language::Fusion::Lfm, Some(Box::new(rlnm_policy(engine(method, &cfg.rlnm, "RLNM")?))))
+        }
+        "sa-rlnm" => Ok(Box::new(RlnmNavigator::new(rlnm_policy(engine(method, &cfg.rlnm, "RLNM")?)))),
+        "navistar" => {
+            Ok(Box::new(RlnmNavigator::new(rlnm_policy(engine(method, &cfg.navistar, "NaviSTAR")?))))
+        }
+        _ => Err(BuildError::Unknown(method.to_string())),
     }
 }
 
