@@ -2,20 +2,14 @@
 //! optionally write the JSON report and one SVG per episode.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 
 use anyhow::Context;
 use clap::Args as ClapArgs;
 use crowdsim::Task;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::config::Mode;
 use crate::eval::{EvalPlan, EvalReport, evaluate};
-use crate::llm::blocks::LanguageBlocks;
-use crate::llm::config::LlmArgs;
-use crate::llm::prompts::Prompts;
-use crate::llm::record::NoopSink;
-use crate::navigator::{self, NavigatorConfig};
+use crate::navigator;
 
 #[derive(Debug, ClapArgs)]
 pub struct Args {
@@ -30,43 +24,19 @@ pub struct Args {
     pub episodes: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Pedestrians in a generated crowd (the user comes on top).
-    #[arg(long)]
-    pub humans: Option<usize>,
-    /// Scenario TOML file (default: the committed circle crossing).
-    #[arg(long)]
-    pub scenario: Option<PathBuf>,
     /// Write the JSON report here.
     #[arg(long)]
     pub json: Option<PathBuf>,
     /// Write one SVG per episode into this directory.
     #[arg(long)]
     pub render: Option<PathBuf>,
-    /// lockstep (the paper's setting: simulated time waits for the language blocks) or realtime.
-    #[arg(long, value_enum, default_value = "lockstep")]
-    pub mode: Mode,
-    /// Demonstrations for the LNM's T_H, from a database filled by `salm demos record`.
-    #[arg(long)]
-    pub demos: Option<PathBuf>,
     #[command(flatten)]
-    pub llm: LlmArgs,
-    #[command(flatten)]
-    pub models: super::ModelArgs,
+    pub harness: super::HarnessArgs,
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let scenario = super::load_scenario(args.scenario.as_deref(), args.humans)?;
-    let backend = args.llm.to_backend().context("language backend")?;
-    let blocks = LanguageBlocks::new(&backend, Arc::new(Prompts::embedded()), Arc::new(NoopSink))?;
-    let parser = blocks.parser.clone();
-    let mut cfg = NavigatorConfig {
-        time_step: scenario.time_step,
-        mode: args.mode,
-        language: Some(blocks),
-        demos: super::load_demos(args.demos.as_deref()).await?,
-        ..NavigatorConfig::default()
-    };
-    args.models.load_into(&[args.method.as_str()], &mut cfg)?;
+    let super::Harness { scenario, navigator: mut cfg, parser, .. } = args.harness.setup().await?;
+    args.harness.models.load_into(&[args.method.as_str()], &mut cfg)?;
     let mut nav = navigator::build(&args.method, &cfg)?;
     if let Some(dir) = &args.render {
         std::fs::create_dir_all(dir)

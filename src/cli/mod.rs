@@ -53,6 +53,59 @@ impl ModelArgs {
     }
 }
 
+/// What the harness commands (`eval`, `table`) share: the scenario, the mode, the language backend,
+/// the demonstrations and the models.
+#[derive(Debug, Clone, clap::Args)]
+pub struct HarnessArgs {
+    /// Pedestrians in a generated crowd (the user comes on top).
+    #[arg(long)]
+    pub humans: Option<usize>,
+    /// Scenario TOML file (default: the committed circle crossing).
+    #[arg(long)]
+    pub scenario: Option<std::path::PathBuf>,
+    /// lockstep (the paper's setting: simulated time waits for the language blocks) or realtime.
+    #[arg(long, value_enum, default_value = "lockstep")]
+    pub mode: crate::config::Mode,
+    /// Demonstrations for the LNM's T_H, from a database filled by `salm demos record`.
+    #[arg(long)]
+    pub demos: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub llm: crate::llm::config::LlmArgs,
+    #[command(flatten)]
+    pub models: ModelArgs,
+}
+
+/// A harness ready to run: the scenario, the navigator settings and the guidance parser.
+pub struct Harness {
+    pub scenario: Scenario,
+    pub navigator: crate::navigator::NavigatorConfig,
+    pub parser: std::sync::Arc<dyn crate::guidance::GuidanceParser>,
+    pub llm: &'static str,
+}
+
+impl HarnessArgs {
+    /// Everything but the models, which `ModelArgs::load_into` adds for the methods to run.
+    pub async fn setup(&self) -> anyhow::Result<Harness> {
+        use crate::llm::{LanguageBlocks, NoopSink, Prompts};
+        let scenario = load_scenario(self.scenario.as_deref(), self.humans)?;
+        let backend = self.llm.to_backend().context("language backend")?;
+        let blocks = LanguageBlocks::new(
+            &backend,
+            std::sync::Arc::new(Prompts::embedded()),
+            std::sync::Arc::new(NoopSink),
+        )?;
+        let parser = blocks.parser.clone();
+        let navigator = crate::navigator::NavigatorConfig {
+            time_step: scenario.time_step,
+            mode: self.mode,
+            language: Some(blocks),
+            demos: load_demos(self.demos.as_deref()).await?,
+            ..crate::navigator::NavigatorConfig::default()
+        };
+        Ok(Harness { scenario, navigator, parser, llm: backend.name() })
+    }
+}
+
 /// The demonstrations in the database at `path`, for `--demos`.
 pub async fn load_demos(path: Option<&Path>) -> anyhow::Result<Option<std::sync::Arc<DemoBank>>> {
     let Some(path) = path else { return Ok(None) };

@@ -2,21 +2,15 @@
 //! printed as Markdown and optionally written as JSON, Markdown and an SVG bar chart.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 
 use anyhow::Context;
 use clap::Args as ClapArgs;
 use crowdsim::Task;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::config::Mode;
 use crate::eval::table::{PAPER, Row, Table};
 use crate::eval::{EvalPlan, evaluate};
-use crate::llm::blocks::LanguageBlocks;
-use crate::llm::config::LlmArgs;
-use crate::llm::prompts::Prompts;
-use crate::llm::record::NoopSink;
-use crate::navigator::{self, NavigatorConfig};
+use crate::navigator;
 
 #[derive(Debug, ClapArgs)]
 pub struct Args {
@@ -28,52 +22,54 @@ pub struct Args {
     #[arg(long, value_delimiter = ',')]
     pub methods: Option<Vec<String>>,
     #[arg(long)]
-    pub humans: Option<usize>,
-    #[arg(long)]
-    pub scenario: Option<PathBuf>,
-    #[arg(long, value_enum, default_value = "lockstep")]
-    pub mode: Mode,
-    #[arg(long)]
     pub json: Option<PathBuf>,
     #[arg(long)]
     pub markdown: Option<PathBuf>,
     /// SVG bar chart of the average SR and SS, ours beside the paper's.
     #[arg(long)]
     pub plot: Option<PathBuf>,
-    /// Demonstrations for the LNM's T_H, from a database filled by `salm demos record`.
-    #[arg(long)]
-    pub demos: Option<PathBuf>,
     #[command(flatten)]
-    pub llm: LlmArgs,
-    #[command(flatten)]
-    pub models: super::ModelArgs,
+    pub harness: super::HarnessArgs,
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let scenario = super::load_scenario(args.scenario.as_deref(), args.humans)?;
+    let super::Harness { scenario, navigator: mut cfg, parser, llm } = args.harness.setup().await?;
+    let mut skipped = Vec::new();
     let methods: Vec<String> = match &args.methods {
-        Some(m) => m.clone(),
-        None => PAPER
-            .iter()
-            .map(|r| r.method)
-            .filter(|m| navigator::METHODS.contains(m))
-            .map(String::from)
-            .collect(),
+        Some(m) => {
+            for name in m {
+                anyhow::ensure!(
+                    navigator::METHODS.contains(&name.as_str()),
+                    "--methods: unknown method `{name}`"
+                );
+            }
+            args.harness.models.load_into(&m.iter().map(String::as_str).collect::<Vec<_>>(), &mut cfg)?;
+            m.clone()
+        }
+        // Every paper row this build has; rows whose model cannot load are reported, not fatal.
+        None => {
+            let models = &args.harness.models;
+            let wanted: Vec<&str> =
+                PAPER.iter().map(|r| r.method).filter(|m| navigator::METHODS.contains(m)).collect();
+            let (rlnm, navistar, problems) = navigator::load_models(
+                &wanted,
+                &models.rlnm_model,
+                &models.navistar_model,
+                models.ort_library.as_deref(),
+            );
+            for p in problems {
+                eprintln!("table: {p}");
+            }
+            cfg.rlnm = rlnm;
+            cfg.navistar = navistar;
+            let mut available =
+                |m: &str| navigator::build(m, &cfg).map_err(|e| skipped.push(e.to_string())).is_ok();
+            wanted.into_iter().filter(|m| available(m)).map(String::from).collect()
+        }
     };
-    for m in &methods {
-        anyhow::ensure!(navigator::METHODS.contains(&m.as_str()), "--methods: unknown method `{m}`");
+    for reason in &skipped {
+        eprintln!("table: {reason}");
     }
-    let backend = args.llm.to_backend().context("language backend")?;
-    let blocks = LanguageBlocks::new(&backend, Arc::new(Prompts::embedded()), Arc::new(NoopSink))?;
-    let parser = blocks.parser.clone();
-    let mut cfg = NavigatorConfig {
-        time_step: scenario.time_step,
-        mode: args.mode,
-        language: Some(blocks),
-        demos: super::load_demos(args.demos.as_deref()).await?,
-        ..NavigatorConfig::default()
-    };
-    args.models.load_into(&methods.iter().map(String::as_str).collect::<Vec<_>>(), &mut cfg)?;
     let bar = ProgressBar::new((methods.len() * 2 * args.episodes) as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg:>16} [{bar:30}] {pos}/{len} episodes ({elapsed})")?
@@ -99,8 +95,8 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let table = Table {
         episodes: args.episodes,
         seed: args.seed,
-        llm: backend.name().into(),
-        mode: args.mode.as_str().into(),
+        llm: llm.into(),
+        mode: args.harness.mode.as_str().into(),
         rows,
         not_run,
     };
