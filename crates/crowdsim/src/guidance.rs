@@ -287,6 +287,10 @@ impl Guidance {
         {
             next.task = task;
             changed.push(Field::Task);
+            // Following the user has no goal of its own; a goal in the same patch still applies.
+            if task == Task::Hf && patch.goal.is_none() && next.goal.take().is_some() {
+                changed.push(Field::Goal);
+            }
         }
         if let Some(goal) = patch.goal {
             check_goal(Some(goal))?;
@@ -368,6 +372,15 @@ mod tests {
         assert_eq!(next.version, 2);
         assert_eq!(changed, vec![Field::Goal, Field::SocialDistanceM]);
         assert_eq!(next.social_distance_m, 1.5);
+    }
+
+    #[test]
+    fn switching_to_following_drops_the_goal() {
+        let mut g = Guidance::default_for(Task::P2p);
+        g.goal = Some(Point::new(1.0, 2.0));
+        let (next, changed) = g.apply(&GuidancePatch { task: Some(Task::Hf), ..Default::default() }).unwrap();
+        assert_eq!(next.goal, None);
+        assert_eq!(changed, vec![Field::Task, Field::Goal]);
     }
 
     #[test]
