@@ -18,7 +18,7 @@ use super::{Command, Counters, EpisodeError, FeedbackReply, GuidanceUpdate, Noti
 use crate::config::Mode;
 use crate::guidance::GuidanceParser;
 use crate::memory::{Channel, StepRecord, StepWriter, Store, now_ms};
-use crate::navigator::Navigator;
+use crate::navigator::{Navigator, NavigatorTrace};
 
 type FeedbackResult = Result<FeedbackReply, EpisodeError>;
 
@@ -41,6 +41,7 @@ pub(super) struct Snapshot {
     pub guidance: Guidance,
     pub connected: bool,
     pub last_command: Option<Command>,
+    pub trace: Option<NavigatorTrace>,
 }
 
 /// Fixed facts about an episode, readable without asking the actor.
@@ -287,6 +288,7 @@ impl Actor {
                     guidance: self.guidance().clone(),
                     connected: self.outbox.as_ref().is_some_and(|(_, tx)| !tx.is_closed()),
                     last_command: self.last_command.clone(),
+                    trace: self.navigator.trace(),
                 });
             }
             Control::Stop { .. } => unreachable!("handled in run"),

@@ -181,6 +181,10 @@ pub struct EpisodeView {
     pub connected: bool,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub last_command: Option<Command>,
+    /// The latest language cycle's traces (LNM prompt and answer, the LFM's graph of thoughts), for
+    /// methods with language blocks.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trace: Option<crate::navigator::NavigatorTrace>,
 }
 
 #[derive(Debug, thiserror::Error)]

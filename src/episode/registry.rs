@@ -250,6 +250,7 @@ impl Registry {
                     counters: Some(h.counters.view()),
                     connected: snap.connected,
                     last_command: snap.last_command,
+                    trace: snap.trace,
                 })
             }
             Lookup::Ended(row) => {
@@ -271,6 +272,7 @@ impl Registry {
                     counters: None,
                     connected: false,
                     last_command: None,
+                    trace: None,
                 })
             }
         }

@@ -14,7 +14,7 @@ use std::sync::Arc;
 use crowdsim::{Guidance, Observation, Policy, Vec2};
 use tokio::task::JoinHandle;
 
-use super::{Decision, Navigator, NavigatorConfig, Sources};
+use super::{Decision, Navigator, NavigatorConfig, NavigatorTrace, Sources};
 use crate::config::Mode;
 use crate::fusion::{decoder, safety};
 use crate::lfm::{Lfm, LfmInput};
@@ -50,6 +50,7 @@ struct CycleResult {
     a_lm: [f64; 2],
     weights: [f64; 2],
     obs_t: f64,
+    trace: NavigatorTrace,
 }
 
 struct Cycle {
@@ -162,9 +163,9 @@ async fn run_cycle(
             return None;
         }
     };
-    let weights = match fusion {
-        Fusion::LnmOnly => [0.0, 1.0],
-        Fusion::Fixed => [0.5, 0.5],
+    let (weights, graph) = match fusion {
+        Fusion::LnmOnly => ([0.0, 1.0], None),
+        Fusion::Fixed => ([0.5, 0.5], None),
         Fusion::Lfm => {
             let prompt = lnm::hri_prompt(&blocks.prompts, &input, &S2tConfig::default()).unwrap_or_default();
             let lfm_input = LfmInput {
@@ -176,16 +177,17 @@ async fn run_cycle(
                 lnm_prompt: prompt,
             };
             match blocks.lfm.weigh(&lfm_input).await {
-                Ok(out) => out.weights,
+                Ok(out) => (out.weights, Some(out.graph)),
                 Err(e) => {
                     metrics::counter!("salm_llm_fallbacks_total", "role" => "lfm", "kind" => e.kind())
                         .increment(1);
-                    [1.0, 0.0]
+                    ([1.0, 0.0], e.graph().cloned())
                 }
             }
         }
     };
-    Some(CycleResult { a_lm: lm.velocity, weights, obs_t })
+    let trace = NavigatorTrace { t: obs_t, lnm: Some(lm.trace), lfm: graph, weights };
+    Some(CycleResult { a_lm: lm.velocity, weights, obs_t, trace })
 }
 
 #[async_trait::async_trait]
@@ -202,6 +204,10 @@ impl Navigator for LanguageNavigator {
         if let Some(rl) = self.rl.as_mut() {
             rl.reset();
         }
+    }
+
+    fn trace(&self) -> Option<NavigatorTrace> {
+        self.latest.as_ref().map(|r| r.trace.clone())
     }
 
     async fn decide(&mut self, obs: &Observation, guidance: &Guidance) -> Decision {

@@ -44,6 +44,21 @@ pub struct Decision {
     pub safety: SafetyRule,
 }
 
+/// Why the robot did what it did: the latest language cycle's traces (prompt, raw answer, parsed
+/// result, timings), as `GET /v1/episodes/{id}` shows them.
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct NavigatorTrace {
+    /// Observation time the cycle was computed for, seconds.
+    pub t: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lnm: Option<crate::llm::BlockTrace>,
+    /// The LFM's graph of thoughts, every thought with its inputs, text and score.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lfm: Option<crate::lfm::GraphTrace>,
+    /// The weights the cycle produced, before ageing.
+    pub weights: [f64; 2],
+}
+
 #[async_trait::async_trait]
 pub trait Navigator: Send {
     /// The method name (`orca`, `salm`, ...).
@@ -51,6 +66,10 @@ pub trait Navigator: Send {
     /// Forget per-episode state.
     fn reset(&mut self);
     async fn decide(&mut self, obs: &Observation, guidance: &Guidance) -> Decision;
+    /// The latest language cycle's traces; `None` for methods without language blocks.
+    fn trace(&self) -> Option<NavigatorTrace> {
+        None
+    }
 }
 
 /// Settings every navigator is built from.
