@@ -11,7 +11,7 @@ use salm::llm::{BlockTrace, Prompts};
 use salm::lnm::{Lnm, LnmError, LnmInput, LnmOutput};
 use salm::memory::Store;
 use salm::memory::demos::DemoBank;
-use salm::navigator::language::{Fusion, LanguageNavigator};
+use salm::navigator::language::{Fusion, LanguageNavigator, RlSource};
 use salm::navigator::{Navigator, NavigatorConfig};
 
 /// Keeps every T_H it is given and walks north.
@@ -68,7 +68,7 @@ async fn t_h_starts_from_demonstrations_and_is_replaced_by_own_history() {
     let mut nav = LanguageNavigator::new(
         "memory-test",
         Fusion::Fixed,
-        baselines::by_name("linear", 0.25),
+        baselines::by_name("linear", 0.25).map(|p| Box::new(p) as Box<dyn RlSource>),
         lnm.clone(),
         Arc::new(OfflineLfm::default()),
         Arc::new(Prompts::embedded()),

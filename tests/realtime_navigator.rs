@@ -10,7 +10,7 @@ use salm::config::Mode;
 use salm::lfm::OfflineLfm;
 use salm::llm::{BlockTrace, Prompts};
 use salm::lnm::{Lnm, LnmError, LnmInput, LnmOutput};
-use salm::navigator::language::{Fusion, LanguageNavigator};
+use salm::navigator::language::{Fusion, LanguageNavigator, RlSource};
 use salm::navigator::{Navigator, NavigatorConfig};
 
 const LLM_LATENCY: Duration = Duration::from_secs(1);
@@ -52,7 +52,7 @@ fn navigator(mode: Mode) -> LanguageNavigator {
     LanguageNavigator::new(
         "fixed-fusion-test",
         Fusion::Fixed,
-        baselines::by_name("linear", 0.25),
+        baselines::by_name("linear", 0.25).map(|p| Box::new(p) as Box<dyn RlSource>),
         Arc::new(SlowLnm),
         Arc::new(OfflineLfm::default()),
         Arc::new(Prompts::embedded()),
@@ -114,4 +114,35 @@ async fn lockstep_waits_for_the_language_model_every_tick() {
     assert!(tick.elapsed() >= LLM_LATENCY);
     assert_eq!(d.sources.lm, Some([0.5, 0.0]));
     assert_eq!(d.sources.weights, Some([0.5, 0.5]));
+}
+
+/// An RL source that takes as long as the language model.
+struct SlowRl;
+
+#[async_trait::async_trait]
+impl RlSource for SlowRl {
+    fn reset(&mut self) {}
+    async fn propose(&mut self, _: &Observation, _: &Guidance) -> Option<crowdsim::Vec2> {
+        tokio::time::sleep(LLM_LATENCY).await;
+        Some(crowdsim::Vec2::new(0.0, 0.5))
+    }
+}
+
+#[tokio::test]
+async fn lockstep_runs_the_rl_source_and_the_language_model_at_the_same_time() {
+    let cfg = NavigatorConfig { mode: Mode::Lockstep, ..NavigatorConfig::default() };
+    let mut nav = LanguageNavigator::new(
+        "concurrency-test",
+        Fusion::Fixed,
+        Some(Box::new(SlowRl)),
+        Arc::new(SlowLnm),
+        Arc::new(OfflineLfm::default()),
+        Arc::new(Prompts::embedded()),
+        cfg,
+    );
+    let tick = Instant::now();
+    let d = nav.decide(&obs(0.0), &guidance()).await;
+    let took = tick.elapsed();
+    assert!(took < LLM_LATENCY * 3 / 2, "1 s RL and 1 s LNM overlapped, took {took:?}");
+    assert_eq!((d.sources.rl, d.sources.lm), (Some([0.0, 0.5]), Some([0.5, 0.0])));
 }

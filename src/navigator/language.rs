@@ -21,6 +21,7 @@ use crate::lfm::{Lfm, LfmInput};
 use crate::llm::prompts::Prompts;
 use crate::lnm::{self, Lnm, LnmInput};
 use crate::memory::demos::Situation;
+use crate::rlnm::RlnmPolicy;
 use crate::s2t::S2tConfig;
 
 /// Observations kept for the prompts (S2T uses the last few).
@@ -43,8 +44,37 @@ pub enum Fusion {
     Lfm,
 }
 
-/// A source of a_RL (the RLNM; any policy behind the `Policy` trait).
-pub type RlSource = Box<dyn Policy>;
+/// A source of a_RL: the RLNM (its inference runs on the engine's thread, so awaiting it never
+/// blocks the runtime), or any `crowdsim::Policy`. `None`: no proposal this tick.
+#[async_trait::async_trait]
+pub trait RlSource: Send {
+    fn reset(&mut self);
+    async fn propose(&mut self, obs: &Observation, guidance: &Guidance) -> Option<Vec2>;
+}
+
+#[async_trait::async_trait]
+impl RlSource for Box<dyn Policy> {
+    fn reset(&mut self) {
+        Policy::reset(self.as_mut());
+    }
+    async fn propose(&mut self, obs: &Observation, guidance: &Guidance) -> Option<Vec2> {
+        let v = self.act(obs, guidance);
+        crowdsim::geometry::is_finite(v).then_some(v)
+    }
+}
+
+#[async_trait::async_trait]
+impl RlSource for RlnmPolicy {
+    fn reset(&mut self) {
+        Policy::reset(self);
+    }
+    async fn propose(&mut self, obs: &Observation, guidance: &Guidance) -> Option<Vec2> {
+        RlnmPolicy::propose(self, obs, guidance)
+            .await
+            .map_err(|e| tracing::warn!(error = %e, "RLNM gave no action this tick"))
+            .ok()
+    }
+}
 
 struct CycleResult {
     a_lm: [f64; 2],
@@ -54,7 +84,7 @@ struct CycleResult {
 }
 
 struct Cycle {
-    handle: JoinHandle<Option<CycleResult>>,
+    handle: JoinHandle<(Option<Vec2>, Option<CycleResult>)>,
     guidance_version: u32,
 }
 
@@ -67,7 +97,7 @@ struct Blocks {
 pub struct LanguageNavigator {
     method: String,
     fusion: Fusion,
-    rl: Option<RlSource>,
+    rl: Option<Box<dyn RlSource>>,
     blocks: Arc<Blocks>,
     cfg: NavigatorConfig,
     history: VecDeque<Observation>,
@@ -82,7 +112,7 @@ impl LanguageNavigator {
     pub fn new(
         method: &str,
         fusion: Fusion,
-        rl: Option<RlSource>,
+        rl: Option<Box<dyn RlSource>>,
         lnm: Arc<dyn Lnm>,
         lfm: Arc<dyn Lfm>,
         prompts: Arc<Prompts>,
@@ -123,19 +153,14 @@ impl LanguageNavigator {
         lines.join("\n")
     }
 
-    fn cycle_inputs(
-        &self,
-        obs: &Observation,
-        guidance: &Guidance,
-        a_rl: [f64; 2],
-    ) -> (LnmInput, Vec<[f64; 2]>, [f64; 2]) {
+    fn cycle_inputs(&self, obs: &Observation, guidance: &Guidance) -> (LnmInput, Vec<[f64; 2]>) {
         let input = LnmInput {
             history: self.history.iter().cloned().collect(),
             guidance: guidance.clone(),
             memory: self.memory_text(obs, guidance),
             additional: String::new(),
         };
-        (input, self.recent_actions.iter().copied().collect(), a_rl)
+        (input, self.recent_actions.iter().copied().collect())
     }
 
     fn clear_language(&mut self) {
@@ -146,23 +171,26 @@ impl LanguageNavigator {
     }
 }
 
-/// One language cycle: the LNM, then (for `salm`) the LFM on the pair. A failure of either falls
-/// back (no result: RLNM only; LFM failure: the decoder keeps RLNM only for this cycle).
+/// One language cycle: the LNM concurrently with `a_rl` (the RLNM's inference for this tick), then
+/// (for `salm`) the LFM on the pair. Returns a_RL and the cycle's result. A failure falls back (LNM
+/// failure: no result, RLNM only; LFM failure: RLNM-only weights for this cycle).
 async fn run_cycle(
     blocks: Arc<Blocks>,
     fusion: Fusion,
     input: LnmInput,
     recent: Vec<[f64; 2]>,
-    a_rl: [f64; 2],
-) -> Option<CycleResult> {
-    let obs_t = input.history.last()?.t;
-    let lm = match blocks.lnm.act(&input).await {
+    a_rl: impl std::future::Future<Output = Option<Vec2>>,
+) -> (Option<Vec2>, Option<CycleResult>) {
+    let (a_rl, lm) = tokio::join!(a_rl, blocks.lnm.act(&input));
+    let Some(obs_t) = input.history.last().map(|o| o.t) else { return (a_rl, None) };
+    let lm = match lm {
         Ok(out) => out,
         Err(e) => {
             metrics::counter!("salm_llm_fallbacks_total", "role" => "lnm", "kind" => e.kind()).increment(1);
-            return None;
+            return (a_rl, None);
         }
     };
+    let a_rl_arr = a_rl.map_or([0.0, 0.0], |v| [v.x, v.y]);
     let (weights, graph) = match fusion {
         Fusion::LnmOnly => ([0.0, 1.0], None),
         Fusion::Fixed => ([0.5, 0.5], None),
@@ -171,7 +199,7 @@ async fn run_cycle(
             let lfm_input = LfmInput {
                 history: input.history.clone(),
                 guidance: input.guidance.clone(),
-                a_rl,
+                a_rl: a_rl_arr,
                 a_lm: lm.velocity,
                 recent_actions: recent,
                 lnm_prompt: prompt,
@@ -187,7 +215,7 @@ async fn run_cycle(
         }
     };
     let trace = NavigatorTrace { t: obs_t, lnm: Some(lm.trace), lfm: graph, weights };
-    Some(CycleResult { a_lm: lm.velocity, weights, obs_t, trace })
+    (a_rl, Some(CycleResult { a_lm: lm.velocity, weights, obs_t, trace }))
 }
 
 #[async_trait::async_trait]
@@ -219,31 +247,42 @@ impl Navigator for LanguageNavigator {
             self.clear_language();
             self.latest_version = guidance.version;
         }
-        let a_rl = self.rl.as_mut().map(|rl| rl.act(obs, guidance));
-        let a_rl_arr = a_rl.map(|v| [v.x, v.y]).unwrap_or([0.0, 0.0]);
-
         let lockstep_tick = self.cfg.mode == Mode::Lockstep
             && self.ticks.is_multiple_of(u64::from(self.cfg.lockstep_every.max(1)));
         self.ticks += 1;
-        if lockstep_tick {
-            let (input, recent, a_rl_in) = self.cycle_inputs(obs, guidance, a_rl_arr);
-            self.latest = run_cycle(self.blocks.clone(), self.fusion, input, recent, a_rl_in).await;
-        } else {
-            if self.in_flight.as_ref().is_some_and(|c| c.handle.is_finished()) {
-                let cycle = self.in_flight.take().expect("checked");
-                if let Ok(Some(result)) = cycle.handle.await
-                    && cycle.guidance_version == guidance.version
-                {
-                    self.latest = Some(result);
+        let a_rl = if lockstep_tick {
+            // The RLNM and the LNM run at the same time; the LFM then weighs both.
+            let (input, recent) = self.cycle_inputs(obs, guidance);
+            let rl = self.rl.as_mut();
+            let rl_now = async move {
+                match rl {
+                    Some(rl) => rl.propose(obs, guidance).await,
+                    None => None,
                 }
+            };
+            let (a_rl, result) = run_cycle(self.blocks.clone(), self.fusion, input, recent, rl_now).await;
+            self.latest = result;
+            a_rl
+        } else {
+            let a_rl = match self.rl.as_mut() {
+                Some(rl) => rl.propose(obs, guidance).await,
+                None => None,
+            };
+            if let Some(cycle) = self.in_flight.take_if(|c| c.handle.is_finished())
+                && let Ok((_, Some(result))) = cycle.handle.await
+                && cycle.guidance_version == guidance.version
+            {
+                self.latest = Some(result);
             }
             if self.cfg.mode == Mode::Realtime && self.in_flight.is_none() {
-                let (input, recent, a_rl_in) = self.cycle_inputs(obs, guidance, a_rl_arr);
-                let handle =
-                    tokio::spawn(run_cycle(self.blocks.clone(), self.fusion, input, recent, a_rl_in));
-                self.in_flight = Some(Cycle { handle, guidance_version: guidance.version });
+                let (input, recent) = self.cycle_inputs(obs, guidance);
+                let cycle =
+                    run_cycle(self.blocks.clone(), self.fusion, input, recent, std::future::ready(a_rl));
+                self.in_flight =
+                    Some(Cycle { handle: tokio::spawn(cycle), guidance_version: guidance.version });
             }
-        }
+            a_rl
+        };
 
         let half_life = self.cfg.lm_half_life_s;
         let (proposal, sources) = match (&self.latest, a_rl) {

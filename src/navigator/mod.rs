@@ -176,27 +176,28 @@ pub fn build(method: &str, cfg: &NavigatorConfig) -> Result<Box<dyn Navigator>, 
         return Ok(Box::new(PolicyNavigator { policy }));
     }
     let rlnm_policy = |engine: RlnmEngine| RlnmPolicy::new(method, engine, cfg.robot_v_pref);
-    let language = |fusion, rl: Option<language::RlSource>| -> Result<Box<dyn Navigator>, BuildError> {
-        // Offline blocks need no configuration, so building them only fails on a broken build.
-        let blocks = match &cfg.language {
-            Some(b) => b.clone(),
-            None => LanguageBlocks::new(
-                &LlmBackend::Offline,
-                Arc::new(Prompts::embedded()),
-                Arc::new(NoopSink),
-            )
-            .map_err(|e| BuildError::Unavailable { method: method.to_string(), reason: e.to_string() })?,
+    let language =
+        |fusion, rl: Option<Box<dyn language::RlSource>>| -> Result<Box<dyn Navigator>, BuildError> {
+            // Offline blocks need no configuration, so building them only fails on a broken build.
+            let blocks = match &cfg.language {
+                Some(b) => b.clone(),
+                None => LanguageBlocks::new(
+                    &LlmBackend::Offline,
+                    Arc::new(Prompts::embedded()),
+                    Arc::new(NoopSink),
+                )
+                .map_err(|e| BuildError::Unavailable { method: method.to_string(), reason: e.to_string() })?,
+            };
+            Ok(Box::new(language::LanguageNavigator::new(
+                method,
+                fusion,
+                rl,
+                blocks.lnm,
+                blocks.lfm,
+                blocks.prompts,
+                cfg.clone(),
+            )))
         };
-        Ok(Box::new(language::LanguageNavigator::new(
-            method,
-            fusion,
-            rl,
-            blocks.lnm,
-            blocks.lfm,
-            blocks.prompts,
-            cfg.clone(),
-        )))
-    };
     match method {
         "sa-lnm" => language(language::Fusion::LnmOnly, None),
         "sa-lfm" => {
