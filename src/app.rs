@@ -120,8 +120,15 @@ impl Server {
         let store = Store::open(&settings.db).await?;
         let (writer, writer_task) =
             StepWriter::spawn(store.clone(), settings.step_queue, settings.step_batch);
-        let blocks = LanguageBlocks::new(backend, Arc::new(Prompts::embedded()), Arc::new(writer.clone()))?;
+        let prompts = Arc::new(Prompts::embedded());
+        let blocks = LanguageBlocks::new(backend, prompts.clone(), Arc::new(writer.clone()))?;
         parsers.entry(backend.name().to_string()).or_insert_with(|| blocks.parser.clone());
+        // An episode may ask for the offline blocks whatever the server's default backend is.
+        let mut language = BTreeMap::from([(backend.name().to_string(), blocks.clone())]);
+        if backend.name() != "offline" {
+            let offline = LanguageBlocks::new(&LlmBackend::Offline, prompts, Arc::new(writer.clone()))?;
+            language.insert("offline".to_string(), offline);
+        }
         let (rlnm, navistar, problems) = navigator::load_models(
             navigator::METHODS,
             &settings.rlnm_model,
@@ -167,6 +174,7 @@ impl Server {
                 outbox_capacity: settings.ws_outbox,
                 feedback_queue: settings.feedback_queue,
                 navigator: nav_cfg,
+                language,
             },
         ));
         let (trigger, shutdown) = watch::channel(false);

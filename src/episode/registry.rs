@@ -16,6 +16,7 @@ use super::feedback::{Sentence, interpret};
 use super::{CreateEpisode, EpisodeError, EpisodeHandle, EpisodeView};
 use crate::config::Mode;
 use crate::guidance::GuidanceParser;
+use crate::llm::LanguageBlocks;
 use crate::memory::{Channel, EpisodeRow, EpisodeStatus, NewEpisode, StepWriter, Store, now_ms};
 use crate::navigator::{self, NavigatorConfig};
 
@@ -33,6 +34,9 @@ pub struct RegistryConfig {
     pub outbox_capacity: usize,
     pub feedback_queue: usize,
     pub navigator: NavigatorConfig,
+    /// The language blocks of each backend an episode may choose (`llm`), for its navigator; a
+    /// backend missing here uses `navigator.language`.
+    pub language: BTreeMap<String, LanguageBlocks>,
 }
 
 /// An episode found by id.
@@ -121,10 +125,10 @@ impl Registry {
         }
         let method = req.method.unwrap_or_else(|| self.cfg.default_method.clone());
         let mode = req.mode.unwrap_or(self.cfg.default_mode);
-        let navigator = navigator::build(&method, &self.navigator_config(mode))
-            .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let llm = req.llm.unwrap_or_else(|| self.cfg.default_llm.clone());
         let parser = self.parser(&llm)?;
+        let navigator = navigator::build(&method, &self.navigator_config(mode, &llm))
+            .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let prefs = req.preferences.unwrap_or_default();
         let defaults = Guidance::default_for(req.task);
         let guidance = Guidance::new(
@@ -207,7 +211,7 @@ impl Registry {
             return Err(EpisodeError::Invalid(format!("episode `{id}` has no stored guidance")));
         }
         let next_seq = self.store.last_seq(id).await?.map_or(0, |s| s + 1);
-        let navigator = navigator::build(&row.method, &self.navigator_config(row.mode))
+        let navigator = navigator::build(&row.method, &self.navigator_config(row.mode, &row.llm))
             .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let parser = self.parser(&row.llm)?;
         let meta = EpisodeMeta {
@@ -323,9 +327,10 @@ impl Registry {
         Ok(())
     }
 
-    /// The navigator settings for an episode in `mode`.
-    fn navigator_config(&self, mode: Mode) -> navigator::NavigatorConfig {
-        navigator::NavigatorConfig { mode, ..self.cfg.navigator.clone() }
+    /// The navigator settings for an episode in `mode` on language backend `llm`.
+    fn navigator_config(&self, mode: Mode, llm: &str) -> navigator::NavigatorConfig {
+        let language = self.cfg.language.get(llm).cloned().or_else(|| self.cfg.navigator.language.clone());
+        navigator::NavigatorConfig { mode, language, ..self.cfg.navigator.clone() }
     }
 
     fn parser(&self, llm: &str) -> Result<Arc<dyn GuidanceParser>, EpisodeError> {

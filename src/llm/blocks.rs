@@ -25,6 +25,12 @@ pub struct LanguageBlocks {
     pub lfm: Arc<dyn Lfm>,
 }
 
+impl std::fmt::Debug for LanguageBlocks {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LanguageBlocks").field("backend", &self.backend.name()).finish_non_exhaustive()
+    }
+}
+
 impl LanguageBlocks {
     /// The LFM graph makes two LLM rounds in sequence (the two Scores together, then Refine), so
     /// its deadline is twice the per-call deadline.

@@ -1,0 +1,82 @@
+//! An episode chooses its language backend at creation: on a server whose default is an
+//! OpenAI-compatible model (a scripted one on 127.0.0.1 here), an episode created with
+//! `"llm": "offline"` gets the offline parser, planner and scorer, and one created without it talks
+//! to the model for its parser and its LNM; every call is stored.
+
+mod common;
+#[path = "support/scripted_llm.rs"]
+mod scripted;
+
+use salm::app::{Server, default_parsers};
+use salm::llm::{BackendPreset, LlmBackend, LlmConfig};
+use scripted::{Reply, ScriptedLlm};
+use serde_json::{Value, json};
+
+fn script(body: &Value, _: usize) -> Reply {
+    let content = match body["response_format"]["json_schema"]["name"].as_str().unwrap_or_default() {
+        "guidance_patch" => json!({
+            "understood": "keep 1.2 m", "task": null, "goal": null, "landmark": null,
+            "social_distance_m": 1.2, "max_speed": null, "norm": null, "follow_distance_m": null,
+        }),
+        "lnm_velocity" => json!({"vx": 0.3, "vy": 0.0}),
+        other => panic!("unexpected schema {other}"),
+    };
+    Reply::content(&content.to_string())
+}
+
+async fn lnm_backend_after_one_step(srv: &common::TestServer, body: Value) -> (Value, Value) {
+    let (id, token, created) = srv.create(body).await;
+    let mut ws = srv.ws(&id, &token).await;
+    common::send(&mut ws, &common::observation(0.0, 1)).await;
+    common::next_of(&mut ws, "command").await;
+    let url = srv.url(&format!("/v1/episodes/{id}"));
+    let view: Value = srv.http.get(url).bearer_auth(&token).send().await.unwrap().json().await.unwrap();
+    (created, view)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn each_episode_gets_the_language_backend_it_asked_for() {
+    let llm = ScriptedLlm::start_fn(script).await;
+    let mut cfg = LlmConfig::for_preset(BackendPreset::Vllm, "scripted");
+    cfg.base_url = llm.base_url.clone();
+    let dir = tempfile::tempdir().unwrap();
+    let settings = common::settings(&dir.path().join("salm.db"));
+    let server =
+        Server::start_with_llm(&settings, default_parsers(), &LlmBackend::OpenAi(cfg)).await.unwrap();
+    let srv = common::TestServer {
+        base: format!("http://{}", server.addr),
+        server,
+        http: reqwest::Client::new(),
+        dir,
+    };
+    let episode = |llm: Option<&str>| {
+        let mut body = json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "sa-lnm",
+                              "mode": "lockstep", "request": "keep a bit more distance"});
+        if let Some(l) = llm {
+            body["llm"] = json!(l);
+        }
+        body
+    };
+
+    let (created, view) = lnm_backend_after_one_step(&srv, episode(None)).await;
+    assert_eq!(view["llm"], "openai");
+    assert_eq!(created["guidance"]["social_distance_m"], 1.2, "the model parsed the request");
+    assert_eq!(view["trace"]["lnm"]["backend"], "openai:scripted", "{view}");
+
+    let (created, view) = lnm_backend_after_one_step(&srv, episode(Some("offline"))).await;
+    assert_eq!(view["llm"], "offline");
+    assert_eq!(view["trace"]["lnm"]["backend"], "offline planner", "{view}");
+    assert_ne!(created["guidance"]["social_distance_m"], 1.2, "the grammar parsed it, not the model");
+
+    let schemas: Vec<String> = llm
+        .received()
+        .iter()
+        .map(|r| r.body["response_format"]["json_schema"]["name"].as_str().unwrap_or_default().to_string())
+        .collect();
+    assert_eq!(schemas, vec!["guidance_patch", "lnm_velocity"], "only the first episode called the model");
+    let db = srv.dir.path().join("salm.db");
+    srv.server.shutdown().await;
+    let store = salm::memory::Store::open(&db).await.unwrap();
+    assert_eq!(store.llm_call_count().await.unwrap(), 2, "both calls are in the llm_calls table");
+    store.close().await;
+}
