@@ -16,16 +16,7 @@ async fn create_read_feedback_and_end_an_episode() {
     assert_eq!(created["guidance"]["max_speed"], 0.8);
     assert!(created["ws_url"].as_str().unwrap().ends_with(&format!("/v1/episodes/{id}/ws")));
 
-    let got: Value = t
-        .http
-        .get(t.url(&format!("/v1/episodes/{id}")))
-        .bearer_auth(&token)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let got: Value = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
     assert_eq!(got["status"], "active");
     assert_eq!(got["method"], "orca");
 
@@ -57,16 +48,7 @@ async fn create_read_feedback_and_end_an_episode() {
     assert_eq!(nonsense["changed"], json!([]));
     assert_eq!(nonsense["guidance"]["version"], 2, "nothing understood, nothing changed");
 
-    let memory: Value = t
-        .http
-        .get(t.url(&format!("/v1/episodes/{id}/memory")))
-        .bearer_auth(&token)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let memory: Value = t.get_json(&format!("/v1/episodes/{id}/memory"), &token).await;
     assert_eq!(memory["guidance_versions"].as_array().unwrap().len(), 2);
     assert_eq!(memory["feedback"].as_array().unwrap().len(), 2, "understood or not, every sentence is kept");
 
@@ -83,16 +65,7 @@ async fn create_read_feedback_and_end_an_episode() {
         .await
         .unwrap();
     assert_eq!(late.status(), 409);
-    let ended: Value = t
-        .http
-        .get(t.url(&format!("/v1/episodes/{id}")))
-        .bearer_auth(&token)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let ended: Value = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
     assert_eq!(ended["status"], "ended");
     assert_eq!(ended["guidance"]["version"], 2);
     t.server.shutdown().await;

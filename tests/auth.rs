@@ -49,16 +49,7 @@ async fn missing_wrong_and_foreign_tokens_are_refused() {
 
     let list = t.http.get(t.url("/v1/episodes")).bearer_auth(&token).send().await.unwrap();
     assert_eq!(list.status(), 403, "listing needs the admin token");
-    let list: Value = t
-        .http
-        .get(t.url("/v1/episodes"))
-        .bearer_auth("admin-secret")
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let list: Value = t.get_json("/v1/episodes", "admin-secret").await;
     assert_eq!(list["episodes"].as_array().unwrap().len(), 2);
     assert!(list["episodes"][0].get("token_sha256").is_none(), "token digests are never served");
     t.server.shutdown().await;

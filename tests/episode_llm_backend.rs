@@ -29,8 +29,7 @@ async fn lnm_backend_after_one_step(srv: &common::TestServer, body: Value) -> (V
     let mut ws = srv.ws(&id, &token).await;
     common::send(&mut ws, &common::observation(0.0, 1)).await;
     common::next_of(&mut ws, "command").await;
-    let url = srv.url(&format!("/v1/episodes/{id}"));
-    let view: Value = srv.http.get(url).bearer_auth(&token).send().await.unwrap().json().await.unwrap();
+    let view = srv.get_json(&format!("/v1/episodes/{id}"), &token).await;
     (created, view)
 }
 

@@ -18,16 +18,7 @@ async fn a_language_method_exposes_its_latest_cycle_and_a_baseline_does_not() {
         let cmd = common::next_of(&mut ws, "command").await;
         assert!(cmd["sources"]["lm"].is_array(), "lockstep commands carry a_LM: {cmd}");
     }
-    let view: serde_json::Value = srv
-        .http
-        .get(srv.url(&format!("/v1/episodes/{id}")))
-        .bearer_auth(&token)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let view = srv.get_json(&format!("/v1/episodes/{id}"), &token).await;
     let trace = &view["trace"];
     assert_eq!(trace["t"], 0.5, "the latest cycle: {view}");
     assert_eq!(trace["lnm"]["block"], "lnm");
@@ -39,15 +30,6 @@ async fn a_language_method_exposes_its_latest_cycle_and_a_baseline_does_not() {
     let mut ws = srv.ws(&id, &token).await;
     common::send(&mut ws, &common::observation(0.0, 1)).await;
     common::next_of(&mut ws, "command").await;
-    let view: serde_json::Value = srv
-        .http
-        .get(srv.url(&format!("/v1/episodes/{id}")))
-        .bearer_auth(&token)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let view = srv.get_json(&format!("/v1/episodes/{id}"), &token).await;
     assert!(view.get("trace").is_none(), "orca has no language cycle: {view}");
 }

@@ -29,31 +29,13 @@ async fn a_restarted_server_reads_back_everything_and_the_episode_carries_on() {
 
     let settings = common::settings(&dir.path().join("salm.db"));
     let t = common::start_in(dir, settings).await;
-    let memory: Value = t
-        .http
-        .get(t.url(&format!("/v1/episodes/{id}/memory")))
-        .bearer_auth(&token)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let memory: Value = t.get_json(&format!("/v1/episodes/{id}/memory"), &token).await;
     assert_eq!(memory["steps"].as_array().unwrap().len(), 10, "steps were flushed at shutdown");
     assert_eq!(memory["guidance_versions"].as_array().unwrap().len(), 2);
     assert_eq!(memory["feedback"][0]["text"], "slow down to 0.4 m/s");
     assert_eq!(memory["steps"][3]["observation"]["t"], 0.75);
 
-    let view: Value = t
-        .http
-        .get(t.url(&format!("/v1/episodes/{id}")))
-        .bearer_auth(&token)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let view: Value = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
     assert_eq!(view["status"], "active");
     assert_eq!(view["guidance"]["max_speed"], 0.4);
 

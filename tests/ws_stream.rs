@@ -33,16 +33,7 @@ async fn a_hundred_observations_get_a_hundred_commands_and_are_stored() {
     let mut after: Option<u64> = None;
     loop {
         let q = after.map(|a| format!("&after={a}")).unwrap_or_default();
-        let page: Value = t
-            .http
-            .get(t.url(&format!("/v1/episodes/{id}/memory?limit=30{q}")))
-            .bearer_auth(&token)
-            .send()
-            .await
-            .unwrap()
-            .json()
-            .await
-            .unwrap();
+        let page: Value = t.get_json(&format!("/v1/episodes/{id}/memory?limit=30{q}"), &token).await;
         seqs.extend(page["steps"].as_array().unwrap().iter().map(|s| s["seq"].as_u64().unwrap()));
         match page["next_after"].as_u64() {
             Some(a) => after = Some(a),
@@ -109,16 +100,7 @@ async fn a_burst_of_observations_is_answered_for_the_newest_and_the_rest_are_cou
         last_t = t_cmd;
         commands += 1;
     }
-    let view: Value = t
-        .http
-        .get(t.url(&format!("/v1/episodes/{id}")))
-        .bearer_auth(&token)
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let view: Value = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
     let counters = &view["counters"];
     assert_eq!(counters["observations"], n);
     assert_eq!(counters["commands"].as_u64().unwrap(), commands);

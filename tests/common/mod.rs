@@ -55,6 +55,11 @@ impl TestServer {
         (v["id"].as_str().unwrap().to_string(), v["token"].as_str().unwrap().to_string(), v)
     }
 
+    /// GET `path` with the bearer `token`, as JSON (any status).
+    pub async fn get_json(&self, path: &str, token: &str) -> Value {
+        self.http.get(self.url(path)).bearer_auth(token).send().await.unwrap().json().await.unwrap()
+    }
+
     pub async fn create_p2p(&self) -> (String, String) {
         let (id, token, _) =
             self.create(json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca"})).await;
