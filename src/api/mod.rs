@@ -87,7 +87,11 @@ pub fn router(state: AppState, settings: &Settings) -> Router {
         ))
         .layer(axum::middleware::map_response(error::json_errors))
         .layer(PropagateRequestIdLayer::new(request_id.clone()))
-        .layer(TraceLayer::new_for_http())
+        // The span names the path, never the query: a WebSocket may carry its token as `?token=`.
+        .layer(TraceLayer::new_for_http().make_span_with(|req: &axum::http::Request<axum::body::Body>| {
+            let id = req.headers().get("x-request-id").and_then(|v| v.to_str().ok()).unwrap_or("-");
+            tracing::debug_span!("request", method = %req.method(), path = %req.uri().path(), request_id = %id)
+        }))
         .layer(SetRequestIdLayer::new(request_id, MakeRequestUuid));
     match cors {
         Some(cors) => app.layer(cors),
