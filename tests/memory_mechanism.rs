@@ -7,8 +7,11 @@ use std::sync::{Arc, Mutex};
 use crowdsim::{Guidance, HumanState, Observation, RobotState, Task, baselines, guidance::Point};
 use salm::config::Mode;
 use salm::lfm::OfflineLfm;
-use salm::llm::{BlockTrace, Prompts};
+use salm::llm::Prompts;
 use salm::lnm::{Lnm, LnmError, LnmInput, LnmOutput};
+
+#[path = "support/scripted_lnm.rs"]
+mod scripted_lnm;
 use salm::memory::Store;
 use salm::memory::demos::DemoBank;
 use salm::navigator::language::{Fusion, LanguageNavigator, RlSource};
@@ -24,16 +27,7 @@ impl Lnm for RecordingLnm {
     }
     async fn act(&self, input: &LnmInput) -> Result<LnmOutput, LnmError> {
         self.0.lock().unwrap().push(input.memory.clone());
-        let trace = BlockTrace {
-            block: "lnm".into(),
-            backend: self.name(),
-            prompt: None,
-            raw_answer: None,
-            parsed: serde_json::Value::Null,
-            started_at_ms: 0,
-            latency_ms: 0.0,
-        };
-        Ok(LnmOutput { velocity: [0.0, 0.5], trace })
+        Ok(scripted_lnm::output(&self.name(), [0.0, 0.5], 0.0))
     }
 }
 

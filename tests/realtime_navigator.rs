@@ -8,8 +8,11 @@ use std::time::{Duration, Instant};
 use crowdsim::{Guidance, HumanState, Observation, RobotState, Task, baselines, guidance::Point};
 use salm::config::Mode;
 use salm::lfm::OfflineLfm;
-use salm::llm::{BlockTrace, Prompts};
+use salm::llm::Prompts;
 use salm::lnm::{Lnm, LnmError, LnmInput, LnmOutput};
+
+#[path = "support/scripted_lnm.rs"]
+mod scripted_lnm;
 use salm::navigator::language::{Fusion, LanguageNavigator, RlSource};
 use salm::navigator::{Navigator, NavigatorConfig};
 
@@ -25,16 +28,7 @@ impl Lnm for SlowLnm {
     }
     async fn act(&self, _: &LnmInput) -> Result<LnmOutput, LnmError> {
         tokio::time::sleep(LLM_LATENCY).await;
-        let trace = BlockTrace {
-            block: "lnm".into(),
-            backend: self.name(),
-            prompt: None,
-            raw_answer: None,
-            parsed: serde_json::Value::Null,
-            started_at_ms: 0,
-            latency_ms: LLM_LATENCY.as_secs_f64() * 1e3,
-        };
-        Ok(LnmOutput { velocity: [0.5, 0.0], trace })
+        Ok(scripted_lnm::output(&self.name(), [0.5, 0.0], LLM_LATENCY.as_secs_f64() * 1e3))
     }
 }
 
