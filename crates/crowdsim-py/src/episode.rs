@@ -65,6 +65,9 @@ pub struct EpisodeConfig {
 const SOCIAL_DISTANCE_CHOICES: [f64; 14] =
     [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5];
 const SPEED_CHOICES: [f64; 7] = [0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0];
+/// HF re-draws keep the speed limit above the user's walking pace (0.7 m/s in the default
+/// scenario), so every training episode can be won.
+const HF_SPEED_CHOICES: [f64; 3] = [0.8, 0.9, 1.0];
 /// Share of re-drawn episodes that ask for pedestrian-first.
 const PEDESTRIAN_FIRST_SHARE: f64 = 0.3;
 
@@ -115,7 +118,11 @@ impl TrainingEpisode {
                 social_distance_m: Some(
                     SOCIAL_DISTANCE_CHOICES[rng.random_range(0..SOCIAL_DISTANCE_CHOICES.len())],
                 ),
-                max_speed: Some(SPEED_CHOICES[rng.random_range(0..SPEED_CHOICES.len())]),
+                max_speed: Some(if task == Task::Hf {
+                    HF_SPEED_CHOICES[rng.random_range(0..HF_SPEED_CHOICES.len())]
+                } else {
+                    SPEED_CHOICES[rng.random_range(0..SPEED_CHOICES.len())]
+                }),
                 norm: Some(if rng.random_bool(PEDESTRIAN_FIRST_SHARE) {
                     Norm::PedestrianFirst
                 } else {
@@ -207,6 +214,7 @@ impl TrainingEpisode {
             let dist = (user.position() - after.robot.position()).norm();
             self.user_met |= dist <= self.env.truth().follow_distance_m + FOLLOW_BAND_HALF_WIDTH;
         }
+        let met_user = self.user_met && !follow_required;
         let g = self.policy_guidance();
         let terms = reward::reward(
             &self.reward_cfg,
@@ -216,6 +224,7 @@ impl TrainingEpisode {
                 velocity: after.robot.velocity(),
                 guidance: &g,
                 follow_required,
+                met_user,
                 outcome: result.done.as_ref(),
             },
         );

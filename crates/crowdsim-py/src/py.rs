@@ -52,6 +52,7 @@ fn reward_config(weights: Option<HashMap<String, f64>>) -> PyResult<RewardConfig
             "speeding" => &mut cfg.speeding,
             "norm_violation" => &mut cfg.norm_violation,
             "follow_band" => &mut cfg.follow_band,
+            "meet_user" => &mut cfg.meet_user,
             "step" => &mut cfg.step,
             other => return Err(PyValueError::new_err(format!("unknown reward weight `{other}`"))),
         };

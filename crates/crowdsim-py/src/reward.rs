@@ -28,6 +28,8 @@ pub struct RewardConfig {
     pub norm_violation: f64,
     /// HF, once the user is met: per step inside the follow band behind the user.
     pub follow_band: f64,
+    /// HF: once, on the step the robot first reaches the user (following starts).
+    pub meet_user: f64,
     /// Per step, whatever happens (a nudge against dawdling; 0 by default).
     pub step: f64,
 }
@@ -38,13 +40,14 @@ impl Default for RewardConfig {
             success: 10.0,
             collision: -10.0,
             lost_user: -10.0,
-            timeout: 0.0,
+            timeout: -5.0,
             progress: 1.0,
             intrusion: -0.1,
             discomfort: -0.5,
             speeding: -1.0,
             norm_violation: -0.1,
-            follow_band: 0.05,
+            follow_band: 0.1,
+            meet_user: 3.0,
             step: 0.0,
         }
     }
@@ -76,13 +79,11 @@ pub struct Transition<'a> {
     pub velocity: Vec2,
     /// The guidance the policy was given, as active after the step.
     pub guidance: &'a Guidance,
-    /// HF: the robot has reached the user, so following is required from now on.
+    /// HF: the robot had reached the user before this step, so following is required.
     pub follow_required: bool,
+    /// HF: the robot reached the user on this step.
+    pub met_user: bool,
     pub outcome: Option<&'a Outcome>,
-}
-
-fn target_distance(obs: &Observation, g: &Guidance) -> Option<f64> {
-    task::navigation_target(obs, g).map(|t| (t - obs.robot.position()).norm())
 }
 
 pub fn reward(cfg: &RewardConfig, tr: &Transition<'_>) -> RewardTerms {
@@ -96,8 +97,12 @@ pub fn reward(cfg: &RewardConfig, tr: &Transition<'_>) -> RewardTerms {
         Some(Outcome::Error) => cfg.collision,
         None => 0.0,
     };
-    // Both potentials under the guidance active now, so a goal change is not paid as progress.
-    if let (Some(d0), Some(d1)) = (target_distance(tr.before, g), target_distance(tr.after, g)) {
+    // The robot's own motion toward the target as it stands after the step (the guidance active
+    // now): a goal change or the user walking off is not paid or charged as progress, and the HF
+    // follow point jumping when the user starts walking does not punish the robot for meeting them.
+    if let Some(target) = task::navigation_target(tr.after, g) {
+        let d0 = (target - tr.before.robot.position()).norm();
+        let d1 = (target - tr.after.robot.position()).norm();
         terms.progress = cfg.progress * (d0 - d1);
     }
     let gap = task::min_pedestrian_gap(tr.after, g);
@@ -114,6 +119,9 @@ pub fn reward(cfg: &RewardConfig, tr: &Transition<'_>) -> RewardTerms {
     }
     if g.task == Task::Hf && tr.follow_required && compliance.follow {
         terms.follow = cfg.follow_band;
+    }
+    if g.task == Task::Hf && tr.met_user {
+        terms.follow += cfg.meet_user;
     }
     terms
 }
@@ -149,6 +157,7 @@ mod tests {
             velocity: Vec2::new(1.0, 0.0),
             guidance: &g,
             follow_required: false,
+            met_user: false,
             outcome: None,
         };
         let r = reward(&RewardConfig::default(), &t);
@@ -171,6 +180,7 @@ mod tests {
             velocity: Vec2::zeros(),
             guidance: &g,
             follow_required: false,
+            met_user: false,
             outcome: None,
         };
         assert_eq!(reward(&cfg, &t).social, 0.0);
@@ -194,10 +204,43 @@ mod tests {
             velocity: Vec2::new(0.8, 0.0),
             guidance: &g,
             follow_required: false,
+            met_user: false,
             outcome: Some(&Outcome::Collision),
         };
         let r = reward(&cfg, &t);
         assert!((r.speed - cfg.speeding * 0.3).abs() < 1e-9);
         assert_eq!(r.terminal, cfg.collision);
+    }
+
+    #[test]
+    fn hf_pays_the_robot_motion_and_the_meeting_not_the_user_walking_off() {
+        let user_at = |x: f64, vx: f64| Observation {
+            t: 0.0,
+            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 },
+            humans: vec![HumanState { id: 4, px: x, py: 0.0, vx, vy: 0.0, radius: 0.3 }],
+            user_id: Some(4),
+        };
+        let mut g = Guidance::default_for(Task::Hf);
+        g.user_id = Some(4);
+        // The robot stands still while the user starts walking away: no progress either way.
+        let (a, b) = (user_at(1.2, 0.0), user_at(1.375, 0.7));
+        let cfg = RewardConfig::default();
+        let mut t = Transition {
+            before: &a,
+            after: &b,
+            velocity: Vec2::zeros(),
+            guidance: &g,
+            follow_required: false,
+            met_user: true,
+            outcome: None,
+        };
+        let r = reward(&cfg, &t);
+        assert_eq!(r.progress, 0.0);
+        assert_eq!(r.follow, cfg.meet_user, "meeting the user pays once");
+        // Following inside the band pays the band term only.
+        t.met_user = false;
+        t.follow_required = true;
+        let r = reward(&cfg, &t);
+        assert_eq!(r.follow, cfg.follow_band);
     }
 }
