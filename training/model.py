@@ -25,46 +25,60 @@ NEG = -1e9
 
 
 class Attention(nn.Module):
-    """Multi-head attention with an optional key mask (1 = attend, 0 = ignore) and a residual + norm."""
+    """Attention with an additive key mask, a residual and a layer norm, and optionally a feed-forward
+    sublayer. Built for a small ONNX graph, since the batch-1 cost through ONNX Runtime is mostly per
+    node: one head needs no reshapes, the masks come in as additive biases computed once per forward,
+    and ReLU is one node where GELU is five.
 
-    def __init__(self, d: int, heads: int):
+    query [B, Lq, d], keys [B, Lk, d], bias [B, 1, Lk] (0 = attend, NEG = ignore)."""
+
+    def __init__(self, d: int, heads: int, feed_forward: bool = True):
         super().__init__()
         assert d % heads == 0
         self.h, self.dh = heads, d // heads
         self.q, self.k, self.v, self.o = (nn.Linear(d, d) for _ in range(4))
         self.norm = nn.LayerNorm(d)
-        self.ff = nn.Sequential(nn.Linear(d, 2 * d), nn.GELU(), nn.Linear(2 * d, d))
-        self.norm2 = nn.LayerNorm(d)
+        self.ff = nn.Sequential(nn.Linear(d, 2 * d), nn.ReLU(), nn.Linear(2 * d, d)) if feed_forward else None
+        self.norm2 = nn.LayerNorm(d) if feed_forward else None
 
-    def forward(self, query: torch.Tensor, keys: torch.Tensor, key_mask: torch.Tensor | None) -> torch.Tensor:
-        # query [B, Lq, d], keys [B, Lk, d], key_mask [B, Lk]
-        b, lq, d = query.shape
-        lk = keys.shape[1]
-        q = self.q(query).reshape(b, lq, self.h, self.dh).transpose(1, 2)
-        k = self.k(keys).reshape(b, lk, self.h, self.dh).transpose(1, 2)
-        v = self.v(keys).reshape(b, lk, self.h, self.dh).transpose(1, 2)
-        scores = q @ k.transpose(-1, -2) / math.sqrt(self.dh)
-        if key_mask is not None:
-            scores = scores + (1.0 - key_mask[:, None, None, :]) * NEG
-        out = (scores.softmax(-1) @ v).transpose(1, 2).reshape(b, lq, d)
+    def forward(self, query: torch.Tensor, keys: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        d = query.shape[-1]
+        q = self.q(query) * (1.0 / math.sqrt(self.dh))
+        k, v = self.k(keys), self.v(keys)
+        if self.h == 1:
+            out = ((q @ k.transpose(-1, -2)) + bias).softmax(-1) @ v
+        else:
+            b, lq, lk = query.shape[0], query.shape[1], keys.shape[1]
+            q = q.reshape(b, lq, self.h, self.dh).transpose(1, 2)
+            k = k.reshape(b, lk, self.h, self.dh).transpose(1, 2)
+            v = v.reshape(b, lk, self.h, self.dh).transpose(1, 2)
+            out = ((q @ k.transpose(-1, -2)) + bias[:, None]).softmax(-1) @ v
+            out = out.transpose(1, 2).reshape(b, lq, d)
         x = self.norm(query + self.o(out))
+        if self.ff is None:
+            return x
         return self.norm2(x + self.ff(x))
 
 
+def mask_bias(mask: torch.Tensor) -> torch.Tensor:
+    """[B, L] with 1 = attend into the additive bias [B, 1, L]."""
+    return ((1.0 - mask) * NEG)[:, None, :]
+
+
 class RLNM(nn.Module):
-    def __init__(self, h: int, n_max: int, f_h: int, f_r: int, f_g: int, d_model: int = 64, heads: int = 4):
+    def __init__(self, h: int, n_max: int, f_h: int, f_r: int, f_g: int, d_model: int = 32, heads: int = 1):
         super().__init__()
         self.h, self.n_max = h, n_max
-        self.human_embed = nn.Sequential(nn.Linear(f_h, d_model), nn.GELU(), nn.Linear(d_model, d_model))
+        self.human_embed = nn.Sequential(nn.Linear(f_h, d_model), nn.ReLU(), nn.Linear(d_model, d_model))
         self.step_embed = nn.Parameter(torch.zeros(h, d_model))
-        self.robot_embed = nn.Sequential(nn.Linear(f_r, d_model), nn.GELU(), nn.Linear(d_model, d_model))
-        self.guidance_embed = nn.Sequential(nn.Linear(f_g, d_model), nn.GELU(), nn.Linear(d_model, d_model))
+        self.robot_embed = nn.Sequential(nn.Linear(f_r, d_model), nn.ReLU(), nn.Linear(d_model, d_model))
+        self.guidance_embed = nn.Sequential(nn.Linear(f_g, d_model), nn.ReLU(), nn.Linear(d_model, d_model))
         self.temporal = Attention(d_model, heads)
         self.spatial = Attention(d_model, heads)
-        self.cross_s = Attention(d_model, heads)
-        self.cross_t = Attention(d_model, heads)
+        self.cross_s = Attention(d_model, heads, feed_forward=False)
+        self.cross_t = Attention(d_model, heads, feed_forward=False)
         self.fusion = Attention(d_model, heads)
-        self.trunk = nn.Sequential(nn.Linear(4 * d_model, 128), nn.GELU(), nn.Linear(128, 128), nn.GELU())
+        self.trunk = nn.Sequential(nn.Linear(4 * d_model, 128), nn.ReLU(), nn.Linear(128, 128), nn.ReLU())
         self.mean = nn.Linear(128, 2)
         self.value = nn.Linear(128, 1)
         nn.init.orthogonal_(self.mean.weight, 0.01)
@@ -77,21 +91,22 @@ class RLNM(nn.Module):
         tok = self.human_embed(human) + self.step_embed[None, :, None, :]  # [B, H, N, d]
         d = tok.shape[-1]
         # Temporal: each human's latest step attends over its own history.
-        per_human = tok.permute(0, 2, 1, 3).reshape(b * n, h, d)
-        t_mask = mask.permute(0, 2, 1).reshape(b * n, h)
-        x_t = self.temporal(per_human[:, h - 1 : h, :], per_human, t_mask).reshape(b, n, d)
+        per_human = tok.transpose(1, 2).reshape(b * n, h, d)
+        t_bias = mask_bias(mask.transpose(1, 2).reshape(b * n, h))
+        x_t = self.temporal(per_human[:, h - 1 : h, :], per_human, t_bias).reshape(b, n, d)
         # Spatial: humans at the latest step attend over each other.
-        latest_mask = mask[:, h - 1, :]
-        x_s = self.spatial(tok[:, h - 1], tok[:, h - 1], latest_mask)
+        latest = tok[:, h - 1]
+        s_bias = mask_bias(mask[:, h - 1, :])
+        x_s = self.spatial(latest, latest, s_bias)
         # Cross-modal fusion of the two views.
-        x_s2 = self.cross_s(x_s, x_t, latest_mask)
-        x_t2 = self.cross_t(x_t, x_s, latest_mask)
+        x_s2 = self.cross_s(x_s, x_t, s_bias)
+        x_t2 = self.cross_t(x_t, x_s, s_bias)
         humans = torch.cat([x_s2, x_t2], dim=1)
-        human_mask = torch.cat([latest_mask, latest_mask], dim=1)
+        h_bias = torch.cat([s_bias, s_bias], dim=-1)
         r = self.robot_embed(robot)
         g = self.guidance_embed(guidance)
         queries = torch.stack([r, g], dim=1)  # [B, 2, d]
-        fused = self.fusion(queries, humans, human_mask)
+        fused = self.fusion(queries, humans, h_bias)
         return self.trunk(torch.cat([fused[:, 0], fused[:, 1], r, g], dim=-1))
 
     def forward(self, human, mask, robot, guidance):
