@@ -91,16 +91,12 @@ async fn main() {
     let scenario = Scenario::default_circle();
     let sessions = env_usize("SALM_BENCH_SESSIONS", 20);
     let seconds = env_usize("SALM_BENCH_SECONDS", 20) as f64;
-    println!("realtime_latency: {sessions} robots at 4 Hz for {seconds} s per method, model answers after 1 s");
+    println!(
+        "realtime_latency: {sessions} robots at 4 Hz for {seconds} s per method, model answers after 1 s"
+    );
     for method in ["sa-rlnm", "salm"] {
-        let plan = LoadPlan {
-            sessions,
-            hz: 4.0,
-            seconds,
-            method: Some(method.into()),
-            task: Task::P2p,
-            seed: 0,
-        };
+        let plan =
+            LoadPlan { sessions, hz: 4.0, seconds, method: Some(method.into()), task: Task::P2p, seed: 0 };
         calls.lock().expect("counter").clear();
         let report = load::run(&url, &scenario, &plan).await.expect("load run");
         let answers = calls.lock().expect("counter").clone();

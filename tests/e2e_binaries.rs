@@ -1,0 +1,123 @@
+//! The whole system as a user drives it: `salm serve` as its own process (embedded defaults, a real
+//! SQLite file, the bundled model), `salm robot` streaming a simulated robot to it over WebSocket,
+//! and the feedback sentence "keep at least 1.5 m from people" posted over REST half way through
+//! (what `curl -X POST .../feedback` does; `salm robot --feedback-at` sends exactly that request).
+//! After the feedback, the share of steps with a pedestrian closer than 1.5 m must drop against the
+//! same seeds without it (pooled over a few seeds, so one lucky crowd decides nothing).
+
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+
+use serde_json::Value;
+
+fn salm() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_salm"))
+}
+
+/// `salm serve` on a free port; killed when dropped.
+struct Serve {
+    child: Child,
+    url: String,
+}
+
+impl Drop for Serve {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Lockstep episodes, so a seed gives the same decisions on every machine and both runs of a seed
+/// differ only by the feedback (in realtime, which language result lands when depends on timing).
+fn serve(db: &Path) -> Serve {
+    let mut child = salm()
+        .args(["serve", "--bind", "127.0.0.1:0", "--default-mode", "lockstep", "--db"])
+        .arg(db)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("salm serve starts");
+    let stdout = child.stdout.take().expect("stdout");
+    let mut lines = BufReader::new(stdout).lines();
+    let url = loop {
+        let line = lines.next().expect("salm serve printed its address").expect("stdout line");
+        if let Some(rest) = line.strip_prefix("salm listening on ") {
+            break rest.split_whitespace().next().expect("a URL").to_string();
+        }
+    };
+    // Keep draining stdout so the server never blocks on a full pipe.
+    std::thread::spawn(move || for _ in lines {});
+    Serve { child, url }
+}
+
+/// Seeds of the comparison, and the step at which the sentence is posted.
+/// Seeds where the simulator plans no feedback of its own, so the posted sentence is the only change.
+const SEEDS: [u64; 5] = [4, 7, 9, 12, 14];
+const FEEDBACK_STEP: u64 = 5;
+const SENTENCE: &str = "keep at least 1.5 m from people";
+
+fn robot(url: &str, seed: u64, out: &Path, feedback: Option<(u64, &str)>) -> Value {
+    let mut cmd = salm();
+    cmd.args(["robot", "--url", url, "--task", "p2p", "--seed", &seed.to_string(), "--json"]).arg(out);
+    if let Some((step, text)) = feedback {
+        cmd.arg("--feedback-at").arg(step.to_string()).arg(text);
+    }
+    let output = cmd.output().expect("salm robot runs");
+    assert!(output.status.success(), "salm robot failed: {}", String::from_utf8_lossy(&output.stderr));
+    serde_json::from_str(&std::fs::read_to_string(out).expect("robot report")).expect("report JSON")
+}
+
+/// (steps from `from_step` on with a pedestrian closer than `distance`, steps from `from_step` on).
+fn closer_than(run: &Value, distance: f64, from_step: u64) -> (usize, usize) {
+    let steps: Vec<&Value> = run["steps"]
+        .as_array()
+        .expect("steps")
+        .iter()
+        .filter(|s| s["step"].as_u64() >= Some(from_step))
+        .collect();
+    let close = steps.iter().filter(|s| s["min_pedestrian_gap_m"].as_f64().expect("gap") < distance).count();
+    (close, steps.len())
+}
+
+#[test]
+fn serve_robot_and_rest_feedback_keep_pedestrians_farther() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = serve(&dir.path().join("salm.db"));
+    let (mut without, mut with) = ((0, 0), (0, 0));
+    for seed in SEEDS {
+        let plain = robot(&server.url, seed, &dir.path().join(format!("without-{seed}.json")), None);
+        let asked = robot(
+            &server.url,
+            seed,
+            &dir.path().join(format!("with-{seed}.json")),
+            Some((FEEDBACK_STEP, SENTENCE)),
+        );
+        assert_eq!(asked["method"], plain["method"], "the same method both times");
+        assert_eq!(
+            asked["guidance"]["social_distance_m"], 1.5,
+            "the sentence was understood: {}",
+            asked["guidance"]
+        );
+        assert_eq!(asked["feedback"].as_array().map(Vec::len), Some(1), "only the posted sentence");
+        let feedback = &asked["feedback"][0];
+        assert_eq!(feedback["channel"], "rest", "{feedback}");
+        assert_eq!(feedback["changed"], serde_json::json!(["social_distance_m"]), "{feedback}");
+        let (a, b) = (closer_than(&plain, 1.5, FEEDBACK_STEP), closer_than(&asked, 1.5, FEEDBACK_STEP));
+        println!(
+            "method {}, seed {seed}: steps from {FEEDBACK_STEP} on with a pedestrian closer than 1.5 m: without \
+             feedback {}/{} ({}), with feedback {}/{} ({})",
+            asked["method"], a.0, a.1, plain["outcome"], b.0, b.1, asked["outcome"]
+        );
+        without = (without.0 + a.0, without.1 + a.1);
+        with = (with.0 + b.0, with.1 + b.1);
+    }
+    let share = |(close, all): (usize, usize)| close as f64 / all.max(1) as f64;
+    let (before, after) = (share(without), share(with));
+    println!("pooled over seeds {SEEDS:?}: share without feedback {before:.3}, with feedback {after:.3}");
+    assert!(without.1 > 0 && with.1 > 0, "the episodes ran past step {FEEDBACK_STEP}");
+    assert!(
+        after < before,
+        "the feedback did not move the robot away from people: {after:.3} >= {before:.3}"
+    );
+}
