@@ -14,6 +14,7 @@ use crowdsim::orca::{Obstacles, OrcaAgent, OrcaParams, OrcaWorld};
 use crowdsim::{Task, Vec2, crowd, geometry::clamp_norm};
 use rand::SeedableRng;
 
+use crate::config::Mode;
 use crate::eval::run_episode;
 use crate::guidance::offline::OfflineParser;
 use crate::navigator::{self, NavigatorConfig};
@@ -36,6 +37,9 @@ pub struct Args {
     pub seed: u64,
     #[arg(long)]
     pub out: PathBuf,
+    /// lockstep (each step waits for the language blocks, as `salm eval` does) or realtime.
+    #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+    pub mode: Mode,
     #[command(flatten)]
     pub models: super::ModelArgs,
 }
@@ -51,7 +55,8 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let csv = match &args.method {
         None => humans_alone(&scenario, args.seed, args.steps)?,
         Some(method) => {
-            let mut cfg = NavigatorConfig { time_step: scenario.time_step, ..NavigatorConfig::default() };
+            let mut cfg =
+                NavigatorConfig { time_step: scenario.time_step, mode: args.mode, ..NavigatorConfig::default() };
             args.models.load_into(&[method.as_str()], &mut cfg)?;
             with_robot(&scenario, method, args.task, args.seed, args.steps, &cfg).await?
         }

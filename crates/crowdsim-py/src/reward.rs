@@ -40,7 +40,7 @@ impl Default for RewardConfig {
             success: 10.0,
             collision: -10.0,
             lost_user: -10.0,
-            timeout: -5.0,
+            timeout: 0.0,
             progress: 1.0,
             intrusion: -0.1,
             discomfort: -0.5,

@@ -21,6 +21,9 @@ use crate::orca::{ObstacleError, Obstacles, OrcaAgent, OrcaParams, OrcaScratch, 
 use crate::scenario::Scenario;
 use crate::task::{self, FOLLOW_BAND_HALF_WIDTH};
 
+/// HF: the user walks at most this share of the robot's active speed limit (their own v_pref
+/// otherwise), so a robot told to slow down can still keep up.
+pub const USER_PACE_SHARE: f64 = 0.9;
 /// HF: the user is lost when farther than this (centre distance, metres) ...
 pub const LOST_DISTANCE: f64 = 3.0;
 /// ... for longer than this (seconds).
@@ -405,14 +408,22 @@ impl Env {
                 });
             }
             let h = &self.humans[i];
-            let waiting = Some(i) == self.user && hf_waiting;
-            let pref = if waiting { Vec2::zeros() } else { clamp_norm(h.goal - h.position, h.v_pref) };
+            let is_user = Some(i) == self.user;
+            let waiting = is_user && hf_waiting;
+            // A user being followed walks no faster than the robot may go, as a person leading a
+            // robot they told to slow down would.
+            let speed = if is_user && self.task == Task::Hf {
+                h.v_pref.min(USER_PACE_SHARE * self.truth.max_speed)
+            } else {
+                h.v_pref
+            };
+            let pref = if waiting { Vec2::zeros() } else { clamp_norm(h.goal - h.position, speed) };
             let me = OrcaAgent {
                 position: h.position,
                 velocity: h.velocity,
                 pref_velocity: pref,
                 radius: h.radius + ORCA_PLANNING_MARGIN,
-                max_speed: h.v_pref,
+                max_speed: speed,
             };
             let v = compute_velocity(
                 &me,

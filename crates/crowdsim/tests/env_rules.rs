@@ -146,6 +146,34 @@ fn the_user_waits_until_the_robot_arrives() {
 }
 
 #[test]
+fn a_user_who_asked_for_a_slow_robot_walks_slowly_enough_to_be_followed() {
+    let scenario = Scenario::default_circle();
+    let mut slow_episodes = 0;
+    for seed in 0..200 {
+        let mut env = Env::new(&scenario, Task::Hf, seed).unwrap();
+        if env.truth().max_speed >= 0.7 {
+            continue;
+        }
+        slow_episodes += 1;
+        let mut linear = baselines::by_name("linear", 0.25).unwrap();
+        let user_id = env.user_id();
+        loop {
+            let obs = env.observation();
+            let user = obs.user(user_id).unwrap();
+            let pace = (user.vx * user.vx + user.vy * user.vy).sqrt();
+            let limit = env.truth().max_speed;
+            assert!(pace <= 0.9 * limit + 1e-9, "seed {seed}: user at {pace} m/s under a {limit} m/s limit");
+            env.take_utterances();
+            let g = env.truth().clone();
+            if env.step(linear.act(&obs, &g)).done.is_some() {
+                break;
+            }
+        }
+    }
+    assert!(slow_episodes >= 3, "only {slow_episodes} requests asked for a slow robot");
+}
+
+#[test]
 fn stopping_after_meeting_the_user_loses_them() {
     struct FollowThenStop(Box<dyn Policy>, usize);
     impl Policy for FollowThenStop {
