@@ -110,7 +110,9 @@ pub struct Env {
     feedback: Option<FeedbackRecord>,
     pending: Vec<Utterance>,
     initial_goal_distance: f64,
-    goal_change: Option<(f64, Vec2)>,
+    /// When a feedback changed the goal or the speed limit: (time, robot position, user position).
+    /// The straight-line time restarts from there.
+    replanned: Option<(f64, Vec2, Option<Vec2>)>,
     user_met: bool,
     far_since: Option<f64>,
     outcome: Option<Outcome>,
@@ -202,7 +204,7 @@ impl Env {
             planned_feedback,
             feedback: None,
             initial_goal_distance,
-            goal_change: None,
+            replanned: None,
             user_met: false,
             far_since: None,
             outcome: None,
@@ -510,8 +512,9 @@ impl Env {
         }
         let utterance = self.planned_feedback.take().expect("checked above");
         let (_, changed) = self.truth.apply(&utterance.patch).unwrap_or((self.truth.clone(), Vec::new()));
-        if changed.contains(&Field::Goal) {
-            self.goal_change = Some((self.t, self.robot_position));
+        if changed.contains(&Field::Goal) || changed.contains(&Field::MaxSpeed) {
+            let user = self.user.map(|u| self.humans[u].position);
+            self.replanned = Some((self.t, self.robot_position, user));
         }
         self.truth = utterance.truth.clone();
         self.feedback = Some(FeedbackRecord {
@@ -537,22 +540,32 @@ impl Env {
         }
     }
 
+    /// The fastest compliant time: straight lines at the speed the guidance allows (the robot's
+    /// v_pref capped by the active speed limit; in HF the user's route at the user's pace). A feedback
+    /// that changes the goal or the speed limit restarts it from where the robot (and user) stood.
     fn straight_line_time(&self) -> f64 {
-        let v = self.scenario.robot.v_pref;
+        let robot_speed = |g: &Guidance| self.scenario.robot.v_pref.min(g.max_speed).max(1e-6);
+        let start = &self.request.truth;
         match self.task {
             Task::P2p => {
                 let Some(goal) = self.truth.goal_vec() else { return 0.0 };
-                match self.goal_change {
-                    Some((t, p)) => t + (goal - p).norm() / v,
-                    None => (goal - self.robot_start).norm() / v,
+                match self.replanned {
+                    Some((t, p, _)) => t + (goal - p).norm() / robot_speed(&self.truth),
+                    None => (goal - self.robot_start).norm() / robot_speed(start),
                 }
             }
             Task::Hf => {
                 let Some(u) = self.user else { return 0.0 };
                 let h = &self.humans[u];
+                let pace = |g: &Guidance| h.v_pref.min(USER_PACE_SHARE * g.max_speed).max(1e-6);
                 let approach =
-                    ((self.user_start - self.robot_start).norm() - self.truth.follow_distance_m).max(0.0);
-                approach / v + (h.goal - self.user_start).norm() / h.v_pref
+                    ((self.user_start - self.robot_start).norm() - start.follow_distance_m).max(0.0);
+                match self.replanned {
+                    Some((t, _, Some(user_at))) if self.user_met => {
+                        t + (h.goal - user_at).norm() / pace(&self.truth)
+                    }
+                    _ => approach / robot_speed(start) + (h.goal - self.user_start).norm() / pace(start),
+                }
             }
         }
     }

@@ -8,6 +8,7 @@
 //! Social score (0-100) per episode: 0 on failure; on success
 //! `100 * (0.35 * time_eff + 0.35 * (1 - intrusion_ratio) + 0.15 * (1 - jerk_norm) + 0.15 * compliance)`
 //! with `time_eff = min(1, straight_line_time / time_taken)`, `jerk_norm = min(1, mean |jerk| / 10)`.
+//! The env computes `straight_line_time` at the speed the guidance allows (`Env::straight_line_time`).
 
 use serde::{Deserialize, Serialize};
 

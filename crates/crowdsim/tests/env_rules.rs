@@ -316,3 +316,27 @@ fn ten_crossing_humans_never_overlap_by_more_than_a_centimetre_over_1000_steps()
         assert!(worst <= 0.01, "seed {seed}: worst overlap {worst:.4} m");
     }
 }
+
+#[test]
+fn a_robot_at_the_requested_speed_limit_is_on_time() {
+    // An empty arena: the straight line at the allowed speed is the best a robot can do, so a
+    // straight drive at the limit is fully time-efficient whatever limit the request set.
+    let mut scenario = Scenario::default_circle();
+    scenario.crowd.as_mut().unwrap().humans = 0;
+    let mut slow = 0;
+    for seed in 0..300 {
+        let mut env = Env::new(&scenario, Task::P2p, seed).unwrap();
+        let limit = env.truth().max_speed;
+        if limit >= 0.9 || env.truth().goal.is_none() {
+            continue;
+        }
+        let mut linear = baselines::by_name("linear", 0.25).unwrap();
+        if run(&mut env, linear.as_mut()) != Outcome::Success || env.feedback().is_some() {
+            continue;
+        }
+        slow += 1;
+        let m = env.metrics();
+        assert!(m.time_efficiency > 0.9, "seed {seed}, limit {limit} m/s: time efficiency {}", m.time_efficiency);
+    }
+    assert!(slow >= 3, "only {slow} slow-limit episodes ran without feedback");
+}
