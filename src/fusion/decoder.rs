@@ -1,6 +1,7 @@
 //! The execution decoder: `a = s1 * a_RL + s2 * a_LM` with `(s1, s2)` normalised, and the ageing of a
 //! language result in realtime mode (its weight halves every `half_life` seconds, so a stale a_LM
-//! fades into RLNM-only control instead of steering on old information).
+//! fades into RLNM-only control instead of steering on old information), and the acceleration limit
+//! that keeps the fused command from jumping between the two proposals.
 
 use crowdsim::Vec2;
 
@@ -28,6 +29,16 @@ pub fn fuse(a_rl: Vec2, a_lm: Vec2, weights: [f64; 2]) -> Vec2 {
     a_rl * s1 + a_lm * s2
 }
 
+/// `proposal`, moved no further than `max_accel * dt` from the robot's current velocity (a limit
+/// of 0 or less leaves it as is). Smooths the switching between two proposals; the safety filter,
+/// which runs after, may still stop the robot at once.
+pub fn limit_acceleration(proposal: Vec2, current: Vec2, max_accel: f64, dt: f64) -> Vec2 {
+    if !(max_accel > 0.0 && dt > 0.0) || !current.iter().all(|c| c.is_finite()) {
+        return proposal;
+    }
+    current + crowdsim::geometry::clamp_norm(proposal - current, max_accel * dt)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -46,6 +57,15 @@ mod tests {
         assert!((w[1] - 0.4).abs() < 1e-12 && (w[0] - 0.6).abs() < 1e-12);
         let fresh = aged([0.2, 0.8], 0.0, 1.0);
         assert!((fresh[0] - 0.2).abs() < 1e-12 && (fresh[1] - 0.8).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_command_changes_the_velocity_by_at_most_the_acceleration_limit() {
+        let v = limit_acceleration(Vec2::new(1.0, 0.0), Vec2::new(0.0, 0.0), 2.0, 0.25);
+        assert!((v - Vec2::new(0.5, 0.0)).norm() < 1e-12);
+        let near = limit_acceleration(Vec2::new(0.3, 0.1), Vec2::new(0.2, 0.0), 2.0, 0.25);
+        assert!((near - Vec2::new(0.3, 0.1)).norm() < 1e-12, "small changes pass");
+        assert_eq!(limit_acceleration(Vec2::new(1.0, 0.0), Vec2::zeros(), 0.0, 0.25), Vec2::new(1.0, 0.0));
     }
 
     #[test]

@@ -313,6 +313,8 @@ impl Navigator for LanguageNavigator {
         if let Some(r) = &self.latest {
             alternatives.push(Vec2::new(r.a_lm[0], r.a_lm[1]));
         }
+        let current = Vec2::new(obs.robot.vx, obs.robot.vy);
+        let proposal = decoder::limit_acceleration(proposal, current, self.cfg.max_accel, self.cfg.time_step);
         let (velocity, safety) = safety::filter(proposal, &alternatives, obs, guidance, self.cfg.time_step);
         if self.recent_actions.len() == RECENT_ACTIONS {
             self.recent_actions.pop_front();

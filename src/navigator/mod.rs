@@ -92,6 +92,9 @@ pub struct NavigatorConfig {
     pub navistar: Option<RlnmEngine>,
     /// The robot's preferred speed (m/s), which observations do not carry.
     pub robot_v_pref: f64,
+    /// The decoder's acceleration limit (m/s^2): a fused command changes the robot's current
+    /// velocity by at most this times the time step (0: no limit). The safety filter runs after it.
+    pub max_accel: f64,
 }
 
 impl std::fmt::Debug for NavigatorConfig {
@@ -101,6 +104,7 @@ impl std::fmt::Debug for NavigatorConfig {
             .field("mode", &self.mode)
             .field("lm_half_life_s", &self.lm_half_life_s)
             .field("lockstep_every", &self.lockstep_every)
+            .field("max_accel", &self.max_accel)
             .field("language", &self.language.as_ref().map(|l| l.backend.name()).unwrap_or("offline"))
             .field("demos", &self.demos.as_ref().map_or(0, |d| d.len()))
             .field("rlnm", &self.rlnm.as_ref().map(|e| e.info().path.display().to_string()))
@@ -108,6 +112,9 @@ impl std::fmt::Debug for NavigatorConfig {
             .finish()
     }
 }
+
+/// See `NavigatorConfig::max_accel`.
+pub const DEFAULT_MAX_ACCEL: f64 = 2.0;
 
 impl Default for NavigatorConfig {
     fn default() -> Self {
@@ -121,6 +128,7 @@ impl Default for NavigatorConfig {
             rlnm: None,
             navistar: None,
             robot_v_pref: 1.0,
+            max_accel: DEFAULT_MAX_ACCEL,
         }
     }
 }
