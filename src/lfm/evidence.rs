@@ -76,7 +76,7 @@ pub struct ActionEvidence {
 /// behind the user advanced at the user's current velocity. Progress is measured against it, so a
 /// robot keeping pace with a walking user makes progress, where against today's follow point it
 /// would be scored for standing still once there.
-fn target_after_tick(obs: &Observation, guidance: &Guidance, dt: f64) -> Option<Vec2> {
+pub fn target_after_tick(obs: &Observation, guidance: &Guidance, dt: f64) -> Option<Vec2> {
     match guidance.task {
         crowdsim::Task::P2p => task::navigation_target(obs, guidance),
         crowdsim::Task::Hf => obs.user(guidance.user_id).map(|u| {

@@ -3,14 +3,15 @@
 //! to be one.
 //!
 //! Each tick it samples velocity candidates (fractions of the speed limit times headings around the
-//! direction of `task::navigation_target`, the exact-arrival velocity, and a stop), predicts each
+//! direction of the navigation target as it will be after the tick, the exact-arrival velocity, and
+//! a stop), predicts each
 //! over a short horizon against constant-velocity pedestrians (`lfm::evidence`), and keeps the one
 //! with the highest `evidence::action_score`: goal progress and smoothness against the current
 //! velocity, multiplied down for predicted collision, intrusion into the active social distance,
 //! advancing toward a close pedestrian under pedestrian-first, and speeding. Candidates are tried in
 //! a fixed order and ties keep the first, so the same input always gives the same velocity.
 
-use crowdsim::{Vec2, task};
+use crowdsim::Vec2;
 use serde_json::json;
 
 use super::{Lnm, LnmError, LnmInput, LnmOutput};
@@ -56,7 +57,9 @@ impl OfflineLnm {
         let now = input.now()?;
         let vmax = input.guidance.max_speed;
         let mut out = Vec::new();
-        if let Some(target) = task::navigation_target(now, &input.guidance) {
+        // Toward where the target will be after the tick: in HF the follow point moves with the
+        // user, so "exact arrival" there is keeping pace with them.
+        if let Some(target) = evidence::target_after_tick(now, &input.guidance, input.time_step()) {
             let to_target = target - now.robot.position();
             let dist = to_target.norm();
             if dist > 1e-6 && vmax > 0.0 {
