@@ -370,7 +370,7 @@ impl Env {
             min_gap_pedestrians: gap_ped,
             min_gap_all,
             intrusion: gap_ped < self.truth.social_distance_m,
-            compliant: compliance.all(),
+            compliance,
             after_feedback,
         });
 

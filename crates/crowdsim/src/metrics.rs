@@ -42,8 +42,8 @@ pub struct StepRecord {
     pub min_gap_all: f64,
     /// A pedestrian was closer than the active social distance.
     pub intrusion: bool,
-    /// Every part of the active guidance was respected (see `Compliance`).
-    pub compliant: bool,
+    /// Which parts of the active guidance were respected.
+    pub compliance: Compliance,
     /// The mid-task feedback had fired before this step.
     pub after_feedback: bool,
 }
@@ -61,6 +61,8 @@ impl Compliance {
     pub fn all(&self) -> bool {
         self.distance && self.speed && self.norm && self.follow
     }
+
+    pub const RESPECTED: Compliance = Compliance { distance: true, speed: true, norm: true, follow: true };
 }
 
 /// The feedback event of an episode, as it fired.
@@ -91,6 +93,59 @@ pub struct EpisodeSummaryInput<'a> {
     pub feedback: Option<FeedbackRecord>,
 }
 
+/// Share of the judged steps that broke each part of the guidance (a step can break several): what
+/// a compliance below 1 is made of.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Violations {
+    pub distance: f64,
+    pub speed: f64,
+    pub norm: f64,
+    pub follow: f64,
+}
+
+impl Violations {
+    fn of<'a>(steps: impl Iterator<Item = &'a StepRecord>) -> Option<Violations> {
+        let (mut v, mut n) = (Violations::default(), 0usize);
+        for s in steps {
+            let c = s.compliance;
+            v.distance += f64::from(u8::from(!c.distance));
+            v.speed += f64::from(u8::from(!c.speed));
+            v.norm += f64::from(u8::from(!c.norm));
+            v.follow += f64::from(u8::from(!c.follow));
+            n += 1;
+        }
+        (n > 0).then(|| {
+            let n = n as f64;
+            Violations {
+                distance: v.distance / n,
+                speed: v.speed / n,
+                norm: v.norm / n,
+                follow: v.follow / n,
+            }
+        })
+    }
+
+    fn mean<'a>(all: impl Iterator<Item = &'a Violations>) -> Option<Violations> {
+        let (mut v, mut n) = (Violations::default(), 0usize);
+        for x in all {
+            v.distance += x.distance;
+            v.speed += x.speed;
+            v.norm += x.norm;
+            v.follow += x.follow;
+            n += 1;
+        }
+        (n > 0).then(|| {
+            let n = n as f64;
+            Violations {
+                distance: v.distance / n,
+                speed: v.speed / n,
+                norm: v.norm / n,
+                follow: v.follow / n,
+            }
+        })
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeMetrics {
     pub seed: u64,
@@ -108,6 +163,9 @@ pub struct EpisodeMetrics {
     pub intrusion_after_feedback: Option<f64>,
     pub min_separation_m: f64,
     pub compliance: f64,
+    /// The steps `compliance` judges, by the rule they broke.
+    #[serde(default)]
+    pub violations: Violations,
     pub jerk: f64,
     pub ss: f64,
     pub request: String,
@@ -162,12 +220,9 @@ pub fn summarize(input: &EpisodeSummaryInput) -> EpisodeMetrics {
     let fired = input.feedback.is_some();
     let intrusion_after_feedback =
         if fired { ratio(steps.iter().filter(|s| s.after_feedback).map(|s| s.intrusion)) } else { None };
-    let compliance = if fired {
-        ratio(steps.iter().filter(|s| s.after_feedback).map(|s| s.compliant))
-    } else {
-        ratio(steps.iter().map(|s| s.compliant))
-    }
-    .unwrap_or(1.0);
+    let judged = || steps.iter().filter(move |s| !fired || s.after_feedback);
+    let compliance = ratio(judged().map(|s| s.compliance.all())).unwrap_or(1.0);
+    let violations = Violations::of(judged()).unwrap_or_default();
     let min_separation = steps.iter().map(|s| s.min_gap_all).fold(f64::INFINITY, f64::min);
     let jerk = mean_jerk(steps, input.time_step);
     let time_efficiency =
@@ -186,6 +241,7 @@ pub fn summarize(input: &EpisodeSummaryInput) -> EpisodeMetrics {
         intrusion_after_feedback,
         min_separation_m: if min_separation.is_finite() { min_separation } else { f64::MAX },
         compliance,
+        violations,
         jerk,
         ss: social_score(success, time_efficiency, intrusion_ratio, jerk, compliance),
         request: input.request.clone(),
@@ -210,6 +266,10 @@ pub struct Aggregate {
     pub compliance: f64,
     /// Compliance over the episodes whose feedback fired (null when none did).
     pub compliance_after_feedback: Option<f64>,
+    /// What `compliance_after_feedback` is made of: per rule, the share of steps after the feedback
+    /// that broke it (null when no feedback fired).
+    #[serde(default)]
+    pub violations_after_feedback: Option<Violations>,
     /// Intrusion ratio after a feedback that changed the social distance (null when none did).
     pub intrusion_after_distance_feedback: Option<f64>,
     pub jerk: f64,
@@ -244,6 +304,9 @@ pub fn aggregate(episodes: &[EpisodeMetrics]) -> Aggregate {
         compliance_after_feedback: mean(
             episodes.iter().filter(|e| e.feedback.is_some()).map(|e| e.compliance),
         ),
+        violations_after_feedback: Violations::mean(
+            episodes.iter().filter(|e| e.feedback.is_some()).map(|e| &e.violations),
+        ),
         intrusion_after_distance_feedback: mean(episodes.iter().filter_map(|e| {
             let f = e.feedback.as_ref()?;
             f.changed.contains(&Field::SocialDistanceM).then_some(e.intrusion_after_feedback?)
@@ -265,7 +328,7 @@ mod tests {
             min_gap_pedestrians: 1.0,
             min_gap_all: 0.8,
             intrusion,
-            compliant,
+            compliance: Compliance { distance: compliant, ..Compliance::RESPECTED },
             after_feedback: after,
         }
     }
@@ -313,8 +376,15 @@ mod tests {
         assert!((m.jerk - 16.0 / 3.0).abs() < 1e-9);
         assert_eq!(m.intrusion_ratio, 0.25);
         assert_eq!(m.compliance, 0.5);
+        assert_eq!(
+            m.violations,
+            Violations { distance: 0.5, ..Violations::default() },
+            "one of two judged steps"
+        );
         assert_eq!(m.intrusion_after_feedback, Some(0.0));
         assert!((m.time_efficiency - 0.8).abs() < 1e-12);
+        let agg = aggregate(std::slice::from_ref(&m));
+        assert_eq!(agg.violations_after_feedback, Some(m.violations));
         let expected = 100.0 * (0.35 * 0.8 + 0.35 * 0.75 + 0.15 * (1.0 - 16.0 / 30.0) + 0.15 * 0.5);
         assert!((m.ss - expected).abs() < 1e-9, "{} vs {expected}", m.ss);
     }
