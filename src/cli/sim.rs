@@ -55,8 +55,11 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let csv = match &args.method {
         None => humans_alone(&scenario, args.seed, args.steps)?,
         Some(method) => {
-            let mut cfg =
-                NavigatorConfig { time_step: scenario.time_step, mode: args.mode, ..NavigatorConfig::default() };
+            let mut cfg = NavigatorConfig {
+                time_step: scenario.time_step,
+                mode: args.mode,
+                ..NavigatorConfig::default()
+            };
             args.models.load_into(&[method.as_str()], &mut cfg)?;
             with_robot(&scenario, method, args.task, args.seed, args.steps, &cfg).await?
         }

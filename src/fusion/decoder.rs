@@ -33,7 +33,7 @@ pub fn fuse(a_rl: Vec2, a_lm: Vec2, weights: [f64; 2]) -> Vec2 {
 /// of 0 or less leaves it as is). Smooths the switching between two proposals; the safety filter,
 /// which runs after, may still stop the robot at once.
 pub fn limit_acceleration(proposal: Vec2, current: Vec2, max_accel: f64, dt: f64) -> Vec2 {
-    if !(max_accel > 0.0 && dt > 0.0) || !current.iter().all(|c| c.is_finite()) {
+    if !(max_accel > 0.0 && dt > 0.0 && current.iter().all(|c| c.is_finite())) {
         return proposal;
     }
     current + crowdsim::geometry::clamp_norm(proposal - current, max_accel * dt)

@@ -336,7 +336,11 @@ fn a_robot_at_the_requested_speed_limit_is_on_time() {
         }
         slow += 1;
         let m = env.metrics();
-        assert!(m.time_efficiency > 0.9, "seed {seed}, limit {limit} m/s: time efficiency {}", m.time_efficiency);
+        assert!(
+            m.time_efficiency > 0.9,
+            "seed {seed}, limit {limit} m/s: time efficiency {}",
+            m.time_efficiency
+        );
     }
     assert!(slow >= 3, "only {slow} slow-limit episodes ran without feedback");
 }
