@@ -44,7 +44,7 @@ fn inference(c: &mut Criterion) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let library =
         model::library_path(None).expect("set ORT_DYLIB_PATH to libonnxruntime.so (pip onnxruntime==1.31.1)");
-    let mut rlnm = RlnmModel::load(&root.join("models/rlnm-smoke.onnx"), &library, 1).expect("model loads");
+    let mut rlnm = RlnmModel::load(&root.join("models/rlnm.onnx"), &library, 1).expect("model loads");
     let pool = inputs();
     let mut group = c.benchmark_group("rlnm_inference");
     for batch in [1usize, 32] {

@@ -62,6 +62,29 @@ async fn a_pedestrian_ahead_lowers_the_weight_of_the_action_that_walks_into_them
 }
 
 #[tokio::test]
+async fn the_fused_action_scores_at_least_as_well_as_either_proposal_alone() {
+    use salm::lfm::evidence::{Horizon, action_score, evaluate};
+    let h = Horizon::default();
+    let g = to_goal(6.0, 0.0);
+    let lfm = OfflineLfm::default();
+    let cases = [
+        (vec![human(1, 1.5, 0.0, -0.5, 0.0)], [1.0, 0.0], [0.5, 0.8]),
+        (vec![human(1, 2.0, 1.0, 0.0, -0.6)], [0.9, 0.3], [0.6, -0.5]),
+        (vec![], [0.2, 0.9], [1.0, 0.0]),
+    ];
+    for (humans, a_rl, a_lm) in cases {
+        let scene = obs([0.0, 0.0, 0.8, 0.0], humans);
+        let input = lfm_input(scene.clone(), &g, a_rl, a_lm);
+        let w = lfm.weigh(&input).await.unwrap().weights;
+        let score = |v: Vec2| action_score(&evaluate(&scene, &g, v, &input.recent_actions, h), &g, h);
+        let fused = Vec2::new(a_rl[0], a_rl[1]) * w[0] + Vec2::new(a_lm[0], a_lm[1]) * w[1];
+        let (rl, lm, both) =
+            (score(Vec2::new(a_rl[0], a_rl[1])), score(Vec2::new(a_lm[0], a_lm[1])), score(fused));
+        assert!(both + 1e-9 >= rl.max(lm), "weights {w:?}: fused {both} < best alone {}", rl.max(lm));
+    }
+}
+
+#[tokio::test]
 async fn the_offline_lfm_is_deterministic_and_keeps_every_thought() {
     let scene = obs([0.0, 0.0, 0.5, 0.0], vec![human(1, 2.0, 0.5, -0.6, 0.0), human(2, 3.0, -1.0, 0.0, 0.4)]);
     let g = to_goal(6.0, 0.0);

@@ -15,7 +15,7 @@ use crowdsim::{Task, Vec2};
 use salm::navigator::Navigator;
 use salm::rlnm::{self, RlnmConfig, RlnmError, RlnmModel, RlnmNavigator, RlnmPolicy};
 
-const MODEL: &str = "models/rlnm-smoke.onnx";
+const MODEL: &str = "models/rlnm.onnx";
 const FIXTURE: &str = "tests/fixtures/rlnm_parity.json";
 const TOLERANCE: f32 = 1e-4;
 

@@ -1,6 +1,7 @@
 //! `OfflineLfm`: the paper's LFM graph with every thought computed by code. Score is
-//! `evidence::action_score`; Refine moves half of the weight gap toward the better-scored action
-//! when that makes the fused action score higher, and keeps the aggregate weights otherwise.
+//! `evidence::action_score`; Refine searches a_LM's share on a quarter grid (a_RL alone ... a_LM
+//! alone) for the weights whose fused action scores highest, and keeps the aggregate weights when
+//! none beats them.
 //! Deterministic: the same input gives the same weights and the same thought texts.
 
 use std::sync::Arc;
@@ -14,6 +15,8 @@ use super::graph::{self, Action, Judge, Refined, Scene};
 use super::{Lfm, LfmError, LfmInput, LfmOutput};
 
 pub const NAME: &str = "offline";
+/// Refine tries a_LM's share at 0, 1/REFINE_GRID, ..., 1.
+const REFINE_GRID: u32 = 4;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OfflineLfm {
@@ -84,20 +87,26 @@ impl Judge for NumericJudge {
         let (Some(s1), Some(s2)) = (v["s1"].as_f64(), v["s2"].as_f64()) else {
             return Err(format!("aggregate carries no weights: {v}"));
         };
-        let better = if v["score_rl"].as_f64() >= v["score_lm"].as_f64() { [1.0, 0.0] } else { [0.0, 1.0] };
-        let shifted = [s1 + 0.5 * (better[0] - s1), s2 + 0.5 * (better[1] - s2)];
-        let keep = [s1, s2];
-        let (weights, text) = if scene.fused_score(shifted) > scene.fused_score(keep) + 1e-9 {
-            (
-                shifted,
-                "moved half of the weight gap toward the better-scored action: its fused action scores higher",
-            )
+        // Local search: the aggregate weights, then a_LM's share on a quarter grid from a_RL alone
+        // to a_LM alone; the pair whose fused action scores highest wins, ties keep the earlier.
+        let mut best = ([s1, s2], scene.fused_score([s1, s2]));
+        for k in 0..=REFINE_GRID {
+            let w2 = k as f64 / REFINE_GRID as f64;
+            let w = [1.0 - w2, w2];
+            let score = scene.fused_score(w);
+            if score > best.1 + 1e-9 {
+                best = (w, score);
+            }
+        }
+        let text = if best.0 == [s1, s2] {
+            "kept the aggregate weights: no weight pair on the grid makes the fused action score higher"
+                .to_string()
         } else {
-            (
-                keep,
-                "kept the aggregate weights: shifting toward the better action does not improve the fused action",
+            format!(
+                "searched a_LM's share in steps of 1/{REFINE_GRID}: s1={:.2}, s2={:.2} makes the fused action score {:.3}",
+                best.0[0], best.0[1], best.1
             )
         };
-        Ok(Refined { weights, text: text.to_string(), prompt: None, raw_answer: None })
+        Ok(Refined { weights: best.0, text, prompt: None, raw_answer: None })
     }
 }
