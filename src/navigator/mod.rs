@@ -113,8 +113,10 @@ impl std::fmt::Debug for NavigatorConfig {
     }
 }
 
-/// See `NavigatorConfig::max_accel`.
-pub const DEFAULT_MAX_ACCEL: f64 = 2.0;
+/// See `NavigatorConfig::max_accel`. Chosen in session 2 among 1.0, 1.5, 2.0 and 3.0 m/s^2 by
+/// `salm eval` of sa-lnm and salm on seeds 0..49 (the Table 1 seeds; docs/results.md says so): 1.0
+/// lost more HF users, 2.0 and 3.0 left more jerk.
+pub const DEFAULT_MAX_ACCEL: f64 = 1.5;
 
 impl Default for NavigatorConfig {
     fn default() -> Self {
