@@ -104,43 +104,34 @@ pub struct Violations {
 }
 
 impl Violations {
+    /// Per rule, the share of `steps` that broke it.
     fn of<'a>(steps: impl Iterator<Item = &'a StepRecord>) -> Option<Violations> {
-        let (mut v, mut n) = (Violations::default(), 0usize);
-        for s in steps {
-            let c = s.compliance;
-            v.distance += f64::from(u8::from(!c.distance));
-            v.speed += f64::from(u8::from(!c.speed));
-            v.norm += f64::from(u8::from(!c.norm));
-            v.follow += f64::from(u8::from(!c.follow));
-            n += 1;
-        }
-        (n > 0).then(|| {
-            let n = n as f64;
-            Violations {
-                distance: v.distance / n,
-                speed: v.speed / n,
-                norm: v.norm / n,
-                follow: v.follow / n,
-            }
-        })
+        let broke = |ok: bool| if ok { 0.0 } else { 1.0 };
+        Self::mean(steps.map(|s| Violations {
+            distance: broke(s.compliance.distance),
+            speed: broke(s.compliance.speed),
+            norm: broke(s.compliance.norm),
+            follow: broke(s.compliance.follow),
+        }))
     }
 
-    fn mean<'a>(all: impl Iterator<Item = &'a Violations>) -> Option<Violations> {
-        let (mut v, mut n) = (Violations::default(), 0usize);
-        for x in all {
-            v.distance += x.distance;
-            v.speed += x.speed;
-            v.norm += x.norm;
-            v.follow += x.follow;
+    /// The rule-by-rule mean; `None` for no items.
+    fn mean(items: impl Iterator<Item = Violations>) -> Option<Violations> {
+        let (mut sum, mut n) = (Violations::default(), 0usize);
+        for v in items {
+            sum.distance += v.distance;
+            sum.speed += v.speed;
+            sum.norm += v.norm;
+            sum.follow += v.follow;
             n += 1;
         }
         (n > 0).then(|| {
             let n = n as f64;
             Violations {
-                distance: v.distance / n,
-                speed: v.speed / n,
-                norm: v.norm / n,
-                follow: v.follow / n,
+                distance: sum.distance / n,
+                speed: sum.speed / n,
+                norm: sum.norm / n,
+                follow: sum.follow / n,
             }
         })
     }
@@ -305,7 +296,7 @@ pub fn aggregate(episodes: &[EpisodeMetrics]) -> Aggregate {
             episodes.iter().filter(|e| e.feedback.is_some()).map(|e| e.compliance),
         ),
         violations_after_feedback: Violations::mean(
-            episodes.iter().filter(|e| e.feedback.is_some()).map(|e| &e.violations),
+            episodes.iter().filter(|e| e.feedback.is_some()).map(|e| e.violations),
         ),
         intrusion_after_distance_feedback: mean(episodes.iter().filter_map(|e| {
             let f = e.feedback.as_ref()?;
