@@ -64,6 +64,8 @@ def parse_args(argv=None):
     a("--save-every", type=int, default=10, help="checkpoint every this many updates")
     a("--eval-episodes", type=int, default=50, help="held-out episodes per task evaluated at the end")
     a("--resume", action="store_true", help="continue from --run-dir/checkpoint.pt")
+    a("--init-from", default=None,
+      help="start from this checkpoint's weights (a fine-tuning stage: fresh optimizer, LR schedule and step count)")
     a("--reward", type=json.loads, default=None,
       help='reward weight overrides as JSON, e.g. \'{"collision": -20}\' (names: crowdsim-py RewardConfig)')
     return p.parse_args(argv)
@@ -117,6 +119,9 @@ def main(argv=None):
         torch.set_rng_state(ckpt["torch_rng"])
         np.random.set_state(ckpt["numpy_rng"])
         print(f"resumed {ckpt_path} at update {ckpt['update']}, step {global_step}")
+    elif args.init_from:
+        agent.load_state_dict(torch.load(args.init_from, weights_only=False)["agent"])
+        print(f"initialised from the weights in {args.init_from}")
     (run / "config.json").write_text(json.dumps({**vars(args), "feature_spec": crowdsim_py.FEATURE_SPEC}, indent=2))
 
     env = make_env(args, args.num_envs)
