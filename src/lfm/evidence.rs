@@ -177,7 +177,8 @@ pub fn evaluate(
 }
 
 /// The evidence folded into [0, 1]: progress and agreement with memory, multiplied down by
-/// predicted collision, intrusion into the social distance, a norm violation and speeding.
+/// predicted collision, intrusion into the social distance, a norm violation, speeding and (HF)
+/// leaving the follow band.
 pub fn action_score(ev: &ActionEvidence, guidance: &Guidance, horizon: Horizon) -> f64 {
     let vmax = guidance.max_speed;
     let stay = 1.0 - (ev.speed / vmax.max(0.1)).min(1.0);
@@ -204,6 +205,11 @@ pub fn action_score(ev: &ActionEvidence, guidance: &Guidance, horizon: Horizon) 
     }
     if !ev.speed_ok {
         score *= 0.2;
+    }
+    if ev.follow_ok == Some(false) {
+        // Outside the follow band (or behind the user's back) after the tick: every HF action
+        // before the user is reached pays it alike, so it only ranks actions once following.
+        score *= 0.6;
     }
     score.clamp(0.0, 1.0)
 }
