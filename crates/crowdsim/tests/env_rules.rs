@@ -2,7 +2,7 @@
 //! scenarios where the right answer is known.
 
 use crowdsim::baselines;
-use crowdsim::env::Env;
+use crowdsim::env::{Env, USER_PACE_SHARE};
 use crowdsim::metrics::Outcome;
 use crowdsim::scenario::Scenario;
 use crowdsim::{Guidance, Observation, Policy, Task, Vec2};
@@ -162,7 +162,10 @@ fn a_user_who_asked_for_a_slow_robot_walks_slowly_enough_to_be_followed() {
             let user = obs.user(user_id).unwrap();
             let pace = (user.vx * user.vx + user.vy * user.vy).sqrt();
             let limit = env.truth().max_speed;
-            assert!(pace <= 0.9 * limit + 1e-9, "seed {seed}: user at {pace} m/s under a {limit} m/s limit");
+            assert!(
+                pace <= USER_PACE_SHARE * limit + 1e-9,
+                "seed {seed}: user at {pace} m/s under a {limit} m/s limit"
+            );
             env.take_utterances();
             let g = env.truth().clone();
             if env.step(linear.act(&obs, &g)).done.is_some() {
