@@ -4,12 +4,12 @@
 //!
 //! Each tick it samples velocity candidates (fractions of the speed limit times headings around the
 //! direction of the navigation target as it will be after the tick, the exact-arrival velocity, and
-//! a stop), predicts each
-//! over a short horizon against constant-velocity pedestrians (`lfm::evidence`), and keeps the one
-//! with the highest `evidence::action_score`: goal progress and smoothness against the current
-//! velocity, multiplied down for predicted collision, intrusion into the active social distance,
-//! advancing toward a close pedestrian under pedestrian-first, and speeding. Candidates are tried in
-//! a fixed order and ties keep the first, so the same input always gives the same velocity.
+//! a stop), predicts each over a short horizon against constant-velocity pedestrians
+//! (`lfm::evidence`), and keeps the one with the highest `evidence::action_score`: goal progress and
+//! smoothness against the current velocity, multiplied down for predicted collision, intrusion into
+//! the active social distance, advancing toward a close pedestrian under pedestrian-first, speeding
+//! and (HF) leaving the follow band. Candidates are tried in a fixed order and ties keep the first,
+//! so the same input always gives the same velocity.
 
 use crowdsim::Vec2;
 use serde_json::json;
