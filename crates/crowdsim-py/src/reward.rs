@@ -147,19 +147,28 @@ mod tests {
         g
     }
 
+    /// A step with the robot standing still, no HF state and no outcome; tests change what they test.
+    fn standing<'a>(
+        before: &'a Observation,
+        after: &'a Observation,
+        guidance: &'a Guidance,
+    ) -> Transition<'a> {
+        Transition {
+            before,
+            after,
+            velocity: Vec2::zeros(),
+            guidance,
+            follow_required: false,
+            met_user: false,
+            outcome: None,
+        }
+    }
+
     #[test]
     fn progress_toward_the_goal_pays_per_metre() {
         let (a, b) = (scene(0.0, 0.0), scene(0.25, 0.0));
         let g = goal_at(5.0);
-        let t = Transition {
-            before: &a,
-            after: &b,
-            velocity: Vec2::new(1.0, 0.0),
-            guidance: &g,
-            follow_required: false,
-            met_user: false,
-            outcome: None,
-        };
+        let t = Transition { velocity: Vec2::new(1.0, 0.0), ..standing(&a, &b, &g) };
         let r = reward(&RewardConfig::default(), &t);
         assert!((r.progress - 0.25).abs() < 1e-12);
         assert_eq!(r.social, 0.0);
@@ -174,15 +183,7 @@ mod tests {
         let mut wide = goal_at(5.0);
         wide.social_distance_m = 1.5;
         let cfg = RewardConfig::default();
-        let mut t = Transition {
-            before: &a,
-            after: &b,
-            velocity: Vec2::zeros(),
-            guidance: &g,
-            follow_required: false,
-            met_user: false,
-            outcome: None,
-        };
+        let mut t = standing(&a, &b, &g);
         assert_eq!(reward(&cfg, &t).social, 0.0);
         let close = Observation { humans: vec![HumanState { py: 1.6, ..b.humans[0] }], ..b.clone() };
         t.after = &close;
@@ -199,13 +200,9 @@ mod tests {
         g.max_speed = 0.5;
         let cfg = RewardConfig::default();
         let t = Transition {
-            before: &a,
-            after: &b,
             velocity: Vec2::new(0.8, 0.0),
-            guidance: &g,
-            follow_required: false,
-            met_user: false,
             outcome: Some(&Outcome::Collision),
+            ..standing(&a, &b, &g)
         };
         let r = reward(&cfg, &t);
         assert!((r.speed - cfg.speeding * 0.3).abs() < 1e-9);
@@ -225,15 +222,7 @@ mod tests {
         // The robot stands still while the user starts walking away: no progress either way.
         let (a, b) = (user_at(1.2, 0.0), user_at(1.375, 0.7));
         let cfg = RewardConfig::default();
-        let mut t = Transition {
-            before: &a,
-            after: &b,
-            velocity: Vec2::zeros(),
-            guidance: &g,
-            follow_required: false,
-            met_user: true,
-            outcome: None,
-        };
+        let mut t = Transition { met_user: true, ..standing(&a, &b, &g) };
         let r = reward(&cfg, &t);
         assert_eq!(r.progress, 0.0);
         assert_eq!(r.follow, cfg.meet_user, "meeting the user pays once");
