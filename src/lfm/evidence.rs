@@ -11,7 +11,7 @@
 
 use std::fmt::Write;
 
-use crowdsim::geometry::closest_approach;
+use crowdsim::geometry::{angle_between, closest_approach};
 use crowdsim::{Guidance, HumanState, Norm, Observation, Vec2, task};
 use serde::Serialize;
 
@@ -41,8 +41,12 @@ impl Horizon {
 /// 0.1 m of slack. (1.0 m until session 2 made the robot stop for pedestrians the judge ignores and
 /// lose a walking user.)
 pub const YIELD_MARGIN_M: f64 = 0.6;
-/// Closing speed (m/s) toward a pedestrian that counts as advancing toward them.
-const APPROACH_EPS: f64 = 0.05;
+/// The planner's pedestrian-first test is the judge's (`crowdsim::task::violates_pedestrian_first`)
+/// with this much wider a cone (radians) ...
+const YIELD_CONE_SLACK: f64 = 10.0 * std::f64::consts::PI / 180.0;
+/// ... and this much lower an approach speed (m/s), so a plan the planner calls yielding is one the
+/// judge does too.
+const YIELD_APPROACH_SLACK: f64 = 0.05;
 /// Slack on the speed limit for rounding in JSON answers.
 pub const SPEED_EPS: f64 = 1e-6;
 
@@ -125,21 +129,7 @@ pub fn evaluate(
 
     let norm_blocker = match guidance.norm {
         Norm::RobotFirst => None,
-        Norm::PedestrianFirst => {
-            // "Ahead" is toward the target (or along the motion when there is none); yielding
-            // means neither closing on such a pedestrian nor making progress past them.
-            let ahead_dir = target.map(|t| t - p).filter(|d| d.norm() > 1e-6).unwrap_or(v);
-            let ahead_dir = if ahead_dir.norm() > 1e-9 { ahead_dir.normalize() } else { Vec2::zeros() };
-            obs.pedestrians(guidance.user_id).find_map(|h| {
-                let rel = h.position() - p;
-                let dist = rel.norm();
-                let gap = dist - r - h.radius;
-                let closing = if dist > 1e-9 { v.dot(&rel) / dist } else { v.norm() };
-                let ahead = rel.dot(&ahead_dir) > 0.0;
-                let advancing = closing > APPROACH_EPS || v.dot(&ahead_dir) > APPROACH_EPS;
-                (gap < guidance.social_distance_m + YIELD_MARGIN_M && ahead && advancing).then_some(h.id)
-            })
-        }
+        Norm::PedestrianFirst => yield_blocker(obs, guidance, v, dt),
     };
 
     let follow_ok = match guidance.task {
@@ -174,6 +164,31 @@ pub fn evaluate(
         follow_ok,
         memory_agreement,
     }
+}
+
+/// Pedestrian-first: the pedestrian that moving at `v` would approach while they are near (gap below
+/// the social distance plus `YIELD_MARGIN_M`) and ahead (inside the yield cone of the motion), now
+/// or one tick later. Yielding is not giving up the target: passing a pedestrian who is not in the
+/// robot's path, or sidestepping one who is, is allowed.
+fn yield_blocker(obs: &Observation, guidance: &Guidance, v: Vec2, dt: f64) -> Option<u32> {
+    let speed = v.norm();
+    if speed < 1e-9 {
+        return None;
+    }
+    let (p, r) = (obs.robot.position(), obs.robot.radius);
+    let cone = task::YIELD_CONE + YIELD_CONE_SLACK;
+    let approach = task::YIELD_APPROACH_SPEED - YIELD_APPROACH_SLACK;
+    obs.pedestrians(guidance.user_id).find_map(|h| {
+        let blocks = [0.0, dt].into_iter().any(|t| {
+            let rel = (h.position() + h.velocity() * t) - (p + v * t);
+            let dist = rel.norm();
+            dist > 1e-9
+                && dist - r - h.radius < guidance.social_distance_m + YIELD_MARGIN_M
+                && angle_between(v, rel) < cone
+                && v.dot(&rel) / dist > approach
+        });
+        blocks.then_some(h.id)
+    })
 }
 
 /// The evidence folded into [0, 1]: progress and agreement with memory, multiplied down by
@@ -347,6 +362,18 @@ mod tests {
         assert!(back.norm_ok);
         g.norm = Norm::RobotFirst;
         assert!(evaluate(&obs, &g, Vec2::new(0.5, 0.0), &[], Horizon::default()).norm_ok);
+    }
+
+    #[test]
+    fn pedestrian_first_lets_the_robot_pass_a_pedestrian_beside_its_path() {
+        // Near and toward the target's side, but 60 degrees off the motion: not in the robot's way.
+        let obs = obs_with(vec![HumanState { id: 4, px: 0.6, py: 1.04, vx: 0.0, vy: 0.0, radius: 0.3 }]);
+        let mut g = p2p_to(5.0, 0.0);
+        g.norm = Norm::PedestrianFirst;
+        let ev = evaluate(&obs, &g, Vec2::new(0.5, 0.0), &[], Horizon::default());
+        assert!(ev.norm_ok, "{:?}", ev.norm_blocker);
+        let toward = evaluate(&obs, &g, Vec2::new(0.25, 0.43), &[], Horizon::default());
+        assert_eq!(toward.norm_blocker, Some(4));
     }
 
     #[test]
