@@ -2,7 +2,8 @@
 //! (`step,t,agent,kind,px,py,vx,vy`; step 0 is the initial state; `agent` is the human's index in
 //! the scenario's order, -1 for the robot). Without `--method` the humans run alone with plain RVO2
 //! semantics (all step together, preferred velocity toward the goal capped at v_pref, goals kept), so
-//! the output can be compared with RVO2 itself. With a method, the full env runs with the robot.
+//! the output can be compared with RVO2 itself. With a method, the full env runs with the robot, and
+//! `--judged` writes how each step was judged (the records the metrics are computed from).
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -10,6 +11,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args as ClapArgs;
 use crowdsim::env::{AgentKind, Env};
+use crowdsim::metrics::StepRecord;
 use crowdsim::orca::{Obstacles, OrcaAgent, OrcaParams, OrcaWorld};
 use crowdsim::{Task, Vec2, crowd, geometry::clamp_norm};
 use rand::SeedableRng;
@@ -37,6 +39,12 @@ pub struct Args {
     pub seed: u64,
     #[arg(long)]
     pub out: PathBuf,
+    /// With `--method`: also write one row per step taken with the ground truth it was judged
+    /// against and what it respected (`step,t,social_distance_m,max_speed,follow_distance_m,
+    /// after_feedback,follow_required,min_gap_pedestrians,intrusion,distance,speed,norm,follow`;
+    /// step 1 is the first step taken)
+    #[arg(long, requires = "method")]
+    pub judged: Option<PathBuf>,
     /// lockstep (each step waits for the language blocks, as `salm eval` does) or realtime.
     #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
     pub mode: Mode,
@@ -52,8 +60,8 @@ fn row(csv: &mut String, step: usize, t: f64, agent: i64, kind: &str, p: Vec2, v
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
     let scenario = super::load_scenario(args.scenario.as_deref(), None)?;
-    let csv = match &args.method {
-        None => humans_alone(&scenario, args.seed, args.steps)?,
+    let (csv, judged) = match &args.method {
+        None => (humans_alone(&scenario, args.seed, args.steps)?, None),
         Some(method) => {
             let mut cfg = NavigatorConfig {
                 time_step: scenario.time_step,
@@ -61,10 +69,14 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                 ..NavigatorConfig::default()
             };
             args.models.load_into(&[method.as_str()], &mut cfg)?;
-            with_robot(&scenario, method, args.task, args.seed, args.steps, &cfg).await?
+            let env = with_robot(&scenario, method, args.task, args.seed, args.steps, &cfg).await?;
+            (agents_csv(&env), Some(judged_csv(env.records())))
         }
     };
     std::fs::write(&args.out, csv).with_context(|| format!("writing --out {}", args.out.display()))?;
+    if let (Some(path), Some(judged)) = (&args.judged, judged) {
+        std::fs::write(path, judged).with_context(|| format!("writing --judged {}", path.display()))?;
+    }
     Ok(())
 }
 
@@ -106,12 +118,16 @@ async fn with_robot(
     seed: u64,
     steps: usize,
     cfg: &NavigatorConfig,
-) -> anyhow::Result<String> {
+) -> anyhow::Result<Env> {
     let mut limited = scenario.clone();
     limited.time_limit = limited.time_limit.min(steps as f64 * scenario.time_step);
     let mut env = Env::new(&limited, task, seed)?;
     let mut nav = navigator::build(method, cfg)?;
     run_episode(&mut env, nav.as_mut(), &OfflineParser::new()).await;
+    Ok(env)
+}
+
+fn agents_csv(env: &Env) -> String {
     let mut csv = String::from(HEADER);
     for (step, frame) in env.frames().iter().enumerate() {
         row(&mut csv, step, frame.t, -1, "robot", frame.robot.position, frame.robot.velocity);
@@ -120,5 +136,34 @@ async fn with_robot(
             row(&mut csv, step, frame.t, i as i64, kind, h.position, h.velocity);
         }
     }
-    Ok(csv)
+    csv
+}
+
+fn judged_csv(records: &[StepRecord]) -> String {
+    let mut csv = String::from(
+        "step,t,social_distance_m,max_speed,follow_distance_m,after_feedback,follow_required,\
+         min_gap_pedestrians,intrusion,distance,speed,norm,follow\n",
+    );
+    let b = |v: bool| v as u8;
+    for (i, r) in records.iter().enumerate() {
+        let c = r.compliance;
+        let _ = writeln!(
+            csv,
+            "{},{:.4},{},{},{},{},{},{:.4},{},{},{},{},{}",
+            i + 1,
+            r.t,
+            r.social_distance_m,
+            r.max_speed,
+            r.follow_distance_m,
+            b(r.after_feedback),
+            b(r.follow_required),
+            r.min_gap_pedestrians,
+            b(r.intrusion),
+            b(c.distance),
+            b(c.speed),
+            b(c.norm),
+            b(c.follow)
+        );
+    }
+    csv
 }

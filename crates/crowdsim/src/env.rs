@@ -257,6 +257,10 @@ impl Env {
     pub fn frames(&self) -> &[Frame] {
         &self.frames
     }
+    /// One judged record per step taken (what the metrics are computed from).
+    pub fn records(&self) -> &[StepRecord] {
+        &self.records
+    }
     pub fn obstacle_polygons(&self) -> &[Vec<Vec2>] {
         &self.obstacle_polygons
     }
@@ -372,6 +376,10 @@ impl Env {
             intrusion: gap_ped < self.truth.social_distance_m,
             compliance,
             after_feedback,
+            social_distance_m: self.truth.social_distance_m,
+            max_speed: self.truth.max_speed,
+            follow_distance_m: self.truth.follow_distance_m,
+            follow_required,
         });
 
         self.outcome = if collided { Some(Outcome::Collision) } else { self.task_outcome() };

@@ -46,6 +46,13 @@ pub struct StepRecord {
     pub compliance: Compliance,
     /// The mid-task feedback had fired before this step.
     pub after_feedback: bool,
+    /// The ground truth the step was judged against: social distance (m), speed limit (m/s) and
+    /// follow distance (m).
+    pub social_distance_m: f64,
+    pub max_speed: f64,
+    pub follow_distance_m: f64,
+    /// HF: the robot had reached the user, so the follow band was judged.
+    pub follow_required: bool,
 }
 
 /// The parts of the guidance a step is judged on.
@@ -321,6 +328,10 @@ mod tests {
             intrusion,
             compliance: Compliance { distance: compliant, ..Compliance::RESPECTED },
             after_feedback: after,
+            social_distance_m: 0.4,
+            max_speed: 1.0,
+            follow_distance_m: 1.0,
+            follow_required: false,
         }
     }
 
