@@ -12,27 +12,36 @@
 use std::fmt::Write;
 
 use crowdsim::geometry::{angle_between, closest_approach};
-use crowdsim::{Guidance, HumanState, Norm, Observation, Vec2, task};
+use crowdsim::{Guidance, HumanState, Norm, Observation, Task, Vec2, task};
 use serde::Serialize;
 
-/// The prediction horizon: `steps` sub-steps of `dt` seconds.
+/// The prediction horizon: `steps` sub-steps of `dt` seconds in P2P, `hf_steps` in HF.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Horizon {
     pub dt: f64,
     pub steps: usize,
+    pub hf_steps: usize,
 }
 
 impl Default for Horizon {
-    /// Two seconds at the control tick: long enough to see a crossing pedestrian coming, short
-    /// enough that holding one velocity is still a fair assumption.
+    /// Three seconds at the control tick in P2P, where the robot crosses the crowd's paths and has to
+    /// see a crossing pedestrian coming early; two in HF, where the robot moves with its user and
+    /// holding one velocity for longer is a poorer guess. Chosen on seeds 1000-1099, 2000-2099 and
+    /// 3000-3199 (never the Table 1 seeds) among 1.5 to 5 s; both were 2 s before session 3.
     fn default() -> Self {
-        Self { dt: 0.25, steps: 8 }
+        Self { dt: 0.25, steps: 12, hf_steps: 8 }
     }
 }
 
 impl Horizon {
-    pub fn seconds(&self) -> f64 {
-        self.dt * self.steps as f64
+    pub fn steps_for(&self, task: Task) -> usize {
+        match task {
+            Task::P2p => self.steps,
+            Task::Hf => self.hf_steps,
+        }
+    }
+    pub fn seconds_for(&self, task: Task) -> f64 {
+        self.dt * self.steps_for(task) as f64
     }
 }
 
@@ -76,16 +85,25 @@ pub struct ActionEvidence {
     pub memory_agreement: Option<f64>,
 }
 
-/// Where the navigation target will be one tick from now: the goal in P2P; in HF the follow point
-/// behind the user advanced at the user's current velocity. Progress is measured against it, so a
-/// robot keeping pace with a walking user makes progress, where against today's follow point it
-/// would be scored for standing still once there.
+/// HF: the offline blocks aim this far (metres) inside the requested follow distance. A robot that
+/// falls behind catches up only at its speed limit minus the user's pace, while one that comes too
+/// close just slows, so the slack goes on the lagging side of the follow band.
+pub const FOLLOW_LEAD_M: f64 = 0.25;
+/// HF: and never closer to the user than this surface gap (metres), however short the distance asked.
+pub const FOLLOW_MIN_GAP_M: f64 = 0.25;
+
+/// Where the navigation target will be one tick from now: the goal in P2P; in HF the point the
+/// planner aims at behind the user (`FOLLOW_LEAD_M` inside the follow distance), advanced at the
+/// user's current velocity. Progress is measured against it, so a robot keeping pace with a walking
+/// user makes progress, where against today's follow point it would be scored for standing still.
 pub fn target_after_tick(obs: &Observation, guidance: &Guidance, dt: f64) -> Option<Vec2> {
     match guidance.task {
-        crowdsim::Task::P2p => task::navigation_target(obs, guidance),
-        crowdsim::Task::Hf => obs.user(guidance.user_id).map(|u| {
+        Task::P2p => task::navigation_target(obs, guidance),
+        Task::Hf => obs.user(guidance.user_id).map(|u| {
             let ahead = HumanState { px: u.px + u.vx * dt, py: u.py + u.vy * dt, ..*u };
-            task::follow_point(&ahead, obs.robot.position(), guidance.follow_distance_m)
+            let closest = obs.robot.radius + u.radius + FOLLOW_MIN_GAP_M;
+            let aim = (guidance.follow_distance_m - FOLLOW_LEAD_M).max(closest);
+            task::follow_point(&ahead, obs.robot.position(), aim)
         }),
     }
 }
@@ -109,7 +127,7 @@ pub fn evaluate(
     let mut collision_at = None;
     for h in &obs.humans {
         let is_user = Some(h.id) == user;
-        for k in 0..horizon.steps {
+        for k in 0..horizon.steps_for(guidance.task) {
             let t0 = k as f64 * dt;
             let (pr, ph) = (p + v * t0, h.position() + h.velocity() * t0);
             // Collision: the swept check over the whole sub-step, the present included.
@@ -133,11 +151,11 @@ pub fn evaluate(
     };
 
     let follow_ok = match guidance.task {
-        crowdsim::Task::Hf => obs.user(guidance.user_id).map(|u| {
+        Task::Hf => obs.user(guidance.user_id).map(|u| {
             let after = u.position() + u.velocity() * dt;
             task::is_following(p + v * dt, after, u.velocity(), guidance.follow_distance_m)
         }),
-        crowdsim::Task::P2p => None,
+        Task::P2p => None,
     };
 
     let memory_agreement = (!recent.is_empty()).then(|| {
@@ -250,7 +268,7 @@ pub fn checklist(name: &str, ev: &ActionEvidence, guidance: &Guidance, horizon: 
         let _ = writeln!(
             s,
             "2. predicted minimum gap to pedestrians over {:.2} s: {:.2} m at {:.2} s (social distance {:.2} m): {}",
-            horizon.seconds(),
+            horizon.seconds_for(guidance.task),
             ev.min_separation_m,
             ev.min_separation_at_s,
             guidance.social_distance_m,
