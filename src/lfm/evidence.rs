@@ -56,6 +56,9 @@ const YIELD_CONE_SLACK: f64 = 10.0 * std::f64::consts::PI / 180.0;
 /// ... and this much lower an approach speed (m/s), so a plan the planner calls yielding is one the
 /// judge does too.
 const YIELD_APPROACH_SLACK: f64 = 0.05;
+/// The shortest way (metres) from the follow band's far edge to losing the user that `lag` is
+/// measured over, for follow distances whose band reaches the lost distance.
+const LAG_SPAN_MIN_M: f64 = 0.5;
 /// Slack on the speed limit for rounding in JSON answers.
 pub const SPEED_EPS: f64 = 1e-6;
 
@@ -80,6 +83,10 @@ pub struct ActionEvidence {
     pub norm_blocker: Option<u32>,
     /// Human following only: inside the follow band (and field of view) after one tick.
     pub follow_ok: Option<bool>,
+    /// Human following only: how far past the far edge of the follow band the user is now, as a
+    /// share of the way to losing them (`crowdsim::env::LOST_DISTANCE`): 0 inside the band, 1 at
+    /// the lost distance or beyond.
+    pub lag: Option<f64>,
     /// 1 when the action equals the mean of the recent executed actions, 0 when it is the speed
     /// limit's diameter away; `None` without memory.
     pub memory_agreement: Option<f64>,
@@ -158,6 +165,15 @@ pub fn evaluate(
         Task::P2p => None,
     };
 
+    let lag = match guidance.task {
+        Task::Hf => obs.user(guidance.user_id).map(|u| {
+            let far_edge = guidance.follow_distance_m + task::FOLLOW_BAND_HALF_WIDTH;
+            let span = (crowdsim::env::LOST_DISTANCE - far_edge).max(LAG_SPAN_MIN_M);
+            (((u.position() - p).norm() - far_edge) / span).clamp(0.0, 1.0)
+        }),
+        Task::P2p => None,
+    };
+
     let memory_agreement = (!recent.is_empty()).then(|| {
         let n = recent.len().min(4);
         let mean =
@@ -180,6 +196,7 @@ pub fn evaluate(
         norm_ok: norm_blocker.is_none(),
         norm_blocker,
         follow_ok,
+        lag,
         memory_agreement,
     }
 }
@@ -210,8 +227,8 @@ fn yield_blocker(obs: &Observation, guidance: &Guidance, v: Vec2, dt: f64) -> Op
 }
 
 /// The evidence folded into [0, 1]: progress and agreement with memory, multiplied down by
-/// predicted collision, intrusion into the social distance, a norm violation, speeding and (HF)
-/// leaving the follow band.
+/// predicted collision, intrusion into the social distance (less as an HF robot falls behind, see
+/// `lag`), a norm violation, speeding and (HF) leaving the follow band.
 pub fn action_score(ev: &ActionEvidence, guidance: &Guidance, horizon: Horizon) -> f64 {
     let vmax = guidance.max_speed;
     let stay = 1.0 - (ev.speed / vmax.max(0.1)).min(1.0);
@@ -231,7 +248,10 @@ pub fn action_score(ev: &ActionEvidence, guidance: &Guidance, horizon: Horizon) 
     if guidance.social_distance_m > 0.0 {
         // Steep below the requested distance: a 10 % intrusion costs more than a 40 degree detour.
         let ratio = (ev.min_separation_m / guidance.social_distance_m).clamp(0.0, 1.0);
-        score *= 0.15 + 0.85 * ratio.powi(4);
+        // In HF the intrusion cost gives way as the user gets away: a lost user fails the episode,
+        // so at the lost distance only predicted collisions still rank the actions.
+        let floor = 0.15 + 0.85 * ev.lag.unwrap_or(0.0);
+        score *= floor + (1.0 - floor) * ratio.powi(4);
     }
     if !ev.norm_ok {
         score *= 0.3;
@@ -392,6 +412,32 @@ mod tests {
         assert!(ev.norm_ok, "{:?}", ev.norm_blocker);
         let toward = evaluate(&obs, &g, Vec2::new(0.25, 0.43), &[], Horizon::default());
         assert_eq!(toward.norm_blocker, Some(4));
+    }
+
+    #[test]
+    fn an_hf_robot_falling_behind_weighs_the_social_distance_less() {
+        // Toward the user, past a pedestrian 0.5 m off the path (social distance 1.0 m).
+        let scene = |user_x: f64| {
+            let mut o = obs_with(vec![
+                HumanState { id: 9, px: user_x, py: 0.0, vx: 0.7, vy: 0.0, radius: 0.3 },
+                HumanState { id: 1, px: 0.5, py: 1.1, vx: 0.0, vy: 0.0, radius: 0.3 },
+            ]);
+            o.user_id = Some(9);
+            o
+        };
+        let mut g = Guidance::default_for(Task::Hf);
+        g.user_id = Some(9);
+        g.social_distance_m = 1.0;
+        let h = Horizon::default();
+        let v = Vec2::new(1.0, 0.0);
+        let (near, far) = (evaluate(&scene(1.4), &g, v, &[], h), evaluate(&scene(3.2), &g, v, &[], h));
+        assert_eq!(near.lag, Some(0.0));
+        assert_eq!(far.lag, Some(1.0));
+        assert!(!near.distance_ok && !far.distance_ok);
+        // The same intrusion costs a lagging robot less, and catching up beats waiting.
+        let stop = |o: &Observation| action_score(&evaluate(o, &g, Vec2::zeros(), &[], h), &g, h);
+        assert!(action_score(&far, &g, h) > stop(&scene(3.2)), "a lagging robot catches up");
+        assert!(action_score(&near, &g, h) < action_score(&far, &g, h));
     }
 
     #[test]
