@@ -129,6 +129,45 @@ fn sim_with_a_method_includes_the_robot() {
 }
 
 #[test]
+fn sim_judged_writes_one_judged_row_per_step_taken() {
+    let dir = tempfile::tempdir().unwrap();
+    let (out, judged) = (dir.path().join("traj.csv"), dir.path().join("judged.csv"));
+    let status = salm()
+        .args(["sim", "--method", "orca", "--task", "hf", "--seed", "3", "--steps", "30", "--out"])
+        .arg(&out)
+        .arg("--judged")
+        .arg(&judged)
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let agents = std::fs::read_to_string(&out).unwrap();
+    let states = agents.lines().skip(1).filter(|l| l.split(',').nth(3) == Some("robot")).count();
+    let judged = std::fs::read_to_string(&judged).unwrap();
+    let mut lines = judged.lines();
+    assert_eq!(
+        lines.next(),
+        Some(
+            "step,t,social_distance_m,max_speed,follow_distance_m,after_feedback,follow_required,\
+             min_gap_pedestrians,intrusion,distance,speed,norm,follow"
+        )
+    );
+    let rows: Vec<Vec<String>> = lines.map(|l| l.split(',').map(str::to_string).collect()).collect();
+    assert_eq!(rows.len(), states - 1, "one row per step after the initial state");
+    for (i, r) in rows.iter().enumerate() {
+        assert_eq!(r[0], (i + 1).to_string());
+        let (sd, gap): (f64, f64) = (r[2].parse().unwrap(), r[7].parse().unwrap());
+        // The distance rule and the intrusion flag are the same judgement, seen from two sides.
+        assert_eq!(r[9] == "1", gap >= sd, "{r:?}");
+        assert_eq!(r[8] == "1", gap < sd, "{r:?}");
+    }
+
+    let alone =
+        salm().args(["sim", "--steps", "5", "--out"]).arg(&out).args(["--judged", "x.csv"]).output().unwrap();
+    assert!(!alone.status.success());
+    assert!(String::from_utf8_lossy(&alone.stderr).contains("--method"));
+}
+
+#[test]
 fn table_writes_the_grid_as_json_markdown_and_a_chart() {
     let dir = tempfile::tempdir().unwrap();
     let (json, md, svg) = (dir.path().join("t.json"), dir.path().join("t.md"), dir.path().join("t.svg"));
