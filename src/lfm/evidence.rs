@@ -157,22 +157,20 @@ pub fn evaluate(
         Norm::PedestrianFirst => yield_blocker(obs, guidance, v, dt),
     };
 
-    let follow_ok = match guidance.task {
-        Task::Hf => obs.user(guidance.user_id).map(|u| {
-            let after = u.position() + u.velocity() * dt;
-            task::is_following(p + v * dt, after, u.velocity(), guidance.follow_distance_m)
-        }),
+    // Human following: the user as the follow band and the lag judge them.
+    let followed = match guidance.task {
+        Task::Hf => obs.user(guidance.user_id),
         Task::P2p => None,
     };
-
-    let lag = match guidance.task {
-        Task::Hf => obs.user(guidance.user_id).map(|u| {
-            let far_edge = guidance.follow_distance_m + task::FOLLOW_BAND_HALF_WIDTH;
-            let span = (crowdsim::env::LOST_DISTANCE - far_edge).max(LAG_SPAN_MIN_M);
-            (((u.position() - p).norm() - far_edge) / span).clamp(0.0, 1.0)
-        }),
-        Task::P2p => None,
-    };
+    let follow_ok = followed.map(|u| {
+        let after = u.position() + u.velocity() * dt;
+        task::is_following(p + v * dt, after, u.velocity(), guidance.follow_distance_m)
+    });
+    let lag = followed.map(|u| {
+        let far_edge = guidance.follow_distance_m + task::FOLLOW_BAND_HALF_WIDTH;
+        let span = (crowdsim::env::LOST_DISTANCE - far_edge).max(LAG_SPAN_MIN_M);
+        (((u.position() - p).norm() - far_edge) / span).clamp(0.0, 1.0)
+    });
 
     let memory_agreement = (!recent.is_empty()).then(|| {
         let n = recent.len().min(4);
