@@ -6,7 +6,8 @@
 //! full filter, adds the scene rules: a pedestrian-first full stop when a pedestrian close ahead would
 //! be approached (the same test the simulator judges compliance with), and a one-step collision check
 //! against constant-velocity pedestrians that falls back to the safer of the other proposals and a
-//! stop.
+//! stop. Not colliding outranks yielding: the crowd does not see the robot, so when every proposal
+//! that yields (the stop included) would be hit within the step, the safest proposal goes out.
 
 use crowdsim::geometry::{self, closest_approach};
 use crowdsim::{Guidance, Norm, Observation, Vec2, task};
@@ -70,16 +71,27 @@ pub fn filter(
     if predicted_gap(obs, v, dt) >= COLLISION_MARGIN {
         return (v, rule);
     }
-    let mut best = (predicted_gap(obs, v, dt), v);
-    for &alt in alternatives.iter().chain(std::iter::once(&Vec2::zeros())) {
-        let (alt, _) = limit(alt, guidance);
-        if guidance.norm == Norm::PedestrianFirst && task::violates_pedestrian_first(obs, alt, guidance) {
-            continue;
-        }
-        let gap = predicted_gap(obs, alt, dt);
-        if gap > best.0 {
-            best = (gap, alt);
-        }
+    // The safest alternative that keeps the norm; when even that would be hit (a pedestrian walking
+    // into a robot that stopped for them), not colliding outranks yielding, and every proposal
+    // competes, the one pedestrian-first stopped included.
+    let candidates: Vec<Vec2> = std::iter::once(proposal)
+        .chain(alternatives.iter().copied())
+        .chain(std::iter::once(Vec2::zeros()))
+        .map(|alt| limit(alt, guidance).0)
+        .collect();
+    let keeps_norm = |alt: &Vec2| {
+        guidance.norm != Norm::PedestrianFirst || !task::violates_pedestrian_first(obs, *alt, guidance)
+    };
+    let safest = |allowed: &dyn Fn(&Vec2) -> bool| {
+        candidates
+            .iter()
+            .filter(|alt| allowed(alt))
+            .map(|alt| (predicted_gap(obs, *alt, dt), *alt))
+            .fold((predicted_gap(obs, v, dt), v), |best, c| if c.0 > best.0 { c } else { best })
+    };
+    let mut best = safest(&keeps_norm);
+    if best.0 < COLLISION_MARGIN {
+        best = safest(&|_| true);
     }
     if best.1 == v { (v, rule) } else { (best.1, SafetyRule::CollisionFallback) }
 }
@@ -144,6 +156,22 @@ mod tests {
             filter(Vec2::new(0.8, 0.0), &[], &obs, &g, 0.25),
             (Vec2::zeros(), SafetyRule::PedestrianFirst)
         );
+    }
+
+    #[test]
+    fn pedestrian_first_does_not_stop_the_robot_in_front_of_a_pedestrian_walking_into_it() {
+        // One pedestrian comes up from behind-left at 1 m/s (robots are invisible to the crowd), one
+        // stands close ahead. Every way forward approaches the one ahead; stopping is being hit.
+        let coming = HumanState { id: 2, ..human(0.0, -0.8, 0.0, 1.0) };
+        let obs = scene(vec![human(1.2, 0.0, 0.0, 0.0), coming]);
+        let mut g = Guidance::default_for(Task::P2p);
+        g.norm = Norm::PedestrianFirst;
+        let ahead = Vec2::new(1.0, 0.0);
+        assert!(task::violates_pedestrian_first(&obs, ahead, &g));
+        assert!(predicted_gap(&obs, Vec2::zeros(), 0.25) < 0.0, "a stop is hit");
+        let (v, rule) = filter(Vec2::new(0.5, 0.0), &[ahead], &obs, &g, 0.25);
+        assert_eq!((v, rule), (ahead, SafetyRule::CollisionFallback));
+        assert!(predicted_gap(&obs, v, 0.25) > 0.0);
     }
 
     #[test]
