@@ -59,12 +59,6 @@ const YIELD_APPROACH_SLACK: f64 = 0.05;
 /// The shortest way (metres) from the follow band's far edge to losing the user that `lag` is
 /// measured over, for follow distances whose band reaches the lost distance.
 const LAG_SPAN_MIN_M: f64 = 0.5;
-/// HF: the followed user is checked for collision over this much of the horizon (seconds). The
-/// planner re-aims at the follow point every tick and slows as it closes in, so holding a closing
-/// velocity against the user for the whole horizon is a guess that keeps a lagging robot from
-/// catching up: at 1 m/s behind a 0.7 m/s user, a 0.6 m gap "collides" within 2 s. Pedestrians keep
-/// the full horizon. Chosen on seeds 1000..1099, 2000..2099 and 3000..3199 among 0.25 to 2 s.
-pub const FOLLOWED_USER_HORIZON_S: f64 = 1.0;
 /// Slack on the speed limit for rounding in JSON answers.
 pub const SPEED_EPS: f64 = 1e-6;
 
@@ -80,8 +74,7 @@ pub struct ActionEvidence {
     /// infinite when there is none.
     pub min_separation_m: f64,
     pub min_separation_at_s: f64,
-    /// When the gap to any human first drops below zero; the followed user is checked over the
-    /// first `FOLLOWED_USER_HORIZON_S` only.
+    /// When the gap to any human, the user included, first drops below zero.
     pub collision_at_s: Option<f64>,
     pub speed_ok: bool,
     pub distance_ok: bool,
@@ -141,12 +134,7 @@ pub fn evaluate(
     let mut collision_at = None;
     for h in &obs.humans {
         let is_user = Some(h.id) == user;
-        let steps = if is_user && guidance.task == Task::Hf {
-            horizon.steps_for(guidance.task).min((FOLLOWED_USER_HORIZON_S / dt).round() as usize)
-        } else {
-            horizon.steps_for(guidance.task)
-        };
-        for k in 0..steps {
+        for k in 0..horizon.steps_for(guidance.task) {
             let t0 = k as f64 * dt;
             let (pr, ph) = (p + v * t0, h.position() + h.velocity() * t0);
             // Collision: the swept check over the whole sub-step, the present included.
@@ -448,29 +436,6 @@ mod tests {
         let stop = |o: &Observation| action_score(&evaluate(o, &g, Vec2::zeros(), &[], h), &g, h);
         assert!(action_score(&far, &g, h) > stop(&scene(3.2)), "a lagging robot catches up");
         assert!(action_score(&near, &g, h) < action_score(&far, &g, h));
-    }
-
-    #[test]
-    fn a_lagging_robot_closing_in_on_its_user_is_not_a_predicted_collision_beyond_a_second() {
-        // 0.55 m gap behind a user walking east at 0.7 m/s: holding 1 m/s would touch them at 1.8 s.
-        let mut obs = obs_with(vec![HumanState { id: 9, px: 1.15, py: 0.0, vx: 0.7, vy: 0.0, radius: 0.3 }]);
-        obs.user_id = Some(9);
-        let mut g = Guidance::default_for(Task::Hf);
-        g.user_id = Some(9);
-        let h = Horizon::default();
-        assert!(h.seconds_for(Task::Hf) > 1.85, "the horizon reaches the touch");
-        let catch_up = evaluate(&obs, &g, Vec2::new(1.0, 0.0), &[], h);
-        assert_eq!(catch_up.collision_at_s, None);
-        // Inside the second the user still counts: 0.25 m gap, closing at 1.3 m/s.
-        obs.humans[0].px = 0.85;
-        let rushing = evaluate(&obs, &g, Vec2::new(2.0, 0.0), &[], h);
-        assert!(rushing.collision_at_s.is_some_and(|t| t <= FOLLOWED_USER_HORIZON_S));
-        // A pedestrian in the same place keeps the full horizon.
-        obs.humans[0].px = 1.15;
-        obs.user_id = None;
-        g.user_id = None;
-        let pedestrian = evaluate(&obs, &g, Vec2::new(1.0, 0.0), &[], h);
-        assert!(pedestrian.collision_at_s.is_some_and(|t| t > FOLLOWED_USER_HORIZON_S));
     }
 
     #[test]
