@@ -62,8 +62,9 @@ async fn a_pedestrian_ahead_lowers_the_weight_of_the_action_that_walks_into_them
 }
 
 #[tokio::test]
-async fn the_fused_action_scores_at_least_as_well_as_either_proposal_alone() {
+async fn the_fused_action_scores_within_the_refine_margin_of_either_proposal_alone() {
     use salm::lfm::evidence::{Horizon, action_score, evaluate};
+    use salm::lfm::offline::REFINE_MARGIN;
     let h = Horizon::default();
     let g = to_goal(6.0, 0.0);
     let lfm = OfflineLfm::default();
@@ -80,7 +81,8 @@ async fn the_fused_action_scores_at_least_as_well_as_either_proposal_alone() {
         let fused = Vec2::new(a_rl[0], a_rl[1]) * w[0] + Vec2::new(a_lm[0], a_lm[1]) * w[1];
         let (rl, lm, both) =
             (score(Vec2::new(a_rl[0], a_rl[1])), score(Vec2::new(a_lm[0], a_lm[1])), score(fused));
-        assert!(both + 1e-9 >= rl.max(lm), "weights {w:?}: fused {both} < best alone {}", rl.max(lm));
+        let best = rl.max(lm);
+        assert!(both + REFINE_MARGIN + 1e-9 >= best, "weights {w:?}: fused {both}, best alone {best}");
     }
 }
 
