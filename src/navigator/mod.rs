@@ -113,10 +113,11 @@ impl std::fmt::Debug for NavigatorConfig {
     }
 }
 
-/// See `NavigatorConfig::max_accel`. Chosen in session 2 among 1.0, 1.5, 2.0 and 3.0 m/s^2 by
-/// `salm eval` of sa-lnm and salm on seeds 0..49 (the Table 1 seeds; docs/results.md says so): 1.0
-/// lost more HF users, 2.0 and 3.0 left more jerk.
-pub const DEFAULT_MAX_ACCEL: f64 = 1.5;
+/// See `NavigatorConfig::max_accel`. Chosen in session 4 among 0.75, 1.0, 1.25, 1.5, 2.0 and 3.0
+/// m/s^2 by `salm eval --method salm` on seeds 4000..4999 (1,000 episodes per task, not the Table 1
+/// seeds): below 1.25 more HF users are lost, above it the jerk term costs more SS than the extra
+/// successes bring. (Session 2 had chosen 1.5 on the Table 1 seeds themselves.)
+pub const DEFAULT_MAX_ACCEL: f64 = 1.25;
 
 impl Default for NavigatorConfig {
     fn default() -> Self {
