@@ -22,8 +22,9 @@ const REFINE_GRID: u32 = 4;
 /// weights that maximise it are the ones whose prediction is most flattering: picking them every
 /// tick put SALM below SA-LFM's fixed 0.5/0.5 in HF (1,000 episodes, seeds 4000..4999: SR 0.947 vs
 /// 0.968). A margin this size leaves the blend only when it breaks a rule another pair keeps
-/// (predicted collision, pedestrian-first, speed, the follow band). Chosen on those seeds among
-/// 0.02 to 0.3 (see docs/results.md).
+/// (predicted collision, pedestrian-first, speed, the follow band). The graph's KeepBest still
+/// takes the aggregate's weights (proportional to the two scores) when they score higher than the
+/// pair Refine kept. Chosen on those seeds among 0.02 to 0.5 (see docs/results.md).
 pub const REFINE_MARGIN: f64 = 0.3;
 /// Where Refine starts: both proposals alike.
 const EVEN: [f64; 2] = [0.5, 0.5];
