@@ -70,7 +70,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
             };
             args.models.load_into(&[method.as_str()], &mut cfg)?;
             let env = with_robot(&scenario, method, args.task, args.seed, args.steps, &cfg).await?;
-            (agents_csv(&env), Some(judged_csv(env.records())))
+            (agents_csv(&env), args.judged.as_ref().map(|_| judged_csv(env.records())))
         }
     };
     std::fs::write(&args.out, csv).with_context(|| format!("writing --out {}", args.out.display()))?;

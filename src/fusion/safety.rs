@@ -68,7 +68,8 @@ pub fn filter(
         v = Vec2::zeros();
         rule = SafetyRule::PedestrianFirst;
     }
-    if predicted_gap(obs, v, dt) >= COLLISION_MARGIN {
+    let gap = predicted_gap(obs, v, dt);
+    if gap >= COLLISION_MARGIN {
         return (v, rule);
     }
     // The safest alternative that keeps the norm; when even that would be hit (a pedestrian walking
@@ -87,7 +88,7 @@ pub fn filter(
             .iter()
             .filter(|alt| allowed(alt))
             .map(|alt| (predicted_gap(obs, *alt, dt), *alt))
-            .fold((predicted_gap(obs, v, dt), v), |best, c| if c.0 > best.0 { c } else { best })
+            .fold((gap, v), |best, c| if c.0 > best.0 { c } else { best })
     };
     let mut best = safest(&keeps_norm);
     if best.0 < COLLISION_MARGIN {
