@@ -119,13 +119,17 @@ async fn the_offline_lfm_is_deterministic_and_keeps_every_thought() {
 }
 
 #[tokio::test]
-async fn two_equal_proposals_get_equal_weights() {
+async fn two_equal_proposals_keep_the_tasks_starting_blend() {
+    use salm::lfm::offline::start_blend;
     let g = to_goal(6.0, 0.0);
     let out = OfflineLfm::default()
         .weigh(&lfm_input(obs([0.0, 0.0, 0.0, 0.0], vec![]), &g, [0.7, 0.0], [0.7, 0.0]))
         .await
         .unwrap();
-    assert!((out.weights[0] - 0.5).abs() < 1e-9, "{:?}", out.weights);
+    let start = start_blend(Task::P2p);
+    assert_ne!(start, start_blend(Task::Hf), "the two tasks start from different blends");
+    assert!((out.weights[0] - start[0]).abs() < 1e-9, "{:?} vs {start:?}", out.weights);
+    assert!((out.weights[1] - start[1]).abs() < 1e-9, "{:?} vs {start:?}", out.weights);
 }
 
 #[tokio::test]

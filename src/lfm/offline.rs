@@ -1,12 +1,14 @@
 //! `OfflineLfm`: the paper's LFM graph with every thought computed by code. Score is
-//! `evidence::action_score`; Refine starts from the even blend of a_RL and a_LM and leaves it only
-//! for a weight pair (the aggregate's, or a_LM's share on a quarter grid from a_RL alone to a_LM
-//! alone) whose fused action scores clearly higher (`REFINE_MARGIN`).
+//! `evidence::action_score`; Refine starts from a fixed blend of a_RL and a_LM for the task
+//! (`start_blend`) and leaves it only for a weight pair (the aggregate's, or a_LM's share on a
+//! quarter grid from a_RL alone to a_LM alone) whose fused action scores clearly higher
+//! (`REFINE_MARGIN`).
 //! Deterministic: the same input gives the same weights and the same thought texts.
 
 use std::sync::Arc;
 use std::time::Duration;
 
+use crowdsim::Task;
 use serde_json::json;
 
 use super::evidence::{ActionEvidence, Horizon};
@@ -18,7 +20,7 @@ pub const NAME: &str = "offline";
 /// Refine tries a_LM's share at 0, 1/REFINE_GRID, ..., 1.
 const REFINE_GRID: u32 = 4;
 /// How much higher (in `action_score`, 0..1) a weight pair's fused action must score for Refine to
-/// leave the even blend. The score is computed against constant-velocity pedestrians, and the
+/// leave its starting blend. The score is computed against constant-velocity pedestrians, and the
 /// weights that maximise it are the ones whose prediction is most flattering: picking them every
 /// tick put SALM below SA-LFM's fixed 0.5/0.5 in HF (1,000 episodes, seeds 4000..4999: SR 0.947 vs
 /// 0.968). A margin this size leaves the blend only when it breaks a rule another pair keeps
@@ -26,8 +28,24 @@ const REFINE_GRID: u32 = 4;
 /// takes the aggregate's weights (proportional to the two scores) when they score higher than the
 /// pair Refine kept. Chosen on those seeds among 0.02 to 0.5 (see docs/results.md).
 pub const REFINE_MARGIN: f64 = 0.3;
-/// Where Refine starts: both proposals alike.
-const EVEN: [f64; 2] = [0.5, 0.5];
+/// a_LM's share of the blend Refine starts from, in P2P ...
+pub const START_LM_SHARE_P2P: f64 = 0.65;
+/// ... and in HF. Until session 5 both were 0.5. Chosen on seeds 4000..4999 (1,000 episodes per
+/// task) among shares 0.2 to 1.0: SALM's HF SS was 79.96 / 80.49 / 80.05 / 79.20 at 0.2 / 0.35 /
+/// 0.5 / 0.65; its P2P SS was 84.71 / 84.93 / 85.05 / 84.16 / 84.50 at 0.5 / 0.65 / 0.8 / 0.9 / 1.0.
+/// Following a user, more of the RLNM gives a smoother ride (HF jerk 2.95 -> 2.82 m/s^3). Crossing
+/// to a goal, more of the planner gets there sooner (P2P time efficiency 0.756 -> 0.770). Confirmed
+/// on seeds 10000..10999: average SS 81.47 -> 82.02 (docs/results.md).
+pub const START_LM_SHARE_HF: f64 = 0.35;
+
+/// The weights Refine starts from for `task`.
+pub fn start_blend(task: Task) -> [f64; 2] {
+    let lm = match task {
+        Task::P2p => START_LM_SHARE_P2P,
+        Task::Hf => START_LM_SHARE_HF,
+    };
+    [1.0 - lm, lm]
+}
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct OfflineLfm {
@@ -98,28 +116,31 @@ impl Judge for NumericJudge {
         let (Some(s1), Some(s2)) = (v["s1"].as_f64(), v["s2"].as_f64()) else {
             return Err(format!("aggregate carries no weights: {v}"));
         };
-        // Local search from the even blend: the aggregate weights, then a_LM's share on a quarter
-        // grid from a_RL alone to a_LM alone. A pair replaces the blend only when its fused action
-        // scores more than REFINE_MARGIN higher; among those the highest wins, ties keep the earlier.
-        let even = scene.fused_score(EVEN);
-        let mut best = (EVEN, even);
+        // Local search from the task's starting blend: the aggregate weights, then a_LM's share on a
+        // quarter grid from a_RL alone to a_LM alone. A pair replaces the blend only when its fused
+        // action scores more than REFINE_MARGIN higher; among those the highest wins, ties keep the
+        // earlier.
+        let start = start_blend(scene.input.guidance.task);
+        let kept = scene.fused_score(start);
+        let mut best = (start, kept);
         let grid = (0..=REFINE_GRID).map(|k| {
             let w2 = k as f64 / REFINE_GRID as f64;
             [1.0 - w2, w2]
         });
         for w in std::iter::once([s1, s2]).chain(grid) {
             let score = scene.fused_score(w);
-            if score > even + REFINE_MARGIN && score > best.1 + 1e-9 {
+            if score > kept + REFINE_MARGIN && score > best.1 + 1e-9 {
                 best = (w, score);
             }
         }
-        let text = if best.0 == EVEN {
+        let text = if best.0 == start {
             format!(
-                "kept the even blend (fused action scores {even:.3}): no weight pair, the aggregate's included, scores more than {REFINE_MARGIN} higher"
+                "kept the starting blend s1={:.2}, s2={:.2} (fused action scores {kept:.3}): no weight pair, the aggregate's included, scores more than {REFINE_MARGIN} higher",
+                start[0], start[1]
             )
         } else {
             format!(
-                "the even blend scores {even:.3}; searched a_LM's share in steps of 1/{REFINE_GRID}: s1={:.2}, s2={:.2} makes the fused action score {:.3}",
+                "the starting blend scores {kept:.3}; searched a_LM's share in steps of 1/{REFINE_GRID}: s1={:.2}, s2={:.2} makes the fused action score {:.3}",
                 best.0[0], best.0[1], best.1
             )
         };
