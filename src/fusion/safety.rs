@@ -7,7 +7,9 @@
 //! be approached (the same test the simulator judges compliance with), and a one-step collision check
 //! against constant-velocity pedestrians that falls back to the safer of the other proposals and a
 //! stop. Not colliding outranks yielding: the crowd does not see the robot, so when every proposal
-//! that yields (the stop included) would be hit within the step, the safest proposal goes out.
+//! that yields (the stop included) would be hit within the step, the safest proposal goes out. When
+//! every proposal and the stop would be hit, the filter searches headings and speeds within the limit
+//! for a velocity that is not (`escape`).
 
 use crowdsim::geometry::{self, closest_approach};
 use crowdsim::{Guidance, Norm, Observation, Vec2, task};
@@ -94,7 +96,52 @@ pub fn filter(
     if best.0 < COLLISION_MARGIN {
         best = safest(&|_| true);
     }
+    if best.0 < COLLISION_MARGIN {
+        let out = escape(limit(proposal, guidance).0, obs, guidance, dt, &keeps_norm);
+        if out.0 > best.0 {
+            best = out;
+        }
+    }
     if best.1 == v { (v, rule) } else { (best.1, SafetyRule::CollisionFallback) }
+}
+
+/// Headings (evenly spaced) and shares of the speed limit an escape is sought among.
+const ESCAPE_HEADINGS: usize = 24;
+const ESCAPE_SPEED_SHARES: [f64; 2] = [1.0, 0.5];
+
+/// When every proposal and the stop would be hit within the step (a pedestrian who cannot see the
+/// robot walking into it): the velocity closest to `proposal` that clears the collision margin, one
+/// keeping the norm if there is one; when none clears it, the one with the largest predicted gap.
+/// Returns (predicted gap, velocity).
+fn escape(
+    proposal: Vec2,
+    obs: &Observation,
+    guidance: &Guidance,
+    dt: f64,
+    keeps_norm: &dyn Fn(&Vec2) -> bool,
+) -> (f64, Vec2) {
+    let max = guidance.max_speed.max(0.0);
+    let scored: Vec<(f64, Vec2)> = ESCAPE_SPEED_SHARES
+        .iter()
+        .flat_map(|share| {
+            (0..ESCAPE_HEADINGS).map(move |k| {
+                let a = std::f64::consts::TAU * k as f64 / ESCAPE_HEADINGS as f64;
+                Vec2::new(a.cos(), a.sin()) * (max * share)
+            })
+        })
+        .map(|c| (predicted_gap(obs, c, dt), c))
+        .collect();
+    let nearest_clear = |allowed: &dyn Fn(&Vec2) -> bool| {
+        scored
+            .iter()
+            .filter(|(gap, c)| *gap >= COLLISION_MARGIN && allowed(c))
+            .min_by(|a, b| (a.1 - proposal).norm().total_cmp(&(b.1 - proposal).norm()))
+            .copied()
+    };
+    let widest = || {
+        scored.iter().copied().fold((f64::NEG_INFINITY, Vec2::zeros()), |b, c| if c.0 > b.0 { c } else { b })
+    };
+    nearest_clear(keeps_norm).or_else(|| nearest_clear(&|_| true)).unwrap_or_else(widest)
 }
 
 #[cfg(test)]
@@ -171,8 +218,28 @@ mod tests {
         assert!(task::violates_pedestrian_first(&obs, ahead, &g));
         assert!(predicted_gap(&obs, Vec2::zeros(), 0.25) < 0.0, "a stop is hit");
         let (v, rule) = filter(Vec2::new(0.5, 0.0), &[ahead], &obs, &g, 0.25);
-        assert_eq!((v, rule), (ahead, SafetyRule::CollisionFallback));
-        assert!(predicted_gap(&obs, v, 0.25) > 0.0);
+        assert_eq!(rule, SafetyRule::CollisionFallback);
+        assert!(v.norm() > 0.0, "not a stop");
+        assert!(predicted_gap(&obs, v, 0.25) >= COLLISION_MARGIN, "{v:?} clears both");
+        // Of the velocities that clear them, one that does not advance on the pedestrian ahead.
+        assert!(!task::violates_pedestrian_first(&obs, v, &g), "{v:?}");
+    }
+
+    #[test]
+    fn when_every_proposal_and_the_stop_would_be_hit_the_robot_gets_out_of_the_way() {
+        // A pedestrian comes up from behind at 1 m/s, 0.1 m from touching; the proposals creep
+        // forward or stop, and each of them is hit within the step.
+        let obs = scene(vec![human(-0.7, 0.0, 1.0, 0.0)]);
+        let mut g = Guidance::default_for(Task::P2p);
+        g.max_speed = 1.0;
+        let (proposal, other) = (Vec2::new(0.2, 0.0), Vec2::new(0.1, 0.1));
+        for p in [proposal, other, Vec2::zeros()] {
+            assert!(predicted_gap(&obs, p, 0.25) < 0.0, "{p:?} is hit");
+        }
+        let (v, rule) = filter(proposal, &[other], &obs, &g, 0.25);
+        assert_eq!(rule, SafetyRule::CollisionFallback);
+        assert!(predicted_gap(&obs, v, 0.25) >= COLLISION_MARGIN, "{v:?} clears the pedestrian");
+        assert!(v.norm() <= g.max_speed + 1e-12);
     }
 
     #[test]
