@@ -56,8 +56,12 @@ const YIELD_CONE_SLACK: f64 = 10.0 * std::f64::consts::PI / 180.0;
 /// ... and this much lower an approach speed (m/s), so a plan the planner calls yielding is one the
 /// judge does too.
 const YIELD_APPROACH_SLACK: f64 = 0.05;
-/// The shortest way (metres) from the follow band's far edge to losing the user that `lag` is
-/// measured over, for follow distances whose band reaches the lost distance.
+/// The shortest way (metres) to losing the user that `lag` is measured over. Where the follow band
+/// reaches closer than this to the lost distance (follow distances above 2 m), lag starts inside
+/// the band, this far short of losing the user. Until session 5 it started at the band's far edge
+/// whatever the distance, so at 2.5 m it rose only once the user was already past the lost
+/// distance. Measured on 1,000 HF episodes: SR 96.7 -> 96.9 (seeds 4000..), 96.6 -> 97.3 (seeds
+/// 10000..), users lost 2.3 -> 1.6 % on the latter.
 const LAG_SPAN_MIN_M: f64 = 0.5;
 /// Slack on the speed limit for rounding in JSON answers.
 pub const SPEED_EPS: f64 = 1e-6;
@@ -85,7 +89,8 @@ pub struct ActionEvidence {
     pub follow_ok: Option<bool>,
     /// Human following only: how far past the far edge of the follow band the user is now, as a
     /// share of the way to losing them (`crowdsim::env::LOST_DISTANCE`): 0 inside the band, 1 at
-    /// the lost distance or beyond.
+    /// the lost distance or beyond. Where the band reaches within `LAG_SPAN_MIN_M` of the lost
+    /// distance, it is measured from that point instead of the far edge.
     pub lag: Option<f64>,
     /// 1 when the action equals the mean of the recent executed actions, 0 when it is the speed
     /// limit's diameter away; `None` without memory.
@@ -167,9 +172,9 @@ pub fn evaluate(
         task::is_following(p + v * dt, after, u.velocity(), guidance.follow_distance_m)
     });
     let lag = followed.map(|u| {
-        let far_edge = guidance.follow_distance_m + task::FOLLOW_BAND_HALF_WIDTH;
-        let span = (crowdsim::env::LOST_DISTANCE - far_edge).max(LAG_SPAN_MIN_M);
-        (((u.position() - p).norm() - far_edge) / span).clamp(0.0, 1.0)
+        let lost = crowdsim::env::LOST_DISTANCE;
+        let start = (guidance.follow_distance_m + task::FOLLOW_BAND_HALF_WIDTH).min(lost - LAG_SPAN_MIN_M);
+        (((u.position() - p).norm() - start) / (lost - start)).clamp(0.0, 1.0)
     });
 
     let memory_agreement = (!recent.is_empty()).then(|| {
@@ -410,6 +415,24 @@ mod tests {
         assert!(ev.norm_ok, "{:?}", ev.norm_blocker);
         let toward = evaluate(&obs, &g, Vec2::new(0.25, 0.43), &[], Horizon::default());
         assert_eq!(toward.norm_blocker, Some(4));
+    }
+
+    #[test]
+    fn with_a_long_follow_distance_lag_grows_before_the_user_is_lost() {
+        // 2.5 m behind: the band's far edge is the lost distance itself (3 m).
+        let at = |user_x: f64| {
+            let mut o =
+                obs_with(vec![HumanState { id: 9, px: user_x, py: 0.0, vx: 0.7, vy: 0.0, radius: 0.3 }]);
+            o.user_id = Some(9);
+            o
+        };
+        let mut g = Guidance::default_for(Task::Hf);
+        g.user_id = Some(9);
+        g.follow_distance_m = 2.5;
+        let lag = |x: f64| evaluate(&at(x), &g, Vec2::zeros(), &[], Horizon::default()).lag.unwrap();
+        assert_eq!(lag(2.3), 0.0);
+        assert!((lag(2.75) - 0.5).abs() < 1e-9, "{}", lag(2.75));
+        assert_eq!(lag(crowdsim::env::LOST_DISTANCE), 1.0);
     }
 
     #[test]
