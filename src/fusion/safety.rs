@@ -97,7 +97,8 @@ pub fn filter(
         best = safest(&|_| true);
     }
     if best.0 < COLLISION_MARGIN {
-        let out = escape(limit(proposal, guidance).0, obs, guidance, dt, &keeps_norm);
+        // candidates[0] is the proposal within the speed limit, before pedestrian-first stopped it.
+        let out = escape(candidates[0], obs, guidance, dt, &keeps_norm);
         if out.0 > best.0 {
             best = out;
         }
