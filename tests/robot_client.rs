@@ -141,7 +141,10 @@ async fn rest_feedback_mid_episode_raises_the_social_distance_and_the_robot_keep
         with.steps.len(),
         with.outcome
     );
-    assert!(share_with <= share_without, "{share_with} > {share_without}");
+    // Without the feedback the robot does pass closer than 1.5 m (so the comparison means something),
+    // and the feedback at least halves how often.
+    assert!(share_without > 0.5, "seed {seed} no longer tests the feedback: {share_without}");
+    assert!(share_with < share_without / 2.0, "{share_with} vs {share_without}");
     t.server.shutdown().await;
 }
 
