@@ -12,7 +12,9 @@ and starting anywhere that meets the user at the recorded meeting tick.
 The bound is generous on purpose: no acceleration limit (the simulator has none either), collisions
 checked at the ticks only, pedestrian-first not checked, and every test relaxed by the grid's rounding
 (half a cell diagonal, twice that on a move), so that it bounds continuous paths too. A real robot,
-which must also predict the crowd, can only do worse.
+which must also predict the crowd, can only do worse. The relaxation on moves is the loosest part:
+at 0.1 m a compliant move may reach 0.14 m farther per step than the speed limit allows, so where
+a low limit binds the bound errs high (`--resolution 0.05` halves that).
 
 It needs numpy (the ONNX Runtime venv that scripts/ort-lib makes has it) and a release build:
 
