@@ -11,7 +11,7 @@
 
 use std::fmt::Write;
 
-use crowdsim::geometry::{angle_between, closest_approach};
+use crowdsim::geometry::{angle_between, closest_approach, det};
 use crowdsim::{Guidance, HumanState, Norm, Observation, Task, Vec2, task};
 use serde::Serialize;
 
@@ -104,10 +104,19 @@ pub const FOLLOW_LEAD_M: f64 = 0.25;
 /// HF: and never closer to the user than this surface gap (metres), however short the distance asked.
 pub const FOLLOW_MIN_GAP_M: f64 = 0.25;
 
+/// HF: the offline blocks aim this far (degrees) off the walking user's back, on the side the robot
+/// is on, well inside the judge's field of view (`crowdsim::task::FOLLOW_FOV`, 60 degrees either
+/// side). Pedestrians who pass a walking user pass just behind them, where a robot following in the
+/// user's footsteps walks into them, unseen; a little to the side it meets fewer. Chosen on seeds
+/// 4000..4999 among 0, 20, 35 and 50 (HF SS 80.42 / 80.47 / 80.58 / 80.32); on seeds 10000..10999
+/// HF SS 81.00 -> 81.70, compliance after feedback 0.61 -> 0.64, intrusion 0.108 -> 0.099.
+pub const FOLLOW_SIDE_DEG: f64 = 35.0;
+
 /// Where the navigation target will be one tick from now: the goal in P2P; in HF the point the
-/// planner aims at behind the user (`FOLLOW_LEAD_M` inside the follow distance), advanced at the
-/// user's current velocity. Progress is measured against it, so a robot keeping pace with a walking
-/// user makes progress, where against today's follow point it would be scored for standing still.
+/// planner aims at behind the user (`FOLLOW_LEAD_M` inside the follow distance, `FOLLOW_SIDE_DEG`
+/// off their back while they walk), advanced at the user's current velocity. Progress is measured
+/// against it, so a robot keeping pace with a walking user makes progress, where against today's
+/// follow point it would be scored for standing still.
 pub fn target_after_tick(obs: &Observation, guidance: &Guidance, dt: f64) -> Option<Vec2> {
     match guidance.task {
         Task::P2p => task::navigation_target(obs, guidance),
@@ -115,7 +124,16 @@ pub fn target_after_tick(obs: &Observation, guidance: &Guidance, dt: f64) -> Opt
             let ahead = HumanState { px: u.px + u.vx * dt, py: u.py + u.vy * dt, ..*u };
             let closest = obs.robot.radius + u.radius + FOLLOW_MIN_GAP_M;
             let aim = (guidance.follow_distance_m - FOLLOW_LEAD_M).max(closest);
-            task::follow_point(&ahead, obs.robot.position(), aim)
+            let behind = task::follow_point(&ahead, obs.robot.position(), aim);
+            if u.velocity().norm() <= task::MOVING_SPEED {
+                return behind;
+            }
+            // Turn the point about the user toward the robot's side (counter-clockwise when exactly
+            // behind).
+            let (centre, back) = (ahead.position(), behind - ahead.position());
+            let side = if det(back, obs.robot.position() - centre) >= 0.0 { 1.0 } else { -1.0 };
+            let (sin, cos) = (side * FOLLOW_SIDE_DEG.to_radians()).sin_cos();
+            centre + Vec2::new(back.x * cos - back.y * sin, back.x * sin + back.y * cos)
         }),
     }
 }
@@ -462,6 +480,31 @@ mod tests {
     }
 
     #[test]
+    fn the_hf_target_is_off_the_walking_users_back_on_the_robots_side() {
+        let user = |vx: f64| HumanState { id: 9, px: 0.0, py: 0.0, vx, vy: 0.0, radius: 0.3 };
+        let mut g = Guidance::default_for(Task::Hf);
+        g.user_id = Some(9);
+        let aim = (g.follow_distance_m - FOLLOW_LEAD_M).max(0.3 + 0.3 + FOLLOW_MIN_GAP_M);
+        for robot_y in [-0.5, 0.5] {
+            let mut obs = obs_with(vec![user(0.7)]);
+            obs.robot.px = -1.0;
+            obs.robot.py = robot_y;
+            obs.user_id = Some(9);
+            let ahead = Vec2::new(0.7 * 0.25, 0.0);
+            let t = target_after_tick(&obs, &g, 0.25).unwrap() - ahead;
+            assert!((t.norm() - aim).abs() < 1e-9, "{t:?}");
+            assert!((angle_between(t, Vec2::new(-1.0, 0.0)).to_degrees() - FOLLOW_SIDE_DEG).abs() < 1e-9);
+            assert!(t.y * robot_y > 0.0, "on the robot's side: {t:?}");
+        }
+        // A standing user has no back: the point is on the line toward the robot, as the judge's.
+        let mut obs = obs_with(vec![user(0.0)]);
+        obs.robot.px = -2.0;
+        obs.user_id = Some(9);
+        let t = target_after_tick(&obs, &g, 0.25).unwrap();
+        assert!((t - Vec2::new(-aim, 0.0)).norm() < 1e-9, "{t:?}");
+    }
+
+    #[test]
     fn memory_agreement_is_one_for_the_same_motion() {
         let obs = obs_with(vec![]);
         let g = p2p_to(5.0, 0.0);
@@ -472,8 +515,9 @@ mod tests {
 
     #[test]
     fn keeping_pace_with_a_walking_user_scores_above_standing_at_the_follow_point() {
-        // The robot stands exactly 1 m behind a user walking east at 0.7 m/s.
-        let mut obs = obs_with(vec![HumanState { id: 9, px: 1.0, py: 0.0, vx: 0.7, vy: 0.0, radius: 0.3 }]);
+        // The robot stands 1 m from a user walking east at 0.7 m/s, FOLLOW_SIDE_DEG off their back.
+        let (sin, cos) = FOLLOW_SIDE_DEG.to_radians().sin_cos();
+        let mut obs = obs_with(vec![HumanState { id: 9, px: cos, py: sin, vx: 0.7, vy: 0.0, radius: 0.3 }]);
         obs.user_id = Some(9);
         let mut g = Guidance::default_for(Task::Hf);
         g.user_id = Some(9);

@@ -21,7 +21,7 @@ pub const YIELD_APPROACH_SPEED: f64 = 0.25;
 /// Speeds within this of the limit count as respecting it (floating-point slack).
 const SPEED_SLACK: f64 = 1e-6;
 /// The user counts as moving above this speed (m/s); below it the backward direction is undefined.
-const MOVING_SPEED: f64 = 0.1;
+pub const MOVING_SPEED: f64 = 0.1;
 
 /// Where the robot should go at this tick, or `None` when it has nowhere to go (no goal yet, user not
 /// in view). In HF this is the point `follow_distance_m` behind the user along the user's heading, or
