@@ -132,8 +132,7 @@ pub fn target_after_tick(obs: &Observation, guidance: &Guidance, dt: f64) -> Opt
             // behind).
             let (centre, back) = (ahead.position(), behind - ahead.position());
             let side = if det(back, obs.robot.position() - centre) >= 0.0 { 1.0 } else { -1.0 };
-            let (sin, cos) = (side * FOLLOW_SIDE_DEG.to_radians()).sin_cos();
-            centre + Vec2::new(back.x * cos - back.y * sin, back.x * sin + back.y * cos)
+            centre + nalgebra::Rotation2::new(side * FOLLOW_SIDE_DEG.to_radians()) * back
         }),
     }
 }
