@@ -77,28 +77,31 @@ pub fn filter(
     // The safest alternative that keeps the norm; when even that would be hit (a pedestrian walking
     // into a robot that stopped for them), not colliding outranks yielding, and every proposal
     // competes, the one pedestrian-first stopped included.
-    let candidates: Vec<Vec2> = std::iter::once(proposal)
-        .chain(alternatives.iter().copied())
-        .chain(std::iter::once(Vec2::zeros()))
-        .map(|alt| limit(alt, guidance).0)
-        .collect();
     let keeps_norm = |alt: &Vec2| {
         guidance.norm != Norm::PedestrianFirst || !task::violates_pedestrian_first(obs, *alt, guidance)
     };
-    let safest = |allowed: &dyn Fn(&Vec2) -> bool| {
+    // (predicted gap, velocity, keeps the norm) of each candidate, scored once.
+    let candidates: Vec<(f64, Vec2, bool)> = std::iter::once(proposal)
+        .chain(alternatives.iter().copied())
+        .chain(std::iter::once(Vec2::zeros()))
+        .map(|alt| {
+            let alt = limit(alt, guidance).0;
+            (predicted_gap(obs, alt, dt), alt, keeps_norm(&alt))
+        })
+        .collect();
+    let safest = |norm_only: bool| {
         candidates
             .iter()
-            .filter(|alt| allowed(alt))
-            .map(|alt| (predicted_gap(obs, *alt, dt), *alt))
-            .fold((gap, v), |best, c| if c.0 > best.0 { c } else { best })
+            .filter(|c| c.2 || !norm_only)
+            .fold((gap, v), |best, c| if c.0 > best.0 { (c.0, c.1) } else { best })
     };
-    let mut best = safest(&keeps_norm);
+    let mut best = safest(true);
     if best.0 < COLLISION_MARGIN {
-        best = safest(&|_| true);
+        best = safest(false);
     }
     if best.0 < COLLISION_MARGIN {
         // candidates[0] is the proposal within the speed limit, before pedestrian-first stopped it.
-        let out = escape(candidates[0], obs, guidance, dt, &keeps_norm);
+        let out = escape(candidates[0].1, obs, guidance, dt, &keeps_norm);
         if out.0 > best.0 {
             best = out;
         }
