@@ -85,7 +85,8 @@ def bound(rows, agents, res, robot_r, human_r, dt):
     X, Y = np.meshgrid(gx, gy, indexing="ij")
 
     def tick(s):
-        """(collision-free cells, compliant cells) at the end of step s, every test relaxed by `slack`."""
+        """Collision-free cells, compliant cells and (user x, user y, follow distance) at the end of
+        step s, every test relaxed by `slack`."""
         j = rows[s]
         sd, fd = float(j["social_distance_m"]), float(j["follow_distance_m"])
         free = np.ones(X.shape, bool)
