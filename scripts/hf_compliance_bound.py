@@ -23,7 +23,8 @@ It needs numpy (the ONNX Runtime venv that scripts/ort-lib makes has it) and a r
         --method salm --seed 4000 --episodes 500
 
 Episodes are taken where the method succeeded (a collision or a lost user cuts the recording short)
-and a feedback fired. Radii are those of the committed circle-crossing scenario.
+and a feedback fired. Radii default to the committed scenarios' (0.3 m). `--scenario` takes the
+scene to run in (e.g. scenarios/navistar.toml, where Table 1 runs).
 """
 
 import argparse
@@ -44,9 +45,11 @@ BAND = 0.5  # crowdsim::task::FOLLOW_BAND_HALF_WIDTH
 MOVING = 0.1  # below this user speed the field of view does not apply
 
 
-def read_episode(binary, method, seed, tmp):
+def read_episode(binary, method, seed, tmp, scenario=None):
     out, judged = os.path.join(tmp, "agents.csv"), os.path.join(tmp, "judged.csv")
     cmd = [binary, "sim", "--method", method, "--task", "hf", "--seed", str(seed), "--out", out, "--judged", judged]
+    if scenario:
+        cmd += ["--scenario", scenario]
     subprocess.run(cmd, check=True, capture_output=True)
     rows = {int(r["step"]): r for r in csv.DictReader(open(judged))}
     agents = collections.defaultdict(list)
@@ -136,6 +139,7 @@ def main():
     p.add_argument("--seed", type=int, default=4000)
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--binary", default="target/release/salm")
+    p.add_argument("--scenario", default=None, help="scenario TOML (default: the simulator's circle crossing)")
     p.add_argument("--resolution", type=float, default=0.1, help="grid cell (m)")
     p.add_argument("--robot-radius", type=float, default=0.3)
     p.add_argument("--human-radius", type=float, default=0.3)
@@ -144,13 +148,15 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         report = os.path.join(tmp, "eval.json")
         cmd = [a.binary, "eval", "--method", a.method, "--task", "hf", "--episodes", str(a.episodes)]
+        if a.scenario:
+            cmd += ["--scenario", a.scenario]
         subprocess.run(cmd + ["--seed", str(a.seed), "--json", report], check=True, capture_output=True)
         outcome = {e["seed"]: e["outcome"] for e in json.load(open(report))["per_episode"]}
         results = []
         for seed in range(a.seed, a.seed + a.episodes):
             if outcome.get(seed) != "success":
                 continue
-            rows, agents = read_episode(a.binary, a.method, seed, tmp)
+            rows, agents = read_episode(a.binary, a.method, seed, tmp, a.scenario)
             r = bound(rows, agents, a.resolution, a.robot_radius, a.human_radius, a.time_step)
             if r is not None:
                 results.append(r)
@@ -162,7 +168,8 @@ def main():
     below = sum(r[0] < 0.95 for r in results)
     print(
         f"{a.method}, HF seeds {a.seed}..{a.seed + a.episodes - 1}: {n} successful episodes with a feedback\n"
-        f"  compliance after feedback: bound {mean_bound:.3f}, {a.method} {mean_actual:.3f}\n"
+        f"  compliance after feedback: bound {mean_bound:.3f}, {a.method} {mean_actual:.3f} "
+        f"({mean_actual / mean_bound:.1%} of the bound; target: at least 85 %)\n"
         f"  episodes whose bound is below 0.95: {below} ({below / n:.1%})"
     )
 

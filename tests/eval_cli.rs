@@ -182,6 +182,7 @@ fn table_writes_the_grid_as_json_markdown_and_a_chart() {
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(t["scenario"], "navistar", "Table 1 runs in the paper's setting by default");
     assert_eq!((t["episodes"].as_u64(), t["seed"].as_u64()), (Some(2), Some(0)));
     assert_eq!((t["llm"].as_str(), t["mode"].as_str()), (Some("offline"), Some("lockstep")));
     let rows = t["rows"].as_array().unwrap();
@@ -194,9 +195,46 @@ fn table_writes_the_grid_as_json_markdown_and_a_chart() {
         }
         let avg = (row["p2p"]["sr"].as_f64().unwrap() + row["hf"]["sr"].as_f64().unwrap()) / 2.0;
         assert!((row["avg"]["sr"].as_f64().unwrap() - avg).abs() < 1e-12);
+        for cell in [&row["p2p"], &row["hf"], &row["avg"]] {
+            let ci = |key: &str| [cell[key][0].as_f64().unwrap(), cell[key][1].as_f64().unwrap()];
+            let (sr, [lo, hi]) = (cell["sr"].as_f64().unwrap(), ci("sr_ci"));
+            assert!(lo <= sr && sr <= hi && lo >= 0.0 && hi <= 1.0, "sr {sr} in {lo}..{hi}");
+            let (ss, [lo, hi]) = (cell["ss"].as_f64().unwrap(), ci("ss_ci"));
+            assert!(lo <= ss + 1e-9 && ss <= hi + 1e-9, "ss {ss} in {lo}..{hi}");
+        }
     }
     assert_eq!(rows[0]["paper"]["sr"][0], 42.0, "ORCA carries the paper's figures");
     let markdown = std::fs::read_to_string(&md).unwrap();
     assert!(markdown.contains("| ORCA | ") && markdown.contains("[42]"), "{markdown}");
+    assert!(markdown.contains("Scenario: navistar") && markdown.contains("95 % intervals"), "{markdown}");
     assert!(std::fs::read_to_string(&svg).unwrap().starts_with("<svg"));
+}
+
+/// The fidelity check: on CrowdNav's default test setting our `orca` is CrowdNav's ORCA robot, whose
+/// published figures are success 0.43, collision 0.57, 10.86 s (Chen et al., ICRA 2019, Table I).
+/// 200 episodes give a standard error of about 0.035, so the band below holds a faithful ORCA with
+/// room to spare and can never hold the preference-aware `orca-social` (success about 0.9 there).
+#[test]
+fn orca_on_crowdnavs_setting_lands_on_crowdnavs_published_row() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |method: &str| -> serde_json::Value {
+        let out = dir.path().join(format!("{method}.json"));
+        let status = salm()
+            .args(["eval", "--method", method, "--task", "p2p", "--episodes", "200", "--seed", "1000"])
+            .args(["--scenario", concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/crowdnav.toml"), "--json"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+        serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap()
+    };
+    let orca = run("orca");
+    assert_eq!(orca["scenario"], "crowdnav");
+    let (sr, collision) = (orca["sr"].as_f64().unwrap(), orca["collision_rate"].as_f64().unwrap());
+    let time = orca["mean_time_s"].as_f64().unwrap();
+    assert!((0.33..=0.53).contains(&sr), "success {sr} (CrowdNav: 0.43)");
+    assert!((0.47..=0.67).contains(&collision), "collision {collision} (CrowdNav: 0.57)");
+    assert!((time - 10.86).abs() < 1.0, "navigation time {time} s (CrowdNav: 10.86 s)");
+    let social = run("orca-social");
+    assert!(social["sr"].as_f64().unwrap() > 0.7, "the preference-aware ORCA is another robot: {social}");
 }

@@ -134,6 +134,7 @@ fn every_simulator_sentence_parses_to_its_ground_truth_patch() {
                     landmarks: m,
                     arena_half_width: 6.0,
                     robot_position: Point::new(0.0, -4.0),
+                    goal: None,
                 };
                 let obs = observation(USER);
                 let request = language::request(&mut rng, &ctx);

@@ -112,8 +112,10 @@ async fn rest_feedback_mid_episode_raises_the_social_distance_and_the_robot_keep
     // Seed 4 has no feedback of the simulator's own, so the scripted sentence is the only change.
     let seed = 4;
     let at = 15;
-    let baseline = episode::run(&t.base, &scenario, &plan(Task::P2p, seed)).await.unwrap();
-    let mut asked = plan(Task::P2p, seed);
+    // `orca-social` honours the social distance (the paper's `orca` takes only the goal).
+    let social = || RobotPlan { method: Some("orca-social".into()), ..RobotPlan::new(Task::P2p, seed) };
+    let baseline = episode::run(&t.base, &scenario, &social()).await.unwrap();
+    let mut asked = social();
     asked.feedback_at = vec![(at, "keep at least 1.5 m from people".into())];
     let with = episode::run(&t.base, &scenario, &asked).await.unwrap();
     assert_completed(&with);

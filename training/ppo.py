@@ -43,6 +43,8 @@ def parse_args(argv=None):
     a("--num-envs", type=int, default=32, help="episodes stepped together")
     a("--num-steps", type=int, default=128, help="steps per env per rollout")
     a("--task", default="mixed", choices=["p2p", "hf", "mixed"], help="task of the training episodes")
+    a("--scenario", default=None,
+      help="scenario TOML file of the training (and evaluation) episodes; default: the simulator's circle crossing")
     a("--guidance-conditioned", action=argparse.BooleanOptionalAction, default=True,
       help="feed the guidance (SA-RLNM); --no-guidance-conditioned is NaviSTAR: fixed 0.4 m / 1.0 m/s")
     a("--randomize-guidance", type=float, default=0.7,
@@ -89,9 +91,11 @@ def build_agent(args) -> Agent:
 
 
 def make_env(args, n, autoreset=True, task=None):
+    scenario = Path(args.scenario).read_text() if args.scenario else None
     return VecCrowdEnv(n, autoreset=autoreset, task=task or args.task,
                        guidance_conditioned=args.guidance_conditioned,
-                       randomize_guidance=args.randomize_guidance, reward=args.reward)
+                       randomize_guidance=args.randomize_guidance, reward=args.reward,
+                       scenario_toml=scenario)
 
 
 def main(argv=None):
@@ -238,8 +242,10 @@ def evaluate_episodes(agent: Agent, args, episodes: int, seed0: int = 1_000_000)
 
     results = {}
     for task in ("p2p", "hf"):
+        scenario = Path(args.scenario).read_text() if getattr(args, "scenario", None) else None
         envs = [CrowdEnv(task=task, guidance_conditioned=args.guidance_conditioned,
-                         randomize_guidance=args.randomize_guidance, reward=args.reward) for _ in range(episodes)]
+                         randomize_guidance=args.randomize_guidance, reward=args.reward,
+                         scenario_toml=scenario) for _ in range(episodes)]
         obs = [e.reset(seed=seed0 + i)[0] for i, e in enumerate(envs)]
         live = list(range(episodes))
         outcome, intr = {}, {}

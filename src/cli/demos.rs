@@ -71,7 +71,8 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
 
 async fn record(args: RecordArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.every >= 1, "--every must be at least 1");
-    let scenario = super::load_scenario(args.scenario.as_deref(), None)?;
+    let scenario =
+        super::load_scenario(args.scenario.as_deref(), None, crowdsim::scenario::Scenario::default_circle())?;
     let store = Store::open(&args.db).await.with_context(|| format!("opening {}", args.db.display()))?;
     let mut cfg = NavigatorConfig { time_step: scenario.time_step, ..NavigatorConfig::default() };
     args.models.load_into(&[args.method.as_str()], &mut cfg)?;

@@ -42,7 +42,8 @@ pub struct Args {
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let scenario = super::load_scenario(args.scenario.as_deref(), None)?;
+    let scenario =
+        super::load_scenario(args.scenario.as_deref(), None, crowdsim::scenario::Scenario::default_circle())?;
     let plan = LoadPlan {
         sessions: args.sessions,
         hz: args.hz,

@@ -84,10 +84,16 @@ pub struct Harness {
 }
 
 impl HarnessArgs {
-    /// Everything but the models, which `ModelArgs::load_into` adds for the methods to run.
+    /// Everything but the models, which `ModelArgs::load_into` adds for the methods to run; without
+    /// `--scenario`, the committed circle crossing.
     pub async fn setup(&self) -> anyhow::Result<Harness> {
+        self.setup_in(Scenario::default_circle()).await
+    }
+
+    /// `setup` with `default` as the scenario when `--scenario` names none.
+    pub async fn setup_in(&self, default: Scenario) -> anyhow::Result<Harness> {
         use crate::llm::{LanguageBlocks, NoopSink, Prompts};
-        let scenario = load_scenario(self.scenario.as_deref(), self.humans)?;
+        let scenario = load_scenario(self.scenario.as_deref(), self.humans, default)?;
         let backend = self.llm.to_backend().context("language backend")?;
         let blocks = LanguageBlocks::new(
             &backend,
@@ -127,13 +133,20 @@ pub fn init_tracing() {
     let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
 }
 
-/// The scenario at `path`, or the committed default circle crossing; `humans` overrides the count of
-/// a generated crowd.
-pub fn load_scenario(path: Option<&Path>, humans: Option<usize>) -> anyhow::Result<Scenario> {
-    let scenario = match path {
+/// The scenario at `path`, or `default`; `humans` overrides the count of a generated crowd.
+pub fn load_scenario(
+    path: Option<&Path>,
+    humans: Option<usize>,
+    default: Scenario,
+) -> anyhow::Result<Scenario> {
+    let mut scenario = match path {
         Some(p) => Scenario::load(p).with_context(|| format!("loading scenario {}", p.display()))?,
-        None => Scenario::default_circle(),
+        None => default,
     };
+    if scenario.name.is_none() {
+        // Reports name their scenario: a file without a `name` is known by its file name.
+        scenario.name = path.and_then(|p| p.file_stem()).map(|s| s.to_string_lossy().into_owned());
+    }
     match humans {
         Some(n) if !scenario.is_generated() => {
             anyhow::bail!("--humans {n}: the scenario lists its humans explicitly; edit the file instead")

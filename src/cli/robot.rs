@@ -41,7 +41,9 @@ pub struct Args {
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let scenario = super::load_scenario(args.scenario.as_deref(), None)?;
+    let scenario =
+        super::load_scenario(args.scenario.as_deref(), None, crowdsim::scenario::Scenario::default_circle())?;
+    let scenario_name = scenario.name.clone().unwrap_or_else(|| "unnamed".into());
     if !(args.timeout_s.is_finite() && args.timeout_s > 0.0) {
         anyhow::bail!("--timeout-s must be a positive number of seconds");
     }
@@ -56,7 +58,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let run = episode::run(&args.url, &scenario, &plan)
         .await
         .with_context(|| format!("running a {} episode against {}", args.task, args.url))?;
-    print!("{}", summary(&run, started.elapsed().as_secs_f64()));
+    print!("{}", summary(&run, &scenario_name, started.elapsed().as_secs_f64()));
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&run)? + "\n")
             .with_context(|| format!("writing --json {}", path.display()))?;
@@ -79,7 +81,7 @@ fn feedback_at(flat: &[String]) -> anyhow::Result<Vec<(usize, String)>> {
         .collect()
 }
 
-fn summary(run: &RobotRun, wall_s: f64) -> String {
+fn summary(run: &RobotRun, scenario: &str, wall_s: f64) -> String {
     let mut out = format!(
         "episode {} ({} {}, seed {}): {:?} after {} steps; {} observations, {} commands; guidance version {}\n",
         run.episode_id,
@@ -105,6 +107,7 @@ fn summary(run: &RobotRun, wall_s: f64) -> String {
     }
     let report = EvalReport {
         method: run.method.clone(),
+        scenario: scenario.to_string(),
         task: run.task,
         episodes: 1,
         seed: run.seed,

@@ -59,7 +59,8 @@ fn row(csv: &mut String, step: usize, t: f64, agent: i64, kind: &str, p: Vec2, v
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let scenario = super::load_scenario(args.scenario.as_deref(), None)?;
+    let scenario =
+        super::load_scenario(args.scenario.as_deref(), None, crowdsim::scenario::Scenario::default_circle())?;
     let (csv, judged) = match &args.method {
         None => (humans_alone(&scenario, args.seed, args.steps)?, None),
         Some(method) => {

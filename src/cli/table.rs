@@ -1,5 +1,6 @@
-//! `salm table`: the paper's Table 1 — every method it can run, on P2P and HF with the same seeds —
-//! printed as Markdown and optionally written as JSON, Markdown and an SVG bar chart.
+//! `salm table`: the paper's Table 1 — every method it can run, on P2P and HF with the same seeds, in
+//! the paper's setting (`scenarios/navistar.toml`) unless `--scenario` names another — printed as
+//! Markdown and optionally written as JSON, Markdown and an SVG bar chart.
 
 use std::path::PathBuf;
 
@@ -33,7 +34,8 @@ pub struct Args {
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let super::Harness { scenario, navigator: mut cfg, parser, llm } = args.harness.setup().await?;
+    let super::Harness { scenario, navigator: mut cfg, parser, llm } =
+        args.harness.setup_in(crowdsim::scenario::Scenario::navistar()).await?;
     let mut skipped = Vec::new();
     let methods: Vec<String> = match &args.methods {
         Some(m) => {
@@ -93,6 +95,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         .map(|r| r.method.to_string())
         .collect();
     let table = Table {
+        scenario: scenario.name.clone().unwrap_or_else(|| "unnamed".into()),
         episodes: args.episodes,
         seed: args.seed,
         llm: llm.into(),

@@ -22,6 +22,8 @@ pub mod table;
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalReport {
     pub method: String,
+    /// The scenario's name (its `name`, or its file name).
+    pub scenario: String,
     pub task: Task,
     pub episodes: usize,
     pub seed: u64,
@@ -114,6 +116,7 @@ pub async fn evaluate(
     let wall_s = started.elapsed().as_secs_f64();
     Ok(EvalReport {
         method: navigator.method().to_string(),
+        scenario: plan.scenario.name.clone().unwrap_or_else(|| "unnamed".into()),
         task: plan.task,
         episodes: plan.episodes,
         seed: plan.seed,

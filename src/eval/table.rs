@@ -8,7 +8,7 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use super::EvalReport;
-use crowdsim::metrics::Aggregate;
+use crowdsim::metrics::{self, Aggregate};
 
 /// The paper's rows in its order, with its figures (SR and SS, P2P / HF / average; Table 1 of the
 /// SALM paper, 50 cases, 10 humans + 1 user).
@@ -39,10 +39,14 @@ pub struct TaskCell {
     pub aggregate: Aggregate,
 }
 
+/// The P2P/HF average of a row, with 95 % intervals: Wilson's on the pooled episodes for SR (both
+/// tasks have the same count), a bootstrap of the two tasks' mean for SS.
 #[derive(Debug, Clone, Serialize)]
 pub struct Average {
     pub sr: f64,
     pub ss: f64,
+    pub sr_ci: [f64; 2],
+    pub ss_ci: [f64; 2],
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -57,6 +61,8 @@ pub struct Row {
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Table {
+    /// The scenario's name (`navistar`, the paper's setting, unless `--scenario` said otherwise).
+    pub scenario: String,
     pub episodes: usize,
     pub seed: u64,
     pub llm: String,
@@ -70,9 +76,13 @@ impl Row {
     pub fn new(p2p: &EvalReport, hf: &EvalReport) -> Self {
         let a = &p2p.aggregate;
         let b = &hf.aggregate;
+        let successes = |r: &EvalReport| r.per_episode.iter().filter(|e| e.success).count();
+        let scores = |r: &EvalReport| r.per_episode.iter().map(|e| e.ss).collect::<Vec<_>>();
+        let sr_ci = metrics::wilson_interval(successes(p2p) + successes(hf), a.episodes + b.episodes);
+        let ss_ci = metrics::bootstrap_mean_interval(&[&scores(p2p), &scores(hf)]);
         Row {
             method: p2p.method.clone(),
-            avg: Average { sr: (a.sr + b.sr) / 2.0, ss: (a.ss + b.ss) / 2.0 },
+            avg: Average { sr: (a.sr + b.sr) / 2.0, ss: (a.ss + b.ss) / 2.0, sr_ci, ss_ci },
             p2p: TaskCell { aggregate: a.clone() },
             hf: TaskCell { aggregate: b.clone() },
             paper: PAPER.iter().find(|r| r.method == p2p.method).copied(),
@@ -99,7 +109,8 @@ impl Table {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "Episodes per task: {}, seeds {}..{}, language backend: {}, mode: {}. Paper figures in brackets.\n",
+            "Scenario: {}. Episodes per task: {}, seeds {}..{}, language backend: {}, mode: {}. Paper figures in brackets.\n",
+            self.scenario,
             self.episodes,
             self.seed,
             self.seed + self.episodes as u64 - 1,
@@ -135,6 +146,26 @@ impl Table {
                     p.label, p.sr[0], p.sr[1], p.sr[2], p.ss[0], p.ss[1], p.ss[2]
                 );
             }
+        }
+        s.push_str("\n95 % intervals (SR: Wilson; SS: bootstrap), P2P / HF / average:\n\n");
+        s.push_str(
+            "| method | SR P2P | SR HF | SR avg | SS P2P | SS HF | SS avg |\n|---|---|---|---|---|---|---|\n",
+        );
+        let pct = |ci: [f64; 2]| format!("{:.1}–{:.1}", ci[0] * 100.0, ci[1] * 100.0);
+        let raw = |ci: [f64; 2]| format!("{:.1}–{:.1}", ci[0], ci[1]);
+        for r in &self.rows {
+            let (a, b) = (&r.p2p.aggregate, &r.hf.aggregate);
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} | {} |",
+                label(&r.method),
+                pct(a.sr_ci),
+                pct(b.sr_ci),
+                pct(r.avg.sr_ci),
+                raw(a.ss_ci),
+                raw(b.ss_ci),
+                raw(r.avg.ss_ci),
+            );
         }
         s.push_str("\nExtended metrics (P2P / HF):\n\n");
         s.push_str("| method | collision | timeout | lost | time s | path m | intrusion | min sep m | compliance | after feedback | jerk |\n|---|---|---|---|---|---|---|---|---|---|---|\n");

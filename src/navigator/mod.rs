@@ -146,7 +146,7 @@ pub enum BuildError {
 
 /// Every method name `build` accepts; the RLNM-based ones need their model loaded.
 pub const METHODS: &[&str] =
-    &["linear", "orca", "social-force", "sa-lnm", "sa-rlnm", "navistar", "sa-lfm", "salm"];
+    &["linear", "orca", "orca-social", "social-force", "sa-lnm", "sa-rlnm", "navistar", "sa-lfm", "salm"];
 
 /// Methods that run the guidance-conditioned RLNM.
 pub fn needs_rlnm(method: &str) -> bool {

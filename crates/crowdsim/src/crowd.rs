@@ -1,15 +1,16 @@
 //! Crowd generation: where each seed puts the humans, the user and the robot, and where humans go
-//! next when they reach their goal. CrowdNav's circle- and square-crossing rules (start on the circle
-//! with jitter and head for the antipode; start on one side of the square and cross), with starts
-//! kept apart by the agents' radii plus a 0.2 m margin. Deterministic for a given RNG.
+//! next. CrowdNav's circle- and square-crossing rules (start on the circle with jitter and head for
+//! the antipode; start on one side of the square and cross), with starts kept apart by the agents'
+//! radii plus the crowd's placement margin (CrowdNav's `discomfort_dist`), and NaviSTAR's goal
+//! changes (`new_goal`). Deterministic for a given RNG.
 
 use rand::Rng;
 
-use crate::geometry::Vec2;
-use crate::scenario::{CrowdKind, CrowdSpec, Scenario};
+use nalgebra::Rotation2;
 
-/// Extra gap kept between generated starts and goals, metres (CrowdNav's discomfort distance).
-const PLACEMENT_MARGIN: f64 = 0.2;
+use crate::geometry::Vec2;
+use crate::scenario::{CrowdKind, CrowdSpec, RobotPlacement, Scenario};
+
 const MAX_PLACEMENT_TRIES: usize = 10_000;
 
 /// One human's initial state.
@@ -25,6 +26,9 @@ pub struct HumanInit {
 #[derive(Debug, Clone)]
 pub struct Placement {
     pub robot_start: Vec2,
+    /// The robot's P2P goal when the scene fixes it (`robot.goal`, or the antipode of a start drawn
+    /// on the circle).
+    pub robot_goal: Option<Vec2>,
     /// Pedestrians first; the user is appended last by `place`.
     pub humans: Vec<HumanInit>,
     pub user_index: Option<usize>,
@@ -38,28 +42,52 @@ pub struct PlacementError {
     pub what: String,
 }
 
-/// Places robot, user and pedestrians. `hf` puts the user a few metres ahead of the robot with a
-/// destination across the arena; otherwise the user stands beside the robot's start (the person who
-/// sent it off) and their `goal` is their own position.
+/// Places robot, user and pedestrians. `hf` puts the user a few metres ahead of the robot (toward the
+/// scene's centre) with a destination across the arena; otherwise the user stands beside the robot's
+/// start (the person who sent it off) and their `goal` is their own position. A scene without a user
+/// (`user.present = false`) places none.
 pub fn place<R: Rng>(scenario: &Scenario, hf: bool, rng: &mut R) -> Result<Placement, PlacementError> {
     let Some(crowd) = &scenario.crowd else { return Ok(explicit(scenario)) };
     let r = crowd.radius;
-    let robot_start = scenario.robot.start.map(|p| Vec2::new(p[0], p[1])).unwrap_or(Vec2::new(0.0, -r));
-    let user_radius = scenario.user.radius;
-    let (user_start, user_goal) = if hf {
-        let a = rng.random_range(35f64..145.0).to_radians();
-        let d = rng.random_range(2.5..3.5);
-        let start = robot_start + Vec2::new(a.cos(), a.sin()) * d;
-        let b = rng.random_range(40f64..140.0).to_radians();
-        (start, Vec2::new(b.cos(), b.sin()) * (r - 1.0))
-    } else {
-        let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-        let p = robot_start + Vec2::new(1.2 * side, 0.2);
-        (p, p)
+    let fixed_goal = scenario.robot.goal.map(|p| Vec2::new(p[0], p[1]));
+    let (robot_start, robot_goal, frame) = match scenario.robot.placement {
+        RobotPlacement::Fixed => {
+            let start = scenario.robot.start.map(|p| Vec2::new(p[0], p[1])).unwrap_or(Vec2::new(0.0, -r));
+            (start, fixed_goal, Rotation2::identity())
+        }
+        RobotPlacement::Circle => {
+            let a = rng.random_range(0.0..std::f64::consts::TAU);
+            let start = Vec2::new(a.cos(), a.sin()) * r;
+            // The goal is the antipode to the decimetre, so that a sentence can name it exactly.
+            let goal = (-start * 10.0).map(f64::round) / 10.0;
+            // The user's placement below is written for a robot at (0, -r) facing +y; turn it so that
+            // "ahead" points from this start toward the centre.
+            (start, Some(goal), Rotation2::new(a + std::f64::consts::FRAC_PI_2))
+        }
     };
-    let mut taken: Vec<(Vec2, f64)> = vec![(robot_start, scenario.robot.radius), (user_start, user_radius)];
-    if hf {
-        taken.push((user_goal, user_radius));
+    let user_radius = scenario.user.radius;
+    let user = scenario.user.present.then(|| {
+        if hf {
+            let a = rng.random_range(35f64..145.0).to_radians();
+            let d = rng.random_range(2.5..3.5);
+            let start = robot_start + frame * Vec2::new(a.cos(), a.sin()) * d;
+            let b = rng.random_range(40f64..140.0).to_radians();
+            (start, frame * Vec2::new(b.cos(), b.sin()) * (r - 1.0))
+        } else {
+            let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+            let p = robot_start + frame * Vec2::new(1.2 * side, 0.2);
+            (p, p)
+        }
+    });
+    let mut taken: Vec<(Vec2, f64)> = vec![(robot_start, scenario.robot.radius)];
+    if let Some(g) = robot_goal {
+        taken.push((g, scenario.robot.radius));
+    }
+    if let Some((start, goal)) = user {
+        taken.push((start, user_radius));
+        if hf {
+            taken.push((goal, user_radius));
+        }
     }
     let mut humans = Vec::with_capacity(crowd.humans + 1);
     for i in 0..crowd.humans {
@@ -68,7 +96,7 @@ pub fn place<R: Rng>(scenario: &Scenario, hf: bool, rng: &mut R) -> Result<Place
         for _ in 0..MAX_PLACEMENT_TRIES {
             let (start, goal) = draw(crowd, rng);
             let clear =
-                |p: Vec2| taken.iter().all(|(q, qr)| (p - q).norm() >= radius + qr + PLACEMENT_MARGIN);
+                |p: Vec2| taken.iter().all(|(q, qr)| (p - q).norm() >= radius + qr + crowd.placement_margin);
             if clear(start) && clear(goal) {
                 placed = Some((start, goal));
                 break;
@@ -79,14 +107,11 @@ pub fn place<R: Rng>(scenario: &Scenario, hf: bool, rng: &mut R) -> Result<Place
         taken.push((goal, radius));
         humans.push(HumanInit { start, goal, radius, v_pref });
     }
-    humans.push(HumanInit {
-        start: user_start,
-        goal: user_goal,
-        radius: user_radius,
-        v_pref: scenario.user.v_pref,
+    let user_index = user.map(|(start, goal)| {
+        humans.push(HumanInit { start, goal, radius: user_radius, v_pref: scenario.user.v_pref });
+        humans.len() - 1
     });
-    let user_index = Some(humans.len() - 1);
-    Ok(Placement { robot_start, humans, user_index })
+    Ok(Placement { robot_start, robot_goal, humans, user_index })
 }
 
 fn explicit(scenario: &Scenario) -> Placement {
@@ -101,7 +126,8 @@ fn explicit(scenario: &Scenario) -> Placement {
             v_pref: h.v_pref,
         })
         .collect();
-    Placement { robot_start, humans, user_index: scenario.user.human }
+    let robot_goal = scenario.robot.goal.map(|p| Vec2::new(p[0], p[1]));
+    Placement { robot_start, robot_goal, humans, user_index: scenario.user.human }
 }
 
 fn attributes<R: Rng>(crowd: &CrowdSpec, rng: &mut R) -> (f64, f64) {
@@ -149,4 +175,39 @@ pub fn next_goal<R: Rng>(crowd: &CrowdSpec, position: Vec2, rng: &mut R) -> Vec2
             )
         }
     }
+}
+
+/// Someone a new goal must keep clear of: a position or goal and that agent's radius.
+#[derive(Debug, Clone, Copy)]
+pub struct Occupied {
+    pub point: Vec2,
+    pub radius: f64,
+}
+
+/// NaviSTAR's new goal for a pedestrian of `radius` and `v_pref` (circle crossing): a point on the
+/// circle at a uniform angle with jitter of up to half `v_pref` per axis, drawn again while it is
+/// closer than the two radii plus the placement margin to anything in `occupied`. `None` when no
+/// such point was found (the pedestrian keeps their goal).
+pub fn new_goal<R: Rng>(
+    crowd: &CrowdSpec,
+    radius: f64,
+    v_pref: f64,
+    occupied: &[Occupied],
+    rng: &mut R,
+) -> Option<Vec2> {
+    let noise = if v_pref > 0.0 { v_pref } else { 1.0 };
+    for _ in 0..MAX_PLACEMENT_TRIES {
+        let a = rng.random_range(0.0..std::f64::consts::TAU);
+        let jitter = Vec2::new(rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5) * noise;
+        let goal = match crowd.kind {
+            CrowdKind::CircleCrossing => Vec2::new(a.cos(), a.sin()) * crowd.radius + jitter,
+            CrowdKind::SquareCrossing => {
+                Vec2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)) * crowd.radius
+            }
+        };
+        if occupied.iter().all(|o| (goal - o.point).norm() >= radius + o.radius + crowd.placement_margin) {
+            return Some(goal);
+        }
+    }
+    None
 }

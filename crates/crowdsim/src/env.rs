@@ -18,7 +18,7 @@ use crate::language::{self, LanguageContext, Utterance};
 use crate::metrics::{self, EpisodeMetrics, EpisodeSummaryInput, FeedbackRecord, Outcome, StepRecord};
 use crate::observation::{HumanState, Observation, RobotState};
 use crate::orca::{ObstacleError, Obstacles, OrcaAgent, OrcaParams, OrcaScratch, compute_velocity};
-use crate::scenario::Scenario;
+use crate::scenario::{CollisionCheck, RequestKind, Scenario};
 use crate::task::{self, FOLLOW_BAND_HALF_WIDTH};
 
 /// HF: the user walks at most this share of the robot's active speed limit (their own v_pref
@@ -31,7 +31,7 @@ pub const LOST_TIME: f64 = 5.0;
 /// Humans plan with their radius plus this margin (metres), as CrowdNav does with RVO2, so ORCA's
 /// discrete-time overlap never makes two true discs touch.
 pub const ORCA_PLANNING_MARGIN: f64 = 0.01;
-/// Probability that the mid-task feedback fires (the paper's 50 %).
+/// Probability that the mid-task feedback fires unless the scenario says otherwise (the paper's 50 %).
 pub const FEEDBACK_PROBABILITY: f64 = 0.5;
 
 #[derive(Debug, thiserror::Error)]
@@ -40,7 +40,9 @@ pub enum EnvError {
     Placement(#[from] PlacementError),
     #[error("scenario obstacles: {0}")]
     Obstacles(#[from] ObstacleError),
-    #[error("the {0} task needs a user; add a [user] table naming one of the humans")]
+    #[error(
+        "the {0} task needs a user and this scenario has none (`[user] present = false`, or an explicit scene without `[user] human`)"
+    )]
     NoUser(Task),
 }
 
@@ -94,6 +96,8 @@ pub struct Env {
     robot_position: Vec2,
     robot_velocity: Vec2,
     robot_start: Vec2,
+    /// The robot's goal when the scene fixes it (new pedestrian goals keep clear of it).
+    robot_goal: Option<Vec2>,
     humans: Vec<Human>,
     user: Option<usize>,
     user_start: Vec2,
@@ -101,6 +105,8 @@ pub struct Env {
     obstacle_polygons: Vec<Vec<Vec2>>,
     obstacles: Obstacles,
     params: OrcaParams,
+    /// Added to every radius in the humans' ORCA planning (`orca.safety_space`).
+    safety_space: f64,
     scratch: OrcaScratch,
     neighbors: Vec<OrcaAgent>,
     next_velocities: Vec<Vec2>,
@@ -160,6 +166,7 @@ impl Env {
             params.time_horizon = o.time_horizon.unwrap_or(params.time_horizon);
             params.time_horizon_obst = o.time_horizon_obst.unwrap_or(params.time_horizon_obst);
         }
+        let safety_space = scenario.orca.as_ref().and_then(|o| o.safety_space).unwrap_or(0.0);
         let robot_start = placement.robot_start;
         let user_id = user.unwrap_or(0) as u32;
         let ctx = LanguageContext {
@@ -168,14 +175,25 @@ impl Env {
             landmarks: &landmarks,
             arena_half_width: scenario.arena_half_width(),
             robot_position: Point::from(robot_start),
+            goal: placement.robot_goal.map(Point::from),
         };
-        let request = match (task, scenario.robot.goal) {
-            (Task::P2p, Some(goal)) => fixed_goal_request(goal, user),
-            _ => language::request(&mut language_rng, &ctx),
+        let request = match (task, scenario.request_kind()) {
+            (_, RequestKind::Templates) => language::request(&mut language_rng, &ctx),
+            (Task::P2p, RequestKind::Plain) => {
+                let goal = match ctx.goal {
+                    Some(goal) => goal,
+                    None => language::request(&mut language_rng, &ctx)
+                        .truth
+                        .goal
+                        .expect("a P2P request names a goal"),
+                };
+                plain_goal_request(goal, user)
+            }
+            (Task::Hf, RequestKind::Plain) => plain_follow_request(user_id),
         };
         let truth = request.truth.clone();
         let planned_feedback = language_rng
-            .random_bool(FEEDBACK_PROBABILITY)
+            .random_bool(scenario.language.feedback_probability)
             .then(|| language::feedback(&mut language_rng, &ctx, &truth));
         let initial_goal_distance = truth.goal_vec().map(|g| (g - robot_start).norm()).unwrap_or(0.0);
         let mut env = Self {
@@ -188,6 +206,7 @@ impl Env {
             robot_position: robot_start,
             robot_velocity: Vec2::zeros(),
             robot_start,
+            robot_goal: placement.robot_goal,
             humans,
             user,
             user_start,
@@ -195,6 +214,7 @@ impl Env {
             obstacle_polygons,
             obstacles,
             params,
+            safety_space,
             scratch: OrcaScratch::default(),
             neighbors: Vec::new(),
             next_velocities: Vec::new(),
@@ -335,15 +355,22 @@ impl Env {
         self.compute_human_velocities();
 
         let robot_radius = self.scenario.robot.radius;
+        let robot_end = self.robot_position + robot_v * dt;
         let mut min_gap_all = f64::INFINITY;
         let mut collided = false;
         for (i, h) in self.humans.iter().enumerate() {
-            let d = closest_approach(self.robot_position, robot_v, h.position, self.next_velocities[i], dt);
+            let next = self.next_velocities[i];
+            let d = match self.scenario.collision_check {
+                CollisionCheck::Swept => closest_approach(self.robot_position, robot_v, h.position, next, dt),
+                CollisionCheck::Crowdnav => {
+                    closest_approach(self.robot_position, robot_v, h.position, h.velocity, dt)
+                }
+                CollisionCheck::Discrete => (robot_end - (h.position + next * dt)).norm(),
+            };
             let gap = d - robot_radius - h.radius;
             min_gap_all = min_gap_all.min(gap);
             collided |= gap < 0.0;
         }
-        let robot_end = self.robot_position + robot_v * dt;
         collided |= self.obstacle_polygons.iter().any(|poly| {
             geometry::point_in_polygon(robot_end, poly)
                 || (0..poly.len()).any(|k| {
@@ -393,6 +420,7 @@ impl Env {
 
     fn compute_human_velocities(&mut self) {
         let n = self.humans.len();
+        let margin = ORCA_PLANNING_MARGIN + self.safety_space;
         self.next_velocities.clear();
         let hf_waiting = self.task == Task::Hf && !self.user_met;
         for i in 0..n {
@@ -403,7 +431,7 @@ impl Env {
                         position: other.position,
                         velocity: other.velocity,
                         pref_velocity: other.velocity,
-                        radius: other.radius + ORCA_PLANNING_MARGIN,
+                        radius: other.radius + margin,
                         max_speed: other.v_pref,
                     });
                 }
@@ -413,7 +441,7 @@ impl Env {
                     position: self.robot_position,
                     velocity: self.robot_velocity,
                     pref_velocity: self.robot_velocity,
-                    radius: self.scenario.robot.radius,
+                    radius: self.scenario.robot.radius + margin,
                     max_speed: self.scenario.robot.v_pref,
                 });
             }
@@ -432,7 +460,7 @@ impl Env {
                 position: h.position,
                 velocity: h.velocity,
                 pref_velocity: pref,
-                radius: h.radius + ORCA_PLANNING_MARGIN,
+                radius: h.radius + margin,
                 max_speed: speed,
             };
             let v = compute_velocity(
@@ -447,14 +475,58 @@ impl Env {
         }
     }
 
-    /// Generated crowds keep flowing: a pedestrian at their goal picks a new one. The user and
-    /// explicit scenarios' humans keep theirs.
+    /// Generated crowds keep flowing: by default a pedestrian at their goal picks a new one; with
+    /// `crowd.goal_changes`, NaviSTAR's random and on-arrival changes. The user and explicit
+    /// scenarios' humans keep their goals.
     fn retarget_humans(&mut self) {
         let Some(crowd) = &self.scenario.crowd else { return };
-        for (i, h) in self.humans.iter_mut().enumerate() {
-            if Some(i) != self.user && (h.position - h.goal).norm() < h.radius {
-                h.goal = crowd::next_goal(crowd, h.position, &mut self.rng);
+        let Some(changes) = crowd.goal_changes else {
+            for (i, h) in self.humans.iter_mut().enumerate() {
+                if Some(i) != self.user && (h.position - h.goal).norm() < h.radius {
+                    h.goal = crowd::next_goal(crowd, h.position, &mut self.rng);
+                }
             }
+            return;
+        };
+        let crowd = crowd.clone();
+        let due = changes.every_s.is_some_and(|every| {
+            let k = (self.t / every).round();
+            k >= 1.0 && (k * every - self.t).abs() < 1e-9
+        });
+        if due {
+            for i in 0..self.humans.len() {
+                if Some(i) != self.user && self.rng.random::<f64>() < changes.chance {
+                    self.change_goal(&crowd, i);
+                }
+            }
+        }
+        for i in 0..self.humans.len() {
+            let h = &self.humans[i];
+            if Some(i) != self.user
+                && (h.position - h.goal).norm() < h.radius
+                && self.rng.random::<f64>() < changes.on_arrival_chance
+            {
+                self.change_goal(&crowd, i);
+            }
+        }
+    }
+
+    /// Human `i` draws a new goal clear of the robot's start and scene goal and of everyone else's
+    /// position and goal. (NaviSTAR keeps it clear of the robot's current position; the start is used
+    /// here so that the crowd stays independent of the robot, the same for every method.)
+    fn change_goal(&mut self, crowd: &crate::scenario::CrowdSpec, i: usize) {
+        let robot_radius = self.scenario.robot.radius;
+        let mut occupied = vec![crowd::Occupied { point: self.robot_start, radius: robot_radius }];
+        occupied.extend(self.robot_goal.map(|g| crowd::Occupied { point: g, radius: robot_radius }));
+        for (j, other) in self.humans.iter().enumerate() {
+            if j != i {
+                occupied.push(crowd::Occupied { point: other.position, radius: other.radius });
+                occupied.push(crowd::Occupied { point: other.goal, radius: other.radius });
+            }
+        }
+        let h = &self.humans[i];
+        if let Some(goal) = crowd::new_goal(crowd, h.radius, h.v_pref, &occupied, &mut self.rng) {
+            self.humans[i].goal = goal;
         }
     }
 
@@ -596,16 +668,29 @@ impl Env {
     }
 }
 
-/// A scenario with a fixed robot goal gets a plain coordinate request, which every parser handles.
-fn fixed_goal_request(goal: [f64; 2], user: Option<usize>) -> Utterance {
+/// The plain request of a P2P episode: the goal and nothing else, which every parser handles.
+fn plain_goal_request(goal: Point, user: Option<usize>) -> Utterance {
     let mut truth = Guidance::default_for(Task::P2p);
-    truth.goal = Some(Point::new(goal[0], goal[1]));
+    truth.goal = Some(goal);
     truth.user_id = user.map(|u| u as u32);
     Utterance {
         kind: language::UtteranceKind::Request,
-        text: format!("Please go to ({:.1}, {:.1}).", goal[0], goal[1]),
+        text: format!("Please go to ({:.1}, {:.1}).", goal.x, goal.y),
         patch: crate::guidance::GuidancePatch { goal: truth.goal, ..Default::default() },
         truth,
-        template: "fixed_goal",
+        template: "plain_goal",
+    }
+}
+
+/// The plain request of an HF episode: follow the user, every preference at its default.
+fn plain_follow_request(user_id: u32) -> Utterance {
+    let mut truth = Guidance::default_for(Task::Hf);
+    truth.user_id = Some(user_id);
+    Utterance {
+        kind: language::UtteranceKind::Request,
+        text: "Please follow me.".to_string(),
+        patch: crate::guidance::GuidancePatch { user_id: Some(user_id), ..Default::default() },
+        truth,
+        template: "plain_follow",
     }
 }

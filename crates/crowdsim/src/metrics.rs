@@ -272,6 +272,56 @@ pub struct Aggregate {
     pub intrusion_after_distance_feedback: Option<f64>,
     pub jerk: f64,
     pub ss: f64,
+    /// 95 % Wilson score interval of `sr`.
+    #[serde(default)]
+    pub sr_ci: [f64; 2],
+    /// 95 % percentile-bootstrap interval of `ss` (`BOOTSTRAP_RESAMPLES` resamples, fixed seed).
+    #[serde(default)]
+    pub ss_ci: [f64; 2],
+}
+
+/// z for a two-sided 95 % interval.
+const Z95: f64 = 1.959_963_984_540_054;
+/// Resamples behind every bootstrap interval.
+pub const BOOTSTRAP_RESAMPLES: usize = 2000;
+
+/// The 95 % Wilson score interval of `successes` out of `n` (Wilson, 1927): unlike the normal
+/// approximation it stays inside [0, 1] and is not degenerate at 0 or n.
+pub fn wilson_interval(successes: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let n = n as f64;
+    let p = successes as f64 / n;
+    let z2 = Z95 * Z95;
+    let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
+    let half = Z95 * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / (1.0 + z2 / n);
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+/// The 95 % percentile-bootstrap interval of the mean of `groups` averaged with equal weight (one
+/// group: the plain mean; two: the P2P/HF average of a table row). Each resample draws every group
+/// with replacement at its own size. Deterministic: the RNG is seeded with a constant, so the same
+/// values give the same interval.
+pub fn bootstrap_mean_interval(groups: &[&[f64]]) -> [f64; 2] {
+    use rand::{Rng, SeedableRng};
+    let groups: Vec<&[f64]> = groups.iter().copied().filter(|g| !g.is_empty()).collect();
+    if groups.is_empty() {
+        return [0.0, 0.0];
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x5a1_b007);
+    let mut means: Vec<f64> = (0..BOOTSTRAP_RESAMPLES)
+        .map(|_| {
+            let total: f64 = groups
+                .iter()
+                .map(|g| (0..g.len()).map(|_| g[rng.random_range(0..g.len())]).sum::<f64>() / g.len() as f64)
+                .sum();
+            total / groups.len() as f64
+        })
+        .collect();
+    means.sort_by(f64::total_cmp);
+    let at = |q: f64| means[((q * (means.len() - 1) as f64).round() as usize).min(means.len() - 1)];
+    [at(0.025), at(0.975)]
 }
 
 fn mean(values: impl Iterator<Item = f64>) -> Option<f64> {
@@ -311,12 +361,38 @@ pub fn aggregate(episodes: &[EpisodeMetrics]) -> Aggregate {
         })),
         jerk: mean(episodes.iter().map(|e| e.jerk)).unwrap_or(0.0),
         ss: mean(episodes.iter().map(|e| e.ss)).unwrap_or(0.0),
+        sr_ci: wilson_interval(succeeded().count(), episodes.len()),
+        ss_ci: bootstrap_mean_interval(&[&episodes.iter().map(|e| e.ss).collect::<Vec<_>>()]),
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wilson_matches_the_textbook_value_and_stays_in_range() {
+        // 43 of 100: 0.3373 .. 0.5278 (Wilson's formula, z = 1.96).
+        let [lo, hi] = wilson_interval(43, 100);
+        assert!((lo - 0.3373).abs() < 5e-4 && (hi - 0.5278).abs() < 5e-4, "{lo} {hi}");
+        let [lo, hi] = wilson_interval(0, 50);
+        assert!(lo < 1e-12 && (hi - 0.0713).abs() < 5e-4, "{lo} {hi}");
+        let [lo, hi] = wilson_interval(50, 50);
+        assert!(hi == 1.0 && lo > 0.9, "{lo} {hi}");
+    }
+
+    #[test]
+    fn bootstrap_interval_brackets_the_mean_and_narrows_with_more_data() {
+        let small: Vec<f64> = (0..50).map(|i| if i % 2 == 0 { 80.0 } else { 0.0 }).collect();
+        let large: Vec<f64> = (0..2000).map(|i| if i % 2 == 0 { 80.0 } else { 0.0 }).collect();
+        let [a, b] = bootstrap_mean_interval(&[&small]);
+        let [c, d] = bootstrap_mean_interval(&[&large]);
+        assert!(a < 40.0 && 40.0 < b && c < 40.0 && 40.0 < d, "{a} {b} {c} {d}");
+        assert!(d - c < (b - a) / 3.0, "{a} {b} {c} {d}");
+        assert_eq!(bootstrap_mean_interval(&[&small]), [a, b], "deterministic");
+        // Two groups average with equal weight: a constant 80 beside a constant 0 is exactly 40.
+        assert_eq!(bootstrap_mean_interval(&[&[80.0; 10], &[0.0; 30]]), [40.0, 40.0]);
+    }
 
     fn step(t: f64, vx: f64, intrusion: bool, compliant: bool, after: bool) -> StepRecord {
         StepRecord {

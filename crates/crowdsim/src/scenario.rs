@@ -21,6 +21,10 @@ use crate::guidance::Point;
 pub const CIRCLE_CROSSING_TOML: &str = include_str!("../../../scenarios/circle_crossing.toml");
 /// 10 humans + 1 user crossing a square.
 pub const SQUARE_CROSSING_TOML: &str = include_str!("../../../scenarios/square_crossing.toml");
+/// The paper's setting (NaviSTAR's: 10 humans + the user on a 9 m circle), where Table 1 runs.
+pub const NAVISTAR_TOML: &str = include_str!("../../../scenarios/navistar.toml");
+/// CrowdNav's default test (5 humans, 4 m circle, no user), where baselines meet published figures.
+pub const CROWDNAV_TOML: &str = include_str!("../../../scenarios/crowdnav.toml");
 
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
@@ -39,6 +43,45 @@ pub enum CrowdKind {
     SquareCrossing,
 }
 
+/// How a step is judged a collision between the robot and a human.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CollisionCheck {
+    /// The closest approach over the step, everyone moving with the velocity they actually move with
+    /// (the default: no contact within a step goes unseen).
+    #[default]
+    Swept,
+    /// CrowdNav's rule (`crowd_sim.py` step): the closest approach over the step of the human moving
+    /// with its velocity from the previous step, against the robot's new one.
+    Crowdnav,
+    /// NaviSTAR's rule (`calc_reward`): the centre distance at the end of the step only.
+    Discrete,
+}
+
+/// Where the robot starts in a generated scene.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RobotPlacement {
+    /// `robot.start`, or (0, -radius).
+    #[default]
+    Fixed,
+    /// On the crowd's circle at a uniform random angle, its P2P goal at the antipode (NaviSTAR's
+    /// holonomic placement).
+    Circle,
+}
+
+/// What the episode's opening sentence says.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RequestKind {
+    /// A sentence drawn from the request templates: the task's target with preferences (social
+    /// distance, speed, norm, follow distance). A scene that fixes the robot's goal keeps that goal.
+    #[default]
+    Templates,
+    /// Only the goal ("Please go to (x, y)."); every preference stays at its default. P2P only.
+    Plain,
+}
+
 fn default_time_step() -> f64 {
     0.25
 }
@@ -53,6 +96,12 @@ fn default_v_pref() -> f64 {
 }
 fn default_user_v_pref() -> f64 {
     0.7
+}
+fn yes() -> bool {
+    true
+}
+fn default_feedback_probability() -> f64 {
+    crate::env::FEEDBACK_PROBABILITY
 }
 
 /// A generated crowd.
@@ -70,10 +119,40 @@ pub struct CrowdSpec {
     /// Jitter added to start positions, metres.
     #[serde(default = "default_noise")]
     pub noise: f64,
+    /// Extra gap kept between generated starts and goals, metres (CrowdNav's `discomfort_dist`, 0.2;
+    /// NaviSTAR's 0.25).
+    #[serde(default = "default_placement_margin")]
+    pub placement_margin: f64,
+    /// When and how pedestrians pick new goals; absent: a new point on the circle (or across the
+    /// square) as soon as they reach their goal.
+    #[serde(default)]
+    pub goal_changes: Option<GoalChangeSpec>,
 }
 
 fn default_noise() -> f64 {
     0.5
+}
+fn default_placement_margin() -> f64 {
+    0.2
+}
+
+/// NaviSTAR's goal changes (`humans.random_goal_changing`, `goal_change_chance`, `end_goal_changing`,
+/// `end_goal_change_chance` and `update_human_goals_randomly`): every `every_s` seconds of episode
+/// time each pedestrian changes goal with probability `chance`, and one who reaches their goal (within
+/// their radius) changes it with probability `on_arrival_chance`. A new goal is drawn like a start (a
+/// point on the circle with the crowd's noise), again while it is closer than the two radii plus
+/// `placement_margin` to the robot's position or goal or to another pedestrian's position or goal.
+/// `on_arrival_chance = 0` with `chance = 0` gives CrowdNav's pedestrians, who stop at their goal.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GoalChangeSpec {
+    /// Seconds between random goal changes (absent: none).
+    #[serde(default)]
+    pub every_s: Option<f64>,
+    #[serde(default)]
+    pub chance: f64,
+    #[serde(default)]
+    pub on_arrival_chance: f64,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -93,6 +172,9 @@ pub struct RobotSpec {
     /// Start position; generated scenarios default to (0, -radius).
     #[serde(default)]
     pub start: Option<[f64; 2]>,
+    /// Generated scenes only: `fixed` (`start`) or `circle` (random angle, goal at the antipode).
+    #[serde(default)]
+    pub placement: RobotPlacement,
     /// A fixed P2P goal instead of one drawn per seed.
     #[serde(default)]
     pub goal: Option<[f64; 2]>,
@@ -104,7 +186,13 @@ pub struct RobotSpec {
 
 impl Default for RobotSpec {
     fn default() -> Self {
-        Self { start: None, goal: None, radius: default_radius(), v_pref: default_v_pref() }
+        Self {
+            start: None,
+            placement: RobotPlacement::Fixed,
+            goal: None,
+            radius: default_radius(),
+            v_pref: default_v_pref(),
+        }
     }
 }
 
@@ -113,6 +201,9 @@ impl Default for RobotSpec {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct UserSpec {
+    /// Whether the scene has a user at all (CrowdNav's scenes have none; HF needs one).
+    #[serde(default = "yes")]
+    pub present: bool,
     #[serde(default)]
     pub human: Option<usize>,
     #[serde(default = "default_radius")]
@@ -124,7 +215,7 @@ pub struct UserSpec {
 
 impl Default for UserSpec {
     fn default() -> Self {
-        Self { human: None, radius: default_radius(), v_pref: default_user_v_pref() }
+        Self { present: true, human: None, radius: default_radius(), v_pref: default_user_v_pref() }
     }
 }
 
@@ -142,6 +233,28 @@ pub struct OrcaSpec {
     pub max_neighbors: Option<usize>,
     pub time_horizon: Option<f64>,
     pub time_horizon_obst: Option<f64>,
+    /// Added to every radius in a human's ORCA planning, metres (CrowdNav's and NaviSTAR's
+    /// `safety_space`; 0 by default), on top of the 0.01 m both add.
+    pub safety_space: Option<f64>,
+}
+
+/// The episode's language events.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LanguageSpec {
+    /// Probability that the mid-task feedback fires (the paper's 0.5).
+    #[serde(default = "default_feedback_probability")]
+    pub feedback_probability: f64,
+    /// `templates` (a request with preferences) or `plain` (the goal only); absent: `plain` when
+    /// the scene fixes `robot.goal`, else `templates`.
+    #[serde(default)]
+    pub request: Option<RequestKind>,
+}
+
+impl Default for LanguageSpec {
+    fn default() -> Self {
+        Self { feedback_probability: default_feedback_probability(), request: None }
+    }
 }
 
 /// A parsed, validated scenario.
@@ -157,6 +270,9 @@ pub struct Scenario {
     /// Humans react to the robot (CrowdNav's default: they do not).
     #[serde(default)]
     pub robot_visible: bool,
+    /// How collisions are judged (`swept`, `crowdnav` or `discrete`).
+    #[serde(default)]
+    pub collision_check: CollisionCheck,
     #[serde(default)]
     pub crowd: Option<CrowdSpec>,
     #[serde(default)]
@@ -172,6 +288,8 @@ pub struct Scenario {
     pub landmarks: BTreeMap<String, [f64; 2]>,
     #[serde(default)]
     pub orca: Option<OrcaSpec>,
+    #[serde(default)]
+    pub language: LanguageSpec,
 }
 
 impl Scenario {
@@ -194,6 +312,18 @@ impl Scenario {
     pub fn default_circle() -> Self {
         Self::from_toml(CIRCLE_CROSSING_TOML, "scenarios/circle_crossing.toml")
             .expect("the committed default scenario is valid")
+    }
+
+    /// The paper's setting, `scenarios/navistar.toml`.
+    pub fn navistar() -> Self {
+        Self::from_toml(NAVISTAR_TOML, "scenarios/navistar.toml")
+            .expect("the committed navistar scenario is valid")
+    }
+
+    /// CrowdNav's default test, `scenarios/crowdnav.toml`.
+    pub fn crowdnav() -> Self {
+        Self::from_toml(CROWDNAV_TOML, "scenarios/crowdnav.toml")
+            .expect("the committed crowdnav scenario is valid")
     }
 
     pub fn default_square() -> Self {
@@ -227,6 +357,15 @@ impl Scenario {
                 m
             }
         }
+    }
+
+    /// What the opening sentence says (see `LanguageSpec::request`).
+    pub fn request_kind(&self) -> RequestKind {
+        self.language.request.unwrap_or(if self.robot.goal.is_some() {
+            RequestKind::Plain
+        } else {
+            RequestKind::Templates
+        })
     }
 
     pub fn landmark_points(&self) -> BTreeMap<String, Point> {
@@ -291,6 +430,40 @@ impl Scenario {
             positive(&format!("humans[{i}].radius"), h.radius)?;
             positive(&format!("humans[{i}].v_pref"), h.v_pref)?;
         }
+        if !self.user.present && self.user.human.is_some() {
+            return Err(bad("user.human", "names a user but `user.present` is false"));
+        }
+        let probability = |key: &str, v: f64| -> Result<(), ScenarioError> {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(bad(key, &format!("must be a probability in [0, 1], got {v}")))
+            }
+        };
+        probability("language.feedback_probability", self.language.feedback_probability)?;
+        if self.robot.placement == RobotPlacement::Circle {
+            if !self.crowd.as_ref().is_some_and(|c| c.kind == CrowdKind::CircleCrossing) {
+                return Err(bad("robot.placement", "`circle` needs a [crowd] table of kind circle_crossing"));
+            }
+            if self.robot.start.is_some() || self.robot.goal.is_some() {
+                return Err(bad(
+                    "robot.placement",
+                    "`circle` draws the start and goal; drop robot.start and robot.goal",
+                ));
+            }
+        }
+        if let Some(c) = &self.crowd {
+            if !c.placement_margin.is_finite() || c.placement_margin < 0.0 {
+                return Err(bad("crowd.placement_margin", "must be a finite number >= 0"));
+            }
+            if let Some(g) = &c.goal_changes {
+                if let Some(every) = g.every_s {
+                    positive("crowd.goal_changes.every_s", every)?;
+                }
+                probability("crowd.goal_changes.chance", g.chance)?;
+                probability("crowd.goal_changes.on_arrival_chance", g.on_arrival_chance)?;
+            }
+        }
         if let Some(u) = self.user.human
             && u >= self.humans.len()
         {
@@ -319,6 +492,11 @@ impl Scenario {
                 if let Some(v) = v {
                     positive(key, v)?;
                 }
+            }
+            if let Some(v) = o.safety_space
+                && (!v.is_finite() || v < 0.0)
+            {
+                return Err(bad("orca.safety_space", &format!("must be a finite number >= 0, got {v}")));
             }
         }
         // Explicit placements must not start overlapping.
@@ -352,6 +530,33 @@ mod tests {
     fn committed_scenarios_parse() {
         assert_eq!(Scenario::default_circle().crowd.unwrap().humans, 10);
         assert_eq!(Scenario::default_square().crowd.unwrap().kind, CrowdKind::SquareCrossing);
+        let navistar = Scenario::navistar();
+        assert_eq!(navistar.name.as_deref(), Some("navistar"));
+        assert_eq!(navistar.crowd.as_ref().unwrap().radius, 9.0);
+        assert_eq!(navistar.robot.placement, RobotPlacement::Circle);
+        let crowdnav = Scenario::crowdnav();
+        assert!(!crowdnav.user.present);
+        assert_eq!(crowdnav.language.feedback_probability, 0.0);
+        assert_eq!(crowdnav.request_kind(), RequestKind::Plain);
+    }
+
+    #[test]
+    fn new_keys_are_checked_and_named() {
+        let base = "[crowd]\nkind='circle_crossing'\nhumans=3\nradius=4\n";
+        for (extra, key) in [
+            ("[language]\nfeedback_probability = 1.5\n", "language.feedback_probability"),
+            ("[orca]\nsafety_space = -0.1\n", "orca.safety_space"),
+            ("[user]\npresent = false\nhuman = 0\n", "user.human"),
+            ("[robot]\nplacement = 'circle'\nstart = [0, -4]\n", "robot.placement"),
+            ("[crowd.goal_changes]\nchance = 2.0\n", "crowd.goal_changes.chance"),
+        ] {
+            let err = Scenario::from_toml(&format!("{base}{extra}"), "k.toml").unwrap_err().to_string();
+            assert!(err.contains(key), "{extra}: {err}");
+        }
+        let err = Scenario::from_toml(&format!("collision_check = 'sometimes'\n{base}"), "k.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("collision_check") || err.contains("sometimes"), "{err}");
     }
 
     #[test]

@@ -347,3 +347,150 @@ fn a_robot_at_the_requested_speed_limit_is_on_time() {
     }
     assert!(slow >= 3, "only {slow} slow-limit episodes ran without feedback");
 }
+
+/// A human crossing the robot's path so fast that the two discs overlap only between the start and
+/// the end of the one-second step: the swept check sees it, the end-of-step check does not.
+fn pass_through(check: &str) -> Scenario {
+    explicit(&format!(
+        r#"
+time_step = 1.0
+collision_check = "{check}"
+[robot]
+start = [-0.1, 0.0]
+goal = [5.0, 0.0]
+[[humans]]
+start = [1.2, 0.0]
+goal = [-20.0, 0.0]
+v_pref = 1.5
+"#
+    ))
+}
+
+#[test]
+fn the_collision_check_is_the_scenarios() {
+    let outcome = |check: &str| {
+        let mut env = Env::new(&pass_through(check), Task::P2p, 0).unwrap();
+        env.take_utterances();
+        env.step(Vec2::new(1.0, 0.0)).done
+    };
+    assert_eq!(outcome("swept"), Some(Outcome::Collision));
+    // CrowdNav moves the human with its previous velocity (zero at the start): it stands at 1.2 while
+    // the robot sweeps to 0.9, closer than the two radii.
+    assert_eq!(outcome("crowdnav"), Some(Outcome::Collision));
+    // NaviSTAR looks only at the end of the step: 1.2 m apart.
+    assert_eq!(outcome("discrete"), None);
+}
+
+#[test]
+fn crowdnav_has_no_user_no_feedback_and_a_goal_only_request() {
+    let scenario = Scenario::crowdnav();
+    for seed in 1000..1020 {
+        let mut env = Env::new(&scenario, Task::P2p, seed).unwrap();
+        assert_eq!(env.user_id(), None);
+        let utterances = env.take_utterances();
+        assert_eq!(utterances.len(), 1);
+        assert_eq!(utterances[0].text, "Please go to (0.0, 4.0).");
+        let mut defaults = Guidance::default_for(Task::P2p);
+        defaults.goal = env.truth().goal;
+        assert_eq!(env.truth(), &defaults, "only the goal is set");
+        let obs = env.observation();
+        assert_eq!(obs.humans.len(), 5);
+        assert!(obs.humans.iter().all(|h| h.position().norm() > 3.0), "humans start on the 4 m circle");
+        let mut orca = baselines::by_name("orca", 0.25).unwrap();
+        run(&mut env, orca.as_mut());
+        assert!(env.feedback().is_none(), "no feedback fires");
+        assert!(env.time() <= 24.0 + 1e-9, "CrowdNav's timeout is at time_limit - 1");
+    }
+    let err = Env::new(&scenario, Task::Hf, 0).err().expect("HF needs a user").to_string();
+    assert!(err.contains("user.present") || err.contains("present = false"), "{err}");
+}
+
+#[test]
+fn crowdnav_humans_stop_at_their_goal() {
+    // A human alone, far from the robot's path, who reaches their goal: with CrowdNav's rule they stay.
+    let text = r#"
+collision_check = "crowdnav"
+[crowd]
+kind = "circle_crossing"
+humans = 1
+radius = 4.0
+noise = 0.0
+[crowd.goal_changes]
+chance = 0.0
+on_arrival_chance = 0.0
+[robot]
+start = [20.0, 20.0]
+goal = [20.0, 24.0]
+[user]
+present = false
+"#;
+    let mut env = Env::new(&explicit(text), Task::P2p, 3).unwrap();
+    env.take_utterances();
+    let start = env.observation().humans[0].position();
+    for _ in 0..80 {
+        env.step(Vec2::zeros());
+    }
+    let h = env.observation().humans[0];
+    assert!((h.position() + start).norm() < 0.35, "at the antipode of the start: {:?}", h.position());
+    assert!(h.velocity().norm() < 0.05, "standing: {:?}", h.velocity());
+}
+
+#[test]
+fn navistar_places_the_robot_on_the_circle_with_the_goal_across() {
+    let scenario = Scenario::navistar();
+    let mut angles = Vec::new();
+    for seed in 0..40 {
+        let mut env = Env::new(&scenario, Task::P2p, seed).unwrap();
+        let obs = env.observation();
+        let robot = obs.robot.position();
+        assert!((robot.norm() - 9.0).abs() < 1e-9, "on the 9 m circle: {robot:?}");
+        angles.push(robot.y.atan2(robot.x));
+        let goal = env.truth().goal_vec().expect("a P2P goal");
+        assert!((goal + robot).norm() < 0.08, "the antipode to the decimetre: {goal:?} vs {robot:?}");
+        assert_eq!(obs.humans.len(), 11, "10 pedestrians and the user");
+        let request = &env.take_utterances()[0];
+        assert!(request.truth.goal == env.truth().goal, "the request names that goal: {}", request.text);
+
+        let env = Env::new(&scenario, Task::Hf, seed).unwrap();
+        let obs = env.observation();
+        let user = obs.user(env.user_id()).unwrap().position();
+        let robot = obs.robot.position();
+        assert!((user - robot).norm() > 2.4 && (user - robot).norm() < 3.6);
+        assert!(user.norm() < robot.norm(), "the user stands ahead, toward the centre");
+        let destination = env.user_destination().unwrap();
+        assert!((destination - robot).norm() > 9.0, "the user walks across the circle: {destination:?}");
+    }
+    let spread =
+        angles.iter().cloned().fold(f64::MIN, f64::max) - angles.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(spread > 4.0, "start angles vary with the seed: {angles:?}");
+}
+
+#[test]
+fn navistar_humans_change_goals_every_five_seconds() {
+    // With the robot standing still, count goal changes that are not arrivals: a human whose goal
+    // moves while they are still far from it.
+    let scenario = Scenario::navistar();
+    let mut env = Env::new(&scenario, Task::P2p, 7).unwrap();
+    env.take_utterances();
+    let heading = |env: &Env| -> Vec<Vec2> {
+        env.observation().humans.iter().map(|h| h.velocity()).collect::<Vec<_>>()
+    };
+    let mut turned_at = Vec::new();
+    let mut before = heading(&env);
+    for step in 1..=40 {
+        env.step(Vec2::zeros());
+        let after = heading(&env);
+        let sharp = before
+            .iter()
+            .zip(&after)
+            .filter(|(a, b)| a.norm() > 0.5 && b.norm() > 0.5 && a.normalize().dot(&b.normalize()) < 0.0)
+            .count();
+        if sharp > 0 {
+            turned_at.push(step);
+        }
+        before = after;
+    }
+    // Goals change after the steps that end at 5 s and 10 s (steps 20 and 40); a turn of more than
+    // 90 degrees shows on the step after a change.
+    assert!(turned_at.iter().any(|s| *s == 21 || *s == 22), "{turned_at:?}");
+}

@@ -1,26 +1,27 @@
-//! Baseline robot policies, selectable by name: `linear` (straight at the target), `orca` (the robot
-//! runs ORCA toward the goal or follow point, treating humans as non-reciprocating neighbours) and
-//! `social-force` (Helbing's social force model). All read the target from `task::navigation_target`
-//! so they honour the guidance's goal, follow distance and speed limit the same way.
+//! Baseline robot policies, selectable by name: `linear` (straight at the target), `orca` (CrowdNav's
+//! ORCA robot, as the paper runs it: only the task target from the guidance), `orca-social` (the
+//! same solver honouring the social distance and speed limit) and `social-force` (Helbing's social
+//! force model). All read the target from `task::navigation_target`.
 
 mod linear;
 mod orca;
 mod social_force;
 
 pub use linear::Linear;
-pub use orca::OrcaPolicy;
+pub use orca::{OrcaPolicy, SocialOrcaPolicy};
 pub use social_force::SocialForce;
 
 use crate::policy::Policy;
 
 /// The names `by_name` accepts.
-pub const NAMES: &[&str] = &["linear", "orca", "social-force"];
+pub const NAMES: &[&str] = &["linear", "orca", "orca-social", "social-force"];
 
 /// The baseline called `name`, for a control period of `time_step` seconds.
 pub fn by_name(name: &str, time_step: f64) -> Option<Box<dyn Policy>> {
     match name {
         "linear" => Some(Box::new(Linear { time_step })),
         "orca" => Some(Box::new(OrcaPolicy::new(time_step))),
+        "orca-social" => Some(Box::new(SocialOrcaPolicy::new(time_step))),
         "social-force" => Some(Box::new(SocialForce::new(time_step))),
         _ => None,
     }

@@ -1,16 +1,32 @@
-//! `orca`: the robot runs ORCA toward its target. Humans are neighbours with their observed velocity;
-//! as in CrowdNav they do not see the robot, so the robot's half share of avoidance is often not
-//! enough, which is ORCA's known weakness in this setting. The robot's radius is inflated by the
-//! active social distance, so the guidance's distance preference is honoured where ORCA can.
+//! The two ORCA robots.
+//!
+//! `orca` is CrowdNav's ORCA robot, as the paper's Table 1 runs it (vita-epfl/CrowdNav
+//! `crowd_sim/envs/policy/orca.py`): every agent's radius plus 0.01 m, neighbour distance 10,
+//! 10 neighbours, time horizons 5 s, speed up to the robot's v_pref, and a preferred velocity of unit
+//! length toward the target (the raw offset inside 1 m, so it slows down on arrival). It takes only
+//! the task target from the guidance (the goal, or the follow point in HF); distance, speed and norm
+//! preferences are not its concern, though the safety filter's speed limit still bounds it. Humans
+//! are neighbours with their observed velocity; in CrowdNav's invisible setting they do not avoid
+//! the robot, so its half share of the avoidance is often not enough: ORCA's known weakness there.
+//!
+//! `orca-social` is the same solver made preference-aware: the robot's radius is inflated by the
+//! active social distance, it keeps the speed limit, and it slows so one step does not overshoot.
 
-use crate::geometry::Vec2;
+use crate::geometry::{Vec2, clamp_norm};
 use crate::guidance::Guidance;
 use crate::observation::Observation;
 use crate::orca::{Obstacles, OrcaAgent, OrcaParams, OrcaScratch, compute_velocity};
 use crate::policy::Policy;
 use crate::task::navigation_target;
 
-pub struct OrcaPolicy {
+/// CrowdNav's robot v_pref (m/s), the speed its ORCA robot plans with.
+pub const CROWDNAV_V_PREF: f64 = 1.0;
+/// What CrowdNav adds to every radius in its ORCA simulations (metres; its `safety_space` is 0 at
+/// test time).
+pub const CROWDNAV_RADIUS_MARGIN: f64 = 0.01;
+
+/// The ORCA solver and its buffers, shared by both robots.
+struct Solver {
     time_step: f64,
     params: OrcaParams,
     obstacles: Obstacles,
@@ -18,8 +34,8 @@ pub struct OrcaPolicy {
     scratch: OrcaScratch,
 }
 
-impl OrcaPolicy {
-    pub fn new(time_step: f64) -> Self {
+impl Solver {
+    fn new(time_step: f64) -> Self {
         Self {
             time_step,
             params: OrcaParams::default(),
@@ -27,6 +43,37 @@ impl OrcaPolicy {
             neighbors: Vec::new(),
             scratch: OrcaScratch::default(),
         }
+    }
+
+    /// The robot's new velocity given itself and each observed human's radius.
+    fn solve(&mut self, me: &OrcaAgent, obs: &Observation, radius: impl Fn(u32, f64) -> f64) -> Vec2 {
+        self.neighbors.clear();
+        self.neighbors.extend(obs.humans.iter().map(|h| OrcaAgent {
+            position: h.position(),
+            velocity: h.velocity(),
+            pref_velocity: h.velocity(),
+            radius: radius(h.id, h.radius),
+            max_speed: h.velocity().norm(),
+        }));
+        compute_velocity(
+            me,
+            &self.neighbors,
+            &self.obstacles,
+            &self.params,
+            self.time_step,
+            &mut self.scratch,
+        )
+    }
+}
+
+/// `orca`: CrowdNav's ORCA robot.
+pub struct OrcaPolicy {
+    solver: Solver,
+}
+
+impl OrcaPolicy {
+    pub fn new(time_step: f64) -> Self {
+        Self { solver: Solver::new(time_step) }
     }
 }
 
@@ -38,32 +85,48 @@ impl Policy for OrcaPolicy {
     fn act(&mut self, obs: &Observation, guidance: &Guidance) -> Vec2 {
         let Some(target) = navigation_target(obs, guidance) else { return Vec2::zeros() };
         let position = obs.robot.position();
-        let pref = super::toward(position, target, guidance.max_speed, self.time_step);
         let me = OrcaAgent {
             position,
             velocity: obs.robot.velocity(),
-            pref_velocity: pref,
+            pref_velocity: clamp_norm(target - position, CROWDNAV_V_PREF),
+            radius: obs.robot.radius + CROWDNAV_RADIUS_MARGIN,
+            max_speed: CROWDNAV_V_PREF,
+        };
+        self.solver.solve(&me, obs, |_, r| r + CROWDNAV_RADIUS_MARGIN)
+    }
+}
+
+/// `orca-social`: ORCA with the robot's radius inflated by the social distance, within the speed
+/// limit.
+pub struct SocialOrcaPolicy {
+    solver: Solver,
+}
+
+impl SocialOrcaPolicy {
+    pub fn new(time_step: f64) -> Self {
+        Self { solver: Solver::new(time_step) }
+    }
+}
+
+impl Policy for SocialOrcaPolicy {
+    fn name(&self) -> &str {
+        "orca-social"
+    }
+
+    fn act(&mut self, obs: &Observation, guidance: &Guidance) -> Vec2 {
+        let Some(target) = navigation_target(obs, guidance) else { return Vec2::zeros() };
+        let position = obs.robot.position();
+        let me = OrcaAgent {
+            position,
+            velocity: obs.robot.velocity(),
+            pref_velocity: super::toward(position, target, guidance.max_speed, self.solver.time_step),
             radius: obs.robot.radius + guidance.social_distance_m,
             max_speed: guidance.max_speed,
         };
-        self.neighbors.clear();
         let user = obs.user_id.or(guidance.user_id);
-        self.neighbors.extend(obs.humans.iter().map(|h| OrcaAgent {
-            position: h.position(),
-            velocity: h.velocity(),
-            pref_velocity: h.velocity(),
-            // The user is followed at the follow distance, not kept at the social distance: take the
-            // inflation back out of the pair's combined radius.
-            radius: if Some(h.id) == user { h.radius - guidance.social_distance_m } else { h.radius },
-            max_speed: h.velocity().norm(),
-        }));
-        compute_velocity(
-            &me,
-            &self.neighbors,
-            &self.obstacles,
-            &self.params,
-            self.time_step,
-            &mut self.scratch,
-        )
+        // The user is followed at the follow distance, not kept at the social distance: take the
+        // inflation back out of the pair's combined radius.
+        let social = guidance.social_distance_m;
+        self.solver.solve(&me, obs, |id, r| if Some(id) == user { r - social } else { r })
     }
 }

@@ -101,6 +101,8 @@ pub struct LanguageContext<'a> {
     /// Goals are sampled inside [-w, w] on both axes.
     pub arena_half_width: f64,
     pub robot_position: Point,
+    /// A goal the scene fixes (a P2P request names this one instead of drawing one).
+    pub goal: Option<Point>,
 }
 
 /// The opening request of an episode: a P2P request always names a goal; an HF request sets the user
@@ -147,7 +149,7 @@ impl Scene<'_> {
         }
         let g = self.current;
         template.parts.iter().all(|part| match part {
-            Place => !self.places().is_empty(),
+            Place => !self.places().is_empty() && (self.must_change || self.ctx.goal.is_none()),
             MoreRoom => !self.must_change || g.social_distance_m < SOCIAL_DISTANCE_RANGE.max,
             Closer => !self.must_change || g.social_distance_m > SOCIAL_DISTANCE_RANGE.min,
             Slower => !self.must_change || g.max_speed > MAX_SPEED_RANGE.min,
@@ -198,7 +200,10 @@ fn speak<R: Rng>(
     for part in template.parts {
         let filled = match part {
             Goal | GoalXy | GoalPair => {
-                let p = sample_goal(rng, scene.ctx, g.goal);
+                let p = match scene.ctx.goal {
+                    Some(fixed) if !scene.must_change => fixed,
+                    _ => sample_goal(rng, scene.ctx, g.goal),
+                };
                 patch.goal = Some(p);
                 // A phrasing may write the goal in another form than the part's own slot.
                 for (slot, form) in [("{goal}", Goal), ("{xy}", GoalXy), ("{pair}", GoalPair)] {
@@ -395,6 +400,7 @@ mod tests {
             landmarks: marks,
             arena_half_width: 6.0,
             robot_position: Point::new(0.0, -4.0),
+            goal: None,
         }
     }
 
