@@ -138,13 +138,14 @@ impl Server {
         for problem in &problems {
             tracing::warn!("{problem}; the methods that need this model are unavailable");
         }
-        // SALM itself when its model loaded; otherwise the best method that needs no model.
+        // SALM itself when its model loaded; otherwise the best method that needs no model and still
+        // honours the preferences (the paper's `orca` takes only the goal).
         let default_method = match &settings.default_method {
             Some(m) => m.clone(),
             None if rlnm.is_some() => "salm".to_string(),
             None => {
-                tracing::warn!("no RLNM model: episodes default to `orca` instead of `salm`");
-                "orca".to_string()
+                tracing::warn!("no RLNM model: episodes default to `orca-social` instead of `salm`");
+                "orca-social".to_string()
             }
         };
         let nav_cfg = NavigatorConfig {
