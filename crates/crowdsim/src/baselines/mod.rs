@@ -8,7 +8,7 @@ mod orca;
 mod social_force;
 
 pub use linear::Linear;
-pub use orca::{OrcaPolicy, SocialOrcaPolicy};
+pub use orca::OrcaPolicy;
 pub use social_force::SocialForce;
 
 use crate::policy::Policy;
@@ -20,8 +20,8 @@ pub const NAMES: &[&str] = &["linear", "orca", "orca-social", "social-force"];
 pub fn by_name(name: &str, time_step: f64) -> Option<Box<dyn Policy>> {
     match name {
         "linear" => Some(Box::new(Linear { time_step })),
-        "orca" => Some(Box::new(OrcaPolicy::new(time_step))),
-        "orca-social" => Some(Box::new(SocialOrcaPolicy::new(time_step))),
+        "orca" => Some(Box::new(OrcaPolicy::crowdnav(time_step))),
+        "orca-social" => Some(Box::new(OrcaPolicy::social(time_step))),
         "social-force" => Some(Box::new(SocialForce::new(time_step))),
         _ => None,
     }

@@ -66,67 +66,67 @@ impl Solver {
     }
 }
 
-/// `orca`: CrowdNav's ORCA robot.
+/// Which of the two robots.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Flavour {
+    /// `orca`: CrowdNav's ORCA robot.
+    Crowdnav,
+    /// `orca-social`: the radius inflated by the social distance, within the speed limit.
+    Social,
+}
+
+/// An ORCA robot: `orca` or `orca-social` (see the module comment).
 pub struct OrcaPolicy {
     solver: Solver,
+    flavour: Flavour,
 }
 
 impl OrcaPolicy {
-    pub fn new(time_step: f64) -> Self {
-        Self { solver: Solver::new(time_step) }
+    /// `orca`: CrowdNav's ORCA robot.
+    pub fn crowdnav(time_step: f64) -> Self {
+        Self { solver: Solver::new(time_step), flavour: Flavour::Crowdnav }
+    }
+
+    /// `orca-social`: ORCA with the robot's radius inflated by the social distance, within the
+    /// speed limit.
+    pub fn social(time_step: f64) -> Self {
+        Self { solver: Solver::new(time_step), flavour: Flavour::Social }
     }
 }
 
 impl Policy for OrcaPolicy {
     fn name(&self) -> &str {
-        "orca"
+        match self.flavour {
+            Flavour::Crowdnav => "orca",
+            Flavour::Social => "orca-social",
+        }
     }
 
     fn act(&mut self, obs: &Observation, guidance: &Guidance) -> Vec2 {
         let Some(target) = navigation_target(obs, guidance) else { return Vec2::zeros() };
         let position = obs.robot.position();
-        let me = OrcaAgent {
-            position,
-            velocity: obs.robot.velocity(),
-            pref_velocity: clamp_norm(target - position, CROWDNAV_V_PREF),
-            radius: obs.robot.radius + CROWDNAV_RADIUS_MARGIN,
-            max_speed: CROWDNAV_V_PREF,
+        let (pref_velocity, radius, max_speed) = match self.flavour {
+            Flavour::Crowdnav => (
+                clamp_norm(target - position, CROWDNAV_V_PREF),
+                obs.robot.radius + CROWDNAV_RADIUS_MARGIN,
+                CROWDNAV_V_PREF,
+            ),
+            Flavour::Social => (
+                super::toward(position, target, guidance.max_speed, self.solver.time_step),
+                obs.robot.radius + guidance.social_distance_m,
+                guidance.max_speed,
+            ),
         };
-        self.solver.solve(&me, obs, |_, r| r + CROWDNAV_RADIUS_MARGIN)
-    }
-}
-
-/// `orca-social`: ORCA with the robot's radius inflated by the social distance, within the speed
-/// limit.
-pub struct SocialOrcaPolicy {
-    solver: Solver,
-}
-
-impl SocialOrcaPolicy {
-    pub fn new(time_step: f64) -> Self {
-        Self { solver: Solver::new(time_step) }
-    }
-}
-
-impl Policy for SocialOrcaPolicy {
-    fn name(&self) -> &str {
-        "orca-social"
-    }
-
-    fn act(&mut self, obs: &Observation, guidance: &Guidance) -> Vec2 {
-        let Some(target) = navigation_target(obs, guidance) else { return Vec2::zeros() };
-        let position = obs.robot.position();
-        let me = OrcaAgent {
-            position,
-            velocity: obs.robot.velocity(),
-            pref_velocity: super::toward(position, target, guidance.max_speed, self.solver.time_step),
-            radius: obs.robot.radius + guidance.social_distance_m,
-            max_speed: guidance.max_speed,
-        };
-        let user = obs.user_id.or(guidance.user_id);
-        // The user is followed at the follow distance, not kept at the social distance: take the
-        // inflation back out of the pair's combined radius.
-        let social = guidance.social_distance_m;
-        self.solver.solve(&me, obs, |id, r| if Some(id) == user { r - social } else { r })
+        let me = OrcaAgent { position, velocity: obs.robot.velocity(), pref_velocity, radius, max_speed };
+        match self.flavour {
+            Flavour::Crowdnav => self.solver.solve(&me, obs, |_, r| r + CROWDNAV_RADIUS_MARGIN),
+            Flavour::Social => {
+                // The user is followed at the follow distance, not kept at the social distance: take
+                // the inflation back out of the pair's combined radius.
+                let user = obs.user_id.or(guidance.user_id);
+                let social = guidance.social_distance_m;
+                self.solver.solve(&me, obs, |id, r| if Some(id) == user { r - social } else { r })
+            }
+        }
     }
 }
