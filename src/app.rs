@@ -129,12 +129,20 @@ impl Server {
             let offline = LanguageBlocks::new(&LlmBackend::Offline, prompts, Arc::new(writer.clone()))?;
             language.insert("offline".to_string(), offline);
         }
-        let (rlnm, navistar, problems) = navigator::load_models(
-            navigator::METHODS,
-            &settings.rlnm_model,
-            &settings.navistar_model,
-            settings.ort_library.as_deref(),
-        );
+        let mut nav_cfg = NavigatorConfig {
+            time_step: settings.time_step_s,
+            mode: settings.default_mode,
+            language: Some(blocks),
+            demos: Some(Arc::new(DemoBank::new(store.demonstrations(MAX_DEMONSTRATIONS).await?))),
+            ..NavigatorConfig::default()
+        };
+        let paths = navigator::ModelPaths {
+            rlnm: &settings.rlnm_model,
+            navistar: &settings.navistar_model,
+            cadrl: &settings.cadrl_model,
+            library: settings.ort_library.as_deref(),
+        };
+        let problems = navigator::load_models(navigator::METHODS, paths, &mut nav_cfg);
         for problem in &problems {
             tracing::warn!("{problem}; the methods that need this model are unavailable");
         }
@@ -142,20 +150,11 @@ impl Server {
         // honours the preferences (the paper's `orca` takes only the goal).
         let default_method = match &settings.default_method {
             Some(m) => m.clone(),
-            None if rlnm.is_some() => "salm".to_string(),
+            None if nav_cfg.rlnm.is_some() => "salm".to_string(),
             None => {
                 tracing::warn!("no RLNM model: episodes default to `orca-social` instead of `salm`");
                 "orca-social".to_string()
             }
-        };
-        let nav_cfg = NavigatorConfig {
-            time_step: settings.time_step_s,
-            mode: settings.default_mode,
-            language: Some(blocks),
-            demos: Some(Arc::new(DemoBank::new(store.demonstrations(MAX_DEMONSTRATIONS).await?))),
-            rlnm,
-            navistar,
-            ..NavigatorConfig::default()
         };
         navigator::build(&default_method, &nav_cfg).map_err(|e| AppError::Method(e.to_string()))?;
         let default_llm = backend.name().to_string();

@@ -155,9 +155,11 @@ settings! {
         rlnm_model: PathBuf = PathBuf::from(crate::rlnm::DEFAULT_RLNM_MODEL), "SALM_RLNM_MODEL";
         /// The NaviSTAR model (method `navistar`).
         navistar_model: PathBuf = PathBuf::from(crate::rlnm::DEFAULT_NAVISTAR_MODEL), "SALM_NAVISTAR_MODEL";
+        /// The CADRL value network (method `cadrl`).
+        cadrl_model: PathBuf = PathBuf::from(crate::cadrl::DEFAULT_CADRL_MODEL), "SALM_CADRL_MODEL";
     }
     optional {
-        /// Method of an episode that does not name one. Unset: `salm`, or `orca` when the RLNM model
+        /// Method of an episode that does not name one. Unset: `salm`, or `orca-social` when the RLNM model
         /// could not be loaded (the log says why).
         default_method: String, "SALM_DEFAULT_METHOD";
         /// Base URL clients reach this server at (for `ws_url`), e.g. `http://robot-gw:8080`.

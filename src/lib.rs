@@ -3,6 +3,7 @@
 
 pub mod api;
 pub mod app;
+pub mod cadrl;
 pub mod cli;
 pub mod config;
 pub mod episode;

@@ -26,6 +26,9 @@ pub struct ModelArgs {
     /// The NaviSTAR model (`navistar`).
     #[arg(long, env = "SALM_NAVISTAR_MODEL", default_value = crate::rlnm::DEFAULT_NAVISTAR_MODEL)]
     pub navistar_model: std::path::PathBuf,
+    /// The CADRL value network (`cadrl`).
+    #[arg(long, env = "SALM_CADRL_MODEL", default_value = crate::cadrl::DEFAULT_CADRL_MODEL)]
+    pub cadrl_model: std::path::PathBuf,
     /// ONNX Runtime shared library (default: `ORT_DYLIB_PATH`).
     #[arg(long, env = "SALM_ORT_LIBRARY")]
     pub ort_library: Option<std::path::PathBuf>,
@@ -38,18 +41,20 @@ impl ModelArgs {
         methods: &[&str],
         cfg: &mut crate::navigator::NavigatorConfig,
     ) -> anyhow::Result<()> {
-        let (rlnm, navistar, problems) = crate::navigator::load_models(
-            methods,
-            &self.rlnm_model,
-            &self.navistar_model,
-            self.ort_library.as_deref(),
-        );
+        let problems = crate::navigator::load_models(methods, self.paths(), cfg);
         if let Some(problem) = problems.first() {
             anyhow::bail!("{problem}");
         }
-        cfg.rlnm = rlnm;
-        cfg.navistar = navistar;
         Ok(())
+    }
+
+    pub fn paths(&self) -> crate::navigator::ModelPaths<'_> {
+        crate::navigator::ModelPaths {
+            rlnm: &self.rlnm_model,
+            navistar: &self.navistar_model,
+            cadrl: &self.cadrl_model,
+            library: self.ort_library.as_deref(),
+        }
     }
 }
 

@@ -50,20 +50,11 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         }
         // Every paper row this build has; rows whose model cannot load are reported, not fatal.
         None => {
-            let models = &args.harness.models;
             let wanted: Vec<&str> =
                 PAPER.iter().map(|r| r.method).filter(|m| navigator::METHODS.contains(m)).collect();
-            let (rlnm, navistar, problems) = navigator::load_models(
-                &wanted,
-                &models.rlnm_model,
-                &models.navistar_model,
-                models.ort_library.as_deref(),
-            );
-            for p in problems {
+            for p in navigator::load_models(&wanted, args.harness.models.paths(), &mut cfg) {
                 eprintln!("table: {p}");
             }
-            cfg.rlnm = rlnm;
-            cfg.navistar = navistar;
             let mut available =
                 |m: &str| navigator::build(m, &cfg).map_err(|e| skipped.push(e.to_string())).is_ok();
             wanted.into_iter().filter(|m| available(m)).map(String::from).collect()

@@ -12,6 +12,7 @@ use std::sync::Arc;
 use crowdsim::{Guidance, Observation, Policy, Vec2, baselines};
 use serde::Serialize;
 
+use crate::cadrl::{CadrlEngine, CadrlNavigator};
 use crate::config::Mode;
 use crate::fusion::safety::{self, SafetyRule};
 use crate::llm::blocks::LanguageBlocks;
@@ -90,6 +91,8 @@ pub struct NavigatorConfig {
     pub rlnm: Option<RlnmEngine>,
     /// The NaviSTAR model, when loaded (`navistar`).
     pub navistar: Option<RlnmEngine>,
+    /// The CADRL value network, when loaded (`cadrl`).
+    pub cadrl: Option<CadrlEngine>,
     /// The robot's preferred speed (m/s), which observations do not carry.
     pub robot_v_pref: f64,
     /// The decoder's acceleration limit (m/s^2): a fused command changes the robot's current
@@ -130,6 +133,7 @@ impl Default for NavigatorConfig {
             demos: None,
             rlnm: None,
             navistar: None,
+            cadrl: None,
             robot_v_pref: 1.0,
             max_accel: DEFAULT_MAX_ACCEL,
         }
@@ -145,31 +149,51 @@ pub enum BuildError {
 }
 
 /// Every method name `build` accepts; the RLNM-based ones need their model loaded.
-pub const METHODS: &[&str] =
-    &["linear", "orca", "orca-social", "social-force", "sa-lnm", "sa-rlnm", "navistar", "sa-lfm", "salm"];
+pub const METHODS: &[&str] = &[
+    "linear",
+    "orca",
+    "orca-social",
+    "social-force",
+    "cadrl",
+    "sa-lnm",
+    "sa-rlnm",
+    "navistar",
+    "sa-lfm",
+    "salm",
+];
 
 /// Methods that run the guidance-conditioned RLNM.
 pub fn needs_rlnm(method: &str) -> bool {
     matches!(method, "sa-rlnm" | "sa-lfm" | "salm")
 }
 
-/// Loads the RLNM models a set of methods needs (each at most once). A model that cannot be loaded
-/// is left out with the reason, so the methods that need it fail with that reason when built.
-pub fn load_models(
-    methods: &[&str],
-    rlnm_model: &Path,
-    navistar_model: &Path,
-    library: Option<&Path>,
-) -> (Option<RlnmEngine>, Option<RlnmEngine>, Vec<String>) {
+/// Where the ONNX models are.
+#[derive(Debug, Clone, Copy)]
+pub struct ModelPaths<'a> {
+    pub rlnm: &'a Path,
+    pub navistar: &'a Path,
+    pub cadrl: &'a Path,
+    /// The ONNX Runtime library (`None`: `ORT_DYLIB_PATH`).
+    pub library: Option<&'a Path>,
+}
+
+/// Loads the models a set of methods needs (each at most once) into `cfg`. A model that cannot be
+/// loaded is left out and its reason returned, so the methods that need it fail with that reason
+/// when built.
+pub fn load_models(methods: &[&str], paths: ModelPaths, cfg: &mut NavigatorConfig) -> Vec<String> {
     let mut problems = Vec::new();
     let mut load = |path: &Path| {
-        let mut cfg = RlnmConfig::new(path);
-        cfg.library = library.map(Path::to_path_buf);
-        rlnm::load(&cfg).map_err(|e| problems.push(e.to_string())).ok()
+        let mut rlnm_cfg = RlnmConfig::new(path);
+        rlnm_cfg.library = paths.library.map(Path::to_path_buf);
+        rlnm::load(&rlnm_cfg).map_err(|e| problems.push(e.to_string())).ok()
     };
-    let rlnm = methods.iter().any(|m| needs_rlnm(m)).then(|| load(rlnm_model)).flatten();
-    let navistar = methods.contains(&"navistar").then(|| load(navistar_model)).flatten();
-    (rlnm, navistar, problems)
+    cfg.rlnm = methods.iter().any(|m| needs_rlnm(m)).then(|| load(paths.rlnm)).flatten();
+    cfg.navistar = methods.contains(&"navistar").then(|| load(paths.navistar)).flatten();
+    cfg.cadrl = methods
+        .contains(&"cadrl")
+        .then(|| CadrlEngine::load(paths.cadrl, paths.library).map_err(|e| problems.push(e.to_string())).ok())
+        .flatten();
+    problems
 }
 
 fn engine(method: &str, engine: &Option<RlnmEngine>, which: &str) -> Result<RlnmEngine, BuildError> {
@@ -220,6 +244,14 @@ pub fn build(method: &str, cfg: &NavigatorConfig) -> Result<Box<dyn Navigator>, 
         "sa-rlnm" => Ok(Box::new(RlnmNavigator::new(rlnm_policy(engine(method, &cfg.rlnm, "RLNM")?)))),
         "navistar" => {
             Ok(Box::new(RlnmNavigator::new(rlnm_policy(engine(method, &cfg.navistar, "NaviSTAR")?))))
+        }
+        "cadrl" => {
+            let engine = cfg.cadrl.clone().ok_or_else(|| BuildError::Unavailable {
+                method: method.to_string(),
+                reason: "the CADRL model is not loaded (see models/README.md; the server logs why at start)"
+                    .into(),
+            })?;
+            Ok(Box::new(CadrlNavigator::new(engine, cfg.robot_v_pref, cfg.time_step)))
         }
         _ => Err(BuildError::Unknown(method.to_string())),
     }

@@ -34,7 +34,7 @@ pub fn library_path(setting: Option<&Path>) -> Result<PathBuf, RlnmError> {
     }
 }
 
-fn runtime(library: &Path) -> Result<&'static ort::environment::Environment, RlnmError> {
+pub(crate) fn runtime(library: &Path) -> Result<&'static ort::environment::Environment, RlnmError> {
     let fail = |reason: String| RlnmError::Library { path: library.to_path_buf(), reason };
     if !library.is_file() {
         return Err(fail("no such file".into()));

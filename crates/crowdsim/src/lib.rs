@@ -6,6 +6,7 @@
 //! and the metrics that judge an episode against the ground-truth guidance.
 
 pub mod baselines;
+pub mod cadrl;
 pub mod crowd;
 pub mod env;
 pub mod features;
