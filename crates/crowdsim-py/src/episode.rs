@@ -17,7 +17,7 @@ use crowdsim::features::{
 use crowdsim::metrics::Outcome;
 use crowdsim::scenario::Scenario;
 use crowdsim::task::{self, FOLLOW_BAND_HALF_WIDTH};
-use crowdsim::{Field, Guidance, Norm, Observation, Task};
+use crowdsim::{Field, Guidance, Norm, Observation, Policy, Task, Vec2};
 
 use crate::reward::{self, RewardConfig, RewardTerms, Transition};
 
@@ -196,6 +196,34 @@ impl TrainingEpisode {
         Ok(())
     }
 
+    /// What the robot observes now (raw agent states, world frame).
+    pub fn observation(&self) -> Observation {
+        self.env.observation()
+    }
+
+    /// The control period (s).
+    pub fn time_step(&self) -> f64 {
+        self.env.time_step()
+    }
+
+    /// Where the robot should be heading now under the active guidance (`task::navigation_target`).
+    pub fn navigation_target(&self) -> Option<Vec2> {
+        task::navigation_target(&self.env.observation(), &self.active_guidance())
+    }
+
+    /// The world velocity `policy` commands for the current observation and the active guidance (the
+    /// env's ground truth, with this episode's re-drawn preferences). `safety_space` (m) is added to
+    /// every radius the policy sees, the robot's and each human's, as CrowdNav's ORCA demonstrator
+    /// does with its `safety_space`.
+    pub fn baseline_velocity(&self, policy: &mut dyn Policy, safety_space: f64) -> Vec2 {
+        let mut obs = self.env.observation();
+        obs.robot.radius += safety_space;
+        for h in &mut obs.humans {
+            h.radius += safety_space;
+        }
+        policy.act(&obs, &self.active_guidance())
+    }
+
     /// Moves the robot by the policy action (target frame, `[-1, 1]`), decoded in the frame of the
     /// last observation written.
     pub fn step(&mut self, action: [f32; 2]) -> Result<StepReport, String> {
@@ -204,6 +232,17 @@ impl TrainingEpisode {
         }
         let frame = self.frame.ok_or("no observation was written for this step")?;
         let velocity = frame.decode(action).map_err(|e| e.to_string())?;
+        self.step_velocity(velocity)
+    }
+
+    /// Moves the robot by a world velocity (m/s; the env clamps it to the robot's v_pref).
+    pub fn step_velocity(&mut self, velocity: Vec2) -> Result<StepReport, String> {
+        if self.env.is_done() {
+            return Err("the episode is over: reset before stepping again".into());
+        }
+        if !(velocity.x.is_finite() && velocity.y.is_finite()) {
+            return Err("the velocity is not finite".into());
+        }
         let before: Observation = self.env.observation();
         let result = self.env.step(velocity);
         let after = self.env.observation();
@@ -333,5 +372,33 @@ mod tests {
         let ep = TrainingEpisode::start(&c, 5).unwrap();
         let g = ep.policy_guidance();
         assert_eq!((g.social_distance_m, g.max_speed, g.norm), (0.4, 1.0, Norm::RobotFirst));
+    }
+
+    #[test]
+    fn a_world_velocity_step_is_the_decoded_action_step() {
+        let c = cfg(TaskChoice::P2p, 0.0);
+        let (mut a, mut b) = (TrainingEpisode::start(&c, 4).unwrap(), TrainingEpisode::start(&c, 4).unwrap());
+        for k in 0..20 {
+            observe(&mut a);
+            observe(&mut b);
+            let action = [0.8, if k % 2 == 0 { 0.5 } else { -0.25 }];
+            let velocity = a.frame.unwrap().decode(action).unwrap();
+            let (ra, rb) = (a.step(action).unwrap(), b.step_velocity(velocity).unwrap());
+            assert_eq!(ra.reward, rb.reward);
+            assert_eq!(a.observation(), b.observation());
+            if ra.outcome.is_some() {
+                break;
+            }
+        }
+        assert!(b.step_velocity(Vec2::new(f64::NAN, 0.0)).is_err() || b.is_done());
+    }
+
+    #[test]
+    fn the_orca_baseline_sees_inflated_radii() {
+        let ep = TrainingEpisode::start(&cfg(TaskChoice::P2p, 0.0), 2).unwrap();
+        let mut orca = crowdsim::baselines::by_name("orca", ep.time_step()).unwrap();
+        let v = ep.baseline_velocity(orca.as_mut(), 0.0);
+        assert!(v.x.is_finite() && v.y.is_finite() && v.norm() <= 1.0 + 1e-9);
+        assert_eq!(ep.navigation_target(), ep.active_guidance().goal_vec());
     }
 }

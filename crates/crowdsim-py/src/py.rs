@@ -8,11 +8,13 @@
 
 use std::collections::HashMap;
 
-use numpy::{AllowTypeChange, PyArray1, PyArrayLike2, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{AllowTypeChange, PyArray1, PyArray2, PyArrayLike2, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crowdsim::Vec2;
+use crowdsim::baselines;
 use crowdsim::features::{self, Conditioning, FeatureSlices};
 use crowdsim::metrics::Outcome;
 use crowdsim::scenario::Scenario;
@@ -122,6 +124,15 @@ impl Batch {
     }
 }
 
+/// What `step_all` moves each env by.
+#[derive(Clone, Copy)]
+enum Actions<'a> {
+    /// Policy actions, `[n * 2]`, target frame, in `[-1, 1]`.
+    Policy(&'a [f32]),
+    /// World velocities, `[n * 2]`, m/s.
+    Velocity(&'a [f64]),
+}
+
 #[pyclass(module = "crowdsim_py._native")]
 pub struct NativeVecEnv {
     config: EpisodeConfig,
@@ -157,12 +168,21 @@ impl NativeVecEnv {
         Ok(batch)
     }
 
-    fn step_all(&mut self, actions: &[f32]) -> Result<Batch, String> {
+    fn episode(&self, i: usize) -> PyResult<&TrainingEpisode> {
+        self.episodes.get(i).and_then(|e| e.as_ref()).ok_or_else(|| {
+            PyValueError::new_err("no such episode (index out of range, or reset() not called)")
+        })
+    }
+
+    fn step_all(&mut self, actions: Actions<'_>) -> Result<Batch, String> {
         let n = self.n();
         let mut b = Batch::new(n);
         for i in 0..n {
             let ep = self.episodes[i].as_mut().ok_or("call reset() before step()")?;
-            let report = ep.step([actions[2 * i], actions[2 * i + 1]])?;
+            let report = match actions {
+                Actions::Policy(a) => ep.step([a[2 * i], a[2 * i + 1]])?,
+                Actions::Velocity(v) => ep.step_velocity(Vec2::new(v[2 * i], v[2 * i + 1]))?,
+            };
             let done = report.outcome.is_some();
             b.reward.push(report.reward as f32);
             b.terminated.push(done && report.outcome != Some(Outcome::Timeout));
@@ -271,43 +291,127 @@ impl NativeVecEnv {
         if !flat.iter().all(|a| a.is_finite()) {
             return Err(PyValueError::new_err("actions must be finite"));
         }
-        let mut b = py.detach(|| self.step_all(&flat)).map_err(PyRuntimeError::new_err)?;
-        let obs = b.observation(py, n)?;
-        let info = PyDict::new(py);
-        info.set_item("outcome", PyArray1::from_vec(py, std::mem::take(&mut b.outcome)))?;
-        info.set_item("episode_return", PyArray1::from_vec(py, std::mem::take(&mut b.episode_return)))?;
-        info.set_item("episode_length", PyArray1::from_vec(py, std::mem::take(&mut b.episode_length)))?;
-        info.set_item(
-            "episode_intrusion_ratio",
-            PyArray1::from_vec(py, std::mem::take(&mut b.episode_intrusion_ratio)),
+        let b = py.detach(|| self.step_all(Actions::Policy(&flat))).map_err(PyRuntimeError::new_err)?;
+        step_result(py, n, b)
+    }
+
+    /// `step` with world velocities (`[n, 2]`, m/s, clamped by the env to the robot's v_pref)
+    /// instead of policy actions: for policies that choose velocities themselves (CADRL's discrete
+    /// action set, a baseline's command). Returns what `step` returns.
+    #[allow(clippy::type_complexity)]
+    fn step_velocity<'py>(
+        &mut self,
+        py: Python<'py>,
+        velocities: PyArrayLike2<'py, f64, AllowTypeChange>,
+    ) -> PyResult<(
+        Bound<'py, PyDict>,
+        Bound<'py, PyAny>,
+        Bound<'py, PyAny>,
+        Bound<'py, PyAny>,
+        Bound<'py, PyDict>,
+    )> {
+        let n = self.n();
+        if velocities.shape() != [n, 2] {
+            return Err(PyValueError::new_err(format!(
+                "velocities must have shape ({n}, 2), got {:?}",
+                velocities.shape()
+            )));
+        }
+        let flat: Vec<f64> = velocities.as_array().iter().copied().collect();
+        if !flat.iter().all(|a| a.is_finite()) {
+            return Err(PyValueError::new_err("velocities must be finite"));
+        }
+        let b = py.detach(|| self.step_all(Actions::Velocity(&flat))).map_err(PyRuntimeError::new_err)?;
+        step_result(py, n, b)
+    }
+
+    /// Env `i`'s raw agent states now, world frame, SI units: a dict with `robot` (float64 `[8]`:
+    /// px, py, vx, vy, radius, gx, gy, v_pref; gx, gy is the navigation target under the active
+    /// guidance, NaN without one), `humans` (float64 `[N, 5]`: px, py, vx, vy, radius, in tracking-id
+    /// order), `human_ids` (uint32 `[N]`), `t` and `time_step` (s).
+    fn raw_state<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyDict>> {
+        let ep = self.episode(i)?;
+        let obs = ep.observation();
+        let target = ep.navigation_target().unwrap_or(Vec2::new(f64::NAN, f64::NAN));
+        let r = &obs.robot;
+        let robot =
+            vec![r.px, r.py, r.vx, r.vy, r.radius, target.x, target.y, self.config.scenario.robot.v_pref];
+        let humans: Vec<Vec<f64>> =
+            obs.humans.iter().map(|h| vec![h.px, h.py, h.vx, h.vy, h.radius]).collect();
+        let humans = if humans.is_empty() {
+            numpy::PyArray2::<f64>::zeros(py, [0, 5], false)
+        } else {
+            PyArray2::from_vec2(py, &humans).map_err(|e| PyRuntimeError::new_err(e.to_string()))?
+        };
+        let d = PyDict::new(py);
+        d.set_item("robot", PyArray1::from_vec(py, robot))?;
+        d.set_item("humans", humans)?;
+        d.set_item(
+            "human_ids",
+            PyArray1::from_vec(py, obs.humans.iter().map(|h| h.id).collect::<Vec<u32>>()),
         )?;
-        info.set_item("episode_seed", PyArray1::from_vec(py, std::mem::take(&mut b.episode_seed)))?;
-        info.set_item("task_hf", PyArray1::from_vec(py, std::mem::take(&mut b.task_hf)))?;
-        info.set_item("feedback_fired", PyArray1::from_vec(py, std::mem::take(&mut b.feedback_fired)))?;
-        info.set_item("min_gap", PyArray1::from_vec(py, std::mem::take(&mut b.min_gap)))?;
-        info.set_item("intrusion", PyArray1::from_vec(py, std::mem::take(&mut b.intrusion)))?;
-        Ok((
-            obs,
-            PyArray1::from_vec(py, b.reward).into_any(),
-            PyArray1::from_vec(py, b.terminated).into_any(),
-            PyArray1::from_vec(py, b.truncated).into_any(),
-            info,
-        ))
+        d.set_item("t", obs.t)?;
+        d.set_item("time_step", ep.time_step())?;
+        Ok(d)
+    }
+
+    /// The world velocity (m/s) that the baseline `name` (`crowdsim::baselines::NAMES`; `orca` is
+    /// CrowdNav's ORCA robot) commands for env `i`'s current observation under the active guidance
+    /// (the env's ground truth), for imitation learning. `safety_space` (m) is added to the robot's
+    /// and every human's radius in what the baseline sees (CrowdNav's ORCA demonstrator uses 0.15).
+    #[pyo3(signature = (i, name = "orca", safety_space = 0.0))]
+    fn baseline_velocity(&self, i: usize, name: &str, safety_space: f64) -> PyResult<(f64, f64)> {
+        if !safety_space.is_finite() || safety_space < 0.0 {
+            return Err(PyValueError::new_err("safety_space must be finite and non-negative"));
+        }
+        let ep = self.episode(i)?;
+        let mut policy = baselines::by_name(name, ep.time_step()).ok_or_else(|| {
+            PyValueError::new_err(format!("unknown baseline `{name}` (one of {:?})", baselines::NAMES))
+        })?;
+        let v = ep.baseline_velocity(policy.as_mut(), safety_space);
+        Ok((v.x, v.y))
     }
 
     /// The guidance env `i` is conditioned on now, as JSON (for debugging and tests).
     fn guidance_json(&self, i: usize) -> PyResult<String> {
-        let ep = self
-            .episodes
-            .get(i)
-            .and_then(|e| e.as_ref())
-            .ok_or_else(|| PyValueError::new_err("no such episode"))?;
+        let ep = self.episode(i)?;
         let g = ep.policy_guidance();
         Ok(format!(
             "{{\"task\": \"{}\", \"social_distance_m\": {}, \"max_speed\": {}, \"norm\": \"{}\", \"follow_distance_m\": {}}}",
             g.task, g.social_distance_m, g.max_speed, g.norm, g.follow_distance_m
         ))
     }
+}
+
+/// `(obs, reward, terminated, truncated, info)` of one step, as numpy arrays.
+#[allow(clippy::type_complexity)]
+fn step_result<'py>(
+    py: Python<'py>,
+    n: usize,
+    mut b: Batch,
+) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyDict>)>
+{
+    let obs = b.observation(py, n)?;
+    let info = PyDict::new(py);
+    info.set_item("outcome", PyArray1::from_vec(py, std::mem::take(&mut b.outcome)))?;
+    info.set_item("episode_return", PyArray1::from_vec(py, std::mem::take(&mut b.episode_return)))?;
+    info.set_item("episode_length", PyArray1::from_vec(py, std::mem::take(&mut b.episode_length)))?;
+    info.set_item(
+        "episode_intrusion_ratio",
+        PyArray1::from_vec(py, std::mem::take(&mut b.episode_intrusion_ratio)),
+    )?;
+    info.set_item("episode_seed", PyArray1::from_vec(py, std::mem::take(&mut b.episode_seed)))?;
+    info.set_item("task_hf", PyArray1::from_vec(py, std::mem::take(&mut b.task_hf)))?;
+    info.set_item("feedback_fired", PyArray1::from_vec(py, std::mem::take(&mut b.feedback_fired)))?;
+    info.set_item("min_gap", PyArray1::from_vec(py, std::mem::take(&mut b.min_gap)))?;
+    info.set_item("intrusion", PyArray1::from_vec(py, std::mem::take(&mut b.intrusion)))?;
+    Ok((
+        obs,
+        PyArray1::from_vec(py, b.reward).into_any(),
+        PyArray1::from_vec(py, b.terminated).into_any(),
+        PyArray1::from_vec(py, b.truncated).into_any(),
+        info,
+    ))
 }
 
 #[pymodule]

@@ -5,6 +5,11 @@ Rust with auto-reset. Both return the policy input exactly as `crowdsim::feature
 server (layout documented there): a dict of float32 arrays `human [H, N_MAX, F_H]`, `mask [H, N_MAX]`,
 `robot [F_R]`, `guidance [F_G]` (with a leading batch axis in the vector env). Actions are `[ax, ay]` in
 [-1, 1], in the frame whose x axis points at the navigation target, scaled by the speed limit.
+
+For policies that work on raw agent states (CADRL, training/cadrl.py) both envs also give
+`raw_state()` (world-frame robot and human states, the navigation target, v_pref), take world
+velocities in `step_velocity()`, and give a baseline's command for the current observation in
+`baseline_velocity()` (the `orca` demonstrator of imitation learning).
 """
 
 from __future__ import annotations
@@ -91,6 +96,32 @@ class CrowdEnv(gym.Env):
         """The guidance the policy is conditioned on now, as JSON."""
         return self._native.guidance_json(0)
 
+    def raw_state(self) -> dict:
+        """Raw agent states now, world frame, SI units: `robot` float64 [8] (px, py, vx, vy, radius,
+        gx, gy, v_pref; gx, gy the navigation target, NaN without one), `humans` float64 [N, 5] (px, py,
+        vx, vy, radius, by tracking id), `human_ids` uint32 [N], `t` and `time_step` (s)."""
+        return self._native.raw_state(0)
+
+    def baseline_velocity(self, name: str = "orca", safety_space: float = 0.0) -> np.ndarray:
+        """World velocity (m/s) the baseline `name` commands now, under the env's ground-truth guidance;
+        `safety_space` (m) is added to every radius it sees."""
+        return np.array(self._native.baseline_velocity(0, name, float(safety_space)))
+
+    def step_velocity(self, velocity):
+        """`step` with a world velocity (m/s, clamped by the env to the robot's v_pref) instead of a
+        policy action."""
+        velocity = np.asarray(velocity, dtype=np.float64).reshape(1, 2)
+        obs, reward, terminated, truncated, info = self._native.step_velocity(velocity)
+        info = {k: v[0].item() for k, v in info.items()}
+        info["outcome_name"] = OUTCOMES[info["outcome"]]
+        return (
+            {k: v[0] for k, v in obs.items()},
+            float(reward[0]),
+            bool(terminated[0]),
+            bool(truncated[0]),
+            info,
+        )
+
 
 class VecCrowdEnv:
     """`n` episodes stepped together in Rust, auto-reset (the obs of a finished env is the first of its
@@ -118,3 +149,16 @@ class VecCrowdEnv:
 
     def guidance(self, i: int) -> str:
         return self._native.guidance_json(i)
+
+    def raw_state(self, i: int) -> dict:
+        """Env `i`'s raw agent states (see `CrowdEnv.raw_state`)."""
+        return self._native.raw_state(i)
+
+    def baseline_velocity(self, i: int, name: str = "orca", safety_space: float = 0.0) -> np.ndarray:
+        """Env `i`'s baseline command (see `CrowdEnv.baseline_velocity`)."""
+        return np.array(self._native.baseline_velocity(i, name, float(safety_space)))
+
+    def step_velocity(self, velocities):
+        """`step` with world velocities `[n, 2]` (m/s)."""
+        velocities = np.asarray(velocities, dtype=np.float64).reshape(self.num_envs, 2)
+        return self._native.step_velocity(velocities)
