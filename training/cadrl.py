@@ -270,7 +270,8 @@ def clamp(v: np.ndarray, v_pref: float) -> np.ndarray:
 
 def run_episode(env: CrowdEnv, seed: int, choose, p, record: bool):
     """One episode; `choose(state) -> world velocity`. Returns (outcome code, time, states, rewards),
-    states being the joint states (robot, first human) before each step when `record`."""
+    states being the joint states (robot, first human) before each step and, last, the one after
+    the final step when `record` (so `len(states) == len(rewards) + 1`)."""
     env.reset(seed=seed)
     states, rewards = [], []
     while True:
@@ -283,7 +284,10 @@ def run_episode(env: CrowdEnv, seed: int, choose, p, record: bool):
         if record:
             rewards.append(env_reward(s, v, outcome, p))
         if term or trunc:
-            return outcome, env.raw_state()["t"], states, rewards
+            end = env.raw_state()
+            if record:
+                states.append(joint_states(end["robot"], end["humans"][0]))
+            return outcome, end["t"], states, rewards
 
 
 class Memory:
@@ -328,14 +332,17 @@ def il_values(rewards, gamma_bar):
     return out
 
 
-def rl_values(states, rewards, target: ValueNetwork, gamma_bar):
-    """r_i + gamma_bar V_target(s_{i+1}); r_i for the last step."""
+def rl_values(states, rewards, target: ValueNetwork, gamma_bar, bootstrap_last: bool = False):
+    """r_i + gamma_bar V_target(s_{i+1}) for the `len(rewards)` steps (`states` holds one state more:
+    the one after the last step); r_i alone at the last step (a terminal state) unless
+    `bootstrap_last` (a time-out: the episode was cut, not ended)."""
     rewards = np.asarray(rewards, dtype=np.float64)
     out = rewards.copy()
-    if len(states) > 1:
+    n = len(rewards) if bootstrap_last else len(rewards) - 1
+    if n > 0:
         with torch.no_grad():
-            nxt = target(torch.from_numpy(np.stack(states[1:]).astype(np.float32))).numpy()[:, 0]
-        out[:-1] += gamma_bar * nxt
+            nxt = target(torch.from_numpy(np.stack(states[1:n + 1]).astype(np.float32))).numpy()[:, 0]
+        out[:n] += gamma_bar * nxt
     return out
 
 
@@ -384,6 +391,9 @@ def parse_args(argv=None):
     a("--epsilon-end", type=float, default=0.1)
     a("--epsilon-decay", type=int, default=4000, help="RL episodes over which epsilon falls")
     a("--target-update-interval", type=int, default=50)
+    a("--store-timeouts", action="store_true",
+      help="also learn from timed-out episodes, bootstrapping the last step (CrowdNav keeps only success and "
+           "collision episodes; off by default)")
     a("--checkpoint-interval", type=int, default=250, help="RL episodes between checkpoints")
     a("--log-interval", type=int, default=100, help="RL episodes per curve row")
     a("--evaluation-interval", type=int, default=1000,
@@ -536,7 +546,7 @@ def train(args):
                 env, seed, lambda s: env.baseline_velocity(args.il_policy, args.il_safety_space), params, True)
             outcomes.append(outcome)
             if outcome in (1, 2):
-                memory.push(np.stack(states).astype(np.float32),
+                memory.push(np.stack(states[:-1]).astype(np.float32),
                             il_values(rewards, gamma_bar_of(float(env.raw_state()["robot"][7]))))
         il_success = outcomes.count(1) / len(outcomes)
         print(f"IL demonstrations: {args.il_episodes} episodes, success {il_success:.3f}, collision "
@@ -588,9 +598,10 @@ def train(args):
 
         seed = args.train_seed + args.il_episodes + ep
         outcome, _, states, rewards = run_episode(env, seed, choose, params, True)
-        if outcome in (1, 2):
+        if outcome in (1, 2) or (outcome == 3 and args.store_timeouts):
             v_pref = float(env.raw_state()["robot"][7])
-            memory.push(np.stack(states).astype(np.float32), rl_values(states, rewards, target, gamma_bar_of(v_pref)))
+            values = rl_values(states, rewards, target, gamma_bar_of(v_pref), bootstrap_last=outcome == 3)
+            memory.push(np.stack(states[:-1]).astype(np.float32), values)
         model.train()
         losses = 0.0
         for _ in range(args.train_batches):
@@ -619,6 +630,7 @@ def train(args):
             model.eval()
             row = validate(model, params, train_text, test_text, args, episode=ep)
             row["wall_s"] = round(time.time() - t_start, 1)
+            torch.save(model.state_dict(), run / f"val-{ep}.pt")
             state["curve"].append(row)
             print(row, flush=True)
         if ep % args.checkpoint_interval == 0 or ep == args.rl_episodes:

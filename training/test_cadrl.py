@@ -96,11 +96,14 @@ def test_value_targets():
     gb = 0.9 ** 0.25
     np.testing.assert_allclose(cadrl.il_values([0.0, -0.01, 1.0], gb), [gb * -0.01 + gb**2, -0.01 + gb, 1.0])
     net = cadrl.ValueNetwork()
-    states = [np.random.default_rng(k).normal(size=13) for k in range(3)]
+    states = [np.random.default_rng(k).normal(size=13) for k in range(4)]  # s_0..s_2 and the final s_3
     with torch.no_grad():
         v = net(torch.tensor(np.stack(states[1:]), dtype=torch.float32)).numpy()[:, 0]
     np.testing.assert_allclose(cadrl.rl_values(states, [0.0, -0.01, -0.25], net, gb),
                                [gb * v[0], -0.01 + gb * v[1], -0.25], rtol=1e-6)
+    # A time-out is a cut, not an end: its last step bootstraps from the state after it.
+    np.testing.assert_allclose(cadrl.rl_values(states, [0.0, -0.01, 0.0], net, gb, bootstrap_last=True),
+                               [gb * v[0], -0.01 + gb * v[1], gb * v[2]], rtol=1e-6)
 
 
 def test_a_resumed_run_equals_an_uninterrupted_one(tmp_path):
