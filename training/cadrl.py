@@ -11,6 +11,7 @@ CrowdNav's test, `scenarios/crowdnav.toml` with 5 humans (the robot invisible to
     python cadrl.py train --run-dir runs/cadrl          # IL then RL, CrowdNav's defaults
     python cadrl.py train --run-dir runs/cadrl --resume # continue a killed run from its checkpoint
     python cadrl.py eval --checkpoint runs/cadrl/checkpoint.pt   # 500 episodes, seeds 1000..1499
+    python cadrl.py slim --checkpoint runs/cadrl/checkpoint.pt --out checkpoints/cadrl.pt  # no replay memory
     python export_cadrl.py --checkpoint ... --out ../models/cadrl.onnx --fixtures ../tests/fixtures/cadrl_parity.json
 
 A run writes into --run-dir: `checkpoint.pt` (everything needed to resume: phase, episode, weights,
@@ -81,6 +82,20 @@ momentum 0.9, batch 100, MSE). RL: 10,000 episodes, epsilon 0.5 -> 0.1 linearly 
 success and collision episodes go to the same memory with targets r_i + gamma_bar V_target(s_{i+1})
 (r_i at the last step); after every episode 100 batches of 100 sampled from the memory (SGD lr
 0.001, momentum 0.9); the target network is copied every 50 episodes.
+
+# Where this differs from CrowdNav
+
+- The lookahead moves the humans at constant velocity. CrowdNav's default (`query_env = true`) asks
+  its simulator for the humans' true next states instead, which a deployed robot cannot; with the
+  robot invisible the two differ only by the humans' ORCA reaction to each other over one step.
+- The lookahead's reward has no time-out clause (CrowdNav's env returns 0 for every action once
+  24 s have passed; a server has no episode clock).
+- Replay batches are drawn with replacement (CrowdNav: a fresh shuffle per batch, no repeats
+  inside one batch of 100 out of 100,000; the difference is negligible).
+- Episodes come from crowdsim's own generator (seeds --train-seed..), not CrowdNav's numpy seeds.
+- Validation also runs the 5-human test scene on seeds 5000.. (CrowdNav validates on the training
+  scene only); nothing is selected on it unless you pick a `val-<episode>.pt` yourself.
+- `--store-timeouts` (off by default) is not CrowdNav's: it also learns from timed-out episodes.
 """
 
 from __future__ import annotations
@@ -412,7 +427,20 @@ def parse_args(argv=None):
     a("--seed", type=int, default=1000, help="first episode seed (CrowdNav's test cases are 1000 + i)")
     a("--humans", type=int, default=None, help="override the scene's human count")
     a("--out", default=None, help="JSON to write (default: eval.json beside the checkpoint)")
+    sl = sub.add_parser("slim", help="a checkpoint without the replay memory (to commit; not resumable)")
+    sl.add_argument("--checkpoint", required=True)
+    sl.add_argument("--out", required=True)
+    sl.add_argument("--config-out", default=None, help="also write the training config here as JSON")
     return p.parse_args(argv)
+
+
+def slim(args):
+    ckpt = torch.load(args.checkpoint, weights_only=False)
+    keep = {k: ckpt[k] for k in ("model", "args", "config", "state") if k in ckpt}
+    torch.save(keep, args.out)
+    if args.config_out:
+        Path(args.config_out).write_text(json.dumps(ckpt["config"], indent=2, sort_keys=True))
+    print(f"wrote {args.out} ({Path(args.out).stat().st_size} bytes)")
 
 
 def with_humans(text: str, n: int | None) -> str:
@@ -736,6 +764,8 @@ def main(argv=None):
     args = parse_args(argv)
     if args.command == "train":
         train(args)
+    elif args.command == "slim":
+        slim(args)
     else:
         run_eval(args)
 
