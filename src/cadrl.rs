@@ -15,8 +15,7 @@ use ort::session::Session;
 use ort::value::Tensor;
 use serde::Deserialize;
 
-use crate::fusion::safety;
-use crate::navigator::{Decision, Navigator, Sources};
+use crate::navigator::{Decision, Navigator};
 use crate::rlnm::RlnmError;
 
 /// The committed model, relative to the repository root (see models/README.md).
@@ -233,11 +232,6 @@ impl Navigator for CadrlNavigator {
                 None
             }
         };
-        let (velocity, safety) = safety::limit(proposal.unwrap_or(Vec2::new(f64::NAN, f64::NAN)), guidance);
-        Decision {
-            velocity,
-            sources: Sources { rl: proposal.map(|v| [v.x, v.y]), ..Default::default() },
-            safety,
-        }
+        crate::navigator::single_proposal(proposal, guidance)
     }
 }

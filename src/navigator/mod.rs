@@ -257,6 +257,13 @@ pub fn build(method: &str, cfg: &NavigatorConfig) -> Result<Box<dyn Navigator>, 
     }
 }
 
+/// The decision of a method with one learned proposal (`sa-rlnm`, `navistar`, `cadrl`): the proposal
+/// within the speed limit, reported as `rl`; no proposal (the model failed) is a stop.
+pub fn single_proposal(proposal: Option<Vec2>, guidance: &Guidance) -> Decision {
+    let (velocity, safety) = safety::limit(proposal.unwrap_or(Vec2::new(f64::NAN, f64::NAN)), guidance);
+    Decision { velocity, sources: Sources { rl: proposal.map(|v| [v.x, v.y]), ..Default::default() }, safety }
+}
+
 /// A synchronous `crowdsim::Policy` behind the navigator interface, with the safety filter applied.
 pub struct PolicyNavigator {
     policy: Box<dyn Policy>,

@@ -8,8 +8,7 @@ use crowdsim::features::{Conditioning, FeatureConfig, FeatureHistory};
 use crowdsim::{Guidance, Observation, Policy, Vec2};
 
 use super::{RlnmEngine, RlnmError};
-use crate::fusion::safety;
-use crate::navigator::{Decision, Navigator, Sources};
+use crate::navigator::{Decision, Navigator};
 
 pub struct RlnmPolicy {
     name: String,
@@ -101,11 +100,6 @@ impl Navigator for RlnmNavigator {
                 None
             }
         };
-        let (velocity, safety) = safety::limit(proposal.unwrap_or(Vec2::new(f64::NAN, f64::NAN)), guidance);
-        Decision {
-            velocity,
-            sources: Sources { rl: proposal.map(|v| [v.x, v.y]), ..Default::default() },
-            safety,
-        }
+        crate::navigator::single_proposal(proposal, guidance)
     }
 }

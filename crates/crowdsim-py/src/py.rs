@@ -281,16 +281,7 @@ impl NativeVecEnv {
         Bound<'py, PyDict>,
     )> {
         let n = self.n();
-        if actions.shape() != [n, 2] {
-            return Err(PyValueError::new_err(format!(
-                "actions must have shape ({n}, 2), got {:?}",
-                actions.shape()
-            )));
-        }
-        let flat: Vec<f32> = actions.as_array().iter().copied().collect();
-        if !flat.iter().all(|a| a.is_finite()) {
-            return Err(PyValueError::new_err("actions must be finite"));
-        }
+        let flat = finite_rows(&actions, n, "actions")?;
         let b = py.detach(|| self.step_all(Actions::Policy(&flat))).map_err(PyRuntimeError::new_err)?;
         step_result(py, n, b)
     }
@@ -311,16 +302,7 @@ impl NativeVecEnv {
         Bound<'py, PyDict>,
     )> {
         let n = self.n();
-        if velocities.shape() != [n, 2] {
-            return Err(PyValueError::new_err(format!(
-                "velocities must have shape ({n}, 2), got {:?}",
-                velocities.shape()
-            )));
-        }
-        let flat: Vec<f64> = velocities.as_array().iter().copied().collect();
-        if !flat.iter().all(|a| a.is_finite()) {
-            return Err(PyValueError::new_err("velocities must be finite"));
-        }
+        let flat = finite_rows(&velocities, n, "velocities")?;
         let b = py.detach(|| self.step_all(Actions::Velocity(&flat))).map_err(PyRuntimeError::new_err)?;
         step_result(py, n, b)
     }
@@ -381,6 +363,26 @@ impl NativeVecEnv {
             g.task, g.social_distance_m, g.max_speed, g.norm, g.follow_distance_m
         ))
     }
+}
+
+/// A `[n, 2]` array as a flat row-major vector, refused unless its shape is right and every number
+/// is finite; `name` names it in the error.
+fn finite_rows<T: numpy::Element + Copy + Into<f64>>(
+    array: &PyArrayLike2<'_, T, AllowTypeChange>,
+    n: usize,
+    name: &str,
+) -> PyResult<Vec<T>> {
+    if array.shape() != [n, 2] {
+        return Err(PyValueError::new_err(format!(
+            "{name} must have shape ({n}, 2), got {:?}",
+            array.shape()
+        )));
+    }
+    let flat: Vec<T> = array.as_array().iter().copied().collect();
+    if !flat.iter().all(|v| (*v).into().is_finite()) {
+        return Err(PyValueError::new_err(format!("{name} must be finite")));
+    }
+    Ok(flat)
 }
 
 /// `(obs, reward, terminated, truncated, info)` of one step, as numpy arrays.
