@@ -2,6 +2,10 @@
 //! batch 32 (32 episodes micro-batched into one run), on the committed model and real policy inputs
 //! (the parity fixture's env states). Features are encoded beforehand; this is the model's cost.
 //!
+//! Also CADRL's whole decision (`cadrl_decision`): the 81 x N joint states of the lookahead built by
+//! `crowdsim::cadrl`, one batched run of the value network, and the choice, for the fixture's
+//! five-human decisions in CrowdNav's test scene.
+//!
 //! Run: `ORT_DYLIB_PATH=.../libonnxruntime.so.1.31.1 cargo bench --bench rlnm_inference`
 //! (criterion's throughput line is decisions per second; time per iteration / batch = per decision).
 
@@ -9,7 +13,9 @@ use std::path::Path;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use crowdsim::Vec2;
+use crowdsim::cadrl::{self, Human, Robot};
 use crowdsim::features::{Features, TargetFrame};
+use salm::cadrl::CadrlModel;
 use salm::rlnm::{RlnmModel, model};
 
 fn inputs() -> Vec<Features> {
@@ -55,5 +61,61 @@ fn inference(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, inference);
+/// The fixture's decisions as (robot, humans).
+fn cadrl_situations() -> Vec<(Robot, Vec<Human>)> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("tests/fixtures/cadrl_parity.json")).expect("CADRL fixture");
+    let json: serde_json::Value = serde_json::from_str(&text).expect("fixture JSON");
+    let num = |v: &serde_json::Value| v.as_f64().expect("a number");
+    json["decisions"]
+        .as_array()
+        .expect("decisions")
+        .iter()
+        .map(|d| {
+            let r: Vec<f64> = d["robot"].as_array().expect("robot").iter().map(num).collect();
+            let robot = Robot {
+                position: Vec2::new(r[0], r[1]),
+                velocity: Vec2::new(r[2], r[3]),
+                radius: r[4],
+                goal: Vec2::new(r[5], r[6]),
+                v_pref: r[7],
+            };
+            let humans = d["humans"]
+                .as_array()
+                .expect("humans")
+                .iter()
+                .map(|h| {
+                    let h: Vec<f64> = h.as_array().expect("human").iter().map(num).collect();
+                    Human { position: Vec2::new(h[0], h[1]), velocity: Vec2::new(h[2], h[3]), radius: h[4] }
+                })
+                .collect();
+            (robot, humans)
+        })
+        .collect()
+}
+
+fn cadrl_decision(c: &mut Criterion) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let library =
+        model::library_path(None).expect("set ORT_DYLIB_PATH to libonnxruntime.so (pip onnxruntime==1.31.1)");
+    let mut model = CadrlModel::load(&root.join("models/cadrl.onnx"), &library).expect("model loads");
+    let info = model.info().clone();
+    let situations = cadrl_situations();
+    let mut group = c.benchmark_group("cadrl_decision");
+    group.throughput(Throughput::Elements(1));
+    let mut k = 0;
+    group.bench_function("humans_5", |b| {
+        b.iter(|| {
+            let (robot, humans) = &situations[k % situations.len()];
+            k += 1;
+            let mut rows = Vec::new();
+            cadrl::lookahead_rows(robot, humans, &info.actions, 0.25, &mut rows);
+            let values = model.values(rows).expect("inference");
+            cadrl::choose(robot, humans, &info.actions, &values, info.gamma, 0.25, &info.reward)
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, inference, cadrl_decision);
 criterion_main!(benches);
