@@ -56,6 +56,20 @@ def _action_space() -> gym.spaces.Box:
     return gym.spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
 
 
+def _first(batched):
+    """Env 0 of a batched `(obs, reward, terminated, truncated, info)` step result, as plain values."""
+    obs, reward, terminated, truncated, info = batched
+    info = {k: v[0].item() for k, v in info.items()}
+    info["outcome_name"] = OUTCOMES[info["outcome"]]
+    return (
+        {k: v[0] for k, v in obs.items()},
+        float(reward[0]),
+        bool(terminated[0]),
+        bool(truncated[0]),
+        info,
+    )
+
+
 class CrowdEnv(gym.Env):
     """One crowd-navigation episode at a time (P2P, HF or mixed), the reward in `RewardConfig`.
 
@@ -81,16 +95,7 @@ class CrowdEnv(gym.Env):
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float32).reshape(1, ACTION_DIM)
-        obs, reward, terminated, truncated, info = self._native.step(action)
-        info = {k: v[0].item() for k, v in info.items()}
-        info["outcome_name"] = OUTCOMES[info["outcome"]]
-        return (
-            {k: v[0] for k, v in obs.items()},
-            float(reward[0]),
-            bool(terminated[0]),
-            bool(truncated[0]),
-            info,
-        )
+        return _first(self._native.step(action))
 
     def guidance(self) -> str:
         """The guidance the policy is conditioned on now, as JSON."""
@@ -111,16 +116,7 @@ class CrowdEnv(gym.Env):
         """`step` with a world velocity (m/s, clamped by the env to the robot's v_pref) instead of a
         policy action."""
         velocity = np.asarray(velocity, dtype=np.float64).reshape(1, 2)
-        obs, reward, terminated, truncated, info = self._native.step_velocity(velocity)
-        info = {k: v[0].item() for k, v in info.items()}
-        info["outcome_name"] = OUTCOMES[info["outcome"]]
-        return (
-            {k: v[0] for k, v in obs.items()},
-            float(reward[0]),
-            bool(terminated[0]),
-            bool(truncated[0]),
-            info,
-        )
+        return _first(self._native.step_velocity(velocity))
 
 
 class VecCrowdEnv:
