@@ -337,6 +337,52 @@ impl NativeVecEnv {
         Ok(d)
     }
 
+    /// Every env's SRNN input now (`crowdsim::srnn`, the layout DS-RNN's network reads): a dict of
+    /// float32 arrays `robot_node [n, 7]`, `temporal_edges [n, 2]`, `spatial_edges [n, N, 2]`, and
+    /// `human_ids` uint32 `[n, N]`. Every env must hold the same number of humans `N` (fixed in a
+    /// generated scene); an env without a navigation target is given its own position as target.
+    fn srnn_input<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let n = self.n();
+        let v_pref = self.config.scenario.robot.v_pref;
+        let mut inputs = Vec::with_capacity(n);
+        for i in 0..n {
+            let ep = self.episode(i)?;
+            let obs = ep.observation();
+            let target = ep.navigation_target().unwrap_or(obs.robot.position());
+            inputs.push(crowdsim::srnn::input(&obs, target, v_pref));
+        }
+        let humans = inputs[0].spatial_edges.len();
+        if let Some(i) = inputs.iter().position(|x| x.spatial_edges.len() != humans) {
+            return Err(PyRuntimeError::new_err(format!(
+                "env {i} has {} humans in view and env 0 has {humans}: SRNN batches need equal counts",
+                inputs[i].spatial_edges.len()
+            )));
+        }
+        let flat = |f: &dyn Fn(&crowdsim::srnn::Input) -> Vec<f32>| -> Vec<f32> {
+            inputs.iter().flat_map(f).collect()
+        };
+        let d = PyDict::new(py);
+        d.set_item(
+            "robot_node",
+            PyArray1::from_vec(py, flat(&|x| x.robot_node.to_vec()))
+                .reshape([n, crowdsim::srnn::ROBOT_NODE_DIM])?,
+        )?;
+        d.set_item(
+            "temporal_edges",
+            PyArray1::from_vec(py, flat(&|x| x.temporal_edge.to_vec()))
+                .reshape([n, crowdsim::srnn::EDGE_DIM])?,
+        )?;
+        d.set_item(
+            "spatial_edges",
+            PyArray1::from_vec(py, flat(&|x| x.spatial_edges.iter().flatten().copied().collect()))
+                .reshape([n, humans, crowdsim::srnn::EDGE_DIM])?,
+        )?;
+        let ids: Vec<u32> =
+            inputs.iter().flat_map(|x| x.ids.iter().map(|id| id.unwrap_or(u32::MAX))).collect();
+        d.set_item("human_ids", PyArray1::from_vec(py, ids).reshape([n, humans])?)?;
+        Ok(d)
+    }
+
     /// The world velocity (m/s) that the baseline `name` (`crowdsim::baselines::NAMES`; `orca` is
     /// CrowdNav's ORCA robot) commands for env `i`'s current observation under the active guidance
     /// (the env's ground truth), for imitation learning. `safety_space` (m) is added to the robot's
@@ -426,5 +472,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("F_R", features::F_R)?;
     m.add("F_G", features::F_G)?;
     m.add("ACTION_DIM", features::ACTION_DIM)?;
+    m.add("SRNN_INPUT_SPEC", crowdsim::srnn::INPUT_SPEC)?;
     Ok(())
 }

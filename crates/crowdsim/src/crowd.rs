@@ -64,6 +64,20 @@ pub fn place<R: Rng>(scenario: &Scenario, hf: bool, rng: &mut R) -> Result<Place
             // "ahead" points from this start toward the centre.
             (start, Some(goal), Rotation2::new(a + std::f64::consts::FRAC_PI_2))
         }
+        RobotPlacement::Square => {
+            let (start, goal) = loop {
+                let mut corner = || Vec2::new(rng.random_range(-r..r), rng.random_range(-r..r));
+                let (start, goal) = (corner(), corner());
+                // The goal to the decimetre, as on the circle.
+                let goal = (goal * 10.0).map(f64::round) / 10.0;
+                if (goal - start).norm() >= r {
+                    break (start, goal);
+                }
+            };
+            // "Ahead" (+y in the user's placement) points from the start toward the goal.
+            let d = goal - start;
+            (start, Some(goal), Rotation2::new(d.y.atan2(d.x) - std::f64::consts::FRAC_PI_2))
+        }
     };
     let user_radius = scenario.user.radius;
     let user = scenario.user.present.then(|| {

@@ -19,6 +19,7 @@ pub mod orca;
 pub mod policy;
 pub mod render;
 pub mod scenario;
+pub mod srnn;
 pub mod task;
 
 pub use geometry::Vec2;

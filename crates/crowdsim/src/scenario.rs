@@ -25,6 +25,8 @@ pub const SQUARE_CROSSING_TOML: &str = include_str!("../../../scenarios/square_c
 pub const NAVISTAR_TOML: &str = include_str!("../../../scenarios/navistar.toml");
 /// CrowdNav's default test (5 humans, 4 m circle, no user), where baselines meet published figures.
 pub const CROWDNAV_TOML: &str = include_str!("../../../scenarios/crowdnav.toml");
+/// DS-RNN's setting (5 humans with random attributes, 6 m circle, no user), where SRNN meets its paper.
+pub const DSRNN_TOML: &str = include_str!("../../../scenarios/dsrnn.toml");
 
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
@@ -68,6 +70,10 @@ pub enum RobotPlacement {
     /// On the crowd's circle at a uniform random angle, its P2P goal at the antipode (NaviSTAR's
     /// holonomic placement).
     Circle,
+    /// Start and goal uniform in the square `[-radius, radius]^2`, at least `radius` apart
+    /// (CrowdNav_DSRNN's holonomic placement: uniform in the arena, at least 6 m apart with a 6 m
+    /// circle).
+    Square,
 }
 
 /// What the episode's opening sentence says.
@@ -326,6 +332,11 @@ impl Scenario {
             .expect("the committed crowdnav scenario is valid")
     }
 
+    /// DS-RNN's setting, `scenarios/dsrnn.toml`.
+    pub fn dsrnn() -> Self {
+        Self::from_toml(DSRNN_TOML, "scenarios/dsrnn.toml").expect("the committed dsrnn scenario is valid")
+    }
+
     pub fn default_square() -> Self {
         Self::from_toml(SQUARE_CROSSING_TOML, "scenarios/square_crossing.toml")
             .expect("the committed square scenario is valid")
@@ -441,14 +452,18 @@ impl Scenario {
             }
         };
         probability("language.feedback_probability", self.language.feedback_probability)?;
-        if self.robot.placement == RobotPlacement::Circle {
+        if self.robot.placement != RobotPlacement::Fixed {
+            let name = if self.robot.placement == RobotPlacement::Circle { "circle" } else { "square" };
             if !self.crowd.as_ref().is_some_and(|c| c.kind == CrowdKind::CircleCrossing) {
-                return Err(bad("robot.placement", "`circle` needs a [crowd] table of kind circle_crossing"));
+                return Err(bad(
+                    "robot.placement",
+                    &format!("`{name}` needs a [crowd] table of kind circle_crossing"),
+                ));
             }
             if self.robot.start.is_some() || self.robot.goal.is_some() {
                 return Err(bad(
                     "robot.placement",
-                    "`circle` draws the start and goal; drop robot.start and robot.goal",
+                    &format!("`{name}` draws the start and goal; drop robot.start and robot.goal"),
                 ));
             }
         }
@@ -538,6 +553,9 @@ mod tests {
         assert!(!crowdnav.user.present);
         assert_eq!(crowdnav.language.feedback_probability, 0.0);
         assert_eq!(crowdnav.request_kind(), RequestKind::Plain);
+        let dsrnn = Scenario::dsrnn();
+        assert_eq!(dsrnn.robot.placement, RobotPlacement::Square);
+        assert!(dsrnn.crowd.as_ref().unwrap().randomize_attributes);
     }
 
     #[test]
@@ -548,6 +566,7 @@ mod tests {
             ("[orca]\nsafety_space = -0.1\n", "orca.safety_space"),
             ("[user]\npresent = false\nhuman = 0\n", "user.human"),
             ("[robot]\nplacement = 'circle'\nstart = [0, -4]\n", "robot.placement"),
+            ("[robot]\nplacement = 'square'\ngoal = [0, 4]\n", "robot.placement"),
             ("[crowd.goal_changes]\nchance = 2.0\n", "crowd.goal_changes.chance"),
         ] {
             let err = Scenario::from_toml(&format!("{base}{extra}"), "k.toml").unwrap_err().to_string();

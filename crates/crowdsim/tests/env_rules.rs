@@ -466,6 +466,30 @@ fn navistar_places_the_robot_on_the_circle_with_the_goal_across() {
 }
 
 #[test]
+fn dsrnn_places_start_and_goal_in_the_square_at_least_six_metres_apart() {
+    let scenario = Scenario::dsrnn();
+    let (mut radii, mut starts) = (Vec::new(), Vec::new());
+    for seed in 0..40 {
+        let mut env = Env::new(&scenario, Task::P2p, seed).unwrap();
+        let obs = env.observation();
+        let robot = obs.robot.position();
+        let goal = env.truth().goal_vec().expect("a P2P goal");
+        for p in [robot, goal] {
+            assert!(p.x.abs() <= 6.0 + 1e-9 && p.y.abs() <= 6.0 + 1e-9, "inside the square: {p:?}");
+        }
+        assert!((goal - robot).norm() >= 6.0, "at least 6 m to go: {robot:?} -> {goal:?}");
+        assert_eq!(obs.humans.len(), 5, "5 pedestrians, no user");
+        radii.extend(obs.humans.iter().map(|h| h.radius));
+        starts.push(robot);
+        let request = &env.take_utterances()[0];
+        assert!(request.truth.goal == env.truth().goal, "the request names that goal: {}", request.text);
+    }
+    assert!(radii.iter().all(|r| (0.3..=0.5).contains(r)), "radii drawn from [0.3, 0.5]: {radii:?}");
+    assert!(radii.iter().any(|r| *r > 0.4), "radii vary: {radii:?}");
+    assert!(starts.windows(2).any(|w| (w[0] - w[1]).norm() > 1.0), "starts vary with the seed");
+}
+
+#[test]
 fn navistar_humans_change_goals_every_five_seconds() {
     // With the robot standing still, count goal changes that are not arrivals: a human whose goal
     // moves while they are still far from it.

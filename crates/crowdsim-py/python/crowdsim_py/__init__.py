@@ -9,7 +9,9 @@ server (layout documented there): a dict of float32 arrays `human [H, N_MAX, F_H
 For policies that work on raw agent states (CADRL, training/cadrl.py) both envs also give
 `raw_state()` (world-frame robot and human states, the navigation target, v_pref), take world
 velocities in `step_velocity()`, and give a baseline's command for the current observation in
-`baseline_velocity()` (the `orca` demonstrator of imitation learning).
+`baseline_velocity()` (the `orca` demonstrator of imitation learning). For the SRNN baseline
+(training/srnn.py) `VecCrowdEnv.srnn_input()` gives DS-RNN's robot node and edges as
+`crowdsim::srnn` builds them for the server.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from typing import Any, Optional
 import gymnasium as gym
 import numpy as np
 
-from ._native import ACTION_DIM, F_G, F_H, F_R, FEATURE_SPEC, H, N_MAX, NativeVecEnv
+from ._native import ACTION_DIM, F_G, F_H, F_R, FEATURE_SPEC, H, N_MAX, SRNN_INPUT_SPEC, NativeVecEnv
 
 __all__ = [
     "CrowdEnv",
@@ -31,6 +33,7 @@ __all__ = [
     "F_R",
     "F_G",
     "ACTION_DIM",
+    "SRNN_INPUT_SPEC",
     "OUTCOMES",
     "observation_space",
 ]
@@ -158,3 +161,11 @@ class VecCrowdEnv:
         """`step` with world velocities `[n, 2]` (m/s)."""
         velocities = np.asarray(velocities, dtype=np.float64).reshape(self.num_envs, 2)
         return self._native.step_velocity(velocities)
+
+    def srnn_input(self) -> dict:
+        """Every env's SRNN input now (`crowdsim::srnn`): float32 `robot_node [n, 7]` (px - gx,
+        py - gy, radius, 0, 0, v_pref, theta), `temporal_edges [n, 2]` (the robot's velocity),
+        `spatial_edges [n, N, 2]` (each human's position minus the robot's, by tracking id) and
+        uint32 `human_ids [n, N]`. Call it after `reset` or `step`; with auto-reset it describes the
+        new episode of an env that just finished."""
+        return self._native.srnn_input()
