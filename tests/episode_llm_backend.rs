@@ -79,3 +79,50 @@ async fn each_episode_gets_the_language_backend_it_asked_for() {
     assert_eq!(store.llm_call_count().await.unwrap(), 2, "both calls are in the llm_calls table");
     store.close().await;
 }
+
+/// A parser that takes 150 ms per sentence, alternating 1.2 m and 0.9 m.
+fn slow_parser(body: &Value, n: usize) -> Reply {
+    assert_eq!(body["response_format"]["json_schema"]["name"], "guidance_patch");
+    let metres = if n % 2 == 0 { 1.2 } else { 0.9 };
+    let content = json!({
+        "understood": format!("keep {metres} m"), "task": null, "goal": null, "landmark": null,
+        "social_distance_m": metres, "max_speed": null, "norm": null, "follow_distance_m": null,
+    });
+    Reply::content(&content.to_string()).after(std::time::Duration::from_millis(150))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_observation_after_a_socket_feedback_waits_for_the_slow_parser() {
+    let llm = ScriptedLlm::start_fn(slow_parser).await;
+    let mut cfg = LlmConfig::for_preset(BackendPreset::Vllm, "scripted");
+    cfg.base_url = llm.base_url.clone();
+    let dir = tempfile::tempdir().unwrap();
+    let settings = common::settings(&dir.path().join("salm.db"));
+    let server =
+        Server::start_with_llm(&settings, default_parsers(), &LlmBackend::OpenAi(cfg)).await.unwrap();
+    let srv = common::TestServer {
+        base: format!("http://{}", server.addr),
+        server,
+        http: reqwest::Client::new(),
+        dir,
+    };
+    // The opening request is the model's first sentence (1.2 m).
+    let (id, token, created) = srv
+        .create(json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca",
+                       "request": "keep some distance"}))
+        .await;
+    assert_eq!(created["guidance"]["social_distance_m"], 1.2);
+    let opened = created["guidance"]["version"].as_u64().unwrap();
+    let mut ws = srv.ws(&id, &token).await;
+    for round in 0..4u64 {
+        common::send(&mut ws, &json!({"type": "feedback", "text": "keep a different distance"})).await;
+        common::send(&mut ws, &common::observation(round as f64 * 0.25, 2)).await;
+        let first = common::next_frame(&mut ws).await;
+        assert_eq!(first["type"], "guidance", "round {round}: the command waited for the sentence: {first}");
+        let version = first["guidance"]["version"].as_u64().unwrap();
+        assert_eq!(version, opened + round + 1, "every sentence made a new version");
+        let cmd = common::next_of(&mut ws, "command").await;
+        assert_eq!(cmd["guidance_version"], version, "round {round}: {cmd}");
+    }
+    srv.server.shutdown().await;
+}

@@ -124,3 +124,26 @@ async fn a_newer_connection_takes_over_from_a_stale_one() {
     assert_eq!(next_of(&mut new, "command").await["seq"], 0);
     t.server.shutdown().await;
 }
+
+// Several workers, as the server runs, so that the socket and the episode race as they do there.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_feedback_sent_before_an_observation_is_in_force_for_its_command() {
+    let t = common::start().await;
+    let (id, token) = t.create_p2p().await;
+    let mut ws = t.ws(&id, &token).await;
+    for round in 0..60u64 {
+        let metres = if round % 2 == 0 { 1.2 } else { 0.9 };
+        send(&mut ws, &json!({"type": "feedback", "text": format!("keep at least {metres} m from people")}))
+            .await;
+        send(&mut ws, &observation(round as f64 * 0.25, 3)).await;
+        // The guidance frame answering the feedback comes first, then the command under it.
+        let first = common::next_frame(&mut ws).await;
+        assert_eq!(first["type"], "guidance", "round {round}: {first}");
+        assert_eq!(first["guidance"]["social_distance_m"], metres);
+        let version = first["guidance"]["version"].as_u64().unwrap();
+        assert_eq!(version, round + 2, "every sentence made a new version");
+        let cmd = next_of(&mut ws, "command").await;
+        assert_eq!(cmd["guidance_version"], version, "round {round}: {cmd}");
+    }
+    t.server.shutdown().await;
+}

@@ -2,7 +2,12 @@
 //! Observations arrive through the latest-value slot and are answered one command each; feedback
 //! arrives as messages and is interpreted in a side task (one at a time, so each sentence sees the
 //! guidance the previous one left) while commands keep flowing; the new guidance is swapped in only
-//! once stored. Every queue here is bounded.
+//! once stored. Frames of one WebSocket keep their order: while a sentence that came over the socket
+//! is waiting or being interpreted, the next observation waits for it (newer ones replace it in the
+//! slot meanwhile), so a feedback sent before an observation is in force for that observation's
+//! command. With a language-model parser that wait is bounded by the parser's deadline. REST
+//! feedback has no order relative to the socket and never holds observations back. Every queue here
+//! is bounded.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
@@ -175,6 +180,8 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
         last_obs: None,
         last_command: None,
         waiting: VecDeque::new(),
+        socket_sentences: 0,
+        in_flight_channel: None,
     };
     let task = tokio::spawn(actor.run(ctrl_rx));
     *handle.task.lock().unwrap_or_else(|e| e.into_inner()) = Some(task);
@@ -206,6 +213,10 @@ struct Actor {
     last_obs: Option<Observation>,
     last_command: Option<Command>,
     waiting: VecDeque<Waiting>,
+    /// WebSocket sentences waiting or being interpreted: observations wait while this is not 0.
+    socket_sentences: usize,
+    /// The channel of the sentence being interpreted (its `Waiting` is inside the task).
+    in_flight_channel: Option<Channel>,
 }
 
 impl Actor {
@@ -225,7 +236,7 @@ impl Actor {
                     in_flight = None;
                     self.finish(done);
                 },
-                (obs, received) = slot.take() => self.step(obs, received).await,
+                (obs, received) = slot.take(), if self.socket_sentences == 0 => self.step(obs, received).await,
             }
             if in_flight.is_none() {
                 in_flight = self.start_next();
@@ -262,6 +273,9 @@ impl Actor {
                         None => self.push(Outbound::Error(Notice { code: "busy", message: err })),
                     }
                 } else {
+                    if channel == Channel::Ws {
+                        self.socket_sentences += 1;
+                    }
                     self.waiting.push_back(Waiting { text, channel, reply });
                 }
             }
@@ -348,6 +362,7 @@ impl Actor {
 
     fn start_next(&mut self) -> Option<InFlight> {
         let w = self.waiting.pop_front()?;
+        self.in_flight_channel = Some(w.channel);
         let parser = self.parser.clone();
         let store = self.store.clone();
         let history = self.history.clone();
@@ -369,6 +384,9 @@ impl Actor {
     }
 
     fn finish(&mut self, done: Result<(Waiting, Result<Interpreted, EpisodeError>), tokio::task::JoinError>) {
+        if self.in_flight_channel.take() == Some(Channel::Ws) {
+            self.socket_sentences -= 1;
+        }
         let (w, result) = match done {
             Ok(pair) => pair,
             Err(e) => {
