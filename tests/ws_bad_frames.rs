@@ -58,3 +58,26 @@ async fn each_bad_frame_is_answered_with_its_error_and_the_connection_stays_usab
     assert_eq!(view["counters"]["rejected_frames"], cases.len() + 1);
     t.server.shutdown().await;
 }
+
+#[tokio::test]
+async fn an_observation_whose_time_goes_back_is_refused_and_the_clock_carries_on() {
+    let t = common::start().await;
+    let (id, token) = t.create_p2p().await;
+    let mut ws = t.ws(&id, &token).await;
+    send(&mut ws, &observation(2.0, 1)).await;
+    assert_eq!(next_of(&mut ws, "command").await["t"], 2.0);
+    send(&mut ws, &observation(1.5, 1)).await;
+    let err = next_frame(&mut ws).await;
+    assert_eq!(err["type"], "error", "{err}");
+    assert_eq!(err["code"], "time_went_back", "{err}");
+    assert!(err["message"].as_str().unwrap().contains("1.5"), "{err}");
+    // The same time again is not going back, and later times go on as before.
+    send(&mut ws, &observation(2.0, 1)).await;
+    assert_eq!(next_of(&mut ws, "command").await["t"], 2.0);
+    send(&mut ws, &observation(2.25, 1)).await;
+    assert_eq!(next_of(&mut ws, "command").await["t"], 2.25);
+    let view = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
+    assert_eq!(view["counters"]["rejected_frames"], 1, "{view}");
+    assert_eq!(view["counters"]["observations"], 3, "the refused one is not counted as an observation");
+    t.server.shutdown().await;
+}

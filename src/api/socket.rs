@@ -79,10 +79,9 @@ pub async fn serve(
 fn on_text(episode: &EpisodeHandle, text: &str, limits: &FrameLimits) -> Result<(), ErrorFrame> {
     let received = Instant::now();
     match decode(text, limits).map_err(|e| e.to_frame())? {
-        ClientFrame::Observation(obs) => {
-            episode.observe(obs, received);
-            Ok(())
-        }
+        ClientFrame::Observation(obs) => episode
+            .observe(obs, received)
+            .map_err(|e| ErrorFrame { code: "time_went_back".to_string(), message: e.to_string() }),
         ClientFrame::Feedback(f) => episode.feedback_nowait(f.text).map_err(|e| {
             let code = match e {
                 EpisodeError::Busy(_) => "busy",

@@ -69,17 +69,29 @@ pub struct EpisodeHandle {
     ctrl: mpsc::Sender<Control>,
     slot: Arc<ObservationSlot>,
     task: std::sync::Mutex<Option<JoinHandle<()>>>,
+    /// The latest observation time accepted (`-inf` before the first): time never goes back, so a
+    /// stale frame can never pass for a fresh one (nor reset the age of a language result).
+    last_t: std::sync::Mutex<f64>,
 }
 
 impl EpisodeHandle {
-    /// Hands an observation to the episode; the newest one wins.
-    pub fn observe(&self, obs: Observation, received: Instant) {
+    /// Hands an observation to the episode; the newest one wins. Refused when its time is before
+    /// the last accepted one's.
+    pub fn observe(&self, obs: Observation, received: Instant) -> Result<(), EpisodeError> {
+        {
+            let mut last = self.last_t.lock().unwrap_or_else(|e| e.into_inner());
+            if obs.t < *last {
+                return Err(EpisodeError::TimeWentBack { t: obs.t, last: *last });
+            }
+            *last = obs.t;
+        }
         Counters::bump(&self.counters.observations);
         metrics::counter!("salm_observations_total").increment(1);
         if self.slot.put(obs, received) {
             Counters::bump(&self.counters.dropped_observations);
             metrics::counter!("salm_observations_dropped_total").increment(1);
         }
+        Ok(())
     }
 
     /// Interprets a sentence and waits until it is stored and in force.
@@ -162,6 +174,7 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
         ctrl: ctrl_tx,
         slot: slot.clone(),
         task: std::sync::Mutex::new(None),
+        last_t: std::sync::Mutex::new(f64::NEG_INFINITY),
     });
     let actor = Actor {
         history: init.history,

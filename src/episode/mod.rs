@@ -203,6 +203,10 @@ pub enum EpisodeError {
     TextTooLong { len: usize, max: usize },
     #[error("{0}")]
     Busy(String),
+    #[error(
+        "observation time t = {t} s is before the last one accepted ({last} s): a robot's clock only goes forward; start a new episode for a new clock"
+    )]
+    TimeWentBack { t: f64, last: f64 },
     #[error("storage failed: {0}")]
     Store(#[from] MemoryError),
 }

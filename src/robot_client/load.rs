@@ -207,6 +207,8 @@ struct Session {
     created: Created,
     stream: Stream,
     env: Env,
+    /// Added to every scene's clock, so that the episode's time keeps going forward across errands.
+    t_offset: f64,
 }
 
 #[derive(Clone, Copy)]
@@ -235,7 +237,7 @@ async fn setup(api: &Api, scenario: &Scenario, plan: &LoadPlan, seed: u64) -> Re
     let created = api.create(&body).await?;
     // Generous: 200 connections at once on a small machine take a while to be accepted.
     let (stream, _) = Stream::connect(&created.ws_url, &created.token, Duration::from_secs(30)).await?;
-    Ok(Session { created, stream, env })
+    Ok(Session { created, stream, env, t_offset: 0.0 })
 }
 
 /// One robot's stream until the deadline: an observation per tick, its command applied on arrival.
@@ -263,7 +265,8 @@ async fn stream(
                         break;
                     }
                 }
-                let obs = s.env.observation();
+                let mut obs = s.env.observation();
+                obs.t += s.t_offset;
                 // The clock starts before the frame is encoded: encoding is part of what a robot waits.
                 let sent = Instant::now();
                 if let Err(e) = s.stream.send_observation(&obs).await {
@@ -340,6 +343,8 @@ async fn advance(
         return Ok(());
     }
     stats.errands += 1;
+    // The next scene starts one step after this one ended, on the same clock.
+    s.t_offset += s.env.observation().t + scenario.time_step;
     let seed = s.env.seed() + next_seed_step;
     s.env = Env::new(scenario, s.env.task(), seed)?;
     if let (NewEpisode { request: Some(text), .. }, _) = NewEpisode::for_env(&mut s.env, None) {
