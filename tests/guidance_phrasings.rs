@@ -453,3 +453,23 @@ async fn the_trait_is_named_offline_and_answers_like_parse_now() {
     let out = parser.parse(text, &p2p(), ctx).await.unwrap();
     assert_eq!(out, parser.parse_now(text, &p2p(), ctx));
 }
+
+#[test]
+fn two_explicit_values_for_one_field_keep_the_safer_and_say_so() {
+    table(
+        &p2p(),
+        &[
+            ("max speed 0.5, go at 2 m/s", &[E::Speed(0.5)]),
+            ("go at 0.8 m/s but no faster than 0.4 m/s", &[E::Speed(0.4)]),
+            ("keep 1.5 m from people, keep 0.6 m from people", &[E::Sd(1.5)]),
+            ("keep 0.6 m from people and 1.2 m from people", &[E::Sd(1.2)]),
+            // A relative change after an explicit value still composes.
+            ("max speed 0.5, then slow down", &[E::Speed(0.35)]),
+        ],
+    );
+    let out = parse("max speed 0.5, go at 2 m/s", &p2p());
+    assert!(out.understood.contains("keeping the lower, 0.5 m/s"), "{}", out.understood);
+    let out = parse("stay 1 m behind me, follow at 2 m", &hf());
+    assert_eq!(out.patch.follow_distance_m, Some(2.0), "{}", out.understood);
+    assert!(out.understood.contains("keeping the larger"), "{}", out.understood);
+}

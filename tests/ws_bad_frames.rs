@@ -81,3 +81,37 @@ async fn an_observation_whose_time_goes_back_is_refused_and_the_clock_carries_on
     assert_eq!(view["counters"]["observations"], 3, "the refused one is not counted as an observation");
     t.server.shutdown().await;
 }
+
+#[tokio::test]
+async fn sentences_with_hidden_characters_are_refused_before_any_parser_sees_them() {
+    let t = common::start().await;
+    let (id, token) = t.create_p2p().await;
+    let mut ws = t.ws(&id, &token).await;
+    // A NUL between two clauses, and a right-to-left override hiding the order of the words.
+    for (text, code) in
+        [("keep 1 m from people\u{0}go at 2 m/s", "U+0000"), ("slow down \u{202E}2 m/s", "U+202E")]
+    {
+        send(&mut ws, &json!({"type": "feedback", "text": text})).await;
+        let err = next_frame(&mut ws).await;
+        assert_eq!(err["code"], "hidden_character", "{err}");
+        assert!(err["message"].as_str().unwrap().contains(code), "{err}");
+        let resp = t
+            .http
+            .post(t.url(&format!("/v1/episodes/{id}/feedback")))
+            .bearer_auth(&token)
+            .json(&json!({"text": text}))
+            .send()
+            .await
+            .unwrap();
+        assert!(resp.status().is_client_error(), "{}", resp.status());
+        let body: serde_json::Value = resp.json().await.unwrap();
+        assert!(body["error"]["message"].as_str().unwrap().contains(code), "{body}");
+    }
+    // Nothing changed, and tabs and newlines are ordinary whitespace.
+    let view = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
+    assert_eq!(view["guidance"]["version"], 1, "{view}");
+    send(&mut ws, &json!({"type": "feedback", "text": "keep 1.5 m\tfrom people\n"})).await;
+    let g = next_of(&mut ws, "guidance").await;
+    assert_eq!(g["guidance"]["social_distance_m"], 1.5, "{g}");
+    t.server.shutdown().await;
+}

@@ -38,7 +38,8 @@ pub enum ServerFrame {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ErrorFrame {
     /// `bad_json`, `bad_frame`, `not_finite`, `out_of_range`, `too_many_humans`, `time_went_back`,
-    /// `frame_too_large`, `binary_not_supported`, `text_too_long`, `busy`, `episode_ended`.
+    /// `frame_too_large`, `binary_not_supported`, `text_too_long`, `hidden_character`, `busy`,
+    /// `episode_ended`.
     pub code: String,
     pub message: String,
 }

@@ -47,6 +47,8 @@ pub enum FrameError {
     TextTooLong { len: usize, max: usize },
     #[error("feedback text is empty")]
     EmptyText,
+    #[error(transparent)]
+    HiddenCharacter(#[from] crate::episode::HiddenCharacter),
 }
 
 impl FrameError {
@@ -60,6 +62,7 @@ impl FrameError {
             FrameError::OutOfRange { .. } => "out_of_range",
             FrameError::TooManyHumans { .. } => "too_many_humans",
             FrameError::TextTooLong { .. } => "text_too_long",
+            FrameError::HiddenCharacter(_) => "hidden_character",
         }
     }
 
@@ -84,6 +87,7 @@ pub fn decode(text: &str, limits: &FrameLimits) -> Result<ClientFrame, FrameErro
             if f.text.trim().is_empty() {
                 return Err(FrameError::EmptyText);
             }
+            crate::episode::hidden_character(&f.text)?;
         }
     }
     Ok(frame)

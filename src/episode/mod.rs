@@ -23,6 +23,7 @@ use crate::fusion::safety::SafetyRule;
 use crate::memory::{ClampRecord, EpisodeStatus, MemoryError};
 use crate::navigator::Sources;
 
+pub use crate::guidance::{HiddenCharacter, hidden_character};
 pub use actor::{Attachment, EpisodeHandle};
 pub use registry::{Created, Lookup, Registry, RegistryConfig, token_digest};
 

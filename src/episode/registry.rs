@@ -324,7 +324,7 @@ impl Registry {
         if text.trim().is_empty() {
             return Err(EpisodeError::Invalid("text is empty".to_string()));
         }
-        Ok(())
+        crate::guidance::hidden_character(text).map_err(|e| EpisodeError::Invalid(e.to_string()))
     }
 
     /// The navigator settings for an episode in `mode` on language backend `llm`.

@@ -14,6 +14,34 @@ use std::collections::BTreeMap;
 
 use crowdsim::{Guidance, GuidancePatch, Observation, Point, guidance::Field};
 
+/// A character that may not appear in a sentence: a control character other than tab, newline and
+/// carriage return, a bidirectional override, embedding or isolate, or an invisible zero-width
+/// character. Such characters change how a sentence reads without being seen (a NUL between two
+/// clauses once joined them into one), so a sentence holding one is refused before any parser
+/// sees it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the text holds the hidden character U+{code:04X} at character {at}; remove it and send the sentence again"
+)]
+pub struct HiddenCharacter {
+    pub code: u32,
+    /// Its index in the text, in characters from 0.
+    pub at: usize,
+}
+
+/// The first hidden character in `text` (see `HiddenCharacter`), if any.
+pub fn hidden_character(text: &str) -> Result<(), HiddenCharacter> {
+    let hidden = |c: char| {
+        (c.is_control() && !matches!(c, '\t' | '\n' | '\r'))
+            || matches!(c, '\u{202A}'..='\u{202E}' | '\u{2066}'..='\u{2069}' | '\u{200E}' | '\u{200F}' | '\u{061C}')
+            || matches!(c, '\u{200B}'..='\u{200D}' | '\u{2060}' | '\u{FEFF}')
+    };
+    match text.chars().enumerate().find(|(_, c)| hidden(*c)) {
+        Some((at, c)) => Err(HiddenCharacter { code: u32::from(c), at }),
+        None => Ok(()),
+    }
+}
+
 /// What a parser may look at besides the sentence.
 #[derive(Debug, Clone, Copy)]
 pub struct ParseContext<'a> {

@@ -9,7 +9,10 @@
 //! Case, punctuation and filler words do not matter. A sentence is split into clauses at `,` `;`
 //! `.` `!` `?` `:` and at the words *and, but, then, also, plus, while, however* (commas inside a
 //! coordinate pair do not split). Each clause is read on its own; all clauses apply, in order, and
-//! when two clauses set the same field the later one wins ("go to the door, no, the kitchen").
+//! when two clauses set the same field the later one wins ("go to the door, no, the kitchen"),
+//! except that two explicit values for the speed limit, the social distance or the follow distance
+//! keep the safer one, the lower speed or the larger distance ("max speed 0.5, go at 2 m/s" keeps
+//! 0.5 m/s), and `understood` says so.
 //!
 //! **Numbers.** Digits with an optional sign and decimal point (`3`, `-2`, `2.5`, `.5`); `minus 2`;
 //! next to a unit also the words *zero* to *ten*, `half a metre` (0.5), `a metre` (1),
@@ -97,8 +100,14 @@ impl OfflineParser {
     /// The same as `GuidanceParser::parse`, synchronously: it never waits on anything.
     pub fn parse_now(&self, text: &str, current: &Guidance, ctx: ParseContext<'_>) -> ParseOutcome {
         let intents = read(text, ctx.landmarks);
-        let mut b =
-            Builder { current, ctx, patch: GuidancePatch::default(), said: Vec::new(), clamped: Vec::new() };
+        let mut b = Builder {
+            current,
+            ctx,
+            patch: GuidancePatch::default(),
+            said: Vec::new(),
+            clamped: Vec::new(),
+            explicit: Vec::new(),
+        };
         let follows = intents.iter().rev().find(|i| matches!(i, Intent::Follow | Intent::Unfollow))
             == Some(&Intent::Follow);
         for intent in &intents {
@@ -139,6 +148,8 @@ struct Builder<'a> {
     patch: GuidancePatch,
     said: Vec<String>,
     clamped: Vec<Clamp>,
+    /// The explicit values given so far in this sentence, per field (for conflicts).
+    explicit: Vec<(Field, f64)>,
 }
 
 impl Builder<'_> {
@@ -190,11 +201,13 @@ impl Builder<'_> {
             Intent::Social(change) => {
                 let now = self.patch.social_distance_m.unwrap_or(self.current.social_distance_m);
                 let v = self.number(Field::SocialDistanceM, SOCIAL_DISTANCE_RANGE, now, *change, "m");
+                let v = self.safer(Field::SocialDistanceM, *change, v, "m");
                 self.patch.social_distance_m = v.or(self.patch.social_distance_m);
             }
             Intent::FollowDistance(change) => {
                 let now = self.patch.follow_distance_m.unwrap_or(self.current.follow_distance_m);
                 let v = self.number(Field::FollowDistanceM, FOLLOW_DISTANCE_RANGE, now, *change, "m");
+                let v = self.safer(Field::FollowDistanceM, *change, v, "m");
                 self.patch.follow_distance_m = v.or(self.patch.follow_distance_m);
             }
             Intent::Speed(change) => {
@@ -203,9 +216,33 @@ impl Builder<'_> {
                     now = self.resume_speed();
                 }
                 let v = self.number(Field::MaxSpeed, MAX_SPEED_RANGE, now, *change, "m/s");
+                let v = self.safer(Field::MaxSpeed, *change, v, "m/s");
                 self.patch.max_speed = v.or(self.patch.max_speed);
             }
         }
+    }
+
+    /// Where one sentence gives `field` a second explicit value, the safer of the two holds (the
+    /// lower speed limit, the larger distance) and the user is told; other changes pass through.
+    fn safer(&mut self, field: Field, change: Change, v: Option<f64>, unit: &str) -> Option<f64> {
+        let (Change::Absolute(_), Some(v)) = (change, v) else { return v };
+        let Some(first) = self.explicit.iter_mut().find(|(f, _)| *f == field).map(|(_, x)| x) else {
+            self.explicit.push((field, v));
+            return Some(v);
+        };
+        let (kept, which) =
+            if field == Field::MaxSpeed { (first.min(v), "lower") } else { (first.max(v), "larger") };
+        if *first != v {
+            self.said.push(format!(
+                "two {} values ({} and {} {unit}): keeping the {which}, {} {unit}",
+                label(field),
+                shown(*first),
+                shown(v),
+                shown(kept)
+            ));
+        }
+        *first = kept;
+        Some(kept)
     }
 
     /// Sets the goal (clamped into the coordinate range) and the P2P task.
