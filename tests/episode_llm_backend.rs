@@ -83,7 +83,7 @@ async fn each_episode_gets_the_language_backend_it_asked_for() {
 /// A parser that takes 150 ms per sentence, alternating 1.2 m and 0.9 m.
 fn slow_parser(body: &Value, n: usize) -> Reply {
     assert_eq!(body["response_format"]["json_schema"]["name"], "guidance_patch");
-    let metres = if n % 2 == 0 { 1.2 } else { 0.9 };
+    let metres = if n.is_multiple_of(2) { 1.2 } else { 0.9 };
     let content = json!({
         "understood": format!("keep {metres} m"), "task": null, "goal": null, "landmark": null,
         "social_distance_m": metres, "max_speed": null, "norm": null, "follow_distance_m": null,

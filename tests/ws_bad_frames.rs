@@ -19,7 +19,6 @@ async fn each_bad_frame_is_answered_with_its_error_and_the_connection_stays_usab
     assert_ne!(nan, good, "the NaN was spliced in");
     let huge = good.replace("\"px\":2.0", "\"px\":1e999");
     let too_many = observation(0.0, 257).to_string();
-    let oversized = json!({"type": "feedback", "text": "a".repeat(1_100_000)}).to_string();
     let long_feedback = json!({"type": "feedback", "text": "b".repeat(2001)}).to_string();
     let cases = [
         ("{\"type\": \"observation\", ", "bad_json"),
@@ -29,7 +28,6 @@ async fn each_bad_frame_is_answered_with_its_error_and_the_connection_stays_usab
         (nan.as_str(), "bad_json"),
         (huge.as_str(), "not_finite"),
         (too_many.as_str(), "too_many_humans"),
-        (oversized.as_str(), "frame_too_large"),
         (long_feedback.as_str(), "text_too_long"),
     ];
     for (i, (text, code)) in cases.iter().enumerate() {
@@ -113,5 +111,35 @@ async fn sentences_with_hidden_characters_are_refused_before_any_parser_sees_the
     send(&mut ws, &json!({"type": "feedback", "text": "keep 1.5 m\tfrom people\n"})).await;
     let g = next_of(&mut ws, "guidance").await;
     assert_eq!(g["guidance"]["social_distance_m"], 1.5, "{g}");
+    t.server.shutdown().await;
+}
+
+#[tokio::test]
+async fn a_frame_over_the_limit_closes_the_connection_with_1009_and_the_episode_carries_on() {
+    use futures_util::StreamExt;
+    let t = common::start().await;
+    let (id, token) = t.create_p2p().await;
+    let mut ws = t.ws(&id, &token).await;
+    // Just over the 1 MiB limit, and far over it: neither is buffered whole.
+    for size in [1_048_577usize, 8_000_000] {
+        let oversized = json!({"type": "feedback", "text": "a".repeat(size)}).to_string();
+        let _ = ws.send(Message::Text(oversized.into())).await;
+        let closed = loop {
+            match tokio::time::timeout(std::time::Duration::from_secs(5), ws.next()).await.expect("an answer")
+            {
+                Some(Ok(Message::Close(Some(frame)))) => break frame,
+                Some(Ok(Message::Ping(_) | Message::Pong(_))) => continue,
+                other => panic!("expected a close frame, got {other:?}"),
+            }
+        };
+        assert_eq!(u16::from(closed.code), 1009, "{closed:?}");
+        assert!(closed.reason.contains("1048576 bytes"), "{closed:?}");
+        // The episode is unharmed: a new connection streams on.
+        ws = t.ws(&id, &token).await;
+        send(&mut ws, &observation(size as f64, 1)).await;
+        assert!(next_of(&mut ws, "command").await["vx"].is_f64());
+    }
+    let view = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
+    assert_eq!(view["counters"]["rejected_frames"], 2, "{view}");
     t.server.shutdown().await;
 }

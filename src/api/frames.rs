@@ -38,8 +38,8 @@ pub enum ServerFrame {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ErrorFrame {
     /// `bad_json`, `bad_frame`, `not_finite`, `out_of_range`, `too_many_humans`, `time_went_back`,
-    /// `frame_too_large`, `binary_not_supported`, `text_too_long`, `hidden_character`, `busy`,
-    /// `episode_ended`.
+    /// `binary_not_supported`, `text_too_long`, `hidden_character`, `busy`, `episode_ended`. (A
+    /// frame over the size limit closes the connection with 1009 instead.)
     pub code: String,
     pub message: String,
 }

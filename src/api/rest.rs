@@ -252,12 +252,11 @@ pub async fn open_stream(
     let upgrade = upgrade.map_err(|e| ApiError::BadRequest(e.body_text()))?;
     let limits = state.frame_limits;
     let shutdown = state.shutdown.clone();
-    // The protocol limit sits well above the frame limit so an oversized frame is read and
-    // answered with an `error` frame instead of closing the connection.
-    let protocol_max = limits.max_bytes.saturating_mul(16);
+    // No frame or message over the limit is buffered: the protocol layer stops reading it, and
+    // the connection is closed with 1009 (`socket::serve`).
     Ok(upgrade
-        .max_message_size(protocol_max)
-        .max_frame_size(protocol_max)
+        .max_message_size(limits.max_bytes)
+        .max_frame_size(limits.max_bytes)
         .on_upgrade(move |socket| super::socket::serve(socket, episode, limits, shutdown)))
 }
 

@@ -1,7 +1,9 @@
 //! One WebSocket connection: reads text frames, has `ws::decode` check them, hands observations and
 //! feedback to the episode, and writes what the episode sends back. A refused frame is answered by
 //! an `error` frame and the connection carries on. It ends when the client closes, when a newer
-//! connection to the same episode takes over, when the episode ends, or at server shutdown.
+//! connection to the same episode takes over, when the episode ends, at server shutdown, or when a
+//! frame is over the size limit (close code 1009: the protocol layer stops reading it, so nothing
+//! over the limit is ever buffered).
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -14,8 +16,10 @@ use super::frames::{ClientFrame, ErrorFrame, ServerFrame};
 use super::ws::{FrameError, FrameLimits, decode};
 use crate::episode::{Counters, EpisodeError, EpisodeHandle};
 
-/// Close codes: 1001 going away (shutdown), 4000 replaced by a newer connection or episode ended.
+/// Close codes: 1001 going away (shutdown), 1009 message too big, 4000 replaced by a newer
+/// connection or episode ended.
 const GOING_AWAY: u16 = 1001;
+const MESSAGE_TOO_BIG: u16 = 1009;
 const TAKEN_OVER: u16 = 4000;
 
 pub async fn serve(
@@ -37,8 +41,17 @@ pub async fn serve(
             incoming = rx.next() => {
                 let msg = match incoming {
                     Some(Ok(msg)) => msg,
-                    // A broken or closed socket: nothing left to answer.
-                    Some(Err(_)) | None => break,
+                    Some(Err(e)) => {
+                        if too_big(e) {
+                            Counters::bump(&episode.counters.rejected_frames);
+                            metrics::counter!("salm_frames_rejected_total", "code" => "frame_too_large").increment(1);
+                            let reason = format!("a frame over {} bytes", limits.max_bytes);
+                            let _ = tx.send(close(MESSAGE_TOO_BIG, &reason)).await;
+                        }
+                        // Otherwise a broken or closed socket: nothing left to answer.
+                        break;
+                    }
+                    None => break,
                 };
                 let reply = match msg {
                     Message::Text(text) => on_text(&episode, text.as_str(), &limits),
@@ -99,6 +112,15 @@ where
 {
     let text = serde_json::to_string(frame).unwrap_or_default();
     tx.send(Message::Text(text.into())).await
+}
+
+/// Whether a read failed because a message or frame was over the size limit.
+fn too_big(e: axum::Error) -> bool {
+    use tokio_tungstenite::tungstenite::{Error, error::CapacityError};
+    matches!(
+        e.into_inner().downcast_ref::<Error>(),
+        Some(Error::Capacity(CapacityError::MessageTooLong { .. }))
+    )
 }
 
 fn close(code: u16, reason: &str) -> Message {
