@@ -126,3 +126,44 @@ async fn an_observation_after_a_socket_feedback_waits_for_the_slow_parser() {
     }
     srv.server.shutdown().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn socket_sentences_refused_as_busy_are_counted_as_rejected_frames() {
+    let llm = ScriptedLlm::start_fn(slow_parser).await;
+    let mut cfg = LlmConfig::for_preset(BackendPreset::Vllm, "scripted");
+    cfg.base_url = llm.base_url.clone();
+    let dir = tempfile::tempdir().unwrap();
+    let mut settings = common::settings(&dir.path().join("salm.db"));
+    settings.feedback_queue = 1;
+    let server =
+        Server::start_with_llm(&settings, default_parsers(), &LlmBackend::OpenAi(cfg)).await.unwrap();
+    let srv = common::TestServer {
+        base: format!("http://{}", server.addr),
+        server,
+        http: reqwest::Client::new(),
+        dir,
+    };
+    let (id, token, _) =
+        srv.create(json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca"})).await;
+    let mut ws = srv.ws(&id, &token).await;
+    // One sentence is interpreted (150 ms), one waits, the rest are refused.
+    for _ in 0..5 {
+        common::send(&mut ws, &json!({"type": "feedback", "text": "keep a different distance"})).await;
+    }
+    let (mut busy, mut answered) = (0, 0);
+    while busy + answered < 5 {
+        let f = common::next_frame(&mut ws).await;
+        match f["type"].as_str().unwrap() {
+            "error" => {
+                assert_eq!(f["code"], "busy", "{f}");
+                busy += 1;
+            }
+            "guidance" => answered += 1,
+            other => panic!("unexpected {other}: {f}"),
+        }
+    }
+    assert!(busy >= 1 && answered >= 1, "busy {busy}, answered {answered}");
+    let view = srv.get_json(&format!("/v1/episodes/{id}"), &token).await;
+    assert_eq!(view["counters"]["rejected_frames"], busy, "{view}");
+    srv.server.shutdown().await;
+}

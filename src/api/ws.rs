@@ -37,7 +37,7 @@ pub enum FrameError {
     BadFrame(String),
     #[error("{0} must be a finite number")]
     NotFinite(String),
-    #[error("{field} = {value} is outside [{min}, {max}]")]
+    #[error("{field} = {} is outside [{min}, {max}]", short(*value))]
     OutOfRange { field: String, value: f64, min: f64, max: f64 },
     #[error("{n} humans; at most {max} are accepted")]
     TooManyHumans { n: usize, max: usize },
@@ -130,6 +130,13 @@ fn agent(name: &str, p: [f64; 2], v: [f64; 2], radius: f64) -> Result<(), FrameE
     check(&format!("{name}.radius"), radius, f64::MIN_POSITIVE, MAX_RADIUS_M)
 }
 
+/// A number as an error message shows it: plain when it is short, else in scientific notation
+/// (`1e300`, not three hundred digits).
+fn short(v: f64) -> String {
+    let plain = v.to_string();
+    if plain.len() <= 16 { plain } else { format!("{v:e}") }
+}
+
 fn check(field: &str, value: f64, min: f64, max: f64) -> Result<(), FrameError> {
     if !value.is_finite() {
         return Err(FrameError::NotFinite(field.to_string()));
@@ -162,6 +169,17 @@ mod tests {
     fn a_number_too_large_for_a_double_is_reported_as_not_finite() {
         let text = obs_json(r#"{"id":1,"px":1e999,"py":2,"vx":0,"vy":0,"radius":0.3}"#);
         assert_eq!(decode(&text, &LIMITS).unwrap_err().code(), "not_finite");
+    }
+
+    #[test]
+    fn an_out_of_range_number_is_shown_short() {
+        let text = obs_json(r#"{"id":1,"px":1e300,"py":2,"vx":0,"vy":0,"radius":0.3}"#);
+        let err = decode(&text, &LIMITS).unwrap_err();
+        assert_eq!(err.code(), "out_of_range");
+        let message = err.to_string();
+        assert!(message.contains("1e300") && message.len() < 80, "{message}");
+        let text = obs_json(r#"{"id":1,"px":20000.5,"py":2,"vx":0,"vy":0,"radius":0.3}"#);
+        assert!(decode(&text, &LIMITS).unwrap_err().to_string().contains("= 20000.5 is"));
     }
 
     #[test]

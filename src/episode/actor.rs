@@ -283,7 +283,12 @@ impl Actor {
                         Some(reply) => {
                             let _ = reply.send(Err(EpisodeError::Busy(err)));
                         }
-                        None => self.push(Outbound::Error(Notice { code: "busy", message: err })),
+                        None => {
+                            // A WebSocket frame refused after it was read: counted like any other.
+                            Counters::bump(&self.counters.rejected_frames);
+                            metrics::counter!("salm_frames_rejected_total", "code" => "busy").increment(1);
+                            self.push(Outbound::Error(Notice { code: "busy", message: err }));
+                        }
                     }
                 } else {
                     if channel == Channel::Ws {

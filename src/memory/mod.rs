@@ -39,6 +39,8 @@ pub enum MemoryError {
     Corrupt { table: &'static str, reason: String },
     #[error("the step writer has shut down")]
     WriterClosed,
+    #[error("database file: {0}")]
+    Io(String),
 }
 
 /// Milliseconds since the Unix epoch, the unit every time column uses.
@@ -62,6 +64,21 @@ pub struct NewEpisode<'a> {
     pub created_at_ms: i64,
 }
 
+/// Creates an empty database file readable and writable by its owner only (0600), unless it exists:
+/// it holds episode tokens' digests and everything users said. SQLite gives its `-wal` and `-shm`
+/// files the same permissions.
+fn create_private(path: &Path) -> Result<(), MemoryError> {
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create_new(true);
+    #[cfg(unix)]
+    std::os::unix::fs::OpenOptionsExt::mode(&mut options, 0o600);
+    match options.open(path) {
+        Ok(_) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => Ok(()),
+        Err(e) => Err(MemoryError::Io(format!("creating {}: {e}", path.display()))),
+    }
+}
+
 #[derive(Clone)]
 pub struct Store {
     pool: SqlitePool,
@@ -70,6 +87,7 @@ pub struct Store {
 impl Store {
     /// Opens (creating if missing) the database at `path` and runs the migrations.
     pub async fn open(path: &Path) -> Result<Store, MemoryError> {
+        create_private(path)?;
         let options = SqliteConnectOptions::new()
             .filename(path)
             .create_if_missing(true)
@@ -415,6 +433,16 @@ mod tests {
     use super::*;
     use crate::navigator::Sources;
     use std::sync::Arc;
+
+    #[cfg(unix)]
+    #[tokio::test]
+    async fn a_new_database_file_is_private_to_its_owner() {
+        use std::os::unix::fs::PermissionsExt;
+        let (dir, store) = store().await;
+        store.close().await;
+        let mode = std::fs::metadata(dir.path().join("m.db")).unwrap().permissions().mode();
+        assert_eq!(mode & 0o777, 0o600, "{mode:o}");
+    }
 
     async fn store() -> (tempfile::TempDir, Store) {
         let dir = tempfile::tempdir().unwrap();
