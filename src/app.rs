@@ -97,6 +97,8 @@ pub struct Server {
     pub addr: SocketAddr,
     trigger: watch::Sender<bool>,
     task: JoinHandle<()>,
+    ready: Arc<AtomicBool>,
+    drain: std::time::Duration,
 }
 
 impl Server {
@@ -140,6 +142,7 @@ impl Server {
             rlnm: &settings.rlnm_model,
             navistar: &settings.navistar_model,
             cadrl: &settings.cadrl_model,
+            srnn: &settings.srnn_model,
             library: settings.ort_library.as_deref(),
         };
         let problems = navigator::load_models(navigator::METHODS, paths, &mut nav_cfg);
@@ -179,6 +182,7 @@ impl Server {
         ));
         let (trigger, shutdown) = watch::channel(false);
         let ready = Arc::new(AtomicBool::new(true));
+        let drain = std::time::Duration::from_millis(settings.shutdown_drain_ms);
         let metrics = metrics_handle();
         let state = AppState {
             registry: registry.clone(),
@@ -193,6 +197,7 @@ impl Server {
             shutdown: shutdown.clone(),
             ready: ready.clone(),
         };
+        let readiness = ready.clone();
         let router = api::router(state, settings);
         let listener = tokio::net::TcpListener::bind(settings.bind)
             .await
@@ -227,7 +232,7 @@ impl Server {
             tracing::info!("shut down cleanly");
         });
         tracing::info!(%addr, "listening");
-        Ok(Server { addr, trigger, task })
+        Ok(Server { addr, trigger, task, ready: readiness, drain })
     }
 
     /// Begins graceful shutdown and waits until storage is flushed and closed.
@@ -236,11 +241,20 @@ impl Server {
         let _ = self.task.await;
     }
 
-    /// Serves until SIGINT or SIGTERM, then shuts down gracefully.
+    /// Drains, then shuts down gracefully: `/readyz` answers 503 for `shutdown_drain_ms` while
+    /// every other route (WebSockets included) is still served, then the listener closes.
+    pub async fn drain_then_shutdown(self) {
+        self.ready.store(false, Ordering::Relaxed);
+        tracing::info!(drain_ms = self.drain.as_millis() as u64, "draining: /readyz answers 503");
+        tokio::time::sleep(self.drain).await;
+        self.shutdown().await;
+    }
+
+    /// Serves until SIGINT or SIGTERM, then drains and shuts down gracefully.
     pub async fn run_until_signal(self) {
         wait_for_signal().await;
         tracing::info!("signal received; shutting down");
-        self.shutdown().await;
+        self.drain_then_shutdown().await;
     }
 }
 

@@ -150,6 +150,9 @@ settings! {
         ws_outbox: usize = 64, "SALM_WS_OUTBOX";
         /// Feedback sentences one episode may have waiting for its parser (503 above it).
         feedback_queue: usize = 8, "SALM_FEEDBACK_QUEUE";
+        /// On SIGINT or SIGTERM, `/readyz` answers 503 for this long while everything else is still
+        /// served, so that a load balancer stops sending robots here before the listener closes.
+        shutdown_drain_ms: u64 = 2000, "SALM_SHUTDOWN_DRAIN_MS";
         /// The guidance-conditioned RLNM (methods `sa-rlnm`, `sa-lfm`, `salm`); relative paths are
         /// relative to the working directory. A missing file makes those methods unavailable.
         rlnm_model: PathBuf = PathBuf::from(crate::rlnm::DEFAULT_RLNM_MODEL), "SALM_RLNM_MODEL";
@@ -157,6 +160,8 @@ settings! {
         navistar_model: PathBuf = PathBuf::from(crate::rlnm::DEFAULT_NAVISTAR_MODEL), "SALM_NAVISTAR_MODEL";
         /// The CADRL value network (method `cadrl`).
         cadrl_model: PathBuf = PathBuf::from(crate::cadrl::DEFAULT_CADRL_MODEL), "SALM_CADRL_MODEL";
+        /// The SRNN policy (method `srnn`).
+        srnn_model: PathBuf = PathBuf::from(crate::srnn::DEFAULT_SRNN_MODEL), "SALM_SRNN_MODEL";
     }
     optional {
         /// Method of an episode that does not name one. Unset: `salm`, or `orca-social` when the RLNM model

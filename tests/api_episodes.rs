@@ -163,3 +163,21 @@ async fn health_readiness_metrics_and_docs_answer() {
     assert!(resp.headers().contains_key("x-request-id"));
     t.server.shutdown().await;
 }
+
+#[tokio::test]
+async fn while_draining_readyz_answers_503_and_everything_else_is_still_served() {
+    let t = common::start_with(|s| s.shutdown_drain_ms = 1500).await;
+    let (id, token) = t.create_p2p().await;
+    let mut ws = t.ws(&id, &token).await;
+    let base = t.base.clone();
+    let http = t.http.clone();
+    let draining = tokio::spawn(t.server.drain_then_shutdown());
+    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    let ready = http.get(format!("{base}/readyz")).send().await.unwrap();
+    assert_eq!(ready.status(), 503, "a load balancer sees the replica going");
+    assert_eq!(http.get(format!("{base}/healthz")).send().await.unwrap().status(), 200);
+    common::send(&mut ws, &common::observation(0.0, 1)).await;
+    assert!(common::next_of(&mut ws, "command").await["vx"].is_f64(), "robots are still served");
+    draining.await.unwrap();
+    assert!(http.get(format!("{base}/healthz")).send().await.is_err(), "then the listener closes");
+}
