@@ -1,32 +1,44 @@
 //! Access: every request that reads or steers an episode carries that episode's token as
 //! `Authorization: Bearer <token>` (WebSocket clients may use `?token=`). The configured admin token
 //! opens every episode and the listing. Tokens are compared as SHA-256 digests in constant time.
+//! The registry checks a caller against an episode before it revives it from storage.
 
 use axum::http::{HeaderMap, header};
 
 use super::AppState;
 use super::error::ApiError;
-use crate::episode::{Lookup, token_digest};
+use crate::episode::token_digest;
 
-/// Checks the caller may touch `episode` (or, when `None`, the admin-only listing).
-pub fn authorize(
-    state: &AppState,
-    headers: &HeaderMap,
-    query_token: Option<&str>,
-    episode: Option<&Lookup>,
-) -> Result<(), ApiError> {
-    let token = bearer(headers)?
-        .or(query_token)
-        .ok_or(ApiError::Unauthorized("missing token: send `Authorization: Bearer <token>`"))?;
-    let digest = token_digest(token);
-    if let Some(admin) = &state.admin_token_sha256
-        && same(&digest, admin)
-    {
-        return Ok(());
+/// Who is calling: the digest of the token they presented, and whether it is the admin's. A
+/// request without a token is refused (401) before anything is looked up, so it cannot tell an
+/// unknown id from an existing one.
+pub struct Caller {
+    digest: String,
+    admin: bool,
+}
+
+impl Caller {
+    pub fn from_request(
+        state: &AppState,
+        headers: &HeaderMap,
+        query_token: Option<&str>,
+    ) -> Result<Self, ApiError> {
+        let token = bearer(headers)?
+            .or(query_token)
+            .ok_or(ApiError::Unauthorized("missing token: send `Authorization: Bearer <token>`"))?;
+        let digest = token_digest(token);
+        let admin = state.admin_token_sha256.as_ref().is_some_and(|a| same(&digest, a));
+        Ok(Self { digest, admin })
     }
-    match episode {
-        Some(found) if same(&digest, found.token_sha256()) => Ok(()),
-        _ => Err(ApiError::Forbidden),
+
+    /// Whether this caller may use the episode whose token digest is `episode_token_sha256`.
+    pub fn may(&self, episode_token_sha256: &str) -> bool {
+        self.admin || same(&self.digest, episode_token_sha256)
+    }
+
+    /// Admin-only routes.
+    pub fn require_admin(&self) -> Result<(), ApiError> {
+        if self.admin { Ok(()) } else { Err(ApiError::Forbidden) }
     }
 }
 

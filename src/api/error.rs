@@ -120,6 +120,7 @@ impl From<EpisodeError> for ApiError {
                 ApiError::Unprocessable { code: "text_too_long", message: e.to_string() }
             }
             EpisodeError::Busy(_) => ApiError::Unavailable(e.to_string()),
+            EpisodeError::Forbidden => ApiError::Forbidden,
             EpisodeError::TimeWentBack { .. } => {
                 ApiError::Unprocessable { code: "time_went_back", message: e.to_string() }
             }

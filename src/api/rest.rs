@@ -12,7 +12,7 @@ use crowdsim::{Field, Guidance};
 use serde::{Deserialize, Serialize};
 
 use super::AppState;
-use super::auth::authorize;
+use super::auth::Caller;
 use super::error::{ApiError, ErrorBody, Json, Query};
 use crate::config::Mode;
 use crate::episode::{CreateEpisode, EpisodeView, FeedbackReply, Lookup};
@@ -127,7 +127,7 @@ pub async fn list_episodes(
     State(state): State<AppState>,
     headers: HeaderMap,
 ) -> Result<axum::Json<EpisodeList>, ApiError> {
-    authorize(&state, &headers, None, None)?;
+    Caller::from_request(&state, &headers, None)?.require_admin()?;
     let episodes =
         state.registry.store().episodes(MAX_PAGE).await.map_err(|e| ApiError::Internal(e.to_string()))?;
     Ok(axum::Json(EpisodeList { episodes }))
@@ -144,8 +144,8 @@ pub async fn get_episode(
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Result<axum::Json<EpisodeView>, ApiError> {
-    let found = state.registry.lookup(&id).await?;
-    authorize(&state, &headers, None, Some(&found))?;
+    let caller = Caller::from_request(&state, &headers, None)?;
+    let found = state.registry.lookup(&id, |digest| caller.may(digest)).await?;
     Ok(axum::Json(state.registry.view(&found).await?))
 }
 
@@ -161,8 +161,8 @@ pub async fn delete_episode(
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Result<(StatusCode, axum::Json<EpisodeView>), ApiError> {
-    let found = state.registry.lookup(&id).await?;
-    authorize(&state, &headers, None, Some(&found))?;
+    let caller = Caller::from_request(&state, &headers, None)?;
+    let found = state.registry.lookup(&id, |digest| caller.may(digest)).await?;
     Ok((StatusCode::ACCEPTED, axum::Json(state.registry.end(found).await?)))
 }
 
@@ -182,8 +182,8 @@ pub async fn post_feedback(
     headers: HeaderMap,
     Json(req): Json<FeedbackRequest>,
 ) -> Result<axum::Json<FeedbackResponse>, ApiError> {
-    let found = state.registry.lookup(&id).await?;
-    authorize(&state, &headers, None, Some(&found))?;
+    let caller = Caller::from_request(&state, &headers, None)?;
+    let found = state.registry.lookup(&id, |digest| caller.may(digest)).await?;
     let Lookup::Active(episode) = found else {
         return Err(ApiError::Conflict(format!("episode `{id}` has ended")));
     };
@@ -210,8 +210,8 @@ pub async fn get_memory(
     if !(1..=MAX_PAGE).contains(&limit) {
         return Err(ApiError::Invalid(format!("limit must be 1 to {MAX_PAGE}")));
     }
-    let found = state.registry.lookup(&id).await?;
-    authorize(&state, &headers, None, Some(&found))?;
+    let caller = Caller::from_request(&state, &headers, None)?;
+    state.registry.check_access(&id, |digest| caller.may(digest)).await?;
     let store = state.registry.store();
     let internal = |e: crate::memory::MemoryError| ApiError::Internal(e.to_string());
     // Read-your-writes: steps the writer still holds are committed before the page is read.
@@ -244,8 +244,8 @@ pub async fn open_stream(
     headers: HeaderMap,
     upgrade: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
-    let found = state.registry.lookup(&id).await?;
-    authorize(&state, &headers, q.token.as_deref(), Some(&found))?;
+    let caller = Caller::from_request(&state, &headers, q.token.as_deref())?;
+    let found = state.registry.lookup(&id, |digest| caller.may(digest)).await?;
     let Lookup::Active(episode) = found else {
         return Err(ApiError::Conflict(format!("episode `{id}` has ended")));
     };

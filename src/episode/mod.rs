@@ -204,6 +204,8 @@ pub enum EpisodeError {
     TextTooLong { len: usize, max: usize },
     #[error("{0}")]
     Busy(String),
+    #[error("this token does not open the episode")]
+    Forbidden,
     #[error(
         "observation time t = {t} s is before the last one accepted ({last} s): a robot's clock only goes forward; start a new episode for a new clock"
     )]

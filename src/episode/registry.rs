@@ -197,13 +197,47 @@ impl Registry {
     }
 
     /// The running episode `id`, reviving it from memory if the server restarted since.
-    pub async fn lookup(&self, id: &str) -> Result<Lookup, EpisodeError> {
-        if let Some(h) = self.read().get(id) {
-            return Ok(Lookup::Active(h.clone()));
+    /// Whether `may` accepts episode `id`'s token digest, without reviving it (for reads of its
+    /// memory).
+    pub async fn check_access(&self, id: &str, may: impl Fn(&str) -> bool) -> Result<(), EpisodeError> {
+        let active = self.read().get(id).map(|h| h.meta.token_sha256.clone());
+        let digest = match active {
+            Some(d) => d,
+            None => {
+                self.store
+                    .episode(id)
+                    .await?
+                    .ok_or_else(|| EpisodeError::NotFound(id.to_string()))?
+                    .token_sha256
+            }
+        };
+        if may(&digest) { Ok(()) } else { Err(EpisodeError::Forbidden) }
+    }
+
+    /// The episode `id`, when `may` accepts its token digest (the caller's authorisation). An
+    /// active episode that is not in memory (after a restart) is revived, but only for a caller
+    /// who may use it and only within `max_active` like a new one.
+    pub async fn lookup(&self, id: &str, may: impl Fn(&str) -> bool) -> Result<Lookup, EpisodeError> {
+        let active = self.read().get(id).cloned();
+        if let Some(h) = active {
+            return if may(&h.meta.token_sha256) {
+                Ok(Lookup::Active(h))
+            } else {
+                Err(EpisodeError::Forbidden)
+            };
         }
         let row = self.store.episode(id).await?.ok_or_else(|| EpisodeError::NotFound(id.to_string()))?;
+        if !may(&row.token_sha256) {
+            return Err(EpisodeError::Forbidden);
+        }
         if row.status == EpisodeStatus::Ended {
             return Ok(Lookup::Ended(row));
+        }
+        if self.active_count() >= self.cfg.max_active {
+            return Err(EpisodeError::Busy(format!(
+                "{} episodes are active; episode `{id}` cannot be resumed until one ends",
+                self.cfg.max_active
+            )));
         }
         let history: Vec<Guidance> =
             self.store.guidance_versions(id).await?.into_iter().map(|v| v.guidance).collect();
