@@ -1,7 +1,9 @@
 //! Server settings, documented in one place: the `settings!` table below. Each setting has a
 //! default (committed here), a key in the TOML file (`salm serve --config salm.toml`), an environment
 //! variable `SALM_<NAME>` and a flag `--<name>`; later sources win: default < file < environment <
-//! flag. The language backend's own settings (`--llm`, `SALM_LLM_*`) live with it in `llm::config`.
+//! flag. Secrets have no flag (a command line is visible to every user of the machine in `ps`):
+//! they come from the file, the environment, or a `<name>_file` setting naming a file that holds
+//! them. The language backend's own settings (`--llm`, `SALM_LLM_*`) live with it in `llm::config`.
 //!
 //! This module only reads and checks settings; it opens no sockets and no files besides the TOML.
 
@@ -77,6 +79,7 @@ macro_rules! settings {
     (
         required { $( $(#[doc = $doc:literal])* $name:ident : $ty:ty = $default:expr, $env:literal; )* }
         optional { $( $(#[doc = $odoc:literal])* $oname:ident : $oty:ty, $oenv:literal; )* }
+        secret { $( $(#[doc = $sdoc:literal])* $sname:ident : $sty:ty, $senv:literal; )* }
     ) => {
         /// Every server setting, resolved. `Settings::default()` is the embedded configuration
         /// `salm serve` runs on without a file.
@@ -84,11 +87,12 @@ macro_rules! settings {
         pub struct Settings {
             $( $(#[doc = $doc])* pub $name: $ty, )*
             $( $(#[doc = $odoc])* pub $oname: Option<$oty>, )*
+            $( $(#[doc = $sdoc])* pub $sname: Option<$sty>, )*
         }
 
         impl Default for Settings {
             fn default() -> Self {
-                Self { $( $name: $default, )* $( $oname: None, )* }
+                Self { $( $name: $default, )* $( $oname: None, )* $( $sname: None, )* }
             }
         }
 
@@ -98,6 +102,7 @@ macro_rules! settings {
         pub struct SettingsLayer {
             $( $(#[doc = $doc])* #[arg(long, env = $env)] pub $name: Option<$ty>, )*
             $( $(#[doc = $odoc])* #[arg(long, env = $oenv)] pub $oname: Option<$oty>, )*
+            $( $(#[doc = $sdoc])* #[arg(skip)] pub $sname: Option<$sty>, )*
         }
 
         impl SettingsLayer {
@@ -106,6 +111,15 @@ macro_rules! settings {
                 SettingsLayer {
                     $( $name: over.$name.or(self.$name), )*
                     $( $oname: over.$oname.or(self.$oname), )*
+                    $( $sname: over.$sname.or(self.$sname), )*
+                }
+            }
+
+            /// The secrets set in the environment (they have no flags).
+            fn secrets_from_env() -> SettingsLayer {
+                SettingsLayer {
+                    $( $sname: std::env::var($senv).ok().filter(|v| !v.is_empty()).map(|v| Secret(v)), )*
+                    ..SettingsLayer::default()
                 }
             }
 
@@ -113,6 +127,7 @@ macro_rules! settings {
                 Settings {
                     $( $name: self.$name.unwrap_or(base.$name), )*
                     $( $oname: self.$oname.or(base.$oname), )*
+                    $( $sname: self.$sname.or(base.$sname), )*
                 }
             }
         }
@@ -170,14 +185,19 @@ settings! {
         /// Base URL clients reach this server at (for `ws_url`), e.g. `http://robot-gw:8080`.
         /// Unset: taken from the request's `Host` header.
         public_url: String, "SALM_PUBLIC_URL";
-        /// Token for `GET /v1/episodes` (listing) and reading or ending any episode. Unset: no
-        /// listing.
-        admin_token: Secret, "SALM_ADMIN_TOKEN";
+        /// A file holding the admin token (its first line), for deployments that keep secrets in
+        /// files; used when `admin_token` is not set.
+        admin_token_file: PathBuf, "SALM_ADMIN_TOKEN_FILE";
         /// Origin allowed by CORS (`*` for any). Unset: CORS off.
         cors_allow_origin: String, "SALM_CORS_ALLOW_ORIGIN";
         /// The ONNX Runtime shared library (`libonnxruntime.so.*` from the `onnxruntime` wheel).
         /// Unset: `ORT_DYLIB_PATH`.
         ort_library: PathBuf, "SALM_ORT_LIBRARY";
+    }
+    secret {
+        /// Token for `GET /v1/episodes` (listing) and reading or ending any episode; from the file
+        /// or `SALM_ADMIN_TOKEN`, never a flag. Unset: no listing.
+        admin_token: Secret, "SALM_ADMIN_TOKEN";
     }
 }
 
@@ -188,7 +208,22 @@ impl Settings {
             Some(path) => Self::read_file(path)?,
             None => SettingsLayer::default(),
         };
-        let settings = from_file.overlay(cli).apply(Settings::default());
+        let mut settings =
+            from_file.overlay(SettingsLayer::secrets_from_env()).overlay(cli).apply(Settings::default());
+        if settings.admin_token.is_none()
+            && let Some(path) = &settings.admin_token_file
+        {
+            let text = std::fs::read_to_string(path)
+                .map_err(|source| ConfigError::Read { path: path.clone(), source })?;
+            let token = text.lines().next().unwrap_or_default().trim().to_string();
+            if token.is_empty() {
+                return Err(ConfigError::Invalid {
+                    name: "admin_token_file",
+                    reason: format!("{} holds no token on its first line", path.display()),
+                });
+            }
+            settings.admin_token = Some(Secret(token));
+        }
         settings.check()?;
         Ok(settings)
     }
@@ -268,6 +303,27 @@ mod tests {
             Settings::load(Some(&path), SettingsLayer::default()),
             Err(ConfigError::Parse { .. })
         ));
+    }
+
+    #[test]
+    fn the_admin_token_has_no_flag_and_can_come_from_a_file() {
+        use clap::Parser;
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            settings: SettingsLayer,
+        }
+        assert!(Cli::try_parse_from(["salm", "--admin-token", "hunter2"]).is_err(), "no flag to show in ps");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("admin-token");
+        std::fs::write(&path, "s3cret\n").unwrap();
+        let cli = Cli::try_parse_from(["salm", "--admin-token-file", path.to_str().unwrap()]).unwrap();
+        let s = Settings::load(None, cli.settings).unwrap();
+        assert_eq!(s.admin_token, Some(Secret("s3cret".into())));
+        std::fs::write(&path, "\n").unwrap();
+        let cli = Cli::try_parse_from(["salm", "--admin-token-file", path.to_str().unwrap()]).unwrap();
+        let err = Settings::load(None, cli.settings).unwrap_err().to_string();
+        assert!(err.contains("admin_token_file"), "{err}");
     }
 
     #[test]
