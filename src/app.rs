@@ -176,6 +176,10 @@ impl Server {
                 max_text_chars: settings.max_feedback_chars,
                 outbox_capacity: settings.ws_outbox,
                 feedback_queue: settings.feedback_queue,
+                feedback_rate: crate::episode::FeedbackRate {
+                    per_minute: settings.feedback_per_minute,
+                    burst: settings.feedback_burst,
+                },
                 navigator: nav_cfg,
                 language,
             },

@@ -168,6 +168,11 @@ settings! {
         /// On SIGINT or SIGTERM, `/readyz` answers 503 for this long while everything else is still
         /// served, so that a load balancer stops sending robots here before the listener closes.
         shutdown_drain_ms: u64 = 2000, "SALM_SHUTDOWN_DRAIN_MS";
+        /// Feedback sentences one episode accepts per minute, on average (REST and WebSocket
+        /// together; 429 / `rate_limited` above it).
+        feedback_per_minute: u32 = 60, "SALM_FEEDBACK_PER_MINUTE";
+        /// Sentences one episode may send in a burst before the per-minute rate applies.
+        feedback_burst: u32 = 10, "SALM_FEEDBACK_BURST";
         /// The guidance-conditioned RLNM (methods `sa-rlnm`, `sa-lfm`, `salm`); relative paths are
         /// relative to the working directory. A missing file makes those methods unavailable.
         rlnm_model: PathBuf = PathBuf::from(crate::rlnm::DEFAULT_RLNM_MODEL), "SALM_RLNM_MODEL";
@@ -256,6 +261,8 @@ impl Settings {
             ("step_batch", self.step_batch),
             ("ws_outbox", self.ws_outbox),
             ("feedback_queue", self.feedback_queue),
+            ("feedback_per_minute", self.feedback_per_minute as usize),
+            ("feedback_burst", self.feedback_burst as usize),
             ("max_active_episodes", self.max_active_episodes),
         ] {
             if v == 0 {

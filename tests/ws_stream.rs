@@ -128,7 +128,7 @@ async fn a_newer_connection_takes_over_from_a_stale_one() {
 // Several workers, as the server runs, so that the socket and the episode race as they do there.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_feedback_sent_before_an_observation_is_in_force_for_its_command() {
-    let t = common::start().await;
+    let t = common::start_with(|s| s.feedback_burst = 100).await;
     let (id, token) = t.create_p2p().await;
     let mut ws = t.ws(&id, &token).await;
     for round in 0..60u64 {
@@ -145,5 +145,47 @@ async fn a_feedback_sent_before_an_observation_is_in_force_for_its_command() {
         let cmd = next_of(&mut ws, "command").await;
         assert_eq!(cmd["guidance_version"], version, "round {round}: {cmd}");
     }
+    t.server.shutdown().await;
+}
+
+#[tokio::test]
+async fn feedback_beyond_the_episodes_rate_is_refused_with_429_or_rate_limited() {
+    let t = common::start_with(|s| {
+        s.feedback_burst = 3;
+        s.feedback_per_minute = 6;
+    })
+    .await;
+    let (id, token) = t.create_p2p().await;
+    let mut ws = t.ws(&id, &token).await;
+    let rest = |text: &str| {
+        t.http
+            .post(t.url(&format!("/v1/episodes/{id}/feedback")))
+            .bearer_auth(&token)
+            .json(&json!({ "text": text }))
+            .send()
+    };
+    // The burst: two over REST and one over the socket, all accepted.
+    assert_eq!(rest("keep 1.2 m from people").await.unwrap().status(), 200);
+    assert_eq!(rest("keep 0.9 m from people").await.unwrap().status(), 200);
+    send(&mut ws, &json!({"type": "feedback", "text": "keep 1.1 m from people"})).await;
+    // (The REST sentences' guidance frames come first.)
+    let mut seen = Vec::new();
+    while seen.last() != Some(&json!(1.1)) {
+        seen.push(next_of(&mut ws, "guidance").await["guidance"]["social_distance_m"].clone());
+        assert!(seen.len() <= 3, "{seen:?}");
+    }
+    // Then both channels are refused, with when to try again.
+    let resp = rest("keep 1.5 m from people").await.unwrap();
+    assert_eq!(resp.status(), 429);
+    let retry: u64 = resp.headers()["retry-after"].to_str().unwrap().parse().unwrap();
+    assert!((1..=10).contains(&retry), "{retry}");
+    let body: Value = resp.json().await.unwrap();
+    assert_eq!(body["error"]["code"], "rate_limited", "{body}");
+    send(&mut ws, &json!({"type": "feedback", "text": "keep 1.5 m from people"})).await;
+    let err = next_of(&mut ws, "error").await;
+    assert_eq!(err["code"], "rate_limited", "{err}");
+    let view: Value = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
+    assert_eq!(view["guidance"]["social_distance_m"], 1.1, "nothing refused was applied");
+    assert_eq!(view["counters"]["feedback"], 3);
     t.server.shutdown().await;
 }

@@ -47,6 +47,8 @@ pub enum ApiError {
     Conflict(String),
     #[error("{0}")]
     Unavailable(String),
+    #[error("{message}")]
+    TooManyRequests { message: String, retry_after_s: u64 },
     #[error("{0}")]
     Internal(String),
 }
@@ -63,6 +65,7 @@ impl ApiError {
             ApiError::NotFound(_) => StatusCode::NOT_FOUND,
             ApiError::Conflict(_) => StatusCode::CONFLICT,
             ApiError::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
+            ApiError::TooManyRequests { .. } => StatusCode::TOO_MANY_REQUESTS,
             ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -80,6 +83,7 @@ impl ApiError {
             ApiError::NotFound(_) => "not_found",
             ApiError::Conflict(_) => "episode_ended",
             ApiError::Unavailable(_) => "unavailable",
+            ApiError::TooManyRequests { .. } => "rate_limited",
             ApiError::Internal(_) => "internal",
         }
     }
@@ -97,6 +101,11 @@ impl IntoResponse for ApiError {
         metrics::counter!("salm_http_errors_total", "code" => self.code()).increment(1);
         let status = self.status();
         let mut resp = (status, axum::Json(body(self.code(), self.to_string()))).into_response();
+        if let ApiError::TooManyRequests { retry_after_s, .. } = &self
+            && let Ok(v) = header::HeaderValue::from_str(&retry_after_s.to_string())
+        {
+            resp.headers_mut().insert(header::RETRY_AFTER, v);
+        }
         if status == StatusCode::UNAUTHORIZED {
             resp.headers_mut().insert(header::WWW_AUTHENTICATE, header::HeaderValue::from_static("Bearer"));
         }
@@ -121,6 +130,10 @@ impl From<EpisodeError> for ApiError {
             }
             EpisodeError::Busy(_) => ApiError::Unavailable(e.to_string()),
             EpisodeError::Forbidden => ApiError::Forbidden,
+            EpisodeError::RateLimited { retry_after_s } => ApiError::TooManyRequests {
+                message: e.to_string(),
+                retry_after_s: retry_after_s.ceil().clamp(1.0, 3600.0) as u64,
+            },
             EpisodeError::TimeWentBack { .. } => {
                 ApiError::Unprocessable { code: "time_went_back", message: e.to_string() }
             }

@@ -175,6 +175,7 @@ pub async fn delete_episode(
         (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
         (status = 404, body = ErrorBody), (status = 409, description = "Episode ended", body = ErrorBody),
         (status = 413, body = ErrorBody), (status = 422, description = "Text too long or empty", body = ErrorBody),
+        (status = 429, description = "More feedback than the episode's rate allows (Retry-After)", body = ErrorBody),
         (status = 503, description = "Too much feedback waiting", body = ErrorBody)))]
 pub async fn post_feedback(
     State(state): State<AppState>,

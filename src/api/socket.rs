@@ -98,6 +98,7 @@ fn on_text(episode: &EpisodeHandle, text: &str, limits: &FrameLimits) -> Result<
         ClientFrame::Feedback(f) => episode.feedback_nowait(f.text).map_err(|e| {
             let code = match e {
                 EpisodeError::Busy(_) => "busy",
+                EpisodeError::RateLimited { .. } => "rate_limited",
                 EpisodeError::Ended(_) => "episode_ended",
                 _ => "internal",
             };

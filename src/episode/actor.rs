@@ -72,6 +72,7 @@ pub struct EpisodeHandle {
     /// The latest observation time accepted (`-inf` before the first): time never goes back, so a
     /// stale frame can never pass for a fresh one (nor reset the age of a language result).
     last_t: std::sync::Mutex<f64>,
+    feedback_bucket: std::sync::Mutex<Bucket>,
 }
 
 impl EpisodeHandle {
@@ -96,6 +97,7 @@ impl EpisodeHandle {
 
     /// Interprets a sentence and waits until it is stored and in force.
     pub async fn feedback(&self, text: String, channel: Channel) -> FeedbackResult {
+        self.feedback_bucket.lock().unwrap_or_else(|e| e.into_inner()).take()?;
         let (reply, wait) = oneshot::channel();
         self.send(Control::Feedback { text, channel, reply: Some(reply) })?;
         wait.await.map_err(|_| self.ended())?
@@ -103,6 +105,7 @@ impl EpisodeHandle {
 
     /// Queues a sentence whose answer goes to the attached WebSocket as a `guidance` frame.
     pub fn feedback_nowait(&self, text: String) -> Result<(), EpisodeError> {
+        self.feedback_bucket.lock().unwrap_or_else(|e| e.into_inner()).take()?;
         self.send(Control::Feedback { text, channel: Channel::Ws, reply: None })
     }
 
@@ -160,6 +163,35 @@ pub(super) struct ActorInit {
     pub next_seq: u64,
     pub outbox_capacity: usize,
     pub feedback_queue: usize,
+    pub feedback_rate: super::FeedbackRate,
+}
+
+/// The token bucket behind `FeedbackRate`.
+struct Bucket {
+    rate: super::FeedbackRate,
+    tokens: f64,
+    at: Instant,
+}
+
+impl Bucket {
+    fn new(rate: super::FeedbackRate) -> Self {
+        Self { rate, tokens: f64::from(rate.burst.max(1)), at: Instant::now() }
+    }
+
+    /// Takes one sentence's token, or says how long until one is there.
+    fn take(&mut self) -> Result<(), EpisodeError> {
+        let per_s = f64::from(self.rate.per_minute) / 60.0;
+        let now = Instant::now();
+        let refill = now.duration_since(self.at).as_secs_f64() * per_s;
+        self.tokens = (self.tokens + refill).min(f64::from(self.rate.burst.max(1)));
+        self.at = now;
+        if self.tokens >= 1.0 {
+            self.tokens -= 1.0;
+            return Ok(());
+        }
+        let retry_after_s = if per_s > 0.0 { (1.0 - self.tokens) / per_s } else { f64::INFINITY };
+        Err(EpisodeError::RateLimited { retry_after_s })
+    }
 }
 
 pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
@@ -175,6 +207,7 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
         slot: slot.clone(),
         task: std::sync::Mutex::new(None),
         last_t: std::sync::Mutex::new(f64::NEG_INFINITY),
+        feedback_bucket: std::sync::Mutex::new(Bucket::new(init.feedback_rate)),
     });
     let actor = Actor {
         history: init.history,

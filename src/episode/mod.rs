@@ -24,6 +24,14 @@ use crate::memory::{ClampRecord, EpisodeStatus, MemoryError};
 use crate::navigator::Sources;
 
 pub use crate::guidance::{HiddenCharacter, hidden_character};
+
+/// How many feedback sentences one episode accepts: `burst` at once, then `per_minute` on average
+/// (a token bucket shared by REST and WebSocket).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FeedbackRate {
+    pub per_minute: u32,
+    pub burst: u32,
+}
 pub use actor::{Attachment, EpisodeHandle};
 pub use registry::{Created, Lookup, Registry, RegistryConfig, token_digest};
 
@@ -204,6 +212,8 @@ pub enum EpisodeError {
     TextTooLong { len: usize, max: usize },
     #[error("{0}")]
     Busy(String),
+    #[error("too many feedback sentences: try again in {retry_after_s:.1} s")]
+    RateLimited { retry_after_s: f64 },
     #[error("this token does not open the episode")]
     Forbidden,
     #[error(

@@ -33,6 +33,7 @@ pub struct RegistryConfig {
     pub max_text_chars: usize,
     pub outbox_capacity: usize,
     pub feedback_queue: usize,
+    pub feedback_rate: super::FeedbackRate,
     pub navigator: NavigatorConfig,
     /// The language blocks of each backend an episode may choose (`llm`), for its navigator; a
     /// backend missing here uses `navigator.language`.
@@ -392,6 +393,7 @@ impl Registry {
             next_seq,
             outbox_capacity: self.cfg.outbox_capacity,
             feedback_queue: self.cfg.feedback_queue,
+            feedback_rate: self.cfg.feedback_rate,
         }
     }
 
