@@ -18,3 +18,4 @@ pub mod navigator;
 pub mod rlnm;
 pub mod robot_client;
 pub mod s2t;
+pub mod srnn;

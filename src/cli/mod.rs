@@ -29,6 +29,9 @@ pub struct ModelArgs {
     /// The CADRL value network (`cadrl`).
     #[arg(long, env = "SALM_CADRL_MODEL", default_value = crate::cadrl::DEFAULT_CADRL_MODEL)]
     pub cadrl_model: std::path::PathBuf,
+    /// The SRNN policy (`srnn`).
+    #[arg(long, env = "SALM_SRNN_MODEL", default_value = crate::srnn::DEFAULT_SRNN_MODEL)]
+    pub srnn_model: std::path::PathBuf,
     /// ONNX Runtime shared library (default: `ORT_DYLIB_PATH`).
     #[arg(long, env = "SALM_ORT_LIBRARY")]
     pub ort_library: Option<std::path::PathBuf>,
@@ -53,6 +56,7 @@ impl ModelArgs {
             rlnm: &self.rlnm_model,
             navistar: &self.navistar_model,
             cadrl: &self.cadrl_model,
+            srnn: &self.srnn_model,
             library: self.ort_library.as_deref(),
         }
     }

@@ -21,6 +21,7 @@ use crate::llm::prompts::Prompts;
 use crate::llm::record::NoopSink;
 use crate::memory::demos::DemoBank;
 use crate::rlnm::{self, RlnmConfig, RlnmEngine, RlnmNavigator, RlnmPolicy};
+use crate::srnn::{SrnnEngine, SrnnNavigator};
 
 /// Where the command came from, per block (absent when the block did not run).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]
@@ -93,6 +94,8 @@ pub struct NavigatorConfig {
     pub navistar: Option<RlnmEngine>,
     /// The CADRL value network, when loaded (`cadrl`).
     pub cadrl: Option<CadrlEngine>,
+    /// The SRNN policy, when loaded (`srnn`).
+    pub srnn: Option<SrnnEngine>,
     /// The robot's preferred speed (m/s), which observations do not carry.
     pub robot_v_pref: f64,
     /// The decoder's acceleration limit (m/s^2): a fused command changes the robot's current
@@ -134,6 +137,7 @@ impl Default for NavigatorConfig {
             rlnm: None,
             navistar: None,
             cadrl: None,
+            srnn: None,
             robot_v_pref: 1.0,
             max_accel: DEFAULT_MAX_ACCEL,
         }
@@ -155,6 +159,7 @@ pub const METHODS: &[&str] = &[
     "orca-social",
     "social-force",
     "cadrl",
+    "srnn",
     "sa-lnm",
     "sa-rlnm",
     "navistar",
@@ -173,6 +178,7 @@ pub struct ModelPaths<'a> {
     pub rlnm: &'a Path,
     pub navistar: &'a Path,
     pub cadrl: &'a Path,
+    pub srnn: &'a Path,
     /// The ONNX Runtime library (`None`: `ORT_DYLIB_PATH`).
     pub library: Option<&'a Path>,
 }
@@ -192,6 +198,10 @@ pub fn load_models(methods: &[&str], paths: ModelPaths, cfg: &mut NavigatorConfi
     cfg.cadrl = methods
         .contains(&"cadrl")
         .then(|| CadrlEngine::load(paths.cadrl, paths.library).map_err(|e| problems.push(e.to_string())).ok())
+        .flatten();
+    cfg.srnn = methods
+        .contains(&"srnn")
+        .then(|| SrnnEngine::load(paths.srnn, paths.library).map_err(|e| problems.push(e.to_string())).ok())
         .flatten();
     problems
 }
@@ -253,11 +263,19 @@ pub fn build(method: &str, cfg: &NavigatorConfig) -> Result<Box<dyn Navigator>, 
             })?;
             Ok(Box::new(CadrlNavigator::new(engine, cfg.robot_v_pref, cfg.time_step)))
         }
+        "srnn" => {
+            let engine = cfg.srnn.clone().ok_or_else(|| BuildError::Unavailable {
+                method: method.to_string(),
+                reason: "the SRNN model is not loaded (see models/README.md; the server logs why at start)"
+                    .into(),
+            })?;
+            Ok(Box::new(SrnnNavigator::new(engine, cfg.robot_v_pref)))
+        }
         _ => Err(BuildError::Unknown(method.to_string())),
     }
 }
 
-/// The decision of a method with one learned proposal (`sa-rlnm`, `navistar`, `cadrl`): the proposal
+/// The decision of a method with one learned proposal (`sa-rlnm`, `navistar`, `cadrl`, `srnn`): the proposal
 /// within the speed limit, reported as `rl`; no proposal (the model failed) is a stop.
 pub fn single_proposal(proposal: Option<Vec2>, guidance: &Guidance) -> Decision {
     let (velocity, safety) = safety::limit(proposal.unwrap_or(Vec2::new(f64::NAN, f64::NAN)), guidance);
