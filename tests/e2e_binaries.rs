@@ -121,3 +121,56 @@ fn serve_robot_and_rest_feedback_keep_pedestrians_farther() {
         "the feedback did not move the robot away from people: {after:.3} >= {before:.3}"
     );
 }
+
+/// Streams `n` observations from time `t0` on one socket, one at a time; returns the commands' seqs.
+async fn stream(url: &str, id: &str, token: &str, t0: f64, n: usize) -> Vec<u64> {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::{Message, client::IntoClientRequest};
+    let ws_url = format!("{}/v1/episodes/{id}/ws", url.replacen("http", "ws", 1));
+    let mut req = ws_url.into_client_request().unwrap();
+    req.headers_mut().insert("authorization", format!("Bearer {token}").parse().unwrap());
+    let (mut ws, _) = tokio_tungstenite::connect_async(req).await.expect("ws connects");
+    let mut seqs = Vec::new();
+    for i in 0..n {
+        let obs = serde_json::json!({"type": "observation", "t": t0 + i as f64 * 0.25,
+            "robot": {"px": 0.0, "py": 0.0, "vx": 0.0, "vy": 0.0, "radius": 0.3},
+            "humans": [{"id": 1, "px": 2.0, "py": 0.5, "vx": -0.5, "vy": 0.0, "radius": 0.3}]});
+        ws.send(Message::Text(obs.to_string().into())).await.unwrap();
+        loop {
+            let Some(Ok(Message::Text(text))) = ws.next().await else { panic!("the socket closed") };
+            let frame: Value = serde_json::from_str(text.as_str()).unwrap();
+            if frame["type"] == "command" {
+                seqs.push(frame["seq"].as_u64().unwrap());
+                break;
+            }
+        }
+    }
+    seqs
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn after_kill_9_no_step_number_a_robot_has_seen_is_issued_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("salm.db");
+    let server = serve(&db);
+    let http = reqwest::Client::new();
+    let created: Value = http
+        .post(format!("{}/v1/episodes", server.url))
+        .json(&serde_json::json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca"}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let (id, token) = (created["id"].as_str().unwrap(), created["token"].as_str().unwrap());
+    let seen = stream(&server.url, id, token, 0.0, 40).await;
+    assert_eq!(seen, (0..40).collect::<Vec<u64>>());
+    drop(server); // SIGKILL: the step writer's last batch may never reach the file
+
+    let server = serve(&db);
+    let after = stream(&server.url, id, token, 100.0, 3).await;
+    let last_seen = *seen.last().unwrap();
+    assert!(after.iter().all(|s| *s > last_seen), "seen up to {last_seen}, then {after:?}");
+    assert!(after.windows(2).all(|w| w[1] == w[0] + 1), "{after:?}");
+}

@@ -27,6 +27,10 @@ use crate::navigator::{Navigator, NavigatorTrace};
 
 type FeedbackResult = Result<FeedbackReply, EpisodeError>;
 
+/// Step numbers reserved at a time: one database write per this many commands (about 4 minutes
+/// of a robot at 4 Hz).
+const SEQ_BLOCK: u64 = 1024;
+
 pub(super) enum Control {
     Feedback { text: String, channel: Channel, reply: Option<oneshot::Sender<FeedbackResult>> },
     Attach { reply: oneshot::Sender<Attachment> },
@@ -216,6 +220,7 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
         store: init.store,
         writer: init.writer,
         next_seq: init.next_seq,
+        seq_reserved: init.next_seq,
         outbox_capacity: init.outbox_capacity,
         feedback_limit: init.feedback_queue,
         meta: init.meta,
@@ -252,6 +257,8 @@ struct Actor {
     counters: Arc<Counters>,
     slot: Arc<ObservationSlot>,
     next_seq: u64,
+    /// Step numbers below this are reserved in the database (`Store::reserve_seqs`).
+    seq_reserved: u64,
     outbox_capacity: usize,
     feedback_limit: usize,
     outbox: Option<(u64, mpsc::Sender<Outbound>)>,
@@ -297,6 +304,10 @@ impl Actor {
             if let Some(reply) = w.reply {
                 let _ = reply.send(Err(EpisodeError::Ended(self.meta.id.to_string())));
             }
+        }
+        // Everything issued is in the writer's hands now; the next numbers start right after.
+        if let Err(e) = self.store.release_seqs(&self.meta.id, self.next_seq).await {
+            tracing::warn!(episode = %self.meta.id, error = %e, "could not record the last step number");
         }
         if let Some(reply) = stop_reply {
             let _ = reply.send(());
@@ -360,7 +371,22 @@ impl Actor {
         }
     }
 
+    /// Reserves the next block of step numbers when the current one is used up, so a crash never
+    /// leads to a number being issued twice. A failed reservation is logged and the robot still
+    /// gets its command.
+    async fn reserve_seq(&mut self) {
+        if self.next_seq < self.seq_reserved {
+            return;
+        }
+        let below = self.next_seq + SEQ_BLOCK;
+        match self.store.reserve_seqs(&self.meta.id, below).await {
+            Ok(()) => self.seq_reserved = below,
+            Err(e) => tracing::error!(episode = %self.meta.id, error = %e, "reserving step numbers failed"),
+        }
+    }
+
     async fn step(&mut self, obs: Observation, received: Instant) {
+        self.reserve_seq().await;
         let guidance = self.history.last().expect("an episode always has a guidance version");
         let decision = self.navigator.decide(&obs, guidance).await;
         let latency = received.elapsed();

@@ -245,7 +245,10 @@ impl Registry {
         if history.is_empty() {
             return Err(EpisodeError::Invalid(format!("episode `{id}` has no stored guidance")));
         }
-        let next_seq = self.store.last_seq(id).await?.map_or(0, |s| s + 1);
+        // Never a number a robot may already have seen: past the stored steps and past every number
+        // reserved before a crash.
+        let stored = self.store.last_seq(id).await?.map_or(0, |s| s + 1);
+        let next_seq = stored.max(self.store.seq_reserved(id).await?);
         let navigator = navigator::build(&row.method, &self.navigator_config(row.mode, &row.llm))
             .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let parser = self.parser(&row.llm)?;

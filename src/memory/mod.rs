@@ -225,6 +225,39 @@ impl Store {
         rows.into_iter().map(StepRow::try_from).collect()
     }
 
+    /// Step numbers below this may have been issued (`migrations/0003_seq_reservations.sql`).
+    pub async fn seq_reserved(&self, id: &str) -> Result<u64, MemoryError> {
+        let row = sqlx::query("SELECT seq_reserved FROM episodes WHERE id = ?")
+            .bind(id)
+            .fetch_optional(&self.pool)
+            .await?;
+        let seq: i64 = match row {
+            Some(r) => r.try_get("seq_reserved")?,
+            None => 0,
+        };
+        Ok(seq.max(0) as u64)
+    }
+
+    /// Records that step numbers below `below` may be issued; committed before the first of them is.
+    pub async fn reserve_seqs(&self, id: &str, below: u64) -> Result<(), MemoryError> {
+        sqlx::query("UPDATE episodes SET seq_reserved = MAX(seq_reserved, ?) WHERE id = ?")
+            .bind(below as i64)
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
+    /// At a clean stop: exactly the numbers below `next` were issued.
+    pub async fn release_seqs(&self, id: &str, next: u64) -> Result<(), MemoryError> {
+        sqlx::query("UPDATE episodes SET seq_reserved = ? WHERE id = ?")
+            .bind(next as i64)
+            .bind(id)
+            .execute(&self.pool)
+            .await?;
+        Ok(())
+    }
+
     /// The highest stored step number of an episode.
     pub async fn last_seq(&self, id: &str) -> Result<Option<u64>, MemoryError> {
         let row = sqlx::query("SELECT MAX(seq) AS seq FROM steps WHERE episode_id = ?")
