@@ -180,11 +180,14 @@ impl Server {
                     per_minute: settings.feedback_per_minute,
                     burst: settings.feedback_burst,
                 },
+                idle_after: (settings.episode_idle_s > 0)
+                    .then(|| std::time::Duration::from_secs(settings.episode_idle_s)),
                 navigator: nav_cfg,
                 language,
             },
         ));
         let (trigger, shutdown) = watch::channel(false);
+        registry.spawn_idle_expiry(shutdown.clone());
         let ready = Arc::new(AtomicBool::new(true));
         let drain = std::time::Duration::from_millis(settings.shutdown_drain_ms);
         let metrics = metrics_handle();

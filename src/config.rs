@@ -173,6 +173,9 @@ settings! {
         feedback_per_minute: u32 = 60, "SALM_FEEDBACK_PER_MINUTE";
         /// Sentences one episode may send in a burst before the per-minute rate applies.
         feedback_burst: u32 = 10, "SALM_FEEDBACK_BURST";
+        /// An active episode with no WebSocket and no call for this long, seconds, is ended (its
+        /// memory is kept); 0 keeps episodes until they are ended.
+        episode_idle_s: u64 = 3600, "SALM_EPISODE_IDLE_S";
         /// The guidance-conditioned RLNM (methods `sa-rlnm`, `sa-lfm`, `salm`); relative paths are
         /// relative to the working directory. A missing file makes those methods unavailable.
         rlnm_model: PathBuf = PathBuf::from(crate::rlnm::DEFAULT_RLNM_MODEL), "SALM_RLNM_MODEL";

@@ -181,3 +181,27 @@ async fn while_draining_readyz_answers_503_and_everything_else_is_still_served()
     draining.await.unwrap();
     assert!(http.get(format!("{base}/healthz")).send().await.is_err(), "then the listener closes");
 }
+
+#[tokio::test]
+async fn an_episode_with_no_socket_and_no_call_for_episode_idle_s_is_ended_and_its_memory_kept() {
+    let t = common::start_with(|s| s.episode_idle_s = 1).await;
+    let (idle, idle_token) = t.create_p2p().await;
+    let (busy, busy_token) = t.create_p2p().await;
+    let mut ws = t.ws(&busy, &busy_token).await;
+    common::send(&mut ws, &common::observation(0.0, 1)).await;
+    common::next_of(&mut ws, "command").await;
+    tokio::time::sleep(std::time::Duration::from_millis(1800)).await;
+    let view = t.get_json(&format!("/v1/episodes/{idle}"), &idle_token).await;
+    assert_eq!(view["status"], "ended", "{view}");
+    let view = t.get_json(&format!("/v1/episodes/{busy}"), &busy_token).await;
+    assert_eq!(view["status"], "active", "an open socket keeps it: {view}");
+    // Once its socket closes, it too ends after the idle time; what it did stays readable.
+    ws.close(None).await.unwrap();
+    drop(ws);
+    tokio::time::sleep(std::time::Duration::from_millis(1800)).await;
+    let view = t.get_json(&format!("/v1/episodes/{busy}"), &busy_token).await;
+    assert_eq!(view["status"], "ended", "{view}");
+    let memory = t.get_json(&format!("/v1/episodes/{busy}/memory"), &busy_token).await;
+    assert_eq!(memory["steps"].as_array().unwrap().len(), 1, "{memory}");
+    t.server.shutdown().await;
+}

@@ -77,6 +77,10 @@ pub struct EpisodeHandle {
     /// stale frame can never pass for a fresh one (nor reset the age of a language result).
     last_t: std::sync::Mutex<f64>,
     feedback_bucket: std::sync::Mutex<Bucket>,
+    /// When a robot or a caller last used the episode (ms since the epoch), and its open sockets:
+    /// what idle expiry looks at.
+    last_used_ms: std::sync::atomic::AtomicI64,
+    sockets: std::sync::atomic::AtomicUsize,
 }
 
 impl EpisodeHandle {
@@ -116,11 +120,28 @@ impl EpisodeHandle {
     pub async fn attach(&self) -> Result<Attachment, EpisodeError> {
         let (reply, wait) = oneshot::channel();
         self.send(Control::Attach { reply })?;
-        wait.await.map_err(|_| self.ended())
+        let attachment = wait.await.map_err(|_| self.ended())?;
+        self.sockets.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.touch();
+        Ok(attachment)
     }
 
+    /// A socket that attached has closed.
     pub fn detach(&self, conn: u64) {
         let _ = self.ctrl.try_send(Control::Detach { conn });
+        self.sockets.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
+        self.touch();
+    }
+
+    /// Marks the episode as used now.
+    pub fn touch(&self) {
+        self.last_used_ms.store(now_ms(), std::sync::atomic::Ordering::Relaxed);
+    }
+
+    /// Milliseconds since the episode was last used, or `None` while a socket is open.
+    pub fn idle_ms(&self, now_ms: i64) -> Option<i64> {
+        use std::sync::atomic::Ordering::Relaxed;
+        (self.sockets.load(Relaxed) == 0).then(|| now_ms - self.last_used_ms.load(Relaxed))
     }
 
     pub(super) async fn snapshot(&self) -> Result<Snapshot, EpisodeError> {
@@ -212,6 +233,8 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
         task: std::sync::Mutex::new(None),
         last_t: std::sync::Mutex::new(f64::NEG_INFINITY),
         feedback_bucket: std::sync::Mutex::new(Bucket::new(init.feedback_rate)),
+        last_used_ms: std::sync::atomic::AtomicI64::new(now_ms()),
+        sockets: std::sync::atomic::AtomicUsize::new(0),
     });
     let actor = Actor {
         history: init.history,

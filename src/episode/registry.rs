@@ -34,6 +34,8 @@ pub struct RegistryConfig {
     pub outbox_capacity: usize,
     pub feedback_queue: usize,
     pub feedback_rate: super::FeedbackRate,
+    /// Episodes idle this long (no socket, no call) are ended; `None` never.
+    pub idle_after: Option<std::time::Duration>,
     pub navigator: NavigatorConfig,
     /// The language blocks of each backend an episode may choose (`llm`), for its navigator; a
     /// backend missing here uses `navigator.language`.
@@ -221,11 +223,11 @@ impl Registry {
     pub async fn lookup(&self, id: &str, may: impl Fn(&str) -> bool) -> Result<Lookup, EpisodeError> {
         let active = self.read().get(id).cloned();
         if let Some(h) = active {
-            return if may(&h.meta.token_sha256) {
-                Ok(Lookup::Active(h))
-            } else {
-                Err(EpisodeError::Forbidden)
-            };
+            if !may(&h.meta.token_sha256) {
+                return Err(EpisodeError::Forbidden);
+            }
+            h.touch();
+            return Ok(Lookup::Active(h));
         }
         let row = self.store.episode(id).await?.ok_or_else(|| EpisodeError::NotFound(id.to_string()))?;
         if !may(&row.token_sha256) {
@@ -338,6 +340,49 @@ impl Registry {
         tracing::info!(episode = %id, "episode ended");
         let row = self.store.episode(&id).await?.ok_or_else(|| EpisodeError::NotFound(id.clone()))?;
         self.view(&Lookup::Ended(row)).await
+    }
+
+    /// Ends every episode idle for `idle_after` (no socket open and no call); returns how many. The
+    /// server runs this periodically (`spawn_idle_expiry`).
+    pub async fn expire_idle(&self) -> usize {
+        let Some(limit) = self.cfg.idle_after else { return 0 };
+        let now = now_ms();
+        let idle: Vec<Arc<EpisodeHandle>> = self
+            .read()
+            .values()
+            .filter(|h| h.idle_ms(now).is_some_and(|ms| ms >= limit.as_millis() as i64))
+            .cloned()
+            .collect();
+        let mut ended = 0;
+        for h in idle {
+            let id = h.meta.id.to_string();
+            match self.end(Lookup::Active(h)).await {
+                Ok(_) => {
+                    ended += 1;
+                    metrics::counter!("salm_episodes_expired_total").increment(1);
+                    tracing::info!(episode = %id, "idle episode ended");
+                }
+                Err(e) => tracing::warn!(episode = %id, error = %e, "could not end an idle episode"),
+            }
+        }
+        ended
+    }
+
+    /// Runs `expire_idle` every quarter of `idle_after` (at most every 30 s) until `stop` fires.
+    pub fn spawn_idle_expiry(self: &Arc<Self>, mut stop: tokio::sync::watch::Receiver<bool>) {
+        let Some(limit) = self.cfg.idle_after else { return };
+        let period =
+            (limit / 4).clamp(std::time::Duration::from_millis(50), std::time::Duration::from_secs(30));
+        let registry = self.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(period);
+            loop {
+                tokio::select! {
+                    _ = tick.tick() => { registry.expire_idle().await; }
+                    _ = async { drop(stop.wait_for(|s| *s).await) } => break,
+                }
+            }
+        });
     }
 
     /// Stops every actor (graceful shutdown). Episodes stay active in memory, so a restarted server
