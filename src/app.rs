@@ -201,6 +201,7 @@ impl Server {
             },
             public_url: settings.public_url.clone(),
             admin_token_sha256: settings.admin_token.as_ref().map(|t| token_digest(&t.0)),
+            create_token_sha256: settings.create_token.as_ref().map(|t| token_digest(&t.0)),
             shutdown: shutdown.clone(),
             ready: ready.clone(),
         };

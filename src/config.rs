@@ -206,6 +206,10 @@ settings! {
         /// Token for `GET /v1/episodes` (listing) and reading or ending any episode; from the file
         /// or `SALM_ADMIN_TOKEN`, never a flag. Unset: no listing.
         admin_token: Secret, "SALM_ADMIN_TOKEN";
+        /// When set, creating an episode needs this token (or the admin token) as
+        /// `Authorization: Bearer`, for deployments that do not let anyone start robots; from the
+        /// file or `SALM_CREATE_TOKEN`, never a flag. Unset: anyone who reaches the server may.
+        create_token: Secret, "SALM_CREATE_TOKEN";
     }
 }
 

@@ -71,3 +71,30 @@ async fn the_websocket_takes_the_token_as_a_query_parameter_and_refuses_without_
     assert_eq!(common::next_frame(&mut ws).await["type"], "guidance");
     t.server.shutdown().await;
 }
+
+#[tokio::test]
+async fn with_a_create_token_only_its_holder_and_the_admin_start_episodes() {
+    let t = common::start_with(|s| {
+        s.admin_token = Some(Secret("admin-secret".into()));
+        s.create_token = Some(Secret("fleet-key".into()));
+    })
+    .await;
+    let body = json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca"});
+    let create = |tok: Option<&str>| {
+        let mut req = t.http.post(t.url("/v1/episodes")).json(&body);
+        if let Some(tok) = tok {
+            req = req.bearer_auth(tok);
+        }
+        req.send()
+    };
+    assert_eq!(create(None).await.unwrap().status(), 401);
+    assert_eq!(create(Some("guess")).await.unwrap().status(), 403);
+    let created = create(Some("fleet-key")).await.unwrap();
+    assert_eq!(created.status(), 201);
+    // The episode is then steered with its own token, as always.
+    let created: Value = created.json().await.unwrap();
+    let id = created["id"].as_str().unwrap();
+    let view = t.get_json(&format!("/v1/episodes/{id}"), created["token"].as_str().unwrap()).await;
+    assert_eq!(view["status"], "active");
+    assert_eq!(create(Some("admin-secret")).await.unwrap().status(), 201);
+}

@@ -36,6 +36,11 @@ impl Caller {
         self.admin || same(&self.digest, episode_token_sha256)
     }
 
+    /// Whether this caller may create an episode on a server that requires `create_token`.
+    pub fn may_create(&self, state: &AppState) -> bool {
+        self.admin || state.create_token_sha256.as_ref().is_some_and(|c| same(&self.digest, c))
+    }
+
     /// Admin-only routes.
     pub fn require_admin(&self) -> Result<(), ApiError> {
         if self.admin { Ok(()) } else { Err(ApiError::Forbidden) }

@@ -41,6 +41,8 @@ pub struct AppState {
     pub frame_limits: FrameLimits,
     pub public_url: Option<String>,
     pub admin_token_sha256: Option<String>,
+    /// When set, creating an episode needs this token (or the admin's).
+    pub create_token_sha256: Option<String>,
     /// Flips to true at shutdown; WebSockets close on it.
     pub shutdown: watch::Receiver<bool>,
     /// False once shutdown has begun (`/readyz` answers 503).

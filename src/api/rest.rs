@@ -93,6 +93,8 @@ pub struct Health {
     responses(
         (status = 201, description = "Episode created and stored", body = CreatedEpisode),
         (status = 400, description = "Malformed JSON", body = ErrorBody),
+        (status = 401, description = "The server requires a creation token and none was sent", body = ErrorBody),
+        (status = 403, description = "Not the creation token", body = ErrorBody),
         (status = 413, description = "Body over the limit", body = ErrorBody),
         (status = 422, description = "Out-of-range or unknown values", body = ErrorBody),
         (status = 503, description = "Too many active episodes", body = ErrorBody)))]
@@ -101,6 +103,11 @@ pub async fn create_episode(
     headers: HeaderMap,
     Json(req): Json<CreateEpisode>,
 ) -> Result<(StatusCode, axum::Json<CreatedEpisode>), ApiError> {
+    if state.create_token_sha256.is_some()
+        && !Caller::from_request(&state, &headers, None)?.may_create(&state)
+    {
+        return Err(ApiError::Forbidden);
+    }
     let created = state.registry.create(req).await?;
     let ws_url = ws_url(&state, &headers, &created.id);
     Ok((

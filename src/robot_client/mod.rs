@@ -206,9 +206,12 @@ impl Api {
         self.call::<serde_json::Value>(Method::GET, "/healthz", None, None, StatusCode::OK).await.map(|_| ())
     }
 
+    /// Creates an episode; sends `SALM_CREATE_TOKEN` as the bearer token when it is set (a server
+    /// with `create_token` requires it).
     pub async fn create(&self, body: &NewEpisode) -> Result<Created, ClientError> {
         let body = serde_json::to_value(body).expect("a create request is plain data");
-        self.call(Method::POST, "/v1/episodes", None, Some(&body), StatusCode::CREATED).await
+        let token = std::env::var("SALM_CREATE_TOKEN").ok().filter(|t| !t.is_empty());
+        self.call(Method::POST, "/v1/episodes", token.as_deref(), Some(&body), StatusCode::CREATED).await
     }
 
     pub async fn feedback(&self, id: &str, token: &str, text: &str) -> Result<FeedbackAnswer, ClientError> {
