@@ -180,6 +180,10 @@ impl Server {
                     per_minute: settings.feedback_per_minute,
                     burst: settings.feedback_burst,
                 },
+                client_limits: crate::episode::ClientLimits {
+                    max_active: settings.max_episodes_per_client,
+                    per_minute: settings.creations_per_minute_per_client,
+                },
                 idle_after: (settings.episode_idle_s > 0)
                     .then(|| std::time::Duration::from_secs(settings.episode_idle_s)),
                 navigator: nav_cfg,
@@ -227,7 +231,8 @@ impl Server {
                 let _ = stop.wait_for(|s| *s).await;
                 ready.store(false, Ordering::Relaxed);
             };
-            if let Err(e) = axum::serve(listener, router).with_graceful_shutdown(signal).await {
+            let service = router.into_make_service_with_connect_info::<SocketAddr>();
+            if let Err(e) = axum::serve(listener, service).with_graceful_shutdown(signal).await {
                 tracing::error!(error = %e, "server failed");
             }
             registry.shutdown().await;

@@ -176,6 +176,11 @@ settings! {
         /// An active episode with no WebSocket and no call for this long, seconds, is ended (its
         /// memory is kept); 0 keeps episodes until they are ended.
         episode_idle_s: u64 = 3600, "SALM_EPISODE_IDLE_S";
+        /// Active episodes one client address may hold (429 above it; `0` no limit).
+        max_episodes_per_client: usize = 1000, "SALM_MAX_EPISODES_PER_CLIENT";
+        /// Episodes one client address may create per minute, on average, in bursts of up to a
+        /// minute's worth (429 with `Retry-After` above it; `0` no limit).
+        creations_per_minute_per_client: u32 = 600, "SALM_CREATIONS_PER_MINUTE_PER_CLIENT";
         /// The guidance-conditioned RLNM (methods `sa-rlnm`, `sa-lfm`, `salm`); relative paths are
         /// relative to the working directory. A missing file makes those methods unavailable.
         rlnm_model: PathBuf = PathBuf::from(crate::rlnm::DEFAULT_RLNM_MODEL), "SALM_RLNM_MODEL";

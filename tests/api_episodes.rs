@@ -205,3 +205,42 @@ async fn an_episode_with_no_socket_and_no_call_for_episode_idle_s_is_ended_and_i
     assert_eq!(memory["steps"].as_array().unwrap().len(), 1, "{memory}");
     t.server.shutdown().await;
 }
+
+#[tokio::test]
+async fn one_client_address_cannot_take_every_slot_or_create_without_pause() {
+    let t = common::start_with(|s| {
+        s.max_episodes_per_client = 3;
+        s.creations_per_minute_per_client = 600;
+    })
+    .await;
+    let body = json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca"});
+    let create = || t.http.post(t.url("/v1/episodes")).json(&body).send();
+    let mut tokens = Vec::new();
+    for _ in 0..3 {
+        let resp = create().await.unwrap();
+        assert_eq!(resp.status(), 201);
+        let v: serde_json::Value = resp.json().await.unwrap();
+        tokens.push((v["id"].as_str().unwrap().to_string(), v["token"].as_str().unwrap().to_string()));
+    }
+    let refused = create().await.unwrap();
+    assert_eq!(refused.status(), 429, "127.0.0.1 holds 3 already");
+    assert!(refused.headers().contains_key("retry-after"));
+    // Ending one frees its slot.
+    let (id, token) = &tokens[0];
+    let ended = t.http.delete(t.url(&format!("/v1/episodes/{id}"))).bearer_auth(token).send().await.unwrap();
+    assert!(ended.status().is_success(), "{}", ended.status());
+    assert_eq!(create().await.unwrap().status(), 201);
+    t.server.shutdown().await;
+
+    // The creation rate: a burst of a minute's worth, then 429 with when to retry.
+    let t = common::start_with(|s| s.creations_per_minute_per_client = 2).await;
+    let statuses: Vec<u16> = {
+        let mut v = Vec::new();
+        for _ in 0..3 {
+            v.push(t.http.post(t.url("/v1/episodes")).json(&body).send().await.unwrap().status().as_u16());
+        }
+        v
+    };
+    assert_eq!(statuses, vec![201, 201, 429], "a burst of 2, then wait");
+    t.server.shutdown().await;
+}

@@ -130,6 +130,9 @@ impl From<EpisodeError> for ApiError {
             }
             EpisodeError::Busy(_) => ApiError::Unavailable(e.to_string()),
             EpisodeError::Forbidden => ApiError::Forbidden,
+            EpisodeError::ClientLimit(_) => {
+                ApiError::TooManyRequests { message: e.to_string(), retry_after_s: 60 }
+            }
             EpisodeError::RateLimited { retry_after_s } => ApiError::TooManyRequests {
                 message: e.to_string(),
                 retry_after_s: retry_after_s.ceil().clamp(1.0, 3600.0) as u64,

@@ -97,9 +97,11 @@ pub struct Health {
         (status = 403, description = "Not the creation token", body = ErrorBody),
         (status = 413, description = "Body over the limit", body = ErrorBody),
         (status = 422, description = "Out-of-range or unknown values", body = ErrorBody),
+        (status = 429, description = "This client holds or creates too many episodes (Retry-After)", body = ErrorBody),
         (status = 503, description = "Too many active episodes", body = ErrorBody)))]
 pub async fn create_episode(
     State(state): State<AppState>,
+    extensions: axum::http::Extensions,
     headers: HeaderMap,
     Json(req): Json<CreateEpisode>,
 ) -> Result<(StatusCode, axum::Json<CreatedEpisode>), ApiError> {
@@ -108,7 +110,9 @@ pub async fn create_episode(
     {
         return Err(ApiError::Forbidden);
     }
-    let created = state.registry.create(req).await?;
+    // The peer's address, as the listener saw it (absent when the router runs without a listener).
+    let client = extensions.get::<axum::extract::ConnectInfo<std::net::SocketAddr>>().map(|c| c.0.ip());
+    let created = state.registry.create(req, client).await?;
     let ws_url = ws_url(&state, &headers, &created.id);
     Ok((
         StatusCode::CREATED,

@@ -64,6 +64,8 @@ pub struct EpisodeMeta {
     pub llm: String,
     pub landmarks: Arc<BTreeMap<String, Point>>,
     pub created_at_ms: i64,
+    /// The address that created it (unknown for an episode revived after a restart).
+    pub client: Option<std::net::IpAddr>,
 }
 
 /// How callers reach a running episode. Cheap to share; holds no lock across episodes.
@@ -191,20 +193,26 @@ pub(super) struct ActorInit {
     pub feedback_rate: super::FeedbackRate,
 }
 
-/// The token bucket behind `FeedbackRate`.
-struct Bucket {
+/// The token bucket behind `FeedbackRate` (and the registry's per-client creation rate).
+pub(super) struct Bucket {
     rate: super::FeedbackRate,
     tokens: f64,
     at: Instant,
 }
 
 impl Bucket {
-    fn new(rate: super::FeedbackRate) -> Self {
+    pub(super) fn new(rate: super::FeedbackRate) -> Self {
         Self { rate, tokens: f64::from(rate.burst.max(1)), at: Instant::now() }
     }
 
-    /// Takes one sentence's token, or says how long until one is there.
-    fn take(&mut self) -> Result<(), EpisodeError> {
+    /// Whether the bucket has refilled completely (its client has been quiet).
+    pub(super) fn is_full(&self) -> bool {
+        let per_s = f64::from(self.rate.per_minute) / 60.0;
+        self.tokens + self.at.elapsed().as_secs_f64() * per_s >= f64::from(self.rate.burst.max(1))
+    }
+
+    /// Takes one token, or says how long until one is there.
+    pub(super) fn take(&mut self) -> Result<(), EpisodeError> {
         let per_s = f64::from(self.rate.per_minute) / 60.0;
         let now = Instant::now();
         let refill = now.duration_since(self.at).as_secs_f64() * per_s;

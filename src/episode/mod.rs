@@ -33,7 +33,7 @@ pub struct FeedbackRate {
     pub burst: u32,
 }
 pub use actor::{Attachment, EpisodeHandle};
-pub use registry::{Created, Lookup, Registry, RegistryConfig, token_digest};
+pub use registry::{ClientLimits, Created, Lookup, Registry, RegistryConfig, token_digest};
 
 /// What `POST /v1/episodes` asks for.
 #[derive(Debug, Clone, Deserialize, utoipa::ToSchema)]
@@ -212,8 +212,10 @@ pub enum EpisodeError {
     TextTooLong { len: usize, max: usize },
     #[error("{0}")]
     Busy(String),
-    #[error("too many feedback sentences: try again in {retry_after_s:.1} s")]
+    #[error("too many requests: try again in {retry_after_s:.1} s")]
     RateLimited { retry_after_s: f64 },
+    #[error("{0}")]
+    ClientLimit(String),
     #[error("this token does not open the episode")]
     Forbidden,
     #[error(

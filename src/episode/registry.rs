@@ -4,6 +4,7 @@
 //! latest guidance and its step numbering continuing.
 
 use std::collections::{BTreeMap, HashMap};
+use std::net::IpAddr;
 use std::sync::{Arc, RwLock};
 
 use crowdsim::guidance::{GOAL_COORD_RANGE, GuidanceError};
@@ -11,7 +12,7 @@ use crowdsim::{Guidance, Point};
 use sha2::{Digest, Sha256};
 use tokio::task::JoinHandle;
 
-use super::actor::{ActorInit, EpisodeMeta, spawn};
+use super::actor::{ActorInit, Bucket, EpisodeMeta, spawn};
 use super::feedback::{Sentence, interpret};
 use super::{CreateEpisode, EpisodeError, EpisodeHandle, EpisodeView};
 use crate::config::Mode;
@@ -34,12 +35,21 @@ pub struct RegistryConfig {
     pub outbox_capacity: usize,
     pub feedback_queue: usize,
     pub feedback_rate: super::FeedbackRate,
+    pub client_limits: ClientLimits,
     /// Episodes idle this long (no socket, no call) are ended; `None` never.
     pub idle_after: Option<std::time::Duration>,
     pub navigator: NavigatorConfig,
     /// The language blocks of each backend an episode may choose (`llm`), for its navigator; a
     /// backend missing here uses `navigator.language`.
     pub language: BTreeMap<String, LanguageBlocks>,
+}
+
+/// What one client address may do: hold `max_active` episodes and create `per_minute` (`0`: no
+/// limit).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ClientLimits {
+    pub max_active: usize,
+    pub per_minute: u32,
 }
 
 /// An episode found by id.
@@ -77,6 +87,8 @@ pub struct Registry {
     writer: StepWriter,
     parsers: BTreeMap<String, Arc<dyn GuidanceParser>>,
     cfg: RegistryConfig,
+    /// Each client address's creation rate.
+    creations: std::sync::Mutex<HashMap<IpAddr, Bucket>>,
 }
 
 /// SHA-256 (hex) of a bearer token, as stored.
@@ -98,6 +110,7 @@ impl Registry {
             store,
             writer,
             parsers,
+            creations: std::sync::Mutex::new(HashMap::new()),
             cfg,
         }
     }
@@ -114,12 +127,17 @@ impl Registry {
         self.read().len()
     }
 
-    pub async fn create(&self, req: CreateEpisode) -> Result<Created, EpisodeError> {
+    /// Creates an episode for `client` (its address, when known), within the server's and the
+    /// client's limits.
+    pub async fn create(&self, req: CreateEpisode, client: Option<IpAddr>) -> Result<Created, EpisodeError> {
         if self.active_count() >= self.cfg.max_active {
             return Err(EpisodeError::Busy(format!(
                 "{} episodes are active; end one first",
                 self.cfg.max_active
             )));
+        }
+        if let Some(ip) = client {
+            self.admit_client(ip)?;
         }
         let landmarks = req.landmarks.unwrap_or_default();
         check_landmarks(&landmarks)?;
@@ -191,6 +209,7 @@ impl Registry {
             llm: llm.clone(),
             landmarks: Arc::new(landmarks),
             created_at_ms,
+            client,
         };
         let handle = spawn(self.actor_init(meta, history, navigator, parser, 0));
         self.write().insert(id.clone(), handle);
@@ -263,6 +282,7 @@ impl Registry {
             llm: row.llm,
             landmarks: Arc::new(row.landmarks),
             created_at_ms: row.created_at_ms,
+            client: None,
         };
         let init = self.actor_init(meta, history, navigator, parser, next_seq);
         let handle = {
@@ -397,6 +417,29 @@ impl Registry {
             let _ = task.await;
         }
         metrics::gauge!("salm_episodes_active").set(0.0);
+    }
+
+    /// A client's active episodes and creation rate, against `ClientLimits`.
+    fn admit_client(&self, ip: IpAddr) -> Result<(), EpisodeError> {
+        let limits = self.cfg.client_limits;
+        if limits.max_active > 0 {
+            let held = self.read().values().filter(|h| h.meta.client == Some(ip)).count();
+            if held >= limits.max_active {
+                return Err(EpisodeError::ClientLimit(format!(
+                    "{ip} holds {held} active episodes, the most one client may; end one first"
+                )));
+            }
+        }
+        if limits.per_minute > 0 {
+            let mut buckets = self.creations.lock().unwrap_or_else(|e| e.into_inner());
+            if buckets.len() > 10_000 {
+                // Forget the quiet clients rather than grow without bound.
+                buckets.retain(|_, b| !b.is_full());
+            }
+            let rate = super::FeedbackRate { per_minute: limits.per_minute, burst: limits.per_minute };
+            buckets.entry(ip).or_insert_with(|| Bucket::new(rate)).take()?;
+        }
+        Ok(())
     }
 
     pub fn check_text(&self, text: &str) -> Result<(), EpisodeError> {
