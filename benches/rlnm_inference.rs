@@ -4,7 +4,9 @@
 //!
 //! Also CADRL's whole decision (`cadrl_decision`): the 81 x N joint states of the lookahead built by
 //! `crowdsim::cadrl`, one batched run of the value network, and the choice, for the fixture's
-//! five-human decisions in CrowdNav's test scene.
+//! five-human decisions in CrowdNav's test scene. And SRNN's step (`srnn_step`): one run of the
+//! recurrent graph at batch 1 with the episode's states carried, over the parity fixture's DS-RNN
+//! scene (5 humans) and the paper's (11 people).
 //!
 //! Run: `ORT_DYLIB_PATH=.../libonnxruntime.so.1.31.1 cargo bench --bench rlnm_inference`
 //! (criterion's throughput line is decisions per second; time per iteration / batch = per decision).
@@ -17,6 +19,7 @@ use crowdsim::cadrl::{self, Human, Robot};
 use crowdsim::features::{Features, TargetFrame};
 use salm::cadrl::CadrlModel;
 use salm::rlnm::{RlnmModel, model};
+use salm::srnn::{SrnnModel, SrnnState};
 
 fn inputs() -> Vec<Features> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
@@ -117,5 +120,54 @@ fn cadrl_decision(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, inference, cadrl_decision);
+/// The SRNN fixture's steps, by number of people in view.
+fn srnn_steps(humans: usize) -> Vec<crowdsim::srnn::Input> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("tests/fixtures/srnn_parity.json")).expect("SRNN fixture");
+    let json: serde_json::Value = serde_json::from_str(&text).expect("fixture JSON");
+    let f32s = |v: &serde_json::Value| -> Vec<f32> {
+        v.as_array().expect("numbers").iter().map(|x| x.as_f64().unwrap_or(0.0) as f32).collect()
+    };
+    let mut out = Vec::new();
+    for seq in json["sequences"].as_array().expect("sequences") {
+        for step in seq["steps"].as_array().expect("steps") {
+            let spatial = f32s(&step["spatial_edges"]);
+            if spatial.len() != humans * 2 {
+                continue;
+            }
+            out.push(crowdsim::srnn::Input {
+                robot_node: f32s(&step["robot_node"]).try_into().expect("7 numbers"),
+                temporal_edge: f32s(&step["temporal_edges"]).try_into().expect("2 numbers"),
+                spatial_edges: spatial.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+                ids: (0..humans as u32).map(Some).collect(),
+            });
+        }
+    }
+    assert!(!out.is_empty(), "the fixture has steps with {humans} people");
+    out
+}
+
+fn srnn_step(c: &mut Criterion) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let library =
+        model::library_path(None).expect("set ORT_DYLIB_PATH to libonnxruntime.so (pip onnxruntime==1.31.1)");
+    let mut model = SrnnModel::load(&root.join("models/srnn.onnx"), &library).expect("model loads");
+    let mut group = c.benchmark_group("srnn_step");
+    group.throughput(Throughput::Elements(1));
+    for humans in [5usize, 11] {
+        let steps = srnn_steps(humans);
+        let mut state = SrnnState::zeros(model.info());
+        let mut k = 0;
+        group.bench_function(format!("humans_{humans}"), |b| {
+            b.iter(|| {
+                let v = model.advance(&steps[k % steps.len()], &mut state).expect("inference");
+                k += 1;
+                v
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, inference, cadrl_decision, srnn_step);
 criterion_main!(benches);
