@@ -33,21 +33,23 @@ async fn lnm_backend_after_one_step(srv: &common::TestServer, body: Value) -> (V
     (created, view)
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn each_episode_gets_the_language_backend_it_asked_for() {
-    let llm = ScriptedLlm::start_fn(script).await;
+/// A server whose default language backend is the scripted model `llm`, with `tune` applied to its
+/// settings.
+async fn server_on(llm: &ScriptedLlm, tune: impl FnOnce(&mut salm::config::Settings)) -> common::TestServer {
     let mut cfg = LlmConfig::for_preset(BackendPreset::Vllm, "scripted");
     cfg.base_url = llm.base_url.clone();
     let dir = tempfile::tempdir().unwrap();
-    let settings = common::settings(&dir.path().join("salm.db"));
+    let mut settings = common::settings(&dir.path().join("salm.db"));
+    tune(&mut settings);
     let server =
         Server::start_with_llm(&settings, default_parsers(), &LlmBackend::OpenAi(cfg)).await.unwrap();
-    let srv = common::TestServer {
-        base: format!("http://{}", server.addr),
-        server,
-        http: reqwest::Client::new(),
-        dir,
-    };
+    common::TestServer { base: format!("http://{}", server.addr), server, http: reqwest::Client::new(), dir }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn each_episode_gets_the_language_backend_it_asked_for() {
+    let llm = ScriptedLlm::start_fn(script).await;
+    let srv = server_on(&llm, |_| {}).await;
     let episode = |llm: Option<&str>| {
         let mut body = json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "sa-lnm",
                               "mode": "lockstep", "request": "keep a bit more distance"});
@@ -94,18 +96,7 @@ fn slow_parser(body: &Value, n: usize) -> Reply {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_observation_after_a_socket_feedback_waits_for_the_slow_parser() {
     let llm = ScriptedLlm::start_fn(slow_parser).await;
-    let mut cfg = LlmConfig::for_preset(BackendPreset::Vllm, "scripted");
-    cfg.base_url = llm.base_url.clone();
-    let dir = tempfile::tempdir().unwrap();
-    let settings = common::settings(&dir.path().join("salm.db"));
-    let server =
-        Server::start_with_llm(&settings, default_parsers(), &LlmBackend::OpenAi(cfg)).await.unwrap();
-    let srv = common::TestServer {
-        base: format!("http://{}", server.addr),
-        server,
-        http: reqwest::Client::new(),
-        dir,
-    };
+    let srv = server_on(&llm, |_| {}).await;
     // The opening request is the model's first sentence (1.2 m).
     let (id, token, created) = srv
         .create(json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca",
@@ -130,19 +121,7 @@ async fn an_observation_after_a_socket_feedback_waits_for_the_slow_parser() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn socket_sentences_refused_as_busy_are_counted_as_rejected_frames() {
     let llm = ScriptedLlm::start_fn(slow_parser).await;
-    let mut cfg = LlmConfig::for_preset(BackendPreset::Vllm, "scripted");
-    cfg.base_url = llm.base_url.clone();
-    let dir = tempfile::tempdir().unwrap();
-    let mut settings = common::settings(&dir.path().join("salm.db"));
-    settings.feedback_queue = 1;
-    let server =
-        Server::start_with_llm(&settings, default_parsers(), &LlmBackend::OpenAi(cfg)).await.unwrap();
-    let srv = common::TestServer {
-        base: format!("http://{}", server.addr),
-        server,
-        http: reqwest::Client::new(),
-        dir,
-    };
+    let srv = server_on(&llm, |s| s.feedback_queue = 1).await;
     let (id, token, _) =
         srv.create(json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca"})).await;
     let mut ws = srv.ws(&id, &token).await;
