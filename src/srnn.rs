@@ -201,9 +201,9 @@ impl SrnnEngine {
     }
 
     /// `SrnnModel::advance` on a blocking thread (ONNX Runtime never runs on the async workers).
+    /// If that thread panics the states are lost, and the episode goes on from zeros.
     pub async fn advance(&self, input: Input, mut state: SrnnState) -> (Result<Vec2, SrnnError>, SrnnState) {
         let model = self.model.clone();
-        let kept = state.clone();
         match tokio::task::spawn_blocking(move || {
             let v = model.lock().unwrap_or_else(|p| p.into_inner()).advance(&input, &mut state);
             (v, state)
@@ -211,7 +211,7 @@ impl SrnnEngine {
         .await
         {
             Ok(done) => done,
-            Err(e) => (Err(SrnnError::Inference(e.to_string())), kept),
+            Err(e) => (Err(SrnnError::Inference(e.to_string())), SrnnState::zeros(&self.info)),
         }
     }
 }
