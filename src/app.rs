@@ -176,7 +176,7 @@ impl Server {
                 max_text_chars: settings.max_feedback_chars,
                 outbox_capacity: settings.ws_outbox,
                 feedback_queue: settings.feedback_queue,
-                feedback_rate: crate::episode::FeedbackRate {
+                feedback_rate: crate::episode::Rate {
                     per_minute: settings.feedback_per_minute,
                     burst: settings.feedback_burst,
                 },

@@ -190,18 +190,18 @@ pub(super) struct ActorInit {
     pub next_seq: u64,
     pub outbox_capacity: usize,
     pub feedback_queue: usize,
-    pub feedback_rate: super::FeedbackRate,
+    pub feedback_rate: super::Rate,
 }
 
-/// The token bucket behind `FeedbackRate` (and the registry's per-client creation rate).
+/// The token bucket behind `Rate` (and the registry's per-client creation rate).
 pub(super) struct Bucket {
-    rate: super::FeedbackRate,
+    rate: super::Rate,
     tokens: f64,
     at: Instant,
 }
 
 impl Bucket {
-    pub(super) fn new(rate: super::FeedbackRate) -> Self {
+    pub(super) fn new(rate: super::Rate) -> Self {
         Self { rate, tokens: f64::from(rate.burst.max(1)), at: Instant::now() }
     }
 

@@ -25,10 +25,10 @@ use crate::navigator::Sources;
 
 pub use crate::guidance::{HiddenCharacter, hidden_character};
 
-/// How many feedback sentences one episode accepts: `burst` at once, then `per_minute` on average
-/// (a token bucket shared by REST and WebSocket).
+/// A rate limit: `burst` at once, then `per_minute` on average (a token bucket). Feedback uses one
+/// per episode, shared by REST and WebSocket; creations one per client address.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct FeedbackRate {
+pub struct Rate {
     pub per_minute: u32,
     pub burst: u32,
 }

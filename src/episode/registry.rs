@@ -34,7 +34,7 @@ pub struct RegistryConfig {
     pub max_text_chars: usize,
     pub outbox_capacity: usize,
     pub feedback_queue: usize,
-    pub feedback_rate: super::FeedbackRate,
+    pub feedback_rate: super::Rate,
     pub client_limits: ClientLimits,
     /// Episodes idle this long (no socket, no call) are ended; `None` never.
     pub idle_after: Option<std::time::Duration>,
@@ -436,7 +436,7 @@ impl Registry {
                 // Forget the quiet clients rather than grow without bound.
                 buckets.retain(|_, b| !b.is_full());
             }
-            let rate = super::FeedbackRate { per_minute: limits.per_minute, burst: limits.per_minute };
+            let rate = super::Rate { per_minute: limits.per_minute, burst: limits.per_minute };
             buckets.entry(ip).or_insert_with(|| Bucket::new(rate)).take()?;
         }
         Ok(())
