@@ -196,6 +196,10 @@ def parse_args(argv=None):
     a("--vf-coef", type=float, default=0.5)
     a("--ent-coef", type=float, default=0.0)
     a("--max-grad-norm", type=float, default=0.5)
+    a("--clip-vloss", action=argparse.BooleanOptionalAction, default=False,
+      help="clip the value update around the rollout's values, as DS-RNN's PPO does")
+    a("--adv-norm", default="minibatch", choices=["minibatch", "batch"],
+      help="normalise advantages per minibatch, or once over the rollout as DS-RNN does")
     a("--edge-rnn", type=int, default=256, help="edge RNN hidden size (DS-RNN: 256)")
     a("--node-rnn", type=int, default=128, help="node RNN hidden size (DS-RNN: 128)")
     a("--node-out", type=int, default=256, help="node output and actor/critic width (DS-RNN: 256)")
@@ -316,6 +320,8 @@ def train(args):
                 last = delta + args.gamma * args.gae_lambda * nonterminal * last
                 adv[t] = last
             returns = adv + values
+            if args.adv_norm == "batch":
+                adv = (adv - adv.mean()) / (adv.std() + 1e-5)
 
         envs = np.arange(E)
         group = E // args.num_minibatches
@@ -331,9 +337,16 @@ def train(args):
                 old = logprobs[:, idx]
                 ratio = (logp - old).exp()
                 a = adv[:, idx]
-                a = (a - a.mean()) / (a.std() + 1e-5)
+                if args.adv_norm == "minibatch":
+                    a = (a - a.mean()) / (a.std() + 1e-5)
                 pg_loss = torch.max(-a * ratio, -a * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)).mean()
-                v_loss = 0.5 * ((v - returns[:, idx]) ** 2).mean()
+                ret = returns[:, idx]
+                v_loss = (v - ret) ** 2
+                if args.clip_vloss:
+                    v_old = values[:, idx]
+                    v_clipped = v_old + (v - v_old).clamp(-args.clip_coef, args.clip_coef)
+                    v_loss = torch.max(v_loss, (v_clipped - ret) ** 2)
+                v_loss = 0.5 * v_loss.mean()
                 entropy = ent.mean()
                 loss = pg_loss + args.vf_coef * v_loss - args.ent_coef * entropy
                 optimizer.zero_grad()
