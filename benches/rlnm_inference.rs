@@ -18,7 +18,7 @@ use crowdsim::Vec2;
 use crowdsim::cadrl::{self, Human, Robot};
 use crowdsim::features::{Features, TargetFrame};
 use salm::cadrl::CadrlModel;
-use salm::rlnm::{RlnmModel, model};
+use salm::rlnm::RlnmModel;
 use salm::srnn::{SrnnModel, SrnnState};
 
 fn inputs() -> Vec<Features> {
@@ -51,8 +51,8 @@ fn inputs() -> Vec<Features> {
 
 fn inference(c: &mut Criterion) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let library =
-        model::library_path(None).expect("set ORT_DYLIB_PATH to libonnxruntime.so (pip onnxruntime==1.31.1)");
+    let library = salm::onnx::library_path(None)
+        .expect("set ORT_DYLIB_PATH to libonnxruntime.so (pip onnxruntime==1.31.1)");
     let mut rlnm = RlnmModel::load(&root.join("models/rlnm.onnx"), &library, 1).expect("model loads");
     let pool = inputs();
     let mut group = c.benchmark_group("rlnm_inference");
@@ -99,8 +99,8 @@ fn cadrl_situations() -> Vec<(Robot, Vec<Human>)> {
 
 fn cadrl_decision(c: &mut Criterion) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let library =
-        model::library_path(None).expect("set ORT_DYLIB_PATH to libonnxruntime.so (pip onnxruntime==1.31.1)");
+    let library = salm::onnx::library_path(None)
+        .expect("set ORT_DYLIB_PATH to libonnxruntime.so (pip onnxruntime==1.31.1)");
     let mut model = CadrlModel::load(&root.join("models/cadrl.onnx"), &library).expect("model loads");
     let info = model.info().clone();
     let situations = cadrl_situations();
@@ -149,8 +149,8 @@ fn srnn_steps(humans: usize) -> Vec<crowdsim::srnn::Input> {
 
 fn srnn_step(c: &mut Criterion) {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let library =
-        model::library_path(None).expect("set ORT_DYLIB_PATH to libonnxruntime.so (pip onnxruntime==1.31.1)");
+    let library = salm::onnx::library_path(None)
+        .expect("set ORT_DYLIB_PATH to libonnxruntime.so (pip onnxruntime==1.31.1)");
     let mut model = SrnnModel::load(&root.join("models/srnn.onnx"), &library).expect("model loads");
     let mut group = c.benchmark_group("srnn_step");
     group.throughput(Throughput::Elements(1));

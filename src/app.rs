@@ -17,14 +17,15 @@ use crate::config::Settings;
 use crate::episode::{Registry, RegistryConfig, token_digest};
 use crate::guidance::GuidanceParser;
 use crate::guidance::offline::OfflineParser;
-use crate::llm::blocks::LanguageBlocks;
 use crate::llm::config::LlmBackend;
 use crate::llm::prompts::Prompts;
 use crate::memory::demos::DemoBank;
 use crate::memory::{MemoryError, StepWriter, Store};
+use crate::navigator::LanguageBlocks;
 
 /// Demonstrations loaded into memory at start for T_H lookups.
 const MAX_DEMONSTRATIONS: u32 = 20_000;
+use crate::control::Method;
 use crate::navigator::{self, NavigatorConfig};
 
 #[derive(Debug, thiserror::Error)]
@@ -123,12 +124,18 @@ impl Server {
         let (writer, writer_task) =
             StepWriter::spawn(store.clone(), settings.step_queue, settings.step_batch);
         let prompts = Arc::new(Prompts::embedded());
-        let blocks = LanguageBlocks::new(backend, prompts.clone(), Arc::new(writer.clone()))?;
+        let blocks =
+            LanguageBlocks::new(backend, prompts.clone(), Arc::new(writer.clone()), settings.time_step_s)?;
         parsers.entry(backend.name().to_string()).or_insert_with(|| blocks.parser.clone());
         // An episode may ask for the offline blocks whatever the server's default backend is.
         let mut language = BTreeMap::from([(backend.name().to_string(), blocks.clone())]);
         if backend.name() != "offline" {
-            let offline = LanguageBlocks::new(&LlmBackend::Offline, prompts, Arc::new(writer.clone()))?;
+            let offline = LanguageBlocks::new(
+                &LlmBackend::Offline,
+                prompts,
+                Arc::new(writer.clone()),
+                settings.time_step_s,
+            )?;
             language.insert("offline".to_string(), offline);
         }
         let mut nav_cfg = NavigatorConfig {
@@ -145,21 +152,21 @@ impl Server {
             srnn: &settings.srnn_model,
             library: settings.ort_library.as_deref(),
         };
-        let problems = navigator::load_models(navigator::METHODS, paths, &mut nav_cfg);
+        let problems = navigator::load_models(&Method::ALL, paths, &mut nav_cfg);
         for problem in &problems {
             tracing::warn!("{problem}; the methods that need this model are unavailable");
         }
         // SALM itself when its model loaded; otherwise the best method that needs no model and still
         // honours the preferences (the paper's `orca` takes only the goal).
         let default_method = match &settings.default_method {
-            Some(m) => m.clone(),
-            None if nav_cfg.rlnm.is_some() => "salm".to_string(),
+            Some(m) => *m,
+            None if nav_cfg.rlnm.is_some() => Method::Salm,
             None => {
                 tracing::warn!("no RLNM model: episodes default to `orca-social` instead of `salm`");
-                "orca-social".to_string()
+                Method::OrcaSocial
             }
         };
-        navigator::build(&default_method, &nav_cfg).map_err(|e| AppError::Method(e.to_string()))?;
+        navigator::build(default_method, &nav_cfg).map_err(|e| AppError::Method(e.to_string()))?;
         let default_llm = backend.name().to_string();
         if !parsers.contains_key(&default_llm) {
             return Err(AppError::Llm(default_llm));

@@ -15,16 +15,13 @@ use ort::session::Session;
 use ort::value::Tensor;
 use serde::Deserialize;
 
-use crate::navigator::{Decision, Navigator};
-use crate::rlnm::RlnmError;
-
-/// The committed model, relative to the repository root (see models/README.md).
-pub const DEFAULT_CADRL_MODEL: &str = "models/cadrl.onnx";
+use crate::control::{Decision, Method, Navigator};
+use crate::onnx::RuntimeError;
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CadrlError {
     #[error(transparent)]
-    Runtime(#[from] RlnmError),
+    Runtime(#[from] RuntimeError),
     #[error(
         "CADRL model {path} does not exist: train and export one with training/cadrl.py (models/README.md)"
     )]
@@ -63,7 +60,7 @@ pub struct CadrlModel {
 impl CadrlModel {
     /// Loads ONNX Runtime from `library` (first call in the process) and the model at `path`.
     pub fn load(path: &Path, library: &Path) -> Result<Self, CadrlError> {
-        let env = crate::rlnm::model::runtime(library)?;
+        let env = crate::onnx::runtime(library)?;
         if !path.is_file() {
             return Err(CadrlError::MissingModel { path: path.to_path_buf() });
         }
@@ -156,7 +153,7 @@ impl CadrlEngine {
     }
 
     pub fn load(path: &Path, library: Option<&Path>) -> Result<Self, CadrlError> {
-        let library = crate::rlnm::model::library_path(library)?;
+        let library = crate::onnx::library_path(library)?;
         Ok(Self::new(CadrlModel::load(path, &library)?))
     }
 
@@ -218,8 +215,8 @@ impl CadrlNavigator {
 
 #[async_trait::async_trait]
 impl Navigator for CadrlNavigator {
-    fn method(&self) -> &str {
-        "cadrl"
+    fn method(&self) -> Method {
+        Method::Cadrl
     }
 
     fn reset(&mut self) {}
@@ -232,6 +229,6 @@ impl Navigator for CadrlNavigator {
                 None
             }
         };
-        crate::navigator::single_proposal(proposal, guidance)
+        crate::control::single_proposal(proposal, guidance)
     }
 }

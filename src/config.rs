@@ -12,37 +12,15 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 
-/// How an episode's navigator meets the language blocks (see DESIGN.md, "Real time").
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum, utoipa::ToSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum Mode {
-    /// A command goes back at once; language results are used while fresh.
-    Realtime,
-    /// Each step waits for the language blocks (the paper's setting).
-    Lockstep,
-}
+use crate::control::{Method, Mode};
 
-impl Mode {
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Mode::Realtime => "realtime",
-            Mode::Lockstep => "lockstep",
-        }
-    }
-}
-
-impl FromStr for Mode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        match s {
-            "realtime" => Ok(Mode::Realtime),
-            "lockstep" => Ok(Mode::Lockstep),
-            other => Err(format!("unknown mode `{other}` (expected realtime or lockstep)")),
-        }
-    }
-}
+/// The committed models, relative to the repository root (see models/README.md).
+pub const DEFAULT_RLNM_MODEL: &str = "models/rlnm.onnx";
+pub const DEFAULT_NAVISTAR_MODEL: &str = "models/navistar.onnx";
+pub const DEFAULT_CADRL_MODEL: &str = "models/cadrl.onnx";
+pub const DEFAULT_SRNN_MODEL: &str = "models/srnn.onnx";
 
 /// A string that must never reach a log line (tokens). `Debug` prints `<redacted>`.
 #[derive(Clone, PartialEq, Eq, Deserialize)]
@@ -155,7 +133,7 @@ settings! {
         /// Mode of an episode that does not name one.
         default_mode: Mode = Mode::Realtime, "SALM_DEFAULT_MODE";
         /// Control period the navigators plan with, seconds.
-        time_step_s: f64 = 0.25, "SALM_TIME_STEP_S";
+        time_step_s: f64 = crowdsim::CONTROL_TICK_S, "SALM_TIME_STEP_S";
         /// Capacity of the step writer's queue; steps beyond it are dropped and counted.
         step_queue: usize = 16_384, "SALM_STEP_QUEUE";
         /// Most steps written in one SQLite transaction.
@@ -183,18 +161,18 @@ settings! {
         creations_per_minute_per_client: u32 = 600, "SALM_CREATIONS_PER_MINUTE_PER_CLIENT";
         /// The guidance-conditioned RLNM (methods `sa-rlnm`, `sa-lfm`, `salm`); relative paths are
         /// relative to the working directory. A missing file makes those methods unavailable.
-        rlnm_model: PathBuf = PathBuf::from(crate::rlnm::DEFAULT_RLNM_MODEL), "SALM_RLNM_MODEL";
+        rlnm_model: PathBuf = PathBuf::from(DEFAULT_RLNM_MODEL), "SALM_RLNM_MODEL";
         /// The NaviSTAR model (method `navistar`).
-        navistar_model: PathBuf = PathBuf::from(crate::rlnm::DEFAULT_NAVISTAR_MODEL), "SALM_NAVISTAR_MODEL";
+        navistar_model: PathBuf = PathBuf::from(DEFAULT_NAVISTAR_MODEL), "SALM_NAVISTAR_MODEL";
         /// The CADRL value network (method `cadrl`).
-        cadrl_model: PathBuf = PathBuf::from(crate::cadrl::DEFAULT_CADRL_MODEL), "SALM_CADRL_MODEL";
+        cadrl_model: PathBuf = PathBuf::from(DEFAULT_CADRL_MODEL), "SALM_CADRL_MODEL";
         /// The SRNN policy (method `srnn`).
-        srnn_model: PathBuf = PathBuf::from(crate::srnn::DEFAULT_SRNN_MODEL), "SALM_SRNN_MODEL";
+        srnn_model: PathBuf = PathBuf::from(DEFAULT_SRNN_MODEL), "SALM_SRNN_MODEL";
     }
     optional {
         /// Method of an episode that does not name one. Unset: `salm`, or `orca-social` when the RLNM model
         /// could not be loaded (the log says why).
-        default_method: String, "SALM_DEFAULT_METHOD";
+        default_method: Method, "SALM_DEFAULT_METHOD";
         /// Base URL clients reach this server at (for `ws_url`), e.g. `http://robot-gw:8080`.
         /// Unset: taken from the request's `Host` header.
         public_url: String, "SALM_PUBLIC_URL";

@@ -16,16 +16,13 @@ use crowdsim::{Guidance, Observation, Vec2};
 use ort::session::Session;
 use ort::value::Tensor;
 
-use crate::navigator::{Decision, Navigator};
-use crate::rlnm::RlnmError;
-
-/// The committed model, relative to the repository root (see models/README.md).
-pub const DEFAULT_SRNN_MODEL: &str = "models/srnn.onnx";
+use crate::control::{Decision, Method, Navigator};
+use crate::onnx::RuntimeError;
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SrnnError {
     #[error(transparent)]
-    Runtime(#[from] RlnmError),
+    Runtime(#[from] RuntimeError),
     #[error(
         "SRNN model {path} does not exist: train and export one with training/srnn.py (models/README.md)"
     )]
@@ -82,7 +79,7 @@ pub struct SrnnModel {
 impl SrnnModel {
     /// Loads ONNX Runtime from `library` (first call in the process) and the model at `path`.
     pub fn load(path: &Path, library: &Path) -> Result<Self, SrnnError> {
-        let env = crate::rlnm::model::runtime(library)?;
+        let env = crate::onnx::runtime(library)?;
         if !path.is_file() {
             return Err(SrnnError::MissingModel { path: path.to_path_buf() });
         }
@@ -192,7 +189,7 @@ impl SrnnEngine {
     }
 
     pub fn load(path: &Path, library: Option<&Path>) -> Result<Self, SrnnError> {
-        let library = crate::rlnm::model::library_path(library)?;
+        let library = crate::onnx::library_path(library)?;
         Ok(Self::new(SrnnModel::load(path, &library)?))
     }
 
@@ -255,8 +252,8 @@ impl SrnnNavigator {
 
 #[async_trait::async_trait]
 impl Navigator for SrnnNavigator {
-    fn method(&self) -> &str {
-        "srnn"
+    fn method(&self) -> Method {
+        Method::Srnn
     }
 
     fn reset(&mut self) {
@@ -271,6 +268,6 @@ impl Navigator for SrnnNavigator {
                 None
             }
         };
-        crate::navigator::single_proposal(proposal, guidance)
+        crate::control::single_proposal(proposal, guidance)
     }
 }

@@ -13,7 +13,7 @@ use crowdsim::env::Env;
 use crowdsim::scenario::Scenario;
 use crowdsim::{Guidance, Task, Vec2};
 use salm::cadrl::{CadrlEngine, CadrlError, CadrlModel, CadrlNavigator};
-use salm::navigator::Navigator;
+use salm::control::Navigator;
 use serde_json::Value;
 
 const MODEL: &str = "models/cadrl.onnx";
@@ -25,8 +25,7 @@ fn root() -> &'static Path {
 }
 
 fn library() -> PathBuf {
-    salm::rlnm::model::library_path(None)
-        .expect("set ORT_DYLIB_PATH to libonnxruntime.so.1.31.1 (see .ci/run)")
+    salm::onnx::library_path(None).expect("set ORT_DYLIB_PATH to libonnxruntime.so.1.31.1 (see .ci/run)")
 }
 
 fn fixture() -> Value {
@@ -113,7 +112,7 @@ async fn the_navigator_drives_crowdnavs_test_within_the_speed_limit() {
     loop {
         let obs = env.observation();
         let d = nav.decide(&obs, &guidance).await;
-        assert_eq!(nav.method(), "cadrl");
+        assert_eq!(nav.method(), salm::control::Method::Cadrl);
         assert!(d.velocity.norm() <= 0.6 + 1e-9 && d.velocity.x.is_finite(), "{:?}", d.velocity);
         assert!(d.sources.rl.is_some(), "the lookahead's proposal is reported");
         if env.step(d.velocity).done.is_some() {

@@ -5,17 +5,16 @@
 use std::sync::{Arc, Mutex};
 
 use crowdsim::{Guidance, HumanState, Observation, RobotState, Task, baselines, guidance::Point};
-use salm::config::Mode;
-use salm::lfm::OfflineLfm;
-use salm::llm::Prompts;
+use salm::control::Mode;
 use salm::lnm::{Lnm, LnmError, LnmInput, LnmOutput};
 
 #[path = "support/scripted_lnm.rs"]
 mod scripted_lnm;
+use salm::control::{Method, Navigator};
 use salm::memory::Store;
 use salm::memory::demos::DemoBank;
 use salm::navigator::language::{Fusion, LanguageNavigator, RlSource};
-use salm::navigator::{Navigator, NavigatorConfig};
+use salm::navigator::{LanguageBlocks, NavigatorConfig};
 
 /// Keeps every T_H it is given and walks north.
 struct RecordingLnm(Mutex<Vec<String>>);
@@ -60,12 +59,10 @@ async fn t_h_starts_from_demonstrations_and_is_replaced_by_own_history() {
         ..NavigatorConfig::default()
     };
     let mut nav = LanguageNavigator::new(
-        "memory-test",
+        Method::SaLfm,
         Fusion::Fixed,
         baselines::by_name("linear", 0.25).map(|p| Box::new(p) as Box<dyn RlSource>),
-        lnm.clone(),
-        Arc::new(OfflineLfm::default()),
-        Arc::new(Prompts::embedded()),
+        LanguageBlocks { lnm: lnm.clone(), ..LanguageBlocks::offline(0.25) },
         cfg,
     );
     let mut g = Guidance::default_for(Task::P2p);

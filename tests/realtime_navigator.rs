@@ -6,15 +6,14 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crowdsim::{Guidance, HumanState, Observation, RobotState, Task, baselines, guidance::Point};
-use salm::config::Mode;
-use salm::lfm::OfflineLfm;
-use salm::llm::Prompts;
+use salm::control::Mode;
 use salm::lnm::{Lnm, LnmError, LnmInput, LnmOutput};
 
 #[path = "support/scripted_lnm.rs"]
 mod scripted_lnm;
+use salm::control::{Method, Navigator};
 use salm::navigator::language::{Fusion, LanguageNavigator, RlSource};
-use salm::navigator::{Navigator, NavigatorConfig};
+use salm::navigator::{LanguageBlocks, NavigatorConfig};
 
 const LLM_LATENCY: Duration = Duration::from_secs(1);
 
@@ -44,12 +43,10 @@ fn obs(t: f64) -> Observation {
 fn navigator(mode: Mode) -> LanguageNavigator {
     let cfg = NavigatorConfig { mode, ..NavigatorConfig::default() };
     LanguageNavigator::new(
-        "fixed-fusion-test",
+        Method::SaLfm,
         Fusion::Fixed,
         baselines::by_name("linear", 0.25).map(|p| Box::new(p) as Box<dyn RlSource>),
-        Arc::new(SlowLnm),
-        Arc::new(OfflineLfm::default()),
-        Arc::new(Prompts::embedded()),
+        LanguageBlocks { lnm: Arc::new(SlowLnm), ..LanguageBlocks::offline(0.25) },
         cfg,
     )
 }
@@ -126,12 +123,10 @@ impl RlSource for SlowRl {
 async fn lockstep_runs_the_rl_source_and_the_language_model_at_the_same_time() {
     let cfg = NavigatorConfig { mode: Mode::Lockstep, ..NavigatorConfig::default() };
     let mut nav = LanguageNavigator::new(
-        "concurrency-test",
+        Method::SaLfm,
         Fusion::Fixed,
         Some(Box::new(SlowRl)),
-        Arc::new(SlowLnm),
-        Arc::new(OfflineLfm::default()),
-        Arc::new(Prompts::embedded()),
+        LanguageBlocks { lnm: Arc::new(SlowLnm), ..LanguageBlocks::offline(0.25) },
         cfg,
     );
     let tick = Instant::now();

@@ -12,8 +12,9 @@ use crowdsim::env::Env;
 use crowdsim::features::{Features, TargetFrame};
 use crowdsim::scenario::Scenario;
 use crowdsim::{Task, Vec2};
-use salm::navigator::Navigator;
-use salm::rlnm::{self, RlnmConfig, RlnmError, RlnmModel, RlnmNavigator, RlnmPolicy};
+use salm::control::Navigator;
+use salm::navigator::RlnmNavigator;
+use salm::rlnm::{self, RlnmConfig, RlnmError, RlnmModel, RlnmPolicy};
 
 const MODEL: &str = "models/rlnm.onnx";
 const FIXTURE: &str = "tests/fixtures/rlnm_parity.json";
@@ -24,7 +25,7 @@ fn root() -> &'static Path {
 }
 
 fn library() -> PathBuf {
-    rlnm::model::library_path(None).expect(
+    salm::onnx::library_path(None).expect(
         "set ORT_DYLIB_PATH to libonnxruntime.so.1.31.1 from `pip install onnxruntime==1.31.1` (see .ci/run)",
     )
 }
@@ -125,7 +126,7 @@ fn a_non_finite_input_is_refused_before_the_model() {
 #[tokio::test]
 async fn the_navigator_drives_an_episode_within_the_speed_limit() {
     let engine = rlnm::load(&RlnmConfig::new(root().join(MODEL))).unwrap();
-    let mut nav = RlnmNavigator::new(RlnmPolicy::new("sa-rlnm", engine, 1.0));
+    let mut nav = RlnmNavigator::new(salm::control::Method::SaRlnm, RlnmPolicy::new("sa-rlnm", engine, 1.0));
     let mut env = Env::new(&Scenario::default_circle(), Task::P2p, 4).unwrap();
     env.set_recording(false);
     let mut guidance = env.truth().clone();
@@ -147,7 +148,7 @@ fn a_missing_library_is_an_error_naming_the_file_and_the_fix() {
         .err()
         .expect("refused");
     let text = err.to_string();
-    assert!(matches!(err, RlnmError::Library { .. }), "{text}");
+    assert!(matches!(err, RlnmError::Runtime(salm::onnx::RuntimeError::Library { .. })), "{text}");
     assert!(text.contains("/nonexistent/libonnxruntime.so") && text.contains("ORT_DYLIB_PATH"), "{text}");
 }
 

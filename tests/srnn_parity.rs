@@ -16,7 +16,7 @@ use crowdsim::env::Env;
 use crowdsim::scenario::Scenario;
 use crowdsim::srnn::Input;
 use crowdsim::{Guidance, Task};
-use salm::navigator::Navigator;
+use salm::control::Navigator;
 use salm::srnn::{SrnnEngine, SrnnError, SrnnModel, SrnnNavigator, SrnnState};
 use serde_json::{Value, json};
 
@@ -29,8 +29,7 @@ fn root() -> &'static Path {
 }
 
 fn library() -> PathBuf {
-    salm::rlnm::model::library_path(None)
-        .expect("set ORT_DYLIB_PATH to libonnxruntime.so.1.31.1 (see .ci/run)")
+    salm::onnx::library_path(None).expect("set ORT_DYLIB_PATH to libonnxruntime.so.1.31.1 (see .ci/run)")
 }
 
 fn f32s(v: &Value) -> Vec<f32> {
@@ -93,7 +92,7 @@ async fn the_navigator_carries_its_states_and_reset_clears_them() {
     for _ in 0..20 {
         let obs = env.observation();
         let d = nav.decide(&obs, &guidance).await;
-        assert_eq!(nav.method(), "srnn");
+        assert_eq!(nav.method(), salm::control::Method::Srnn);
         assert!(d.velocity.norm() <= 0.6 + 1e-9 && d.velocity.x.is_finite(), "{:?}", d.velocity);
         assert!(d.sources.rl.is_some(), "the network's proposal is reported");
         if env.step(d.velocity).done.is_some() {

@@ -47,6 +47,9 @@ pub enum ApiError {
     Conflict(String),
     #[error("{0}")]
     Unavailable(String),
+    /// The episode cannot take this now (its feedback queue is full); try again shortly.
+    #[error("{0}")]
+    Busy(String),
     #[error("{message}")]
     TooManyRequests { message: String, retry_after_s: u64 },
     #[error("{0}")]
@@ -64,7 +67,7 @@ impl ApiError {
             ApiError::Forbidden => StatusCode::FORBIDDEN,
             ApiError::NotFound(_) => StatusCode::NOT_FOUND,
             ApiError::Conflict(_) => StatusCode::CONFLICT,
-            ApiError::Unavailable(_) => StatusCode::SERVICE_UNAVAILABLE,
+            ApiError::Unavailable(_) | ApiError::Busy(_) => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::TooManyRequests { .. } => StatusCode::TOO_MANY_REQUESTS,
             ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
@@ -83,6 +86,7 @@ impl ApiError {
             ApiError::NotFound(_) => "not_found",
             ApiError::Conflict(_) => "episode_ended",
             ApiError::Unavailable(_) => "unavailable",
+            ApiError::Busy(_) => "busy",
             ApiError::TooManyRequests { .. } => "rate_limited",
             ApiError::Internal(_) => "internal",
         }
@@ -95,12 +99,16 @@ pub fn body(code: &str, message: impl Into<String>) -> ErrorBody {
 
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
-        if matches!(self, ApiError::Internal(_)) {
-            tracing::error!(error = %self, "internal error");
-        }
+        let message = match &self {
+            ApiError::Internal(detail) => {
+                tracing::error!(error = %detail, "internal error");
+                INTERNAL_MESSAGE.to_string()
+            }
+            other => other.to_string(),
+        };
         metrics::counter!("salm_http_errors_total", "code" => self.code()).increment(1);
         let status = self.status();
-        let mut resp = (status, axum::Json(body(self.code(), self.to_string()))).into_response();
+        let mut resp = (status, axum::Json(body(self.code(), message))).into_response();
         if let ApiError::TooManyRequests { retry_after_s, .. } = &self
             && let Ok(v) = header::HeaderValue::from_str(&retry_after_s.to_string())
         {
@@ -113,22 +121,23 @@ impl IntoResponse for ApiError {
     }
 }
 
+/// What a client is told about an internal error; the detail goes to the log only.
+pub const INTERNAL_MESSAGE: &str = "internal error; the server's log has the details";
+
+/// Statuses here, codes from `EpisodeError::code`, so REST and WebSocket name an error alike.
 impl From<EpisodeError> for ApiError {
     fn from(e: EpisodeError) -> Self {
         match e {
             EpisodeError::NotFound(_) => ApiError::NotFound(e.to_string()),
             EpisodeError::Ended(_) => ApiError::Conflict(e.to_string()),
             EpisodeError::Invalid(_) => ApiError::Invalid(e.to_string()),
-            EpisodeError::UnknownMethod(_) => {
-                ApiError::Unprocessable { code: "unknown_method", message: e.to_string() }
+            EpisodeError::UnknownMethod(_)
+            | EpisodeError::UnknownLlm { .. }
+            | EpisodeError::TextTooLong { .. }
+            | EpisodeError::TimeWentBack { .. } => {
+                ApiError::Unprocessable { code: e.code(), message: e.to_string() }
             }
-            EpisodeError::UnknownLlm { .. } => {
-                ApiError::Unprocessable { code: "unknown_llm", message: e.to_string() }
-            }
-            EpisodeError::TextTooLong { .. } => {
-                ApiError::Unprocessable { code: "text_too_long", message: e.to_string() }
-            }
-            EpisodeError::Busy(_) => ApiError::Unavailable(e.to_string()),
+            EpisodeError::Busy(_) => ApiError::Busy(e.to_string()),
             EpisodeError::Forbidden => ApiError::Forbidden,
             EpisodeError::ClientLimit(_) => {
                 ApiError::TooManyRequests { message: e.to_string(), retry_after_s: 60 }
@@ -137,9 +146,6 @@ impl From<EpisodeError> for ApiError {
                 message: e.to_string(),
                 retry_after_s: retry_after_s.ceil().clamp(1.0, 3600.0) as u64,
             },
-            EpisodeError::TimeWentBack { .. } => {
-                ApiError::Unprocessable { code: "time_went_back", message: e.to_string() }
-            }
             EpisodeError::Store(_) => ApiError::Internal(e.to_string()),
         }
     }

@@ -8,15 +8,14 @@ use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::{Path, State};
 use axum::http::{HeaderMap, StatusCode, header};
 use axum::response::{IntoResponse, Response};
-use crowdsim::{Field, Guidance};
+use crowdsim::Guidance;
 use serde::{Deserialize, Serialize};
 
 use super::AppState;
 use super::auth::Caller;
 use super::error::{ApiError, ErrorBody, Json, Query};
-use crate::config::Mode;
-use crate::episode::{CreateEpisode, EpisodeView, FeedbackReply, Lookup};
-use crate::memory::{Channel, EpisodeRow, FeedbackRow, GuidanceVersionRow, StepRow};
+use crate::control::Mode;
+use crate::episode::{Channel, CreateEpisode, EpisodeRow, EpisodeView, FeedbackReply, Lookup, MemoryPage};
 
 /// Largest page of `GET /v1/episodes/{id}/memory`, and the default.
 const MAX_PAGE: u32 = 1000;
@@ -45,14 +44,6 @@ pub struct FeedbackRequest {
     pub text: String,
 }
 
-#[derive(Debug, Serialize, utoipa::ToSchema)]
-pub struct FeedbackResponse {
-    pub guidance: Guidance,
-    pub understood: String,
-    pub changed: Vec<Field>,
-    pub clamped: Vec<crate::memory::ClampRecord>,
-}
-
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct MemoryQuery {
@@ -60,16 +51,6 @@ pub struct MemoryQuery {
     pub after: Option<u64>,
     /// Page size, 1 to 1000 (default 100).
     pub limit: Option<u32>,
-}
-
-#[derive(Debug, Serialize, utoipa::ToSchema)]
-pub struct MemoryPage {
-    pub episode_id: String,
-    pub guidance_versions: Vec<GuidanceVersionRow>,
-    pub feedback: Vec<FeedbackRow>,
-    pub steps: Vec<StepRow>,
-    /// Pass as `after` for the next page; absent on the last page.
-    pub next_after: Option<u64>,
 }
 
 #[derive(Debug, Serialize, utoipa::ToSchema)]
@@ -139,8 +120,7 @@ pub async fn list_episodes(
     headers: HeaderMap,
 ) -> Result<axum::Json<EpisodeList>, ApiError> {
     Caller::from_request(&state, &headers, None)?.require_admin()?;
-    let episodes =
-        state.registry.store().episodes(MAX_PAGE).await.map_err(|e| ApiError::Internal(e.to_string()))?;
+    let episodes = state.registry.episodes(MAX_PAGE).await?;
     Ok(axum::Json(EpisodeList { episodes }))
 }
 
@@ -182,7 +162,7 @@ pub async fn delete_episode(
     params(("id" = String, Path, description = "Episode id")),
     request_body = FeedbackRequest,
     responses(
-        (status = 200, description = "Stored and in force", body = FeedbackResponse),
+        (status = 200, description = "Stored and in force", body = FeedbackReply),
         (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
         (status = 404, body = ErrorBody), (status = 409, description = "Episode ended", body = ErrorBody),
         (status = 413, body = ErrorBody), (status = 422, description = "Text too long or empty", body = ErrorBody),
@@ -193,16 +173,14 @@ pub async fn post_feedback(
     Path(id): Path<String>,
     headers: HeaderMap,
     Json(req): Json<FeedbackRequest>,
-) -> Result<axum::Json<FeedbackResponse>, ApiError> {
+) -> Result<axum::Json<FeedbackReply>, ApiError> {
     let caller = Caller::from_request(&state, &headers, None)?;
     let found = state.registry.lookup(&id, |digest| caller.may(digest)).await?;
     let Lookup::Active(episode) = found else {
         return Err(ApiError::Conflict(format!("episode `{id}` has ended")));
     };
     state.registry.check_text(&req.text)?;
-    let FeedbackReply { guidance, understood, changed, clamped } =
-        episode.feedback(req.text, Channel::Rest).await?;
-    Ok(axum::Json(FeedbackResponse { guidance, understood, changed, clamped }))
+    Ok(axum::Json(episode.feedback(req.text, Channel::Rest).await?))
 }
 
 #[utoipa::path(get, path = "/v1/episodes/{id}/memory", tag = "episodes",
@@ -224,19 +202,7 @@ pub async fn get_memory(
     }
     let caller = Caller::from_request(&state, &headers, None)?;
     state.registry.check_access(&id, |digest| caller.may(digest)).await?;
-    let store = state.registry.store();
-    let internal = |e: crate::memory::MemoryError| ApiError::Internal(e.to_string());
-    // Read-your-writes: steps the writer still holds are committed before the page is read.
-    state.registry.writer().flush().await.map_err(internal)?;
-    let steps = store.steps(&id, q.after, limit).await.map_err(internal)?;
-    let next_after = (steps.len() as u32 == limit).then(|| steps.last().map(|s| s.seq)).flatten();
-    Ok(axum::Json(MemoryPage {
-        episode_id: id.clone(),
-        guidance_versions: store.guidance_versions(&id).await.map_err(internal)?,
-        feedback: store.feedback(&id).await.map_err(internal)?,
-        steps,
-        next_after,
-    }))
+    Ok(axum::Json(state.registry.memory_page(&id, q.after, limit).await?))
 }
 
 #[utoipa::path(get, path = "/v1/episodes/{id}/ws", tag = "stream",
@@ -284,7 +250,10 @@ pub async fn readyz(State(state): State<AppState>) -> Result<axum::Json<Health>,
     if !state.ready.load(Ordering::Relaxed) {
         return Err(ApiError::Unavailable("shutting down".into()));
     }
-    state.registry.store().ping().await.map_err(|e| ApiError::Unavailable(format!("storage: {e}")))?;
+    state.registry.storage_ready().await.map_err(|e| {
+        tracing::error!(error = %e, "readiness: storage does not answer");
+        ApiError::Unavailable("storage does not answer".into())
+    })?;
     Ok(axum::Json(Health { status: "ready".into() }))
 }
 

@@ -12,6 +12,7 @@ use axum::extract::ws::{CloseFrame, Message, WebSocket};
 use futures_util::{SinkExt, StreamExt};
 use tokio::sync::watch;
 
+use super::error::INTERNAL_MESSAGE;
 use super::frames::{ClientFrame, ErrorFrame, ServerFrame};
 use super::ws::{FrameError, FrameLimits, decode};
 use crate::episode::{Counters, EpisodeError, EpisodeHandle};
@@ -96,13 +97,11 @@ fn on_text(episode: &EpisodeHandle, text: &str, limits: &FrameLimits) -> Result<
             .observe(obs, received)
             .map_err(|e| ErrorFrame { code: "time_went_back".to_string(), message: e.to_string() }),
         ClientFrame::Feedback(f) => episode.feedback_nowait(f.text).map_err(|e| {
-            let code = match e {
-                EpisodeError::Busy(_) => "busy",
-                EpisodeError::RateLimited { .. } => "rate_limited",
-                EpisodeError::Ended(_) => "episode_ended",
-                _ => "internal",
-            };
-            ErrorFrame { code: code.to_string(), message: e.to_string() }
+            if let EpisodeError::Store(inner) = &e {
+                tracing::error!(error = %inner, "feedback failed in storage");
+                return ErrorFrame { code: e.code().to_string(), message: INTERNAL_MESSAGE.to_string() };
+            }
+            ErrorFrame { code: e.code().to_string(), message: e.to_string() }
         }),
     }
 }

@@ -11,6 +11,7 @@ use crowdsim::Task;
 use crowdsim::env::Env;
 use indicatif::ProgressBar;
 
+use crate::control::Method;
 use crate::eval::run_episode_observed;
 use crate::guidance::offline::OfflineParser;
 use crate::memory::Store;
@@ -36,8 +37,9 @@ pub enum DemosCommand {
 
 #[derive(Debug, ClapArgs)]
 pub struct RecordArgs {
-    #[arg(long, default_value = "orca", value_parser = clap::builder::PossibleValuesParser::new(navigator::METHODS))]
-    pub method: String,
+    /// Method whose successful episodes become demonstrations.
+    #[arg(long, default_value = "orca", value_parser = super::method_parser())]
+    pub method: Method,
     /// Episodes per task.
     #[arg(long, default_value_t = 20)]
     pub episodes: usize,
@@ -75,8 +77,8 @@ async fn record(args: RecordArgs) -> anyhow::Result<()> {
         super::load_scenario(args.scenario.as_deref(), None, crowdsim::scenario::Scenario::default_circle())?;
     let store = Store::open(&args.db).await.with_context(|| format!("opening {}", args.db.display()))?;
     let mut cfg = NavigatorConfig { time_step: scenario.time_step, ..NavigatorConfig::default() };
-    args.models.load_into(&[args.method.as_str()], &mut cfg)?;
-    let mut nav = navigator::build(&args.method, &cfg)?;
+    args.models.load_into(&[args.method], &mut cfg)?;
+    let mut nav = navigator::build(args.method, &cfg)?;
     let parser = OfflineParser::new();
     let tasks = match args.task {
         Some(t) => vec![t],
@@ -92,7 +94,7 @@ async fn record(args: RecordArgs) -> anyhow::Result<()> {
             let mut step = 0u64;
             let metrics = run_episode_observed(&mut env, nav.as_mut(), &parser, &mut |obs, guidance, v| {
                 if step.is_multiple_of(args.every) {
-                    demos.push(Demonstration::new(&args.method, seed, step, obs, guidance, v));
+                    demos.push(Demonstration::new(args.method.name(), seed, step, obs, guidance, v));
                 }
                 step += 1;
             })

@@ -8,14 +8,15 @@ use clap::Args as ClapArgs;
 use crowdsim::Task;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::control::Method;
 use crate::eval::{EvalPlan, EvalReport, evaluate};
 use crate::navigator;
 
 #[derive(Debug, ClapArgs)]
 pub struct Args {
-    /// Method to run (see `salm eval --help` for the list).
-    #[arg(long, default_value = "orca", value_parser = clap::builder::PossibleValuesParser::new(navigator::METHODS))]
-    pub method: String,
+    /// Method to run.
+    #[arg(long, default_value = "orca", value_parser = super::method_parser())]
+    pub method: Method,
     /// Task: p2p (point to point) or hf (human following).
     #[arg(long, default_value = "p2p")]
     pub task: Task,
@@ -36,8 +37,8 @@ pub struct Args {
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
     let super::Harness { scenario, navigator: mut cfg, parser, .. } = args.harness.setup().await?;
-    args.harness.models.load_into(&[args.method.as_str()], &mut cfg)?;
-    let mut nav = navigator::build(&args.method, &cfg)?;
+    args.harness.models.load_into(&[args.method], &mut cfg)?;
+    let mut nav = navigator::build(args.method, &cfg)?;
     if let Some(dir) = &args.render {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("creating --render directory {}", dir.display()))?;

@@ -14,23 +14,31 @@ use std::path::Path;
 use anyhow::Context;
 use crowdsim::scenario::Scenario;
 
+use crate::control::Method;
 use crate::memory::Store;
 use crate::memory::demos::DemoBank;
+
+/// `--method`: one of `Method::NAMES`, which `--help` lists.
+pub(crate) fn method_parser() -> impl clap::builder::TypedValueParser<Value = Method> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(Method::NAMES)
+        .map(|s| s.parse::<Method>().expect("a listed method"))
+}
 
 /// Where the RLNM models and the ONNX Runtime library are (`salm eval`, `table`, `sim`, `demos`).
 #[derive(Debug, Clone, clap::Args)]
 pub struct ModelArgs {
     /// The guidance-conditioned RLNM (`sa-rlnm`, `sa-lfm`, `salm`).
-    #[arg(long, env = "SALM_RLNM_MODEL", default_value = crate::rlnm::DEFAULT_RLNM_MODEL)]
+    #[arg(long, env = "SALM_RLNM_MODEL", default_value = crate::config::DEFAULT_RLNM_MODEL)]
     pub rlnm_model: std::path::PathBuf,
     /// The NaviSTAR model (`navistar`).
-    #[arg(long, env = "SALM_NAVISTAR_MODEL", default_value = crate::rlnm::DEFAULT_NAVISTAR_MODEL)]
+    #[arg(long, env = "SALM_NAVISTAR_MODEL", default_value = crate::config::DEFAULT_NAVISTAR_MODEL)]
     pub navistar_model: std::path::PathBuf,
     /// The CADRL value network (`cadrl`).
-    #[arg(long, env = "SALM_CADRL_MODEL", default_value = crate::cadrl::DEFAULT_CADRL_MODEL)]
+    #[arg(long, env = "SALM_CADRL_MODEL", default_value = crate::config::DEFAULT_CADRL_MODEL)]
     pub cadrl_model: std::path::PathBuf,
     /// The SRNN policy (`srnn`).
-    #[arg(long, env = "SALM_SRNN_MODEL", default_value = crate::srnn::DEFAULT_SRNN_MODEL)]
+    #[arg(long, env = "SALM_SRNN_MODEL", default_value = crate::config::DEFAULT_SRNN_MODEL)]
     pub srnn_model: std::path::PathBuf,
     /// ONNX Runtime shared library (default: `ORT_DYLIB_PATH`).
     #[arg(long, env = "SALM_ORT_LIBRARY")]
@@ -41,7 +49,7 @@ impl ModelArgs {
     /// Loads what `methods` need into `cfg`; a model that is needed and cannot load is an error.
     pub fn load_into(
         &self,
-        methods: &[&str],
+        methods: &[Method],
         cfg: &mut crate::navigator::NavigatorConfig,
     ) -> anyhow::Result<()> {
         let problems = crate::navigator::load_models(methods, self.paths(), cfg);
@@ -74,7 +82,7 @@ pub struct HarnessArgs {
     pub scenario: Option<std::path::PathBuf>,
     /// lockstep (the paper's setting: simulated time waits for the language blocks) or realtime.
     #[arg(long, value_enum, default_value = "lockstep")]
-    pub mode: crate::config::Mode,
+    pub mode: crate::control::Mode,
     /// Demonstrations for the LNM's T_H, from a database filled by `salm demos record`.
     #[arg(long)]
     pub demos: Option<std::path::PathBuf>,
@@ -101,13 +109,15 @@ impl HarnessArgs {
 
     /// `setup` with `default` as the scenario when `--scenario` names none.
     pub async fn setup_in(&self, default: Scenario) -> anyhow::Result<Harness> {
-        use crate::llm::{LanguageBlocks, NoopSink, Prompts};
+        use crate::llm::{NoopSink, Prompts};
+        use crate::navigator::LanguageBlocks;
         let scenario = load_scenario(self.scenario.as_deref(), self.humans, default)?;
         let backend = self.llm.to_backend().context("language backend")?;
         let blocks = LanguageBlocks::new(
             &backend,
             std::sync::Arc::new(Prompts::embedded()),
             std::sync::Arc::new(NoopSink),
+            scenario.time_step,
         )?;
         let parser = blocks.parser.clone();
         let navigator = crate::navigator::NavigatorConfig {

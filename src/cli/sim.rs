@@ -16,7 +16,8 @@ use crowdsim::orca::{Obstacles, OrcaAgent, OrcaParams, OrcaWorld};
 use crowdsim::{Task, Vec2, crowd, geometry::clamp_norm};
 use rand::SeedableRng;
 
-use crate::config::Mode;
+use crate::control::Method;
+use crate::control::Mode;
 use crate::eval::run_episode;
 use crate::guidance::offline::OfflineParser;
 use crate::navigator::{self, NavigatorConfig};
@@ -30,8 +31,8 @@ pub struct Args {
     #[arg(long, default_value_t = 200)]
     pub steps: usize,
     /// Drive a robot with this method; without it only the humans move.
-    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(navigator::METHODS))]
-    pub method: Option<String>,
+    #[arg(long, value_parser = super::method_parser())]
+    pub method: Option<Method>,
     #[arg(long, default_value = "p2p")]
     pub task: Task,
     /// Seed for generated crowds.
@@ -69,8 +70,8 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                 mode: args.mode,
                 ..NavigatorConfig::default()
             };
-            args.models.load_into(&[method.as_str()], &mut cfg)?;
-            let env = with_robot(&scenario, method, args.task, args.seed, args.steps, &cfg).await?;
+            args.models.load_into(&[*method], &mut cfg)?;
+            let env = with_robot(&scenario, *method, args.task, args.seed, args.steps, &cfg).await?;
             (agents_csv(&env), args.judged.as_ref().map(|_| judged_csv(env.records())))
         }
     };
@@ -114,7 +115,7 @@ fn humans_alone(scenario: &crowdsim::scenario::Scenario, seed: u64, steps: usize
 
 async fn with_robot(
     scenario: &crowdsim::scenario::Scenario,
-    method: &str,
+    method: Method,
     task: Task,
     seed: u64,
     steps: usize,

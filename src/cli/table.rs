@@ -9,6 +9,7 @@ use clap::Args as ClapArgs;
 use crowdsim::Task;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::control::Method;
 use crate::eval::table::{PAPER, Row, Table};
 use crate::eval::{EvalPlan, evaluate};
 use crate::navigator;
@@ -20,8 +21,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Methods to run, comma-separated (default: every paper row this build has, in the paper's order).
-    #[arg(long, value_delimiter = ',')]
-    pub methods: Option<Vec<String>>,
+    #[arg(long, value_delimiter = ',', value_parser = super::method_parser())]
+    pub methods: Option<Vec<Method>>,
     #[arg(long)]
     pub json: Option<PathBuf>,
     #[arg(long)]
@@ -37,27 +38,20 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let super::Harness { scenario, navigator: mut cfg, parser, llm } =
         args.harness.setup_in(crowdsim::scenario::Scenario::navistar()).await?;
     let mut skipped = Vec::new();
-    let methods: Vec<String> = match &args.methods {
+    let methods: Vec<Method> = match &args.methods {
         Some(m) => {
-            for name in m {
-                anyhow::ensure!(
-                    navigator::METHODS.contains(&name.as_str()),
-                    "--methods: unknown method `{name}`"
-                );
-            }
-            args.harness.models.load_into(&m.iter().map(String::as_str).collect::<Vec<_>>(), &mut cfg)?;
+            args.harness.models.load_into(m, &mut cfg)?;
             m.clone()
         }
-        // Every paper row this build has; rows whose model cannot load are reported, not fatal.
+        // Every paper row, in the paper's order; rows whose model cannot load are reported, not fatal.
         None => {
-            let wanted: Vec<&str> =
-                PAPER.iter().map(|r| r.method).filter(|m| navigator::METHODS.contains(m)).collect();
+            let wanted: Vec<Method> = PAPER.iter().map(|r| r.method).collect();
             for p in navigator::load_models(&wanted, args.harness.models.paths(), &mut cfg) {
                 eprintln!("table: {p}");
             }
             let mut available =
-                |m: &str| navigator::build(m, &cfg).map_err(|e| skipped.push(e.to_string())).is_ok();
-            wanted.into_iter().filter(|m| available(m)).map(String::from).collect()
+                |m: Method| navigator::build(m, &cfg).map_err(|e| skipped.push(e.to_string())).is_ok();
+            wanted.into_iter().filter(|m| available(*m)).collect()
         }
     };
     for reason in &skipped {
@@ -73,18 +67,15 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         let mut reports = Vec::new();
         for task in [Task::P2p, Task::Hf] {
             bar.set_message(format!("{method} {task}"));
-            let mut nav = navigator::build(method, &cfg)?;
+            let mut nav = navigator::build(*method, &cfg)?;
             let plan = EvalPlan { scenario: &scenario, task, episodes: args.episodes, seed: args.seed };
             reports.push(evaluate(&plan, nav.as_mut(), parser.as_ref(), |_| bar.inc(1), |_| {}).await?);
         }
         rows.push(Row::new(&reports[0], &reports[1]));
     }
     bar.finish_and_clear();
-    let not_run = PAPER
-        .iter()
-        .filter(|r| !methods.iter().any(|m| m == r.method))
-        .map(|r| r.method.to_string())
-        .collect();
+    let not_run =
+        PAPER.iter().filter(|r| !methods.contains(&r.method)).map(|r| r.method.to_string()).collect();
     let table = Table {
         scenario: scenario.name.clone().unwrap_or_else(|| "unnamed".into()),
         episodes: args.episodes,

@@ -20,10 +20,10 @@ use tokio::task::JoinHandle;
 use super::feedback::{Interpreted, Sentence, interpret};
 use super::slot::ObservationSlot;
 use super::{Command, Counters, EpisodeError, FeedbackReply, GuidanceUpdate, Notice, Outbound};
-use crate::config::Mode;
+use crate::control::Mode;
+use crate::control::{Navigator, NavigatorTrace};
 use crate::guidance::GuidanceParser;
 use crate::memory::{Channel, StepRecord, StepWriter, Store, now_ms};
-use crate::navigator::{Navigator, NavigatorTrace};
 
 type FeedbackResult = Result<FeedbackReply, EpisodeError>;
 

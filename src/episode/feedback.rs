@@ -8,8 +8,9 @@ use std::collections::BTreeMap;
 use crowdsim::{Field, Guidance, Observation, Point};
 
 use super::EpisodeError;
+use crate::guidance::Clamp;
 use crate::guidance::{GuidanceParser, ParseContext};
-use crate::memory::{Channel, ClampRecord, FeedbackRecord, Store, now_ms};
+use crate::memory::{Channel, FeedbackRecord, Store, now_ms};
 
 /// The stored result of one sentence.
 #[derive(Debug, Clone)]
@@ -18,7 +19,7 @@ pub(super) struct Interpreted {
     pub guidance: Guidance,
     pub understood: String,
     pub changed: Vec<Field>,
-    pub clamped: Vec<ClampRecord>,
+    pub clamped: Vec<Clamp>,
     pub channel: Channel,
 }
 
@@ -42,11 +43,7 @@ pub(super) async fn interpret(
     let ctx = ParseContext { landmarks: s.landmarks, history: earlier, observation: s.observation };
     let (next, changed, understood, clamped, error) = match parser.parse(s.text, current, ctx).await {
         Ok(outcome) => {
-            let clamped: Vec<ClampRecord> = outcome
-                .clamped
-                .iter()
-                .map(|c| ClampRecord { field: c.field, requested: c.requested, applied: c.applied })
-                .collect();
+            let clamped = outcome.clamped.clone();
             match current.apply(&outcome.patch) {
                 Ok((next, changed)) => (next, changed, outcome.understood, clamped, None),
                 // The parser promised in-range values; if one slips through it is refused whole.

@@ -18,10 +18,12 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use crowdsim::{Field, Guidance, Norm, Point, Task};
 use serde::{Deserialize, Serialize};
 
-use crate::config::Mode;
+use crate::control::{Mode, Sources};
 use crate::fusion::safety::SafetyRule;
-use crate::memory::{ClampRecord, EpisodeStatus, MemoryError};
-use crate::navigator::Sources;
+use crate::guidance::Clamp;
+/// The stored records an episode's memory shows; the API serves them as they are.
+pub use crate::memory::{Channel, EpisodeRow, FeedbackRow, GuidanceVersionRow, StepRow};
+use crate::memory::{EpisodeStatus, MemoryError};
 
 pub use crate::guidance::{HiddenCharacter, hidden_character};
 
@@ -119,14 +121,27 @@ pub enum Outbound {
     Error(Notice),
 }
 
+/// One page of an episode's memory (`Registry::memory_page`).
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct MemoryPage {
+    pub episode_id: String,
+    pub guidance_versions: Vec<GuidanceVersionRow>,
+    pub feedback: Vec<FeedbackRow>,
+    pub steps: Vec<StepRow>,
+    /// Pass as `after` for the next page; `null` once a page holds fewer steps than asked for (a
+    /// page that is exactly full still carries it, so the last page may be empty).
+    pub next_after: Option<u64>,
+}
+
 /// The answer to a feedback sentence, after it and its guidance version are stored.
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[schema(as = FeedbackResponse)]
 pub struct FeedbackReply {
     pub guidance: Guidance,
     pub understood: String,
     pub changed: Vec<Field>,
     /// Values brought into range rather than applied as asked.
-    pub clamped: Vec<ClampRecord>,
+    pub clamped: Vec<Clamp>,
 }
 
 /// Counters since the episode's actor started (a restart begins them again).
@@ -193,7 +208,7 @@ pub struct EpisodeView {
     /// The latest language cycle's traces (LNM prompt and answer, the LFM's graph of thoughts), for
     /// methods with language blocks.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub trace: Option<crate::navigator::NavigatorTrace>,
+    pub trace: Option<crate::control::NavigatorTrace>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -224,4 +239,24 @@ pub enum EpisodeError {
     TimeWentBack { t: f64, last: f64 },
     #[error("storage failed: {0}")]
     Store(#[from] MemoryError),
+}
+
+impl EpisodeError {
+    /// The stable code clients see for this error, over REST (`error.code`) and WebSocket (an
+    /// `error` frame's `code`) alike.
+    pub fn code(&self) -> &'static str {
+        match self {
+            EpisodeError::NotFound(_) => "not_found",
+            EpisodeError::Ended(_) => "episode_ended",
+            EpisodeError::Invalid(_) => "invalid",
+            EpisodeError::UnknownMethod(_) => "unknown_method",
+            EpisodeError::UnknownLlm { .. } => "unknown_llm",
+            EpisodeError::TextTooLong { .. } => "text_too_long",
+            EpisodeError::Busy(_) => "busy",
+            EpisodeError::RateLimited { .. } | EpisodeError::ClientLimit(_) => "rate_limited",
+            EpisodeError::Forbidden => "forbidden",
+            EpisodeError::TimeWentBack { .. } => "time_went_back",
+            EpisodeError::Store(_) => "internal",
+        }
+    }
 }

@@ -14,11 +14,11 @@ use tokio::task::JoinHandle;
 
 use super::actor::{ActorInit, Bucket, EpisodeMeta, spawn};
 use super::feedback::{Sentence, interpret};
-use super::{CreateEpisode, EpisodeError, EpisodeHandle, EpisodeView};
-use crate::config::Mode;
+use super::{CreateEpisode, EpisodeError, EpisodeHandle, EpisodeView, MemoryPage};
+use crate::control::{Method, Mode, Navigator};
 use crate::guidance::GuidanceParser;
-use crate::llm::LanguageBlocks;
 use crate::memory::{Channel, EpisodeRow, EpisodeStatus, NewEpisode, StepWriter, Store, now_ms};
+use crate::navigator::LanguageBlocks;
 use crate::navigator::{self, NavigatorConfig};
 
 /// Most landmarks one episode may name, and the longest name.
@@ -27,7 +27,7 @@ const MAX_LANDMARK_NAME: usize = 64;
 
 #[derive(Debug, Clone)]
 pub struct RegistryConfig {
-    pub default_method: String,
+    pub default_method: Method,
     pub default_mode: Mode,
     pub default_llm: String,
     pub max_active: usize,
@@ -115,12 +115,35 @@ impl Registry {
         }
     }
 
-    pub fn store(&self) -> &Store {
-        &self.store
+    /// One page of an episode's memory: every guidance version and feedback sentence, and up to
+    /// `limit` steps after `after`. Read-your-writes: steps the writer still holds are committed
+    /// first. The caller has been checked with `check_access`.
+    pub async fn memory_page(
+        &self,
+        id: &str,
+        after: Option<u64>,
+        limit: u32,
+    ) -> Result<MemoryPage, EpisodeError> {
+        self.writer.flush().await?;
+        let steps = self.store.steps(id, after, limit).await?;
+        let next_after = (steps.len() as u32 == limit).then(|| steps.last().map(|s| s.seq)).flatten();
+        Ok(MemoryPage {
+            episode_id: id.to_string(),
+            guidance_versions: self.store.guidance_versions(id).await?,
+            feedback: self.store.feedback(id).await?,
+            steps,
+            next_after,
+        })
     }
 
-    pub fn writer(&self) -> &StepWriter {
-        &self.writer
+    /// The latest `limit` episodes, newest first, live or ended.
+    pub async fn episodes(&self, limit: u32) -> Result<Vec<EpisodeRow>, EpisodeError> {
+        Ok(self.store.episodes(limit).await?)
+    }
+
+    /// Whether storage answers (readiness).
+    pub async fn storage_ready(&self) -> Result<(), EpisodeError> {
+        Ok(self.store.ping().await?)
     }
 
     pub fn active_count(&self) -> usize {
@@ -144,11 +167,14 @@ impl Registry {
         if let Some(text) = &req.request {
             self.check_text(text)?;
         }
-        let method = req.method.unwrap_or_else(|| self.cfg.default_method.clone());
+        let method = match &req.method {
+            Some(name) => name.parse::<Method>().map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?,
+            None => self.cfg.default_method,
+        };
         let mode = req.mode.unwrap_or(self.cfg.default_mode);
         let llm = req.llm.unwrap_or_else(|| self.cfg.default_llm.clone());
         let parser = self.parser(&llm)?;
-        let navigator = navigator::build(&method, &self.navigator_config(mode, &llm))
+        let navigator = navigator::build(method, &self.navigator_config(mode, &llm))
             .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let prefs = req.preferences.unwrap_or_default();
         let defaults = Guidance::default_for(req.task);
@@ -173,7 +199,7 @@ impl Registry {
                     id: &id,
                     token_sha256: &token_sha256,
                     task: req.task,
-                    method: &method,
+                    method: method.name(),
                     mode,
                     llm: &llm,
                     landmarks: &landmarks,
@@ -204,7 +230,7 @@ impl Registry {
             id: Arc::from(id.as_str()),
             token_sha256,
             task: req.task,
-            method: method.clone(),
+            method: method.name().to_string(),
             mode,
             llm: llm.clone(),
             landmarks: Arc::new(landmarks),
@@ -215,7 +241,7 @@ impl Registry {
         self.write().insert(id.clone(), handle);
         metrics::gauge!("salm_episodes_active").set(self.active_count() as f64);
         tracing::info!(episode = %id, method = %method, mode = mode.as_str(), "episode created");
-        Ok(Created { id, token, guidance: current, method, mode, llm, understood })
+        Ok(Created { id, token, guidance: current, method: method.name().to_string(), mode, llm, understood })
     }
 
     /// The running episode `id`, reviving it from memory if the server restarted since.
@@ -270,7 +296,8 @@ impl Registry {
         // reserved before a crash.
         let stored = self.store.last_seq(id).await?.map_or(0, |s| s + 1);
         let next_seq = stored.max(self.store.seq_reserved(id).await?);
-        let navigator = navigator::build(&row.method, &self.navigator_config(row.mode, &row.llm))
+        let method = row.method.parse::<Method>().map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
+        let navigator = navigator::build(method, &self.navigator_config(row.mode, &row.llm))
             .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let parser = self.parser(&row.llm)?;
         let meta = EpisodeMeta {
@@ -470,7 +497,7 @@ impl Registry {
         &self,
         meta: EpisodeMeta,
         history: Vec<Guidance>,
-        navigator: Box<dyn navigator::Navigator>,
+        navigator: Box<dyn Navigator>,
         parser: Arc<dyn GuidanceParser>,
         next_seq: u64,
     ) -> ActorInit {

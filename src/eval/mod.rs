@@ -12,9 +12,9 @@ use crowdsim::scenario::Scenario;
 use crowdsim::{Guidance, Observation, Task, Vec2};
 use serde::Serialize;
 
+use crate::control::Navigator;
 use crate::fusion::safety::SafetyRule;
 use crate::guidance::{GuidanceParser, ParseContext};
-use crate::navigator::Navigator;
 
 pub mod table;
 

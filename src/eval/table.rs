@@ -8,24 +8,25 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use super::EvalReport;
+use crate::control::Method;
 use crowdsim::metrics::{self, Aggregate};
 
 /// The paper's rows in its order, with its figures (SR and SS, P2P / HF / average; Table 1 of the
 /// SALM paper, 50 cases, 10 humans + 1 user).
 pub const PAPER: &[PaperRow] = &[
-    PaperRow { method: "orca", label: "ORCA", sr: [42.0, 20.0, 31.0], ss: [35.0, 24.0, 30.0] },
-    PaperRow { method: "cadrl", label: "CADRL", sr: [64.0, 52.0, 58.0], ss: [58.0, 55.0, 57.0] },
-    PaperRow { method: "srnn", label: "SRNN", sr: [82.0, 68.0, 75.0], ss: [55.0, 53.0, 54.0] },
-    PaperRow { method: "navistar", label: "NaviSTAR", sr: [84.0, 64.0, 74.0], ss: [70.0, 65.0, 68.0] },
-    PaperRow { method: "sa-rlnm", label: "SA-RLNM", sr: [84.0, 66.0, 75.0], ss: [83.0, 65.0, 74.0] },
-    PaperRow { method: "sa-lnm", label: "SA-LNM", sr: [54.0, 70.0, 62.0], ss: [48.0, 58.0, 53.0] },
-    PaperRow { method: "sa-lfm", label: "SA-LFM", sr: [64.0, 62.0, 63.0], ss: [60.0, 57.0, 59.0] },
-    PaperRow { method: "salm", label: "SALM", sr: [90.0, 82.0, 86.0], ss: [85.0, 78.0, 82.0] },
+    PaperRow { method: Method::Orca, label: "ORCA", sr: [42.0, 20.0, 31.0], ss: [35.0, 24.0, 30.0] },
+    PaperRow { method: Method::Cadrl, label: "CADRL", sr: [64.0, 52.0, 58.0], ss: [58.0, 55.0, 57.0] },
+    PaperRow { method: Method::Srnn, label: "SRNN", sr: [82.0, 68.0, 75.0], ss: [55.0, 53.0, 54.0] },
+    PaperRow { method: Method::Navistar, label: "NaviSTAR", sr: [84.0, 64.0, 74.0], ss: [70.0, 65.0, 68.0] },
+    PaperRow { method: Method::SaRlnm, label: "SA-RLNM", sr: [84.0, 66.0, 75.0], ss: [83.0, 65.0, 74.0] },
+    PaperRow { method: Method::SaLnm, label: "SA-LNM", sr: [54.0, 70.0, 62.0], ss: [48.0, 58.0, 53.0] },
+    PaperRow { method: Method::SaLfm, label: "SA-LFM", sr: [64.0, 62.0, 63.0], ss: [60.0, 57.0, 59.0] },
+    PaperRow { method: Method::Salm, label: "SALM", sr: [90.0, 82.0, 86.0], ss: [85.0, 78.0, 82.0] },
 ];
 
 #[derive(Debug, Clone, Copy, Serialize)]
 pub struct PaperRow {
-    pub method: &'static str,
+    pub method: Method,
     pub label: &'static str,
     /// Success rate in percent: P2P, HF, average.
     pub sr: [f64; 3],
@@ -85,7 +86,7 @@ impl Row {
             avg: Average { sr: (a.sr + b.sr) / 2.0, ss: (a.ss + b.ss) / 2.0, sr_ci, ss_ci },
             p2p: TaskCell { aggregate: a.clone() },
             hf: TaskCell { aggregate: b.clone() },
-            paper: PAPER.iter().find(|r| r.method == p2p.method).copied(),
+            paper: PAPER.iter().find(|r| r.method.name() == p2p.method).copied(),
         }
     }
 }
@@ -93,7 +94,7 @@ impl Row {
 fn label(method: &str) -> String {
     PAPER
         .iter()
-        .find(|r| r.method == method)
+        .find(|r| r.method.name() == method)
         .map(|r| r.label.to_string())
         .unwrap_or_else(|| method.to_string())
 }
@@ -139,7 +140,7 @@ impl Table {
             );
         }
         for name in &self.not_run {
-            if let Some(p) = PAPER.iter().find(|r| r.method == name) {
+            if let Some(p) = PAPER.iter().find(|r| r.method.name() == name) {
                 let _ = writeln!(
                     s,
                     "| {} (not run) | [{:.0}] | [{:.0}] | [{:.0}] | [{:.0}] | [{:.0}] | [{:.0}] |",

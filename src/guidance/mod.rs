@@ -53,8 +53,10 @@ pub struct ParseContext<'a> {
     pub observation: Option<&'a Observation>,
 }
 
-/// A value the parser had to bring into range; reported to the user, never silently applied.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+/// A value the parser had to bring into range; reported to the user, never silently applied, and
+/// stored with the feedback it came from.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize, utoipa::ToSchema)]
+#[schema(as = ClampRecord)]
 pub struct Clamp {
     pub field: Field,
     pub requested: f64,

@@ -23,17 +23,26 @@ pub struct Horizon {
     pub hf_steps: usize,
 }
 
+/// P2P looks this far ahead (seconds), where the robot crosses the crowd's paths and has to see a
+/// crossing pedestrian coming early; HF `HF_HORIZON_S`, where the robot moves with its user and
+/// holding one velocity for longer is a poorer guess. Chosen on seeds 1000-1099, 2000-2099 and
+/// 3000-3199 (never the Table 1 seeds) among 1.5 to 5 s.
+pub const P2P_HORIZON_S: f64 = 3.0;
+pub const HF_HORIZON_S: f64 = 2.0;
+
 impl Default for Horizon {
-    /// Three seconds at the control tick in P2P, where the robot crosses the crowd's paths and has to
-    /// see a crossing pedestrian coming early; two in HF, where the robot moves with its user and
-    /// holding one velocity for longer is a poorer guess. Chosen on seeds 1000-1099, 2000-2099 and
-    /// 3000-3199 (never the Table 1 seeds) among 1.5 to 5 s; both were 2 s before session 3.
+    /// At the default control tick.
     fn default() -> Self {
-        Self { dt: 0.25, steps: 12, hf_steps: 8 }
+        Self::for_tick(crowdsim::CONTROL_TICK_S)
     }
 }
 
 impl Horizon {
+    /// `P2P_HORIZON_S` and `HF_HORIZON_S` in sub-steps of one control tick `dt` (at least one each).
+    pub fn for_tick(dt: f64) -> Self {
+        let steps = |s: f64| ((s / dt).round() as usize).max(1);
+        Self { dt, steps: steps(P2P_HORIZON_S), hf_steps: steps(HF_HORIZON_S) }
+    }
     pub fn steps_for(&self, task: Task) -> usize {
         match task {
             Task::P2p => self.steps,
@@ -47,8 +56,8 @@ impl Horizon {
 
 /// Under pedestrian-first the robot yields to a pedestrian whose gap is below the social distance
 /// plus this margin (the paper's d_s zone): the judge's `crowdsim::task::YIELD_MARGIN` (0.5 m) and
-/// 0.1 m of slack. (1.0 m until session 2 made the robot stop for pedestrians the judge ignores and
-/// lose a walking user.)
+/// 0.1 m of slack. A wider margin (1.0 m) made the robot stop for pedestrians the judge ignores and
+/// lose a walking user.
 pub const YIELD_MARGIN_M: f64 = 0.6;
 /// The planner's pedestrian-first test is the judge's (`crowdsim::task::violates_pedestrian_first`)
 /// with this much wider a cone (radians) ...
@@ -58,10 +67,10 @@ const YIELD_CONE_SLACK: f64 = 10.0 * std::f64::consts::PI / 180.0;
 const YIELD_APPROACH_SLACK: f64 = 0.05;
 /// The shortest way (metres) to losing the user that `lag` is measured over. Where the follow band
 /// reaches closer than this to the lost distance (follow distances above 2 m), lag starts inside
-/// the band, this far short of losing the user. Until session 5 it started at the band's far edge
-/// whatever the distance, so at 2.5 m it rose only once the user was already past the lost
-/// distance. Measured on 1,000 HF episodes: SR 96.7 -> 96.9 (seeds 4000..), 96.6 -> 97.3 (seeds
-/// 10000..), users lost 2.3 -> 1.6 % on the latter.
+/// the band, this far short of losing the user; measured from the far edge whatever the distance,
+/// lag at 2.5 m would rise only once the user was already past the lost distance. Against that
+/// rule, on 1,000 HF episodes: SR 96.7 -> 96.9 (seeds 4000..), 96.6 -> 97.3 (seeds 10000..), users
+/// lost 2.3 -> 1.6 % on the latter.
 const LAG_SPAN_MIN_M: f64 = 0.5;
 /// Slack on the speed limit for rounding in JSON answers.
 pub const SPEED_EPS: f64 = 1e-6;
@@ -379,6 +388,15 @@ pub fn pair_checklist(pair: &PairEvidence, guidance: &Guidance, horizon: Horizon
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_horizon_keeps_its_seconds_at_any_tick() {
+        assert_eq!(Horizon::default(), Horizon { dt: 0.25, steps: 12, hf_steps: 8 });
+        let h = Horizon::for_tick(0.1);
+        assert_eq!((h.steps, h.hf_steps), (30, 20));
+        assert!((h.seconds_for(Task::P2p) - P2P_HORIZON_S).abs() < 1e-9);
+        assert_eq!(Horizon::for_tick(5.0).steps, 1, "at least one sub-step");
+    }
     use crowdsim::{HumanState, Point, RobotState, Task};
 
     fn obs_with(humans: Vec<HumanState>) -> Observation {

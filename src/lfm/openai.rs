@@ -58,6 +58,11 @@ impl OpenAiLfm {
     pub fn new(client: Arc<LlmClient>, prompts: Arc<Prompts>, deadline: Duration) -> Self {
         Self { client, prompts, horizon: Horizon::default(), deadline }
     }
+
+    /// The same, predicting over `horizon` (the control tick's).
+    pub fn with_horizon(self, horizon: Horizon) -> Self {
+        Self { horizon, ..self }
+    }
 }
 
 #[async_trait::async_trait]

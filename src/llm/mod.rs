@@ -10,12 +10,10 @@
 //!   in SQLite; a no-op and an in-memory sink live here).
 //! - `prompts`: the `prompts/` templates with `{{slot}}`s, embedded as defaults, checked at load.
 //! - `trace`: `BlockTrace`, what each block last did, as the server exposes it.
-//! - `blocks`: `LanguageBlocks`, the parser, LNM and LFM for one backend, built in one place.
 //!
 //! This module knows nothing of navigation: the blocks own their prompts' meaning and validate
 //! what comes back; the client only guarantees transport, JSON shape and bookkeeping.
 
-pub mod blocks;
 pub mod client;
 pub mod config;
 pub mod prompts;
@@ -23,7 +21,6 @@ pub mod record;
 pub mod retry;
 pub mod trace;
 
-pub use blocks::LanguageBlocks;
 pub use client::{ChatRequest, JsonSchema, LlmClient, LlmReply};
 pub use config::{
     BackendPreset, LlmArgs, LlmBackend, LlmChoice, LlmConfig, LlmConfigError, StructuredOutput,

@@ -22,9 +22,6 @@ use crate::s2t::{self, S2tConfig};
 pub use offline::OfflineLnm;
 pub use openai::OpenAiLnm;
 
-/// The control tick (s) assumed when the history is too short to measure it.
-pub const DEFAULT_TIME_STEP: f64 = 0.25;
-
 #[derive(Debug, Clone, PartialEq)]
 pub struct LnmInput {
     /// Observations, oldest first; the last one is now.
@@ -41,11 +38,11 @@ impl LnmInput {
         self.history.last().ok_or(LnmError::NoObservation)
     }
 
-    /// The tick measured from the last two observations, else `DEFAULT_TIME_STEP`.
+    /// The tick measured from the last two observations, else the default control tick.
     pub fn time_step(&self) -> f64 {
         match self.history.as_slice() {
             [.., a, b] if (b.t - a.t).is_finite() && b.t > a.t && b.t - a.t <= 2.0 => b.t - a.t,
-            _ => DEFAULT_TIME_STEP,
+            _ => crowdsim::CONTROL_TICK_S,
         }
     }
 }

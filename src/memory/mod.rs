@@ -19,12 +19,11 @@ use crowdsim::{Guidance, Point, Task};
 use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
 use sqlx::{Row, SqlitePool};
 
-use crate::config::Mode;
+use crate::control::Mode;
 use crate::llm::record::LlmCallRecord;
 
 pub use records::{
-    Channel, ClampRecord, EpisodeRow, EpisodeStatus, FeedbackRecord, FeedbackRow, GuidanceVersionRow,
-    StepRecord, StepRow,
+    Channel, EpisodeRow, EpisodeStatus, FeedbackRecord, FeedbackRow, GuidanceVersionRow, StepRecord, StepRow,
 };
 pub use writer::StepWriter;
 
@@ -464,7 +463,7 @@ impl FromStr for EpisodeStatus {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::navigator::Sources;
+    use crate::control::Sources;
     use std::sync::Arc;
 
     #[cfg(unix)]

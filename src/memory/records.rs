@@ -8,8 +8,8 @@ use crowdsim::{Field, Guidance, Observation, Point, Task};
 use serde::Serialize;
 
 use super::MemoryError;
-use crate::config::Mode;
-use crate::navigator::Sources;
+use crate::control::{Mode, Sources};
+use crate::guidance::Clamp;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
@@ -49,14 +49,6 @@ impl Channel {
     }
 }
 
-/// A value the parser had to bring into range, as stored and served.
-#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, utoipa::ToSchema)]
-pub struct ClampRecord {
-    pub field: Field,
-    pub requested: f64,
-    pub applied: f64,
-}
-
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct EpisodeRow {
     pub id: String,
@@ -90,7 +82,7 @@ pub struct FeedbackRecord {
     pub parser: String,
     pub understood: String,
     pub changed: Vec<Field>,
-    pub clamped: Vec<ClampRecord>,
+    pub clamped: Vec<Clamp>,
     /// The guidance version in force after this feedback.
     pub guidance_version: u32,
     pub error: Option<String>,
@@ -105,7 +97,7 @@ pub struct FeedbackRow {
     pub parser: String,
     pub understood: String,
     pub changed: Vec<Field>,
-    pub clamped: Vec<ClampRecord>,
+    pub clamped: Vec<Clamp>,
     pub guidance_version: u32,
     /// Set when the parser failed and the guidance stayed as it was.
     pub error: Option<String>,

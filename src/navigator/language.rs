@@ -2,7 +2,7 @@
 //! (`salm`: RLNM || LNM -> LFM -> decoder; `sa-lfm`: fixed 0.5/0.5 weights), which takes its a_RL
 //! from any `RlSource`.
 //!
-//! Two modes (DESIGN.md, "Real time"). Lockstep: every k-th tick waits for the LNM (run concurrently
+//! Two modes (`control::Mode`). Lockstep: every k-th tick waits for the LNM (run concurrently
 //! with the RL source) and then the LFM. Realtime: a language cycle runs in a background task, at most
 //! one in flight; each tick uses the latest finished result while it is fresh, its weight halving
 //! every `lm_half_life_s` of observation time, and never waits. A guidance change cancels a cycle
@@ -14,8 +14,8 @@ use std::sync::Arc;
 use crowdsim::{Guidance, Observation, Policy, Vec2};
 use tokio::task::JoinHandle;
 
-use super::{Decision, Navigator, NavigatorConfig, NavigatorTrace, Sources};
-use crate::config::Mode;
+use super::{LanguageBlocks, NavigatorConfig};
+use crate::control::{Decision, Method, Mode, Navigator, NavigatorTrace, Sources};
 use crate::fusion::{decoder, safety};
 use crate::lfm::{Lfm, LfmInput};
 use crate::llm::prompts::Prompts;
@@ -66,7 +66,7 @@ impl RlSource for Box<dyn Policy> {
 #[async_trait::async_trait]
 impl RlSource for RlnmPolicy {
     fn reset(&mut self) {
-        Policy::reset(self);
+        RlnmPolicy::reset(self);
     }
     async fn propose(&mut self, obs: &Observation, guidance: &Guidance) -> Option<Vec2> {
         RlnmPolicy::propose(self, obs, guidance)
@@ -92,10 +92,11 @@ struct Blocks {
     lnm: Arc<dyn Lnm>,
     lfm: Arc<dyn Lfm>,
     prompts: Arc<Prompts>,
+    s2t: S2tConfig,
 }
 
 pub struct LanguageNavigator {
-    method: String,
+    method: Method,
     fusion: Fusion,
     rl: Option<Box<dyn RlSource>>,
     blocks: Arc<Blocks>,
@@ -110,19 +111,18 @@ pub struct LanguageNavigator {
 
 impl LanguageNavigator {
     pub fn new(
-        method: &str,
+        method: Method,
         fusion: Fusion,
         rl: Option<Box<dyn RlSource>>,
-        lnm: Arc<dyn Lnm>,
-        lfm: Arc<dyn Lfm>,
-        prompts: Arc<Prompts>,
+        blocks: LanguageBlocks,
         cfg: NavigatorConfig,
     ) -> Self {
+        let LanguageBlocks { lnm, lfm, prompts, s2t, .. } = blocks;
         Self {
-            method: method.to_string(),
+            method,
             fusion,
             rl,
-            blocks: Arc::new(Blocks { lnm, lfm, prompts }),
+            blocks: Arc::new(Blocks { lnm, lfm, prompts, s2t }),
             cfg,
             history: VecDeque::with_capacity(HISTORY),
             recent_actions: VecDeque::with_capacity(RECENT_ACTIONS),
@@ -194,25 +194,34 @@ async fn run_cycle(
     let (weights, graph) = match fusion {
         Fusion::LnmOnly => ([0.0, 1.0], None),
         Fusion::Fixed => ([0.5, 0.5], None),
-        Fusion::Lfm => {
-            let prompt = lnm::hri_prompt(&blocks.prompts, &input, &S2tConfig::default()).unwrap_or_default();
-            let lfm_input = LfmInput {
-                history: input.history.clone(),
-                guidance: input.guidance.clone(),
-                a_rl: a_rl_arr,
-                a_lm: lm.velocity,
-                recent_actions: recent,
-                lnm_prompt: prompt,
-            };
-            match blocks.lfm.weigh(&lfm_input).await {
-                Ok(out) => (out.weights, Some(out.graph)),
-                Err(e) => {
-                    metrics::counter!("salm_llm_fallbacks_total", "role" => "lfm", "kind" => e.kind())
-                        .increment(1);
-                    ([1.0, 0.0], e.graph().cloned())
+        Fusion::Lfm => match lnm::hri_prompt(&blocks.prompts, &input, &blocks.s2t) {
+            // The LFM judges the LNM's prompt; without it there is nothing to judge, so this cycle
+            // falls back like a failed LFM.
+            Err(e) => {
+                tracing::warn!(error = %e, "the LNM's prompt cannot be rendered for the LFM; RLNM only this cycle");
+                metrics::counter!("salm_llm_fallbacks_total", "role" => "lfm", "kind" => "prompt")
+                    .increment(1);
+                ([1.0, 0.0], None)
+            }
+            Ok(prompt) => {
+                let lfm_input = LfmInput {
+                    history: input.history.clone(),
+                    guidance: input.guidance.clone(),
+                    a_rl: a_rl_arr,
+                    a_lm: lm.velocity,
+                    recent_actions: recent,
+                    lnm_prompt: prompt,
+                };
+                match blocks.lfm.weigh(&lfm_input).await {
+                    Ok(out) => (out.weights, Some(out.graph)),
+                    Err(e) => {
+                        metrics::counter!("salm_llm_fallbacks_total", "role" => "lfm", "kind" => e.kind())
+                            .increment(1);
+                        ([1.0, 0.0], e.graph().cloned())
+                    }
                 }
             }
-        }
+        },
     };
     let trace = NavigatorTrace { t: obs_t, lnm: Some(lm.trace), lfm: graph, weights };
     (a_rl, Some(CycleResult { a_lm: lm.velocity, weights, obs_t, trace }))
@@ -220,8 +229,8 @@ async fn run_cycle(
 
 #[async_trait::async_trait]
 impl Navigator for LanguageNavigator {
-    fn method(&self) -> &str {
-        &self.method
+    fn method(&self) -> Method {
+        self.method
     }
 
     fn reset(&mut self) {

@@ -1,78 +1,26 @@
-//! Navigator: the per-episode pipeline that turns an observation and the current guidance into a
-//! safe velocity. The server's episode actor and `salm eval` both drive one through this trait, so
-//! what is measured is what is served. Baseline policies from `crowdsim::baselines` are wrapped by
-//! `PolicyNavigator`; the language-backed methods (`sa-lnm`, and the fused SALM pipeline once the
-//! RLNM is there) are `language::LanguageNavigator`.
+//! The assembly of navigators: `NavigatorConfig` (the settings and loaded models every navigator is
+//! built from), `load_models` and `build(method)`. The contract they implement (`Navigator`,
+//! `Decision`) is `control`; the model methods live with their models (`rlnm`, `cadrl`, `srnn`);
+//! baseline policies from `crowdsim::baselines` are wrapped by `PolicyNavigator`; the language-backed
+//! methods (`sa-lnm`, `sa-lfm`, `salm`) are `language::LanguageNavigator`, built from the
+//! `blocks::LanguageBlocks` of one backend.
 
+pub mod blocks;
 pub mod language;
 
 use std::path::Path;
 use std::sync::Arc;
 
-use crowdsim::{Guidance, Observation, Policy, Vec2, baselines};
-use serde::Serialize;
+use crowdsim::{Guidance, Observation, Policy, baselines};
+
+pub use blocks::LanguageBlocks;
 
 use crate::cadrl::{CadrlEngine, CadrlNavigator};
-use crate::config::Mode;
-use crate::fusion::safety::{self, SafetyRule};
-use crate::llm::blocks::LanguageBlocks;
-use crate::llm::config::LlmBackend;
-use crate::llm::prompts::Prompts;
-use crate::llm::record::NoopSink;
+use crate::control::{Decision, Method, Mode, Model, Navigator, Sources};
+use crate::fusion::safety;
 use crate::memory::demos::DemoBank;
-use crate::rlnm::{self, RlnmConfig, RlnmEngine, RlnmNavigator, RlnmPolicy};
+use crate::rlnm::{self, RlnmConfig, RlnmEngine, RlnmPolicy};
 use crate::srnn::{SrnnEngine, SrnnNavigator};
-
-/// Where the command came from, per block (absent when the block did not run).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct Sources {
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub rl: Option<[f64; 2]>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub lm: Option<[f64; 2]>,
-    /// Fusion weights `(s1, s2)` applied to `(rl, lm)`.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub weights: Option<[f64; 2]>,
-    /// Age of the language result used, seconds.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub lm_age_s: Option<f64>,
-}
-
-/// One tick's output. `velocity` has passed the safety filter.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Decision {
-    pub velocity: Vec2,
-    pub sources: Sources,
-    pub safety: SafetyRule,
-}
-
-/// Why the robot did what it did: the latest language cycle's traces (prompt, raw answer, parsed
-/// result, timings), as `GET /v1/episodes/{id}` shows them.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
-pub struct NavigatorTrace {
-    /// Observation time the cycle was computed for, seconds.
-    pub t: f64,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub lnm: Option<crate::llm::BlockTrace>,
-    /// The LFM's graph of thoughts, every thought with its inputs, text and score.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub lfm: Option<crate::lfm::GraphTrace>,
-    /// The weights the cycle produced, before ageing.
-    pub weights: [f64; 2],
-}
-
-#[async_trait::async_trait]
-pub trait Navigator: Send {
-    /// The method name (`orca`, `salm`, ...).
-    fn method(&self) -> &str;
-    /// Forget per-episode state.
-    fn reset(&mut self);
-    async fn decide(&mut self, obs: &Observation, guidance: &Guidance) -> Decision;
-    /// The latest language cycle's traces; `None` for methods without language blocks.
-    fn trace(&self) -> Option<NavigatorTrace> {
-        None
-    }
-}
 
 /// Settings every navigator is built from.
 #[derive(Clone)]
@@ -119,16 +67,16 @@ impl std::fmt::Debug for NavigatorConfig {
     }
 }
 
-/// See `NavigatorConfig::max_accel`. Chosen in session 4 among 0.75, 1.0, 1.25, 1.5, 2.0 and 3.0
-/// m/s^2 by `salm eval --method salm` on seeds 4000..4999 (1,000 episodes per task, not the Table 1
-/// seeds): below 1.25 more HF users are lost, above it the jerk term costs more SS than the extra
-/// successes bring. (Session 2 had chosen 1.5 on the Table 1 seeds themselves.)
+/// See `NavigatorConfig::max_accel`. Chosen among 0.75, 1.0, 1.25, 1.5, 2.0 and 3.0 m/s^2 by
+/// `salm eval --method salm` on seeds 4000..4999 (1,000 episodes per task, not the Table 1 seeds):
+/// below 1.25 more HF users are lost, above it the jerk term costs more SS than the extra successes
+/// bring.
 pub const DEFAULT_MAX_ACCEL: f64 = 1.25;
 
 impl Default for NavigatorConfig {
     fn default() -> Self {
         Self {
-            time_step: 0.25,
+            time_step: crowdsim::CONTROL_TICK_S,
             mode: Mode::Realtime,
             lm_half_life_s: 1.0,
             lockstep_every: 1,
@@ -146,30 +94,8 @@ impl Default for NavigatorConfig {
 
 #[derive(Debug, Clone, thiserror::Error)]
 pub enum BuildError {
-    #[error("unknown method `{0}` (known: {known})", known = METHODS.join(", "))]
-    Unknown(String),
     #[error("method `{method}` is not available: {reason}")]
-    Unavailable { method: String, reason: String },
-}
-
-/// Every method name `build` accepts; the RLNM-based ones need their model loaded.
-pub const METHODS: &[&str] = &[
-    "linear",
-    "orca",
-    "orca-social",
-    "social-force",
-    "cadrl",
-    "srnn",
-    "sa-lnm",
-    "sa-rlnm",
-    "navistar",
-    "sa-lfm",
-    "salm",
-];
-
-/// Methods that run the guidance-conditioned RLNM.
-pub fn needs_rlnm(method: &str) -> bool {
-    matches!(method, "sa-rlnm" | "sa-lfm" | "salm")
+    Unavailable { method: Method, reason: String },
 }
 
 /// Where the ONNX models are.
@@ -186,117 +112,125 @@ pub struct ModelPaths<'a> {
 /// Loads the models a set of methods needs (each at most once) into `cfg`. A model that cannot be
 /// loaded is left out and its reason returned, so the methods that need it fail with that reason
 /// when built.
-pub fn load_models(methods: &[&str], paths: ModelPaths, cfg: &mut NavigatorConfig) -> Vec<String> {
+pub fn load_models(methods: &[Method], paths: ModelPaths, cfg: &mut NavigatorConfig) -> Vec<String> {
     let mut problems = Vec::new();
+    let needed = |model: Model| methods.iter().any(|m| m.model() == Some(model));
     let mut load = |path: &Path| {
         let mut rlnm_cfg = RlnmConfig::new(path);
         rlnm_cfg.library = paths.library.map(Path::to_path_buf);
         rlnm::load(&rlnm_cfg).map_err(|e| problems.push(e.to_string())).ok()
     };
-    cfg.rlnm = methods.iter().any(|m| needs_rlnm(m)).then(|| load(paths.rlnm)).flatten();
-    cfg.navistar = methods.contains(&"navistar").then(|| load(paths.navistar)).flatten();
-    cfg.cadrl = methods
-        .contains(&"cadrl")
+    cfg.rlnm = needed(Model::Rlnm).then(|| load(paths.rlnm)).flatten();
+    cfg.navistar = needed(Model::Navistar).then(|| load(paths.navistar)).flatten();
+    cfg.cadrl = needed(Model::Cadrl)
         .then(|| CadrlEngine::load(paths.cadrl, paths.library).map_err(|e| problems.push(e.to_string())).ok())
         .flatten();
-    cfg.srnn = methods
-        .contains(&"srnn")
+    cfg.srnn = needed(Model::Srnn)
         .then(|| SrnnEngine::load(paths.srnn, paths.library).map_err(|e| problems.push(e.to_string())).ok())
         .flatten();
     problems
 }
 
-fn engine(method: &str, engine: &Option<RlnmEngine>, which: &str) -> Result<RlnmEngine, BuildError> {
+/// `model`'s engine from `cfg`, or why `method` cannot run.
+fn loaded<E: Clone>(method: Method, model: Model, engine: &Option<E>) -> Result<E, BuildError> {
     engine.clone().ok_or_else(|| BuildError::Unavailable {
-        method: method.to_string(),
+        method,
         reason: format!(
-            "the {which} model is not loaded (see models/README.md; the server logs why at start)"
+            "the {} model is not loaded (see models/README.md; the server logs why at start)",
+            model.label()
         ),
     })
 }
 
 /// The navigator for `method`.
-pub fn build(method: &str, cfg: &NavigatorConfig) -> Result<Box<dyn Navigator>, BuildError> {
-    if let Some(policy) = baselines::by_name(method, cfg.time_step) {
-        return Ok(Box::new(PolicyNavigator { policy }));
+pub fn build(method: Method, cfg: &NavigatorConfig) -> Result<Box<dyn Navigator>, BuildError> {
+    if let Some(name) = method.baseline() {
+        let policy =
+            baselines::by_name(name, cfg.time_step).expect("every baseline method is a crowdsim baseline");
+        return Ok(Box::new(PolicyNavigator { method, policy }));
     }
-    let rlnm_policy = |engine: RlnmEngine| RlnmPolicy::new(method, engine, cfg.robot_v_pref);
+    let rlnm_policy = |engine: RlnmEngine| RlnmPolicy::new(method.name(), engine, cfg.robot_v_pref);
     let language =
         |fusion, rl: Option<Box<dyn language::RlSource>>| -> Result<Box<dyn Navigator>, BuildError> {
-            // Offline blocks need no configuration, so building them only fails on a broken build.
-            let blocks = match &cfg.language {
-                Some(b) => b.clone(),
-                None => LanguageBlocks::new(
-                    &LlmBackend::Offline,
-                    Arc::new(Prompts::embedded()),
-                    Arc::new(NoopSink),
-                )
-                .map_err(|e| BuildError::Unavailable { method: method.to_string(), reason: e.to_string() })?,
-            };
-            Ok(Box::new(language::LanguageNavigator::new(
-                method,
-                fusion,
-                rl,
-                blocks.lnm,
-                blocks.lfm,
-                blocks.prompts,
-                cfg.clone(),
-            )))
+            let blocks = cfg.language.clone().unwrap_or_else(|| LanguageBlocks::offline(cfg.time_step));
+            Ok(Box::new(language::LanguageNavigator::new(method, fusion, rl, blocks, cfg.clone())))
         };
     match method {
-        "sa-lnm" => language(language::Fusion::LnmOnly, None),
-        "sa-lfm" => {
-            language(language::Fusion::Fixed, Some(Box::new(rlnm_policy(engine(method, &cfg.rlnm, "RLNM")?))))
+        Method::SaLnm => language(language::Fusion::LnmOnly, None),
+        Method::SaLfm => language(
+            language::Fusion::Fixed,
+            Some(Box::new(rlnm_policy(loaded(method, Model::Rlnm, &cfg.rlnm)?))),
+        ),
+        Method::Salm => language(
+            language::Fusion::Lfm,
+            Some(Box::new(rlnm_policy(loaded(method, Model::Rlnm, &cfg.rlnm)?))),
+        ),
+        Method::SaRlnm => {
+            Ok(Box::new(RlnmNavigator::new(method, rlnm_policy(loaded(method, Model::Rlnm, &cfg.rlnm)?))))
         }
-        "salm" => {
-            language(language::Fusion::Lfm, Some(Box::new(rlnm_policy(engine(method, &cfg.rlnm, "RLNM")?))))
+        Method::Navistar => Ok(Box::new(RlnmNavigator::new(
+            method,
+            rlnm_policy(loaded(method, Model::Navistar, &cfg.navistar)?),
+        ))),
+        Method::Cadrl => Ok(Box::new(CadrlNavigator::new(
+            loaded(method, Model::Cadrl, &cfg.cadrl)?,
+            cfg.robot_v_pref,
+            cfg.time_step,
+        ))),
+        Method::Srnn => {
+            Ok(Box::new(SrnnNavigator::new(loaded(method, Model::Srnn, &cfg.srnn)?, cfg.robot_v_pref)))
         }
-        "sa-rlnm" => Ok(Box::new(RlnmNavigator::new(rlnm_policy(engine(method, &cfg.rlnm, "RLNM")?)))),
-        "navistar" => {
-            Ok(Box::new(RlnmNavigator::new(rlnm_policy(engine(method, &cfg.navistar, "NaviSTAR")?))))
+        Method::Linear | Method::Orca | Method::OrcaSocial | Method::SocialForce => {
+            unreachable!("baselines are built above")
         }
-        "cadrl" => {
-            let engine = cfg.cadrl.clone().ok_or_else(|| BuildError::Unavailable {
-                method: method.to_string(),
-                reason: "the CADRL model is not loaded (see models/README.md; the server logs why at start)"
-                    .into(),
-            })?;
-            Ok(Box::new(CadrlNavigator::new(engine, cfg.robot_v_pref, cfg.time_step)))
-        }
-        "srnn" => {
-            let engine = cfg.srnn.clone().ok_or_else(|| BuildError::Unavailable {
-                method: method.to_string(),
-                reason: "the SRNN model is not loaded (see models/README.md; the server logs why at start)"
-                    .into(),
-            })?;
-            Ok(Box::new(SrnnNavigator::new(engine, cfg.robot_v_pref)))
-        }
-        _ => Err(BuildError::Unknown(method.to_string())),
     }
 }
 
-/// The decision of a method with one learned proposal (`sa-rlnm`, `navistar`, `cadrl`, `srnn`): the proposal
-/// within the speed limit, reported as `rl`; no proposal (the model failed) is a stop.
-pub fn single_proposal(proposal: Option<Vec2>, guidance: &Guidance) -> Decision {
-    let (velocity, safety) = safety::limit(proposal.unwrap_or(Vec2::new(f64::NAN, f64::NAN)), guidance);
-    Decision { velocity, sources: Sources { rl: proposal.map(|v| [v.x, v.y]), ..Default::default() }, safety }
+/// RLNM alone behind the navigator interface (`sa-rlnm`, `navistar`), speed-limited like every
+/// single-policy method.
+pub struct RlnmNavigator {
+    method: Method,
+    policy: RlnmPolicy,
 }
 
-/// A synchronous `crowdsim::Policy` behind the navigator interface, with the safety filter applied.
-pub struct PolicyNavigator {
-    policy: Box<dyn Policy>,
-}
-
-impl PolicyNavigator {
-    pub fn new(policy: Box<dyn Policy>) -> Self {
-        Self { policy }
+impl RlnmNavigator {
+    pub fn new(method: Method, policy: RlnmPolicy) -> Self {
+        Self { method, policy }
     }
 }
 
 #[async_trait::async_trait]
+impl Navigator for RlnmNavigator {
+    fn method(&self) -> Method {
+        self.method
+    }
+
+    fn reset(&mut self) {
+        self.policy.reset();
+    }
+
+    async fn decide(&mut self, obs: &Observation, guidance: &Guidance) -> Decision {
+        let proposal = match self.policy.propose(obs, guidance).await {
+            Ok(v) => Some(v),
+            Err(e) => {
+                tracing::warn!(method = %self.method, error = %e, "RLNM gave no action; stopping");
+                None
+            }
+        };
+        crate::control::single_proposal(proposal, guidance)
+    }
+}
+
+/// A synchronous `crowdsim::Policy` behind the navigator interface, with the safety filter applied.
+pub struct PolicyNavigator {
+    method: Method,
+    policy: Box<dyn Policy>,
+}
+
+#[async_trait::async_trait]
 impl Navigator for PolicyNavigator {
-    fn method(&self) -> &str {
-        self.policy.name()
+    fn method(&self) -> Method {
+        self.method
     }
 
     fn reset(&mut self) {

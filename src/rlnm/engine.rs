@@ -13,26 +13,16 @@ use tokio::sync::oneshot;
 use super::RlnmError;
 use super::model::{ModelInfo, PolicyOutput, RlnmModel};
 
-/// Where an answer goes: an async caller's oneshot, or a blocking caller's channel (a blocking
-/// wait on a std channel is safe on any thread, inside a runtime or not).
-enum Reply {
-    Async(oneshot::Sender<Result<PolicyOutput, RlnmError>>),
-    Blocking(mpsc::SyncSender<Result<PolicyOutput, RlnmError>>),
-}
-
-impl Reply {
-    fn send(self, result: Result<PolicyOutput, RlnmError>) {
-        // A caller that gave up (dropped its receiver) needs no answer.
-        match self {
-            Reply::Async(tx) => drop(tx.send(result)),
-            Reply::Blocking(tx) => drop(tx.send(result)),
-        }
-    }
-}
-
 struct Request {
     features: Features,
-    reply: Reply,
+    reply: oneshot::Sender<Result<PolicyOutput, RlnmError>>,
+}
+
+impl Request {
+    fn answer(self, result: Result<PolicyOutput, RlnmError>) {
+        // A caller that gave up (dropped its receiver) needs no answer.
+        drop(self.reply.send(result));
+    }
 }
 
 /// A handle to a model's inference thread; cheap to clone, shared by every episode using it.
@@ -62,16 +52,8 @@ impl RlnmEngine {
     /// The policy's output for `features`, computed on the inference thread.
     pub async fn infer(&self, features: Features) -> Result<PolicyOutput, RlnmError> {
         let (reply, rx) = oneshot::channel();
-        self.tx.send(Request { features, reply: Reply::Async(reply) }).map_err(|_| RlnmError::Closed)?;
+        self.tx.send(Request { features, reply }).map_err(|_| RlnmError::Closed)?;
         rx.await.map_err(|_| RlnmError::Closed)?
-    }
-
-    /// The same for synchronous callers (`crowdsim::Policy`): blocks the calling thread for one
-    /// inference; async code should use `infer`.
-    pub fn infer_blocking(&self, features: Features) -> Result<PolicyOutput, RlnmError> {
-        let (reply, rx) = mpsc::sync_channel(1);
-        self.tx.send(Request { features, reply: Reply::Blocking(reply) }).map_err(|_| RlnmError::Closed)?;
-        rx.recv().map_err(|_| RlnmError::Closed)?
     }
 }
 
@@ -89,19 +71,19 @@ fn serve(mut model: RlnmModel, rx: mpsc::Receiver<Request>, max_batch: usize) {
         match model.run(&refs) {
             Ok(outputs) => {
                 for (req, out) in pending.drain(..).zip(outputs) {
-                    req.reply.send(Ok(out));
+                    req.answer(Ok(out));
                 }
             }
             Err(_) if pending.len() > 1 => {
                 // One bad input must not fail its batch-mates: retry each alone.
                 for req in pending.drain(..) {
                     let result = model.run(&[&req.features]).map(|mut o| o.remove(0));
-                    req.reply.send(result);
+                    req.answer(result);
                 }
             }
             Err(e) => {
                 for req in pending.drain(..) {
-                    req.reply.send(Err(e.clone()));
+                    req.answer(Err(e.clone()));
                 }
             }
         }

@@ -6,8 +6,8 @@
 //! * `model`: loading the ONNX Runtime library (`ort` with `load-dynamic`, path from the settings or
 //!   `ORT_DYLIB_PATH`) and a model, the metadata check, one batched run;
 //! * `engine`: the dedicated inference thread per model that micro-batches decisions of all episodes;
-//! * `policy`: one episode's view: feature history -> engine -> world velocity, as an async call
-//!   (`RlnmNavigator`, methods `sa-rlnm` and `navistar`) or a `crowdsim::Policy` (a_RL for SALM).
+//! * `policy`: one episode's view: feature history -> engine -> world velocity (a_RL for SALM; the
+//!   `sa-rlnm` and `navistar` methods through `navigator::RlnmNavigator`).
 //!
 //! Nothing here bounds velocities: every caller passes them through `fusion::safety`.
 
@@ -19,21 +19,12 @@ use std::path::{Path, PathBuf};
 
 pub use engine::RlnmEngine;
 pub use model::{ModelInfo, PolicyOutput, RlnmModel};
-pub use policy::{RlnmNavigator, RlnmPolicy};
-
-/// The committed models, relative to the repository root (see models/README.md).
-pub const DEFAULT_RLNM_MODEL: &str = "models/rlnm.onnx";
-pub const DEFAULT_NAVISTAR_MODEL: &str = "models/navistar.onnx";
-
-const FIX_LIBRARY: &str = "install the ONNX Runtime wheel (`pip install onnxruntime==1.31.1`) and point ORT_DYLIB_PATH \
-     (or the rlnm library setting) at its onnxruntime/capi/libonnxruntime.so.1.31.1";
+pub use policy::RlnmPolicy;
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RlnmError {
-    #[error("no ONNX Runtime library configured: {FIX_LIBRARY}")]
-    NoLibrary,
-    #[error("cannot load the ONNX Runtime library {path}: {reason}; {FIX_LIBRARY}")]
-    Library { path: PathBuf, reason: String },
+    #[error(transparent)]
+    Runtime(#[from] crate::onnx::RuntimeError),
     #[error(
         "RLNM model {path} does not exist: export one with training/export.py (models/README.md) or set the model path"
     )]
@@ -74,7 +65,7 @@ impl RlnmConfig {
 /// Loads the model (and, on the first call, the runtime), checks it, and starts its inference
 /// thread. Call once per model at start; share the engine between episodes.
 pub fn load(cfg: &RlnmConfig) -> Result<RlnmEngine, RlnmError> {
-    let library = model::library_path(cfg.library.as_deref())?;
+    let library = crate::onnx::library_path(cfg.library.as_deref())?;
     let model = RlnmModel::load(&cfg.model, &library, cfg.threads)?;
     RlnmEngine::start(model, cfg.max_batch)
 }

@@ -4,7 +4,6 @@
 //! parity test call it directly.
 
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 
 use crowdsim::features::{self, ACTION_DIM, F_G, F_H, F_R, FEATURE_SPEC, Features, H, N_MAX};
 use ort::session::Session;
@@ -15,40 +14,6 @@ use super::RlnmError;
 /// The input and output names `training/export.py` writes.
 pub const INPUTS: [&str; 4] = ["human", "mask", "robot", "guidance"];
 pub const OUTPUTS: [&str; 2] = ["action", "value"];
-
-/// The environment variable naming the ONNX Runtime shared library.
-pub const ORT_DYLIB_ENV: &str = "ORT_DYLIB_PATH";
-
-/// The loaded ONNX Runtime: one environment per process (ort's rule), shared by all models. Only a
-/// success is kept, so a wrong path can be corrected by the next call.
-static RUNTIME: Mutex<Option<&'static ort::environment::Environment>> = Mutex::new(None);
-
-/// Where to find the ONNX Runtime library: the setting, else `ORT_DYLIB_PATH`.
-pub fn library_path(setting: Option<&Path>) -> Result<PathBuf, RlnmError> {
-    if let Some(p) = setting {
-        return Ok(p.to_path_buf());
-    }
-    match std::env::var_os(ORT_DYLIB_ENV) {
-        Some(p) if !p.is_empty() => Ok(PathBuf::from(p)),
-        _ => Err(RlnmError::NoLibrary),
-    }
-}
-
-pub(crate) fn runtime(library: &Path) -> Result<&'static ort::environment::Environment, RlnmError> {
-    let fail = |reason: String| RlnmError::Library { path: library.to_path_buf(), reason };
-    if !library.is_file() {
-        return Err(fail("no such file".into()));
-    }
-    let mut slot = RUNTIME.lock().unwrap_or_else(|p| p.into_inner());
-    if let Some(env) = *slot {
-        return Ok(env);
-    }
-    let builder = ort::init_from(library).map_err(|e| fail(e.to_string()))?;
-    let env = builder.with_name("salm-rlnm").build().map_err(|e| fail(e.to_string()))?;
-    let env: &'static ort::environment::Environment = Box::leak(Box::new(env));
-    *slot = Some(env);
-    Ok(env)
-}
 
 /// What a model file says about itself (its `metadata_props`).
 #[derive(Debug, Clone, PartialEq)]
@@ -88,7 +53,7 @@ impl RlnmModel {
     /// Loads ONNX Runtime from `library` (first call in the process) and the model at `path`, and
     /// checks the model against the compiled feature layout.
     pub fn load(path: &Path, library: &Path, threads: usize) -> Result<Self, RlnmError> {
-        let env = runtime(library)?;
+        let env = crate::onnx::runtime(library)?;
         if !path.is_file() {
             return Err(RlnmError::MissingModel { path: path.to_path_buf() });
         }

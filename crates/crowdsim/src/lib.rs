@@ -26,3 +26,7 @@ pub use geometry::Vec2;
 pub use guidance::{Field, Guidance, GuidancePatch, Norm, Point, Task};
 pub use observation::{HumanState, Observation, RobotState};
 pub use policy::Policy;
+
+/// The control period, seconds: the paper's and CrowdNav's 0.25 s. Scenarios default to it, and so do
+/// the server's navigators; everything that plans ahead takes the configured period, not this.
+pub const CONTROL_TICK_S: f64 = 0.25;

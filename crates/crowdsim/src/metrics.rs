@@ -1,4 +1,4 @@
-//! Episode metrics and the social score, exactly as DESIGN.md defines them.
+//! Episode metrics and the social score, defined here and nowhere else.
 //!
 //! The env records one `StepRecord` per step, judged against the ground-truth guidance active at that
 //! step; `summarize` turns an episode's records into `EpisodeMetrics`, and `aggregate` averages a run.

@@ -89,7 +89,7 @@ pub enum RequestKind {
 }
 
 fn default_time_step() -> f64 {
-    0.25
+    crate::CONTROL_TICK_S
 }
 fn default_time_limit() -> f64 {
     50.0
