@@ -1,0 +1,136 @@
+//! The layers hold: every `crate::` path in `src/` names a module that ARCHITECTURE.md's code map
+//! lets its module depend on. The "may depend on" column is read from the document itself, so the
+//! document is true by construction: an import the map forbids fails here, and so does a module the
+//! map does not list.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+/// Top-level modules of the library, from the files and folders under `src/`.
+fn modules() -> BTreeSet<String> {
+    std::fs::read_dir(Path::new(ROOT).join("src"))
+        .unwrap()
+        .filter_map(|e| {
+            let e = e.unwrap();
+            let name = e.file_name().into_string().unwrap();
+            if e.file_type().unwrap().is_dir() {
+                Some(name)
+            } else {
+                name.strip_suffix(".rs").filter(|n| !matches!(*n, "lib" | "main")).map(str::to_string)
+            }
+        })
+        .collect()
+}
+
+/// `module -> what it may depend on`, from the code map's rows whose first cell names `src/` paths.
+fn allowed(known: &BTreeSet<String>) -> BTreeMap<String, BTreeSet<String>> {
+    let doc = std::fs::read_to_string(Path::new(ROOT).join("ARCHITECTURE.md")).unwrap();
+    let mut map = BTreeMap::new();
+    for line in doc.lines().filter(|l| l.starts_with("| `src/")) {
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        let (paths, deps) = (cells[1], cells[cells.len() - 2]);
+        let may: BTreeSet<String> = backticked(deps).filter(|d| known.contains(d)).collect();
+        for path in backticked(paths) {
+            let module = path.trim_start_matches("src/").trim_end_matches('/').trim_end_matches(".rs");
+            map.insert(module.to_string(), may.clone());
+        }
+    }
+    map
+}
+
+/// The words between backticks, each cut at its first `::` (`crowdsim::cadrl` -> `crowdsim`).
+fn backticked(cell: &str) -> impl Iterator<Item = String> + '_ {
+    cell.split('`').skip(1).step_by(2).map(|w| w.split("::").next().unwrap().to_string())
+}
+
+/// The code of a file without its comments (`//` to the end of the line; string contents kept).
+fn code(text: &str) -> String {
+    text.lines().map(|l| l.find("//").map_or(l, |i| &l[..i])).collect::<Vec<_>>().join("\n")
+}
+
+/// The first segment of every `crate::` path in `code`, groups (`crate::{a, b::{c, d}}`) included.
+fn crate_paths(code: &str) -> BTreeSet<String> {
+    let mut found = BTreeSet::new();
+    let mut rest = code;
+    while let Some(i) = rest.find("crate::") {
+        let before = rest[..i].chars().last();
+        rest = &rest[i + "crate::".len()..];
+        if before.is_some_and(|c| c.is_alphanumeric() || c == '_' || c == ':') {
+            continue;
+        }
+        if let Some(group) = rest.strip_prefix('{') {
+            let mut depth = 1;
+            let mut item_start = true;
+            for (j, c) in group.char_indices() {
+                match c {
+                    '{' => depth += 1,
+                    '}' => depth -= 1,
+                    ',' if depth == 1 => item_start = true,
+                    c if item_start && depth == 1 && (c.is_alphanumeric() || c == '_') => {
+                        found.insert(ident(&group[j..]));
+                        item_start = false;
+                    }
+                    _ => {}
+                }
+                if depth == 0 {
+                    break;
+                }
+            }
+        } else {
+            found.insert(ident(rest));
+        }
+    }
+    found
+}
+
+fn ident(s: &str) -> String {
+    s.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect()
+}
+
+fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.is_dir() {
+            rust_files(&p, out);
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            out.push(p);
+        }
+    }
+}
+
+#[test]
+fn every_import_is_one_the_code_map_allows() {
+    let known = modules();
+    let allowed = allowed(&known);
+    let unmapped: Vec<&String> = known.iter().filter(|m| !allowed.contains_key(*m)).collect();
+    assert!(unmapped.is_empty(), "modules missing from ARCHITECTURE.md's code map: {unmapped:?}");
+
+    let src = Path::new(ROOT).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    let mut wrong = Vec::new();
+    for file in files {
+        let rel = file.strip_prefix(&src).unwrap().to_string_lossy().into_owned();
+        let module = rel.split('/').next().unwrap().trim_end_matches(".rs");
+        if matches!(module, "lib" | "main") {
+            continue;
+        }
+        let may = &allowed[module];
+        for dep in crate_paths(&code(&std::fs::read_to_string(&file).unwrap())) {
+            if dep != module && known.contains(&dep) && !may.contains(&dep) {
+                wrong.push(format!("src/{rel} uses crate::{dep}, which `{module}` may not depend on"));
+            }
+        }
+    }
+    assert!(wrong.is_empty(), "imports against ARCHITECTURE.md's code map:\n{}", wrong.join("\n"));
+}
+
+#[test]
+fn the_path_reader_sees_groups_and_ignores_other_crates() {
+    let text = "use crate::{a::X, b::{c, d}, e};\nlet x = crate::f::g(); other_crate::h; // crate::i\n";
+    let found = crate_paths(&code(text));
+    assert_eq!(found, ["a", "b", "e", "f"].map(String::from).into());
+    assert_eq!(backticked("`crowdsim::cadrl`, `ort`, nothing").collect::<Vec<_>>(), ["crowdsim", "ort"]);
+}
