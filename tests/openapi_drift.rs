@@ -13,7 +13,15 @@ async fn the_committed_openapi_document_matches_the_served_one() {
     let t = common::start().await;
     let served: Value = t.http.get(t.url("/openapi.json")).send().await.unwrap().json().await.unwrap();
     assert!(served["openapi"].as_str().unwrap().starts_with("3.1"), "OpenAPI 3.1");
-    for frame in ["ClientFrame", "ServerFrame", "ErrorFrame", "Command", "GuidanceUpdate"] {
+    for frame in [
+        "ClientFrame",
+        "ClientFrameObservation",
+        "ClientFrameFeedback",
+        "ServerFrame",
+        "ServerFrameCommand",
+        "ServerFrameGuidance",
+        "ServerFrameError",
+    ] {
         assert!(served["components"]["schemas"].get(frame).is_some(), "{frame} schema is a component");
     }
     if std::env::var_os("SALM_UPDATE_OPENAPI").is_some() {

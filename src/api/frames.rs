@@ -1,14 +1,25 @@
 //! WebSocket wire types: every frame is a JSON text message tagged by `type`. Clients send
 //! `observation` and `feedback`; the server sends `command`, `guidance` and `error`. The payloads
 //! are the episode's own types, so the schema in the OpenAPI components is exactly what is sent.
+//!
+//! The two unions' schemas are written here rather than derived: each variant is a named
+//! component (`ClientFrameObservation`, ..., `ServerFrameError`), an object holding the `type` tag
+//! beside the payload's own properties, and the union is a `oneOf` of references with a
+//! discriminator on `type`. Client generators build one model per variant from that; the derived
+//! shape (inline `allOf`s of a reference and a tag object) is one they reject.
+
+use std::borrow::Cow;
 
 use crowdsim::Observation;
 use serde::{Deserialize, Serialize};
+use utoipa::openapi::schema::{Discriminator, ObjectBuilder, OneOfBuilder, Schema, Type};
+use utoipa::openapi::{Ref, RefOr};
+use utoipa::{PartialSchema, ToSchema};
 
 use crate::episode::{Command, GuidanceUpdate, Outbound};
 
 /// A frame from the robot.
-#[derive(Debug, Clone, PartialEq, Deserialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ClientFrame {
     /// What the robot sees now (REP-103: metres, seconds, m/s, world frame).
@@ -24,7 +35,7 @@ pub struct FeedbackFrame {
 }
 
 /// A frame to the robot.
-#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum ServerFrame {
     /// The velocity for one observation.
@@ -53,5 +64,117 @@ impl From<Outbound> for ServerFrame {
                 ServerFrame::Error(ErrorFrame { code: n.code.to_string(), message: n.message })
             }
         }
+    }
+}
+
+/// One variant of a frame union: its `type` tag, its component's name, what it is for, and the
+/// payload's schema and the components that schema refers to.
+struct Variant {
+    tag: &'static str,
+    component: &'static str,
+    description: &'static str,
+    payload: fn() -> RefOr<Schema>,
+    references: fn(&mut Vec<(String, RefOr<Schema>)>),
+}
+
+impl Variant {
+    fn of<T: ToSchema>(tag: &'static str, component: &'static str, description: &'static str) -> Self {
+        Variant { tag, component, description, payload: T::schema, references: T::schemas }
+    }
+
+    /// The frame as sent: the payload's object with the `type` tag added to it (serde's internal
+    /// tagging puts the tag beside the payload's fields).
+    fn schema(&self) -> RefOr<Schema> {
+        let RefOr::T(Schema::Object(mut object)) = (self.payload)() else {
+            unreachable!("the payload of frame `{}` is a struct, so its schema is an object", self.tag)
+        };
+        let tag = ObjectBuilder::new()
+            .schema_type(Type::String)
+            .enum_values(Some([self.tag]))
+            .description(Some("Which frame this is."));
+        object.properties.insert("type".to_string(), tag.into());
+        object.required.insert(0, "type".to_string());
+        object.title = Some(self.component.to_string());
+        object.description = Some(self.description.to_string());
+        RefOr::T(Schema::Object(object))
+    }
+}
+
+/// The union of `variants`: a `oneOf` of their components, told apart by `type`.
+fn union(description: &str, variants: &[Variant]) -> RefOr<Schema> {
+    let reference = |v: &Variant| format!("#/components/schemas/{}", v.component);
+    let mut one_of = OneOfBuilder::new().description(Some(description)).discriminator(Some(
+        Discriminator::with_mapping("type", variants.iter().map(|v| (v.tag, reference(v)))),
+    ));
+    for v in variants {
+        one_of = one_of.item(Ref::new(reference(v)));
+    }
+    one_of.into()
+}
+
+/// The variants' components and everything their payloads refer to.
+fn components(variants: &[Variant], schemas: &mut Vec<(String, RefOr<Schema>)>) {
+    for v in variants {
+        schemas.push((v.component.to_string(), v.schema()));
+        (v.references)(schemas);
+    }
+}
+
+fn client_variants() -> [Variant; 2] {
+    [
+        Variant::of::<Observation>(
+            "observation",
+            "ClientFrameObservation",
+            "What the robot sees now (REP-103: metres, seconds, m/s, world frame).",
+        ),
+        Variant::of::<FeedbackFrame>("feedback", "ClientFrameFeedback", "Something the user said."),
+    ]
+}
+
+fn server_variants() -> [Variant; 3] {
+    [
+        Variant::of::<Command>("command", "ServerFrameCommand", "The velocity for one observation."),
+        Variant::of::<GuidanceUpdate>(
+            "guidance",
+            "ServerFrameGuidance",
+            "The guidance in force: on connect, after every change, and in answer to `feedback`.",
+        ),
+        Variant::of::<ErrorFrame>(
+            "error",
+            "ServerFrameError",
+            "A frame that was refused, or an asynchronous failure; the connection stays open.",
+        ),
+    ]
+}
+
+impl PartialSchema for ClientFrame {
+    fn schema() -> RefOr<Schema> {
+        union("A frame from the robot.", &client_variants())
+    }
+}
+
+impl ToSchema for ClientFrame {
+    fn name() -> Cow<'static, str> {
+        Cow::Borrowed("ClientFrame")
+    }
+
+    fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
+        components(&client_variants(), schemas);
+    }
+}
+
+impl PartialSchema for ServerFrame {
+    fn schema() -> RefOr<Schema> {
+        union("A frame to the robot.", &server_variants())
+    }
+}
+
+impl ToSchema for ServerFrame {
+    fn name() -> Cow<'static, str> {
+        Cow::Borrowed("ServerFrame")
+    }
+
+    fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
+        components(&server_variants(), schemas);
     }
 }

@@ -7,7 +7,7 @@
 use utoipa::Modify;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 
-use super::frames::{ClientFrame, ErrorFrame, FeedbackFrame, ServerFrame};
+use super::frames::{ClientFrame, ServerFrame};
 
 #[derive(utoipa::OpenApi)]
 #[openapi(
@@ -17,7 +17,7 @@ use super::frames::{ClientFrame, ErrorFrame, FeedbackFrame, ServerFrame};
             the WebSocket and get velocity commands back; send what the user says as feedback. Units follow \
             REP-103 (metres, seconds, m/s, world frame)."
     ),
-    components(schemas(ClientFrame, ServerFrame, ErrorFrame, FeedbackFrame)),
+    components(schemas(ClientFrame, ServerFrame)),
     modifiers(&BearerAuth),
     tags(
         (name = "episodes", description = "Create, inspect, steer and end episodes"),
