@@ -93,11 +93,17 @@ pub struct Health {
     responses(
         (status = 201, description = "Episode created and stored", body = CreatedEpisode),
         (status = 400, description = "Malformed JSON", body = ErrorBody),
-        (status = 401, description = "The server requires a creation token and none was sent", body = ErrorBody),
+        (status = 401, description = "The server requires a creation token and none (or a malformed \
+            `Authorization`) was sent", body = ErrorBody, headers(("WWW-Authenticate" = String))),
         (status = 403, description = "Not the creation token", body = ErrorBody),
+        (status = 408, description = "The opening `request` took longer than the request timeout", body = ErrorBody),
         (status = 413, description = "Body over the limit", body = ErrorBody),
-        (status = 422, description = "Out-of-range or unknown values", body = ErrorBody),
-        (status = 429, description = "This client holds or creates too many episodes (Retry-After)", body = ErrorBody),
+        (status = 415, description = "Body not sent as `Content-Type: application/json`", body = ErrorBody),
+        (status = 422, description = "Wrong types, out-of-range or unknown values (method, llm), or an opening \
+            `request` that is too long, empty or holds a hidden character", body = ErrorBody),
+        (status = 429, description = "This client holds or creates too many episodes", body = ErrorBody,
+            headers(("Retry-After" = u64, description = "Seconds to wait before creating again"))),
+        (status = 500, description = "Storage failed", body = ErrorBody),
         (status = 503, description = "Too many active episodes", body = ErrorBody)))]
 pub async fn create_episode(
     State(state): State<AppState>,
@@ -133,7 +139,11 @@ pub async fn create_episode(
     security(("bearer" = [])),
     responses(
         (status = 200, description = "The latest 1000 episodes, newest first (admin token)", body = EpisodeList),
-        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody)))]
+        (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
+            headers(("WWW-Authenticate" = String))),
+        (status = 403, description = "Not the admin token", body = ErrorBody),
+        (status = 408, description = "Storage answered later than the request timeout", body = ErrorBody),
+        (status = 500, description = "Storage failed", body = ErrorBody)))]
 pub async fn list_episodes(
     State(state): State<AppState>,
     headers: HeaderMap,
@@ -148,8 +158,17 @@ pub async fn list_episodes(
     security(("bearer" = [])),
     params(("id" = String, Path, description = "Episode id")),
     responses(
-        (status = 200, body = EpisodeView),
-        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody), (status = 404, body = ErrorBody)))]
+        (status = 200, description = "The episode, active or ended", body = EpisodeView),
+        (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
+            headers(("WWW-Authenticate" = String))),
+        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
+        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 408, description = "The episode answered later than the request timeout", body = ErrorBody),
+        (status = 409, description = "The episode ended while it was being read", body = ErrorBody),
+        (status = 422, description = "A stored episode this server cannot resume (its method or language \
+            backend is not configured here)", body = ErrorBody),
+        (status = 500, description = "Storage failed", body = ErrorBody),
+        (status = 503, description = "The episode is busy, or too many are active to resume it", body = ErrorBody)))]
 pub async fn get_episode(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -165,8 +184,16 @@ pub async fn get_episode(
     params(("id" = String, Path, description = "Episode id")),
     responses(
         (status = 202, description = "Stored as ended; the actor stops in the background", body = EpisodeView),
-        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody), (status = 404, body = ErrorBody),
-        (status = 409, description = "Already ended", body = ErrorBody)))]
+        (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
+            headers(("WWW-Authenticate" = String))),
+        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
+        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 408, description = "Storage answered later than the request timeout", body = ErrorBody),
+        (status = 409, description = "Already ended", body = ErrorBody),
+        (status = 422, description = "A stored episode this server cannot resume (its method or language \
+            backend is not configured here)", body = ErrorBody),
+        (status = 500, description = "Storage failed", body = ErrorBody),
+        (status = 503, description = "Too many episodes are active to resume this one", body = ErrorBody)))]
 pub async fn delete_episode(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -183,11 +210,22 @@ pub async fn delete_episode(
     request_body = FeedbackRequest,
     responses(
         (status = 200, description = "Stored and in force", body = FeedbackResponse),
-        (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
-        (status = 404, body = ErrorBody), (status = 409, description = "Episode ended", body = ErrorBody),
-        (status = 413, body = ErrorBody), (status = 422, description = "Text too long or empty", body = ErrorBody),
-        (status = 429, description = "More feedback than the episode's rate allows (Retry-After)", body = ErrorBody),
-        (status = 503, description = "Too much feedback waiting", body = ErrorBody)))]
+        (status = 400, description = "Malformed JSON", body = ErrorBody),
+        (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
+            headers(("WWW-Authenticate" = String))),
+        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
+        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 408, description = "The sentence took longer than the request timeout to interpret", body = ErrorBody),
+        (status = 409, description = "Episode ended", body = ErrorBody),
+        (status = 413, description = "Body over the limit", body = ErrorBody),
+        (status = 415, description = "Body not sent as `Content-Type: application/json`", body = ErrorBody),
+        (status = 422, description = "Wrong or unknown fields, or text that is too long, empty or holds a hidden \
+            character; or a stored episode this server cannot resume", body = ErrorBody),
+        (status = 429, description = "More feedback than the episode's rate allows", body = ErrorBody,
+            headers(("Retry-After" = u64, description = "Seconds until the next sentence is accepted"))),
+        (status = 500, description = "Storage failed", body = ErrorBody),
+        (status = 503, description = "Too much feedback waiting, or too many episodes active to resume this one",
+            body = ErrorBody)))]
 pub async fn post_feedback(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -210,8 +248,15 @@ pub async fn post_feedback(
     params(("id" = String, Path, description = "Episode id"), MemoryQuery),
     responses(
         (status = 200, description = "Guidance versions, feedback, and one page of steps", body = MemoryPage),
-        (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 403, body = ErrorBody),
-        (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
+        (status = 400, description = "A query string that does not parse (`after` or `limit` not a number)",
+            body = ErrorBody),
+        (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
+            headers(("WWW-Authenticate" = String))),
+        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
+        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 408, description = "Storage answered later than the request timeout", body = ErrorBody),
+        (status = 422, description = "`limit` outside 1 to 1000", body = ErrorBody),
+        (status = 500, description = "Storage failed", body = ErrorBody)))]
 pub async fn get_memory(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -246,9 +291,17 @@ pub async fn get_memory(
         (status = 101, description = "WebSocket. Client sends `ClientFrame`s (observation, feedback); the server \
             sends `ServerFrame`s (command, guidance, error). Both are JSON text tagged by `type`; schemas in \
             components."),
-        (status = 400, description = "Not a WebSocket request", body = ErrorBody),
-        (status = 401, body = ErrorBody), (status = 403, body = ErrorBody), (status = 404, body = ErrorBody),
-        (status = 409, description = "Episode ended", body = ErrorBody)))]
+        (status = 400, description = "Not a WebSocket request, or a query string that does not parse", body = ErrorBody),
+        (status = 401, description = "No token (header or `?token=`), or a malformed `Authorization`",
+            body = ErrorBody, headers(("WWW-Authenticate" = String))),
+        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
+        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 408, description = "Storage answered later than the request timeout", body = ErrorBody),
+        (status = 409, description = "Episode ended", body = ErrorBody),
+        (status = 422, description = "A stored episode this server cannot resume (its method or language \
+            backend is not configured here)", body = ErrorBody),
+        (status = 500, description = "Storage failed", body = ErrorBody),
+        (status = 503, description = "Too many episodes are active to resume this one", body = ErrorBody)))]
 pub async fn open_stream(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -279,7 +332,8 @@ pub async fn healthz() -> axum::Json<Health> {
 
 #[utoipa::path(get, path = "/readyz", tag = "ops",
     responses((status = 200, description = "Storage answers and the server is not shutting down", body = Health),
-              (status = 503, body = ErrorBody)))]
+              (status = 408, description = "Storage answered later than the request timeout", body = ErrorBody),
+              (status = 503, description = "Shutting down, or storage does not answer", body = ErrorBody)))]
 pub async fn readyz(State(state): State<AppState>) -> Result<axum::Json<Health>, ApiError> {
     if !state.ready.load(Ordering::Relaxed) {
         return Err(ApiError::Unavailable("shutting down".into()));
