@@ -1,0 +1,235 @@
+"""A Python client generated from the committed openapi/openapi.json drives the real server.
+
+openapi-python-client must generate the client from the document without a warning; the test then
+starts the `salm serve` binary (built with cargo, copied out of the shared target directory) on a
+free port with a fresh SQLite file, and with the generated functions and models creates an episode,
+steers it with feedback, reads it and its memory, ends it, and reads a refusal as the typed error
+body. The WebSocket frames are read with the generated frame models, chosen by the discriminator of
+the document's frame unions. Needs openapi-python-client (which brings httpx and attrs) and
+websockets; skipped only where openapi-python-client is not installed (CI installs both).
+"""
+
+import glob
+import importlib
+import importlib.util
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+if importlib.util.find_spec("openapi_python_client") is None:
+    pytest.skip("openapi-python-client is not installed", allow_module_level=True)
+
+REPO = Path(__file__).resolve().parents[2]
+DOCUMENT = REPO / "openapi" / "openapi.json"
+PACKAGE = "salm_client"
+# How long the server may take to print its address and to answer /readyz.
+START_TIMEOUT_S = 60.0
+SENTENCE = "keep at least 1.5 m from people"
+
+
+@pytest.fixture(scope="module")
+def client(tmp_path_factory):
+    """The generated package, imported."""
+    out = tmp_path_factory.mktemp("generated") / "salm-client"
+    config = out.parent / "config.json"
+    # No formatter runs after generation: the client is imported, not committed.
+    config.write_text(json.dumps({"post_hooks": []}))
+    run = subprocess.run(
+        [sys.executable, "-m", "openapi_python_client", "generate", "--path", str(DOCUMENT),
+         "--output-path", str(out), "--config", str(config)],
+        capture_output=True, text=True, check=False,
+    )
+    report = run.stdout + run.stderr
+    assert run.returncode == 0, report
+    assert "Warning" not in report and "Unable to parse" not in report, report
+    sys.path.insert(0, str(out))
+    try:
+        yield importlib.import_module(PACKAGE)
+    finally:
+        sys.path.remove(str(out))
+
+
+def salm_binary(into: Path) -> Path:
+    """Builds `salm` and copies it to `into`, so another build in the same target directory cannot
+    replace it while it runs."""
+    build = subprocess.run(
+        ["cargo", "build", "--bin", "salm", "--locked", "--message-format=json-render-diagnostics"],
+        cwd=REPO, stdout=subprocess.PIPE, text=True, check=True,
+    )
+    built = None
+    for line in build.stdout.splitlines():
+        message = json.loads(line)
+        target = message.get("target", {})
+        if message.get("reason") == "compiler-artifact" and target.get("name") == "salm" and "bin" in target.get("kind", []):
+            built = message["executable"]
+    assert built, "cargo reported no `salm` executable"
+    return Path(shutil.copy2(built, into / "salm"))
+
+
+def ort_library():
+    """ONNX Runtime for the server's models: ORT_DYLIB_PATH, else the onnxruntime wheel importable
+    here (the CI venv has it). Without one the server runs the methods that need no model."""
+    if os.environ.get("ORT_DYLIB_PATH"):
+        return os.environ["ORT_DYLIB_PATH"]
+    spec = importlib.util.find_spec("onnxruntime")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    found = sorted(glob.glob(os.path.join(spec.submodule_search_locations[0], "capi", "libonnxruntime.so.*")))
+    return found[0] if found else None
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """`salm serve` on 127.0.0.1 with a fresh SQLite file; yields its base URL."""
+    tmp = tmp_path_factory.mktemp("serve")
+    env = dict(os.environ)
+    library = ort_library()
+    if library:
+        env["ORT_DYLIB_PATH"] = library
+    process = subprocess.Popen(
+        [str(salm_binary(tmp)), "serve", "--bind", "127.0.0.1:0", "--db", str(tmp / "salm.db"),
+         "--shutdown-drain-ms", "0"],
+        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )
+    found = {}
+    listening = threading.Event()
+
+    def read_stdout():
+        # Reads every line, so the server never blocks on a full pipe.
+        for line in process.stdout:
+            if line.startswith("salm listening on "):
+                found["url"] = line.split()[3]
+                listening.set()
+
+    threading.Thread(target=read_stdout, daemon=True).start()
+    try:
+        assert listening.wait(START_TIMEOUT_S), "salm serve printed no address"
+        yield found["url"]
+    finally:
+        process.send_signal(signal.SIGTERM)
+        try:
+            process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+def ready(client, url):
+    """A client of the generated package for `url`, once /readyz answers `ready`."""
+    from salm_client.api.ops import readyz
+
+    plain = client.Client(base_url=url, raise_on_unexpected_status=True)
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while True:
+        health = readyz.sync(client=plain)
+        if getattr(health, "status", None) == "ready":
+            return plain
+        assert time.monotonic() < deadline, f"/readyz never answered ready: {health}"
+        time.sleep(0.1)
+
+
+def test_the_generated_client_creates_steers_reads_and_ends_an_episode(client, server):
+    from salm_client.api.episodes import create_episode, delete_episode, get_episode, get_memory, post_feedback
+    from salm_client.models import (
+        Channel, CreateEpisode, CreatedEpisode, EpisodeStatus, EpisodeView, ErrorBody, FeedbackRequest,
+        FeedbackResponse, Field, MemoryPage, Point, Task,
+    )
+
+    plain = ready(client, server)
+    created = create_episode.sync_detailed(
+        client=plain, body=CreateEpisode(task=Task.P2P, goal=Point(x=5.0, y=0.0))
+    )
+    assert created.status_code == 201
+    episode = created.parsed
+    assert isinstance(episode, CreatedEpisode)
+    assert episode.guidance.task == Task.P2P and episode.guidance.version == 1
+    assert episode.ws_url.endswith(f"/v1/episodes/{episode.id}/ws")
+    authed = client.AuthenticatedClient(base_url=server, token=episode.token, raise_on_unexpected_status=True)
+
+    steered = post_feedback.sync_detailed(episode.id, client=authed, body=FeedbackRequest(text=SENTENCE))
+    assert steered.status_code == 200
+    reply = steered.parsed
+    assert isinstance(reply, FeedbackResponse)
+    assert reply.guidance.social_distance_m == 1.5 and reply.guidance.version == 2
+    assert reply.changed == [Field.SOCIAL_DISTANCE_M]
+
+    view = get_episode.sync(episode.id, client=authed)
+    assert isinstance(view, EpisodeView)
+    assert view.status == EpisodeStatus.ACTIVE and view.method == episode.method
+    assert view.guidance.social_distance_m == 1.5
+
+    page = get_memory.sync(episode.id, client=authed, limit=10)
+    assert isinstance(page, MemoryPage)
+    assert page.episode_id == episode.id
+    assert [v.guidance.version for v in page.guidance_versions] == [1, 2]
+    assert [(f.text, f.channel) for f in page.feedback] == [(SENTENCE, Channel.REST)]
+    assert page.feedback[0].changed == [Field.SOCIAL_DISTANCE_M]
+
+    ended = delete_episode.sync_detailed(episode.id, client=authed)
+    assert ended.status_code == 202
+    assert isinstance(ended.parsed, EpisodeView) and ended.parsed.status == EpisodeStatus.ENDED
+    assert ended.parsed.ended_at_ms is not None
+
+    late = post_feedback.sync_detailed(episode.id, client=authed, body=FeedbackRequest(text=SENTENCE))
+    assert late.status_code == 409
+    assert isinstance(late.parsed, ErrorBody) and late.parsed.error.code == "episode_ended"
+    foreign = client.AuthenticatedClient(base_url=server, token="not-the-token", raise_on_unexpected_status=True)
+    refused = get_episode.sync_detailed(episode.id, client=foreign)
+    assert refused.status_code == 403 and isinstance(refused.parsed, ErrorBody)
+
+
+def test_the_generated_frame_models_read_and_write_the_websocket(client, server):
+    from websockets.sync.client import connect
+
+    from salm_client.api.episodes import create_episode
+    from salm_client.models import (
+        ClientFrameFeedback, ClientFrameFeedbackType, ClientFrameObservation, ClientFrameObservationType,
+        CreateEpisode, HumanState, Point, RobotState, ServerFrameCommand, ServerFrameError, ServerFrameGuidance,
+        Task,
+    )
+
+    models = sys.modules[PACKAGE + ".models"]
+    mapping = json.loads(DOCUMENT.read_text())["components"]["schemas"]["ServerFrame"]["discriminator"]["mapping"]
+
+    def read(ws):
+        """The next frame, as the generated model the discriminator names for its `type`."""
+        frame = json.loads(ws.recv(timeout=10))
+        model = getattr(models, mapping[frame["type"]].rsplit("/", 1)[1])
+        return model.from_dict(frame)
+
+    plain = ready(client, server)
+    episode = create_episode.sync(client=plain, body=CreateEpisode(task=Task.P2P, goal=Point(x=5.0, y=0.0)))
+    with connect(episode.ws_url, additional_headers={"Authorization": f"Bearer {episode.token}"}) as ws:
+        hello = read(ws)
+        assert isinstance(hello, ServerFrameGuidance) and hello.guidance.version == 1
+        observation = ClientFrameObservation(
+            type_=ClientFrameObservationType.OBSERVATION,
+            t=0.0,
+            robot=RobotState(px=0.0, py=0.0, vx=0.0, vy=0.0, radius=0.3),
+            humans=[HumanState(id=1, px=2.0, py=0.5, vx=-0.5, vy=0.0, radius=0.3)],
+        )
+        ws.send(json.dumps(observation.to_dict()))
+        command = read(ws)
+        assert isinstance(command, ServerFrameCommand)
+        assert command.t == 0.0 and command.method == episode.method
+        assert (command.vx**2 + command.vy**2) ** 0.5 <= hello.guidance.max_speed + 1e-9
+
+        ws.send(json.dumps(ClientFrameFeedback(type_=ClientFrameFeedbackType.FEEDBACK, text=SENTENCE).to_dict()))
+        answer = read(ws)
+        while not isinstance(answer, ServerFrameGuidance):
+            answer = read(ws)
+        assert answer.guidance.social_distance_m == 1.5 and answer.understood
+
+        ws.send(json.dumps({"type": "teleport"}))
+        refused = read(ws)
+        while not isinstance(refused, ServerFrameError):
+            refused = read(ws)
+        assert refused.code == "bad_frame"
