@@ -93,17 +93,19 @@ pub async fn serve(
 fn on_text(episode: &EpisodeHandle, text: &str, limits: &FrameLimits) -> Result<(), ErrorFrame> {
     let received = Instant::now();
     match decode(text, limits).map_err(|e| e.to_frame())? {
-        ClientFrame::Observation(obs) => episode
-            .observe(obs, received)
-            .map_err(|e| ErrorFrame { code: "time_went_back".to_string(), message: e.to_string() }),
-        ClientFrame::Feedback(f) => episode.feedback_nowait(f.text).map_err(|e| {
-            if let EpisodeError::Store(inner) = &e {
-                tracing::error!(error = %inner, "feedback failed in storage");
-                return ErrorFrame { code: e.code().to_string(), message: INTERNAL_MESSAGE.to_string() };
-            }
-            ErrorFrame { code: e.code().to_string(), message: e.to_string() }
-        }),
+        ClientFrame::Observation(obs) => episode.observe(obs, received).map_err(error_frame),
+        ClientFrame::Feedback(f) => episode.feedback_nowait(f.text).map_err(error_frame),
     }
+}
+
+/// An episode's refusal as an `error` frame, named as REST names it; storage failures are logged
+/// and reported without their detail.
+fn error_frame(e: EpisodeError) -> ErrorFrame {
+    if let EpisodeError::Store(inner) = &e {
+        tracing::error!(error = %inner, "storage failed under a WebSocket frame");
+        return ErrorFrame { code: e.code().to_string(), message: INTERNAL_MESSAGE.to_string() };
+    }
+    ErrorFrame { code: e.code().to_string(), message: e.to_string() }
 }
 
 async fn send<S>(tx: &mut S, frame: &ServerFrame) -> Result<(), axum::Error>
