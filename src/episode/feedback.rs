@@ -6,10 +6,10 @@
 use std::collections::BTreeMap;
 
 use crowdsim::{Field, Guidance, Observation, Point};
+use futures_util::FutureExt;
 
 use super::EpisodeError;
-use crate::guidance::Clamp;
-use crate::guidance::{GuidanceParser, ParseContext};
+use crate::guidance::{Clamp, GuidanceParser, ParseContext, ParseError};
 use crate::memory::{Channel, FeedbackRecord, Store, now_ms};
 
 /// The stored result of one sentence.
@@ -41,7 +41,19 @@ pub(super) async fn interpret(
     let received_at_ms = now_ms();
     let (current, earlier) = s.history.split_last().expect("an episode always has a guidance version");
     let ctx = ParseContext { landmarks: s.landmarks, history: earlier, observation: s.observation };
-    let (next, changed, understood, clamped, error) = match parser.parse(s.text, current, ctx).await {
+    // A parser that panics is a parser that failed: the sentence is stored with the error and the
+    // guidance stays, rather than the panic ending the episode's actor.
+    let parsed = std::panic::AssertUnwindSafe(parser.parse(s.text, current, ctx)).catch_unwind().await;
+    let parsed = parsed.unwrap_or_else(|panic| {
+        let why = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "no message".into());
+        tracing::error!(parser = parser.name(), panic = %why, "the guidance parser panicked");
+        Err(ParseError::Backend(format!("the parser stopped unexpectedly ({why})")))
+    });
+    let (next, changed, understood, clamped, error) = match parsed {
         Ok(outcome) => {
             let clamped = outcome.clamped.clone();
             match current.apply(&outcome.patch) {
@@ -83,4 +95,57 @@ pub(super) async fn interpret(
     store.commit_feedback(&record, new_version).await?;
     metrics::counter!("salm_feedback_total", "channel" => s.channel.as_str()).increment(1);
     Ok(Interpreted { guidance: next, understood, changed, clamped, channel: s.channel })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::Mode;
+    use crate::guidance::ParseOutcome;
+    use crate::memory::NewEpisode;
+
+    struct Panicking;
+
+    #[async_trait::async_trait]
+    impl GuidanceParser for Panicking {
+        fn name(&self) -> &'static str {
+            "panicking"
+        }
+        async fn parse(&self, _: &str, _: &Guidance, _: ParseContext<'_>) -> Result<ParseOutcome, ParseError> {
+            panic!("scripted failure")
+        }
+    }
+
+    #[tokio::test]
+    async fn a_parser_that_panics_is_a_stored_failure_that_changes_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("m.db")).await.unwrap();
+        let g = Guidance::default_for(crowdsim::Task::P2p);
+        let landmarks = BTreeMap::new();
+        let ep = NewEpisode {
+            id: "e1",
+            token_sha256: "t",
+            task: crowdsim::Task::P2p,
+            method: "orca",
+            mode: Mode::Realtime,
+            llm: "offline",
+            landmarks: &landmarks,
+            created_at_ms: 0,
+        };
+        store.create_episode(&ep, &g).await.unwrap();
+        let history = [g.clone()];
+        let sentence = Sentence {
+            episode_id: "e1",
+            text: "slow down",
+            channel: Channel::Rest,
+            history: &history,
+            landmarks: &landmarks,
+            observation: None,
+        };
+        let done = interpret(&Panicking, &store, sentence).await.unwrap();
+        assert!(done.changed.is_empty() && done.guidance == g, "{done:?}");
+        let stored = store.feedback("e1").await.unwrap();
+        assert_eq!(stored.len(), 1);
+        assert!(stored[0].error.as_deref().is_some_and(|e| e.contains("scripted failure")), "{stored:?}");
+    }
 }

@@ -38,19 +38,20 @@ pub const KEEP_BEST: NodeId = 7;
 pub fn paper_graph() -> GraphSpec {
     let mut g = GraphSpec::new();
     let nodes = [
-        ("checklist_rl", Operation::Generate, 1, vec![]),
-        ("checklist_lm", Operation::Generate, 1, vec![]),
-        ("checklist_pair", Operation::Generate, 1, vec![]),
-        ("score_rl", Operation::Score, 2, vec![CHECKLIST_RL, CHECKLIST_PAIR]),
-        ("score_lm", Operation::Score, 2, vec![CHECKLIST_LM, CHECKLIST_PAIR]),
-        ("aggregate", Operation::Aggregate, 3, vec![SCORE_RL, SCORE_LM, CHECKLIST_RL, CHECKLIST_LM]),
-        ("refine", Operation::Refine, 4, vec![AGGREGATE, CHECKLIST_PAIR]),
+        (CHECKLIST_RL, "checklist_rl", Operation::Generate, 1, vec![]),
+        (CHECKLIST_LM, "checklist_lm", Operation::Generate, 1, vec![]),
+        (CHECKLIST_PAIR, "checklist_pair", Operation::Generate, 1, vec![]),
+        (SCORE_RL, "score_rl", Operation::Score, 2, vec![CHECKLIST_RL, CHECKLIST_PAIR]),
+        (SCORE_LM, "score_lm", Operation::Score, 2, vec![CHECKLIST_LM, CHECKLIST_PAIR]),
+        (AGGREGATE, "aggregate", Operation::Aggregate, 3, vec![SCORE_RL, SCORE_LM, CHECKLIST_RL, CHECKLIST_LM]),
+        (REFINE, "refine", Operation::Refine, 4, vec![AGGREGATE, CHECKLIST_PAIR]),
         // Refine first: on a tie the refined weights are kept.
-        ("keep_best", Operation::KeepBest, 4, vec![REFINE, AGGREGATE]),
+        (KEEP_BEST, "keep_best", Operation::KeepBest, 4, vec![REFINE, AGGREGATE]),
     ];
-    for (name, op, layer, deps) in nodes {
-        // The dependencies above only point backwards, so `add` cannot fail.
-        let _ = g.add(name, op, layer, &deps);
+    for (expected, name, op, layer, deps) in nodes {
+        // A constant table: any mistake in it fails every test that runs the LFM, at once.
+        let id = g.add(name, op, layer, &deps).unwrap_or_else(|e| panic!("the paper graph is malformed: {e}"));
+        assert_eq!(id, expected, "node `{name}` must have the id of its constant");
     }
     g
 }
@@ -266,4 +267,19 @@ pub async fn run<J: Judge>(
         _ => return Err(LfmError::NoWeights(v.to_string())),
     };
     Ok(LfmOutput { weights: w, graph: trace })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_graph_has_its_constants_as_node_ids() {
+        let g = paper_graph();
+        let names: Vec<&str> = g.nodes().iter().map(|n| n.name).collect();
+        assert_eq!(names[CHECKLIST_RL], "checklist_rl");
+        assert_eq!(names[AGGREGATE], "aggregate");
+        assert_eq!(names[KEEP_BEST], "keep_best");
+        assert_eq!(names.len(), KEEP_BEST + 1);
+    }
 }
