@@ -473,3 +473,19 @@ fn two_explicit_values_for_one_field_keep_the_safer_and_say_so() {
     assert_eq!(out.patch.follow_distance_m, Some(2.0), "{}", out.understood);
     assert!(out.understood.contains("keeping the larger"), "{}", out.understood);
 }
+
+#[test]
+fn an_explicit_value_wins_over_the_relative_word_of_its_clause() {
+    table(
+        &p2p(),
+        &[
+            ("stay 1.2 m away from everyone and slow down to 0.3", &[E::Sd(1.2), E::Speed(0.3)]),
+            ("slow down to 0.5", &[E::Speed(0.5)]),
+            ("speed up to 1.5", &[E::Speed(1.5)]),
+            ("hurry up to 1.4", &[E::Speed(1.4)]),
+            ("slow down to 0.3 m/s", &[E::Speed(0.3)]),
+            ("slow down to 3 -2", &[E::Goal(3.0, -2.0), E::Speed(0.7)]),
+        ],
+    );
+    table(&hf(), &[("drop back to 2 m behind me", &[E::Fd(2.0)])]);
+}

@@ -512,14 +512,6 @@ fn clause(toks: &[Tok], goals: &[GoalRef]) -> Vec<Intent> {
 
 fn speed(toks: &[Tok], w: &Words, negated: bool) -> Option<Intent> {
     let speed_words = w.has(&["speed", "velocity", "fast"]);
-    let absolute = toks.iter().rev().find_map(|t| match t {
-        Tok::Qty(v, Unit::Speed) => Some(*v),
-        Tok::Num(v) if speed_words => Some(*v),
-        _ => None,
-    });
-    if let Some(v) = absolute {
-        return Some(Intent::Speed(Change::Absolute(v)));
-    }
     // "too fast", "too slow" carry their own direction, whatever negation the clause holds
     // ("not so fast"); plain "slow down" / "faster" are turned off by one ("don't slow down").
     let too_slow = w.any_phrase(&["too slow", "so slow", "too slowly", "so slowly"]);
@@ -529,6 +521,17 @@ fn speed(toks: &[Tok], w: &Words, negated: bool) -> Option<Intent> {
     let faster = w.has(&["faster", "quicker", "quickly", "hurry"])
         || w.any_phrase(&["speed up", "pick up the pace"])
         || (w.has(&["increase", "raise"]) && speed_words);
+    // A number in a clause about speed is the new limit, and it wins over the clause's relative
+    // word: "slow down to 0.3" means 0.3 m/s, not 0.7 times the current limit.
+    let about_speed = speed_words || too_slow || too_fast || slower || faster;
+    let absolute = toks.iter().rev().find_map(|t| match t {
+        Tok::Qty(v, Unit::Speed) => Some(*v),
+        Tok::Num(v) if about_speed => Some(*v),
+        _ => None,
+    });
+    if let Some(v) = absolute {
+        return Some(Intent::Speed(Change::Absolute(v)));
+    }
     let factor = if too_fast {
         crowdsim::language::SLOWER_FACTOR
     } else if too_slow {

@@ -57,10 +57,15 @@
 //! stay further back* +`FOLLOW_STEP_M`.
 //!
 //! **Speed limit:** a speed (`0.5 m/s`, `half a metre per second`, `3 km/h`), or a bare number in a
-//! clause that says *speed, velocity* or *fast* (`max speed 0.8`, `no faster than 0.5`). Relative:
-//! *slow down, slower, not so fast, too fast* multiply by `SLOWER_FACTOR` (×0.7); *faster, speed up,
-//! hurry, quicker, too slow* by `FASTER_FACTOR` (×1.3), from the stop speed's resume value when the
-//! robot is stopped. Relative results are rounded to 0.01 like the simulator's.
+//! clause that says *speed, velocity, fast* or one of the relative words below (`max speed 0.8`,
+//! `no faster than 0.5`, `slow down to 0.3`). Relative: *slow down, slower, not so fast, too fast*
+//! multiply by `SLOWER_FACTOR` (×0.7); *faster, speed up, hurry, quicker, too slow* by
+//! `FASTER_FACTOR` (×1.3), from the stop speed's resume value when the robot is stopped. Relative
+//! results are rounded to 0.01 like the simulator's.
+//!
+//! **An explicit value wins in its clause.** When one clause holds both a value and a relative
+//! word for the same field, the value is the command and the relative word is not applied on top:
+//! `slow down to 0.3` sets 0.3 m/s, `drop back to 2 m behind me` sets 2 m.
 //!
 //! **Norm.** Pedestrians first: *let pedestrians go first, give way, yield, make way, wait for
 //! people, people have priority*. Robot first: *you have priority, you have the right of way, robot
