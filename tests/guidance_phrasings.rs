@@ -489,3 +489,32 @@ fn an_explicit_value_wins_over_the_relative_word_of_its_clause() {
     );
     table(&hf(), &[("drop back to 2 m behind me", &[E::Fd(2.0)])]);
 }
+
+#[test]
+fn relative_distance_words_change_the_follow_distance_while_following() {
+    let step = language::FOLLOW_STEP_M;
+    let far = with(hf(), GuidancePatch { follow_distance_m: Some(2.0), ..Default::default() });
+    table(
+        &far,
+        &[
+            ("please follow a little closer", &[E::Fd(2.0 - step)]),
+            ("a little closer", &[E::Fd(2.0 - step)]),
+            ("you can come closer", &[E::Fd(2.0 - step)]),
+            ("don't follow so close", &[E::Fd(2.0 + step)]),
+            ("don't follow me so closely", &[E::Fd(2.0 + step)]),
+            ("stay further behind", &[E::Fd(2.0 + step)]),
+            ("back off a bit", &[E::Fd(2.0 + step)]),
+            ("give people more room", &[E::Sd(0.4 + language::MORE_ROOM_M)]),
+            ("you can get closer to pedestrians", &[E::Sd(0.2)]),
+            ("stop following me and keep a little closer", &[E::Task(Task::P2p), E::Sd(0.2)]),
+        ],
+    );
+    table(
+        &p2p(),
+        &[
+            ("keep a little closer", &[E::Sd(0.2)]),
+            ("follow me, a bit closer please", &[E::Task(Task::Hf), E::User(USER), E::Fd(1.0 - step)]),
+            ("follow me but not so close", &[E::Task(Task::Hf), E::User(USER), E::Fd(1.0 + step)]),
+        ],
+    );
+}

@@ -38,7 +38,24 @@ pub enum Intent {
     Social(Change),
     Speed(Change),
     FollowDistance(Change),
+    /// A relative "closer" (`closer: true`) or "further": by how much, and which distance an
+    /// unnamed one is, is for `offline.rs`.
+    Nearer {
+        closer: bool,
+        whom: Whom,
+    },
     Norm(Norm),
+}
+
+/// Whom a relative "closer" or "further" is about.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Whom {
+    /// "me", "behind", "follow": the follow distance.
+    User,
+    /// Pedestrians named: the social distance.
+    People,
+    /// No one named ("a little closer", "back off").
+    Unnamed,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -450,12 +467,13 @@ fn clause(toks: &[Tok], goals: &[GoalRef]) -> Vec<Intent> {
             "accompany me",
             "come along",
         ]);
-    if follow {
-        out.push(if negated || w.has(&["stop", "stopped"]) || w.phrase("no longer") {
-            Intent::Unfollow
-        } else {
-            Intent::Follow
-        });
+    // "don't follow so close" is about the follow distance, not a request to stop following.
+    let how_close = w
+        .has(&["close", "closer", "closely", "near", "nearer", "further", "farther", "distance"])
+        || w.any_phrase(&["far behind", "far back"]);
+    let unfollow = negated || w.has(&["stop", "stopped"]) || w.phrase("no longer");
+    if follow && !(unfollow && how_close) {
+        out.push(if unfollow { Intent::Unfollow } else { Intent::Follow });
     }
     if !negated
         && w.any_phrase(&["come to me", "come here", "come back", "over here", "come over", "return to me"])
@@ -549,7 +567,6 @@ fn speed(toks: &[Tok], w: &Words, negated: bool) -> Option<Intent> {
 }
 
 fn distances(toks: &[Tok], w: &Words, negated: bool, people: bool) -> Vec<Intent> {
-    use crowdsim::language::{CLOSER_M, FOLLOW_STEP_M, MORE_ROOM_M};
     // Lengths said about "me" or "behind" set the follow distance; about people, the social one.
     let about_me = !people && w.has(&["me", "behind", "back", "follow", "following", "followed"]);
     let distance_words = w.has(&["distance", "space", "gap", "clearance", "room", "separation"]);
@@ -588,7 +605,17 @@ fn distances(toks: &[Tok], w: &Words, negated: bool, people: bool) -> Vec<Intent
         "farther away",
         "further back",
         "farther back",
+        "further behind",
+        "farther behind",
+        "drop back",
+        "fall back",
+        "hang back",
         "too close",
+        "so close",
+        "too closely",
+        "so closely",
+        "too near",
+        "so near",
         "wider berth",
         "bigger gap",
         "larger gap",
@@ -598,22 +625,25 @@ fn distances(toks: &[Tok], w: &Words, negated: bool, people: bool) -> Vec<Intent
     ]);
     let closer = if closer_said {
         Some(true)
-    } else if w.has(&["closer"]) {
+    } else if w.has(&["closer", "nearer"]) {
         Some(!negated)
     } else if farther {
         Some(false)
     } else {
         None
     };
-    let follow_side =
-        !people && (w.has(&["me", "behind"]) || w.any_phrase(&["further back", "farther back"]));
+    let follow_side = !people
+        && (w.has(&["me", "behind", "follow", "following", "followed"])
+            || w.any_phrase(&["further back", "farther back"]));
     if let Some(closer) = closer {
-        out.push(match (follow_side, closer) {
-            (true, true) => Intent::FollowDistance(Change::Delta(-FOLLOW_STEP_M)),
-            (true, false) => Intent::FollowDistance(Change::Delta(FOLLOW_STEP_M)),
-            (false, true) => Intent::Social(Change::Delta(-CLOSER_M)),
-            (false, false) => Intent::Social(Change::Delta(MORE_ROOM_M)),
-        });
+        let whom = if people {
+            Whom::People
+        } else if follow_side {
+            Whom::User
+        } else {
+            Whom::Unnamed
+        };
+        out.push(Intent::Nearer { closer, whom });
     }
     out
 }

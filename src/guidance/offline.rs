@@ -46,15 +46,26 @@
 //!
 //! **Social distance** (gap to pedestrians): a length in a clause about anything but "me"/"behind"
 //! (`keep at least 1.5 m from people`, `keep 2 metres from people`, `150 cm`, `social distance 1.2`).
-//! Relative: *more room, more space, more distance, too close, further away, keep your distance,
-//! back off* add `MORE_ROOM_M` (+0.5 m); *closer, less distance, no need to keep so much distance,
-//! too far* subtract `CLOSER_M` (0.2 m). The constants live in `crowdsim::language`, shared with the
-//! simulator's sentences, so both mean the same number.
 //!
 //! **Follow distance** (how far behind the user): a length in a clause that mentions *me, behind,
 //! back* or *follow* and no pedestrians (`stay 2 m behind me`, `keep a metre back`, `follow at 1.5
-//! m`, `follow distance 2`). Relative: *closer to me* −`FOLLOW_STEP_M` (0.5 m); *give me more room,
-//! stay further back* +`FOLLOW_STEP_M`.
+//! m`, `follow distance 2`).
+//!
+//! **Closer and further.** *Further*: *more room, more space, more distance, too close, not so
+//! close, further away, further behind, drop back, keep your distance, back off*; *closer*:
+//! *closer, nearer, less distance, no need to keep so much distance, too far*. Which distance moves
+//! depends on whom the clause names:
+//! - pedestrians (*people, pedestrians, others, everyone*, ...): the social distance, +`MORE_ROOM_M`
+//!   (0.5 m) further or −`CLOSER_M` (0.2 m) closer (`give people more room`);
+//! - the user (*me, behind, follow*, or *further back*): the follow distance, ±`FOLLOW_STEP_M`
+//!   (0.5 m) (`stay closer to me`, `follow a little closer`, `stay further behind`, `don't follow
+//!   so close`);
+//! - no one (`a little closer`, `back off`, `you're too close`): the follow distance when the robot
+//!   follows once the sentence is applied (it follows now and the sentence neither stops following
+//!   nor gives it a goal, or the sentence asks it to follow), else the social distance.
+//! A negated *follow* with a closeness word (`don't follow so close`, `stop following me so
+//! closely`) is about the follow distance and does not stop following. The constants live in
+//! `crowdsim::language`, shared with the simulator's sentences, so both mean the same number.
 //!
 //! **Speed limit:** a speed (`0.5 m/s`, `half a metre per second`, `3 km/h`), or a bare number in a
 //! clause that says *speed, velocity, fast* or one of the relative words below (`max speed 0.8`,
@@ -87,10 +98,10 @@
 use crowdsim::guidance::{
     DEFAULT_MAX_SPEED, FOLLOW_DISTANCE_RANGE, GOAL_COORD_RANGE, MAX_SPEED_RANGE, Range, SOCIAL_DISTANCE_RANGE,
 };
-use crowdsim::language::{effective_patch, scaled, shifted};
+use crowdsim::language::{CLOSER_M, FOLLOW_STEP_M, MORE_ROOM_M, effective_patch, scaled, shifted};
 use crowdsim::{Guidance, GuidancePatch, Point, Task, guidance::Field};
 
-use super::grammar::{Change, GoalRef, Intent, read};
+use super::grammar::{Change, GoalRef, Intent, Whom, read};
 use super::{Clamp, GuidanceParser, ParseContext, ParseError, ParseOutcome};
 
 /// The grammar above, behind the `GuidanceParser` trait.
@@ -115,8 +126,14 @@ impl OfflineParser {
         };
         let follows = intents.iter().rev().find(|i| matches!(i, Intent::Follow | Intent::Unfollow))
             == Some(&Intent::Follow);
+        // Whether the robot follows once the sentence is applied: a goal of its own ends following.
+        let following = follows
+            || (current.task == Task::Hf
+                && !intents
+                    .iter()
+                    .any(|i| matches!(i, Intent::Unfollow | Intent::ComeToMe | Intent::Goal(_))));
         for intent in &intents {
-            b.apply(intent, follows);
+            b.apply(intent, follows, following);
         }
         let patch = effective_patch(current, &b.patch);
         let understood = if intents.is_empty() {
@@ -158,7 +175,8 @@ struct Builder<'a> {
 }
 
 impl Builder<'_> {
-    fn apply(&mut self, intent: &Intent, follows: bool) {
+    /// `follows`: the sentence asks to follow; `following`: the robot follows once it is applied.
+    fn apply(&mut self, intent: &Intent, follows: bool, following: bool) {
         match intent {
             Intent::Goal(goal) if follows => {
                 let name = match goal {
@@ -214,6 +232,14 @@ impl Builder<'_> {
                 let v = self.number(Field::FollowDistanceM, FOLLOW_DISTANCE_RANGE, now, *change, "m");
                 let v = self.safer(Field::FollowDistanceM, *change, v, "m");
                 self.patch.follow_distance_m = v.or(self.patch.follow_distance_m);
+            }
+            Intent::Nearer { closer, whom } => {
+                let user = match whom {
+                    Whom::User => true,
+                    Whom::People => false,
+                    Whom::Unnamed => following,
+                };
+                self.apply(&nearer(*closer, user), follows, following);
             }
             Intent::Speed(change) => {
                 let mut now = self.patch.max_speed.unwrap_or(self.current.max_speed);
@@ -332,6 +358,17 @@ impl Builder<'_> {
                 Some(c)
             }
         }
+    }
+}
+
+/// A relative "closer" or "further" as a change of the follow distance (about the user) or of the
+/// social distance, by the steps the simulator's sentences use.
+fn nearer(closer: bool, user: bool) -> Intent {
+    match (user, closer) {
+        (true, true) => Intent::FollowDistance(Change::Delta(-FOLLOW_STEP_M)),
+        (true, false) => Intent::FollowDistance(Change::Delta(FOLLOW_STEP_M)),
+        (false, true) => Intent::Social(Change::Delta(-CLOSER_M)),
+        (false, false) => Intent::Social(Change::Delta(MORE_ROOM_M)),
     }
 }
 
