@@ -3,72 +3,18 @@
 //! because the harness judges methods on that truth. Then a table of phrasings beyond the templates,
 //! one test per construct of the grammar (offline.rs), plus injection, gibberish and the empty string.
 
+#[path = "support/parse_context.rs"]
+mod parse_context;
+
 use std::collections::{BTreeMap, BTreeSet};
 
 use crowdsim::language::{self, LanguageContext};
-use crowdsim::{Guidance, GuidancePatch, HumanState, Norm, Observation, Point, RobotState, Task};
+use crowdsim::{Guidance, GuidancePatch, Norm, Point, Task};
+use parse_context::{USER, USER_AT, hf, landmarks, observation, p2p, parse, parse_with, with};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use salm::guidance::offline::OfflineParser;
-use salm::guidance::{GuidanceParser, ParseContext, ParseOutcome};
-
-const USER: u32 = 7;
-const USER_AT: Point = Point::new(1.0, 2.0);
-
-fn landmarks() -> BTreeMap<String, Point> {
-    BTreeMap::from([
-        ("door".to_string(), Point::new(4.0, 5.0)),
-        ("main_exit".to_string(), Point::new(-5.0, 0.0)),
-        ("kitchen".to_string(), Point::new(0.0, -6.0)),
-    ])
-}
-
-fn observation(user_id: u32) -> Observation {
-    let human = |id, p: Point| HumanState { id, px: p.x, py: p.y, vx: 0.0, vy: 0.0, radius: 0.3 };
-    Observation {
-        t: 3.0,
-        robot: RobotState { px: 0.0, py: -4.0, vx: 0.0, vy: 0.0, radius: 0.3 },
-        humans: vec![human(3, Point::new(-2.0, 1.0)), human(user_id, USER_AT)],
-        user_id: Some(user_id),
-    }
-}
-
-fn parse_with(
-    text: &str,
-    current: &Guidance,
-    marks: &BTreeMap<String, Point>,
-    history: &[Guidance],
-    obs: Option<&Observation>,
-) -> ParseOutcome {
-    OfflineParser::new().parse_now(
-        text,
-        current,
-        ParseContext { landmarks: marks, history, observation: obs },
-    )
-}
-
-fn parse(text: &str, current: &Guidance) -> ParseOutcome {
-    parse_with(text, current, &landmarks(), &[], Some(&observation(USER)))
-}
-
-/// A P2P guidance already heading somewhere, so a new goal shows in the patch.
-fn p2p() -> Guidance {
-    Guidance::default_for(Task::P2p)
-        .apply(&GuidancePatch { goal: Some(Point::new(1.0, 1.0)), ..Default::default() })
-        .unwrap()
-        .0
-}
-
-fn hf() -> Guidance {
-    Guidance::default_for(Task::Hf)
-        .apply(&GuidancePatch { user_id: Some(USER), ..Default::default() })
-        .unwrap()
-        .0
-}
-
-fn with(g: Guidance, patch: GuidancePatch) -> Guidance {
-    g.apply(&patch).unwrap().0
-}
+use salm::guidance::{GuidanceParser, ParseContext};
 
 /// What a row expects the patch to set.
 #[derive(Clone, Copy)]
