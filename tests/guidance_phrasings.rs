@@ -464,3 +464,56 @@ fn relative_distance_words_change_the_follow_distance_while_following() {
         ],
     );
 }
+
+#[test]
+fn a_place_asked_about_or_refused_is_not_a_goal() {
+    table(
+        &p2p(),
+        &[
+            ("where is the kitchen?", &[]),
+            ("robot, which way is the door?", &[]),
+            ("what about the kitchen?", &[E::Goal(0.0, -6.0)]),
+            ("could you go to the kitchen?", &[E::Goal(0.0, -6.0)]),
+            ("don't go to the kitchen", &[]),
+            ("never mind the door, go to the main exit", &[E::Goal(-5.0, 0.0)]),
+            ("don't stop until you reach the door", &[E::Goal(4.0, 5.0)]),
+            ("go to the door not too fast", &[E::Goal(4.0, 5.0), E::Speed(0.7)]),
+        ],
+    );
+    table(&hf(), &[("don't follow me to the door", &[E::Task(Task::P2p)])]);
+}
+
+#[test]
+fn no_wait_before_more_words_corrects_and_a_closing_one_still_stops() {
+    table(
+        &p2p(),
+        &[
+            ("go to the door, no wait, the kitchen", &[E::Goal(0.0, -6.0)]),
+            ("go to the door, oh wait. the kitchen", &[E::Goal(0.0, -6.0)]),
+            ("No, wait!", &[E::Speed(0.0)]),
+            ("no wait, stop", &[E::Speed(0.0)]),
+            ("no, wait for the pedestrians", &[E::Norm(Norm::PedestrianFirst)]),
+        ],
+    );
+}
+
+#[test]
+fn a_bare_number_by_room_is_a_room_number_and_you_and_me_is_one_phrase() {
+    table(&p2p(), &[("the meeting is in room 4", &[]), ("give people more room", &[E::Sd(0.9)])]);
+    table(&hf(), &[("keep 2 m between you and me", &[E::Fd(2.0)])]);
+}
+
+#[test]
+fn no_rush_slows_and_you_can_go_resumes() {
+    let stopped = with(p2p(), GuidancePatch { max_speed: Some(0.0), ..Default::default() });
+    table(&stopped, &[("ok you can go now", &[E::Speed(1.0)]), ("let's go", &[E::Speed(1.0)])]);
+    table(
+        &p2p(),
+        &[
+            ("don't rush", &[E::Speed(0.7)]),
+            ("no need to hurry", &[E::Speed(0.7)]),
+            ("take your time", &[E::Speed(0.7)]),
+            ("rush!", &[E::Speed(1.3)]),
+        ],
+    );
+}

@@ -11,8 +11,9 @@ use crowdsim::{Guidance, GuidancePatch};
 use parse_context::{USER, hf, landmarks, observation, p2p, parse_with, with};
 use serde::Deserialize;
 
-/// The share of the set that must be read right: the measured score, 141 of 152.
-const MIN_SCORE: f64 = 0.927;
+/// The share of the set that must be read right: the measured score, 154 of 155. The one sentence
+/// misread ("max speed 0.8, actually make it 0.6") says why in its note.
+const MIN_SCORE: f64 = 0.993;
 /// Numbers compare to this many metres (or m/s): unit conversions are not exact in binary.
 const TOLERANCE: f64 = 1e-6;
 

@@ -78,11 +78,15 @@ enum Tok {
 
 /// The commands in `text`, in the order they appear.
 pub fn read(text: &str, landmarks: &BTreeMap<String, Point>) -> Vec<Intent> {
-    let toks = number_words(lex(text));
+    let toks = corrections(number_words(lex(text)));
     let mut goals = Vec::new();
     let toks = places(toks, landmarks, &mut goals);
     let toks = coordinates(units(toks), &mut goals);
-    clauses(&toks).into_iter().flat_map(|c| clause(c, &goals)).collect()
+    sentences(&toks)
+        .into_iter()
+        .flat_map(|(s, asks)| clauses(s).into_iter().map(move |c| (c, asks)))
+        .flat_map(|(c, asks)| clause(c, &goals, asks))
+        .collect()
 }
 
 fn lex(text: &str) -> Vec<Tok> {
@@ -251,6 +255,23 @@ fn number_words(toks: Vec<Tok>) -> Vec<Tok> {
     out
 }
 
+/// Words before a "wait" that make it a correction ("no wait, the kitchen").
+const CORRECTION_OPENERS: &[&str] = &["no", "oh", "um", "uh", "er"];
+
+/// "go to the door, no wait, the kitchen": a "wait" after "no" (or "oh", "um", ...) that ends its
+/// clause with more of the sentence after it corrects what came before, so it is dropped rather
+/// than read as a stop. A closing "no, wait!" still stops.
+fn corrections(toks: Vec<Tok>) -> Vec<Tok> {
+    let corrects = |i: usize| {
+        let before = if i >= 2 && punct(&toks, i - 1) == Some(',') { i - 2 } else { i.saturating_sub(1) };
+        let opened = i > 0 && word(&toks, before).is_some_and(|w| CORRECTION_OPENERS.contains(&w));
+        let closes = matches!(punct(&toks, i + 1), Some(',' | ';' | '.' | '!' | ':' | '-'));
+        let more = toks.iter().skip(i + 2).any(|t| matches!(t, Tok::Word(_) | Tok::Num(_)));
+        word(&toks, i) == Some("wait") && opened && closes && more
+    };
+    (0..toks.len()).filter(|i| !corrects(*i)).map(|i| toks[i].clone()).collect()
+}
+
 /// The unit starting at `j`: (SI value of one unit as numerator / denominator, kind, tokens used).
 /// A fraction rather than a factor, so "1.8 km/h" is exactly 0.5 m/s and "150 cm" exactly 1.5 m.
 fn unit_at(toks: &[Tok], j: usize) -> Option<((f64, f64), Unit, usize)> {
@@ -393,16 +414,43 @@ fn pair_at(toks: &[Tok], i: usize) -> Option<(f64, f64, usize)> {
     (cue && num(toks, i + 1).is_some()).then(|| (x, num(toks, i + 1).unwrap_or(0.0), 2))
 }
 
+/// The sentences of the text, each with whether it ends in a question mark.
+fn sentences(toks: &[Tok]) -> Vec<(&[Tok], bool)> {
+    let mut out = Vec::new();
+    let mut start = 0;
+    for (i, t) in toks.iter().enumerate() {
+        if let Tok::Punct(c @ ('.' | '!' | '?')) = t {
+            out.push((&toks[start..i], *c == '?'));
+            start = i + 1;
+        }
+    }
+    out.push((&toks[start..], false));
+    out
+}
+
 const CLAUSE_WORDS: &[&str] = &["and", "but", "then", "also", "plus", "while", "however"];
 
+/// The clauses of a sentence. "you and me" is one phrase ("keep a metre between you and me").
 fn clauses(toks: &[Tok]) -> Vec<&[Tok]> {
-    toks.split(|t| match t {
+    let splits = |i: usize| match &toks[i] {
         Tok::Punct(c) => matches!(c, ',' | ';' | '.' | '!' | '?' | ':'),
+        Tok::Word(w) if w == "and" => {
+            !(i > 0 && word(toks, i - 1) == Some("you") && matches!(word(toks, i + 1), Some("me" | "i")))
+        }
         Tok::Word(w) => CLAUSE_WORDS.contains(&w.as_str()),
         _ => false,
-    })
-    .filter(|c| !c.is_empty())
-    .collect()
+    };
+    let mut out = Vec::new();
+    let mut start = 0;
+    for i in 0..=toks.len() {
+        if i == toks.len() || splits(i) {
+            if i > start {
+                out.push(&toks[start..i]);
+            }
+            start = i + 1;
+        }
+    }
+    out
 }
 
 /// Who social distance and the norm are about.
@@ -424,6 +472,8 @@ const PEOPLE: &[&str] = &[
     "someone",
     "anyone",
 ];
+/// Words that open a question about something ("where is the kitchen?").
+const QUESTION_WORDS: &[&str] = &["where", "what", "which", "who", "whose"];
 /// Words that turn a command around. Bare "no" is not one: "no faster than 0.5 m/s" is a limit.
 const NEGATIONS: &[&str] =
     &["don't", "dont", "not", "never", "doesn't", "shouldn't", "mustn't", "needn't", "quit"];
@@ -444,16 +494,14 @@ impl Words<'_> {
     }
 }
 
-fn clause(toks: &[Tok], goals: &[GoalRef]) -> Vec<Intent> {
+/// One clause's commands. `in_question`: the clause's sentence ends with a question mark.
+fn clause(toks: &[Tok], goals: &[GoalRef], in_question: bool) -> Vec<Intent> {
     let w = Words(
         toks.iter().filter_map(|t| if let Tok::Word(w) = t { Some(w.as_str()) } else { None }).collect(),
     );
     let negated = w.has(NEGATIONS) || w.any_phrase(&["no need", "no longer"]);
     let people = w.has(PEOPLE);
-    let mut out: Vec<Intent> = toks
-        .iter()
-        .filter_map(|t| if let Tok::Goal(i) = t { Some(Intent::Goal(goals[*i].clone())) } else { None })
-        .collect();
+    let mut out = Vec::new();
 
     let follow = (w.has(&["follow", "following", "follows"])
         && !w.any_phrase(&["follow distance", "following distance"]))
@@ -503,6 +551,10 @@ fn clause(toks: &[Tok], goals: &[GoalRef]) -> Vec<Intent> {
                 "start moving",
                 "go again",
                 "go ahead",
+                "you can go",
+                "go now",
+                "let's go",
+                "off you go",
             ]);
         if w.phrase("don't move") || (stop && !negated) || (resume && negated) {
             out.push(Intent::Stop);
@@ -525,7 +577,37 @@ fn clause(toks: &[Tok], goals: &[GoalRef]) -> Vec<Intent> {
 
     out.extend(speed(toks, &w, negated));
     out.extend(distances(toks, &w, negated, people));
-    out
+    let mut all = clause_goals(toks, goals, in_question, &out);
+    all.extend(out);
+    all
+}
+
+/// The goals a clause sets, given its other commands. A place asked about ("where is the
+/// kitchen?") or refused ("don't go to the kitchen", "don't follow me to the door") is no goal; a
+/// negation that belongs to another command leaves it one ("don't stop until you reach the door",
+/// "no need to rush to the kitchen").
+fn clause_goals(toks: &[Tok], goals: &[GoalRef], in_question: bool, others: &[Intent]) -> Vec<Intent> {
+    let asks = in_question
+        && word(toks, 0).is_some_and(|w| QUESTION_WORDS.contains(&w))
+        && !(word(toks, 0) == Some("what") && word(toks, 1) == Some("about"));
+    let negation = toks.iter().enumerate().position(|(i, t)| match t {
+        Tok::Word(w) => {
+            NEGATIONS.contains(&w.as_str())
+                || (w == "no" && matches!(word(toks, i + 1), Some("need" | "longer")))
+        }
+        _ => false,
+    });
+    let refused = |at: usize| {
+        negation.is_some_and(|n| n < at)
+            && others.iter().all(|i| matches!(i, Intent::Follow | Intent::Unfollow))
+    };
+    toks.iter()
+        .enumerate()
+        .filter_map(|(at, t)| match t {
+            Tok::Goal(i) if !asks && !refused(at) => Some(Intent::Goal(goals[*i].clone())),
+            _ => None,
+        })
+        .collect()
 }
 
 fn speed(toks: &[Tok], w: &Words, negated: bool) -> Option<Intent> {
@@ -533,10 +615,26 @@ fn speed(toks: &[Tok], w: &Words, negated: bool) -> Option<Intent> {
     // "too fast", "too slow" carry their own direction, whatever negation the clause holds
     // ("not so fast"); plain "slow down" / "faster" are turned off by one ("don't slow down").
     let too_slow = w.any_phrase(&["too slow", "so slow", "too slowly", "so slowly"]);
-    let too_fast = w.any_phrase(&["so fast", "too fast", "less fast", "so quick", "too quick", "ease off"]);
+    let too_fast = w.any_phrase(&[
+        "so fast",
+        "too fast",
+        "less fast",
+        "so quick",
+        "too quick",
+        "ease off",
+        "no rush",
+        "no hurry",
+        "don't rush",
+        "don't hurry",
+        "need to rush",
+        "need to hurry",
+        "not in a rush",
+        "not in a hurry",
+        "take your time",
+    ]);
     let slower =
         w.has(&["slow", "slower", "slowly"]) || (w.has(&["reduce", "decrease", "lower"]) && speed_words);
-    let faster = w.has(&["faster", "quicker", "quickly", "hurry"])
+    let faster = w.has(&["faster", "quicker", "quickly", "hurry", "rush"])
         || w.any_phrase(&["speed up", "pick up the pace"])
         || (w.has(&["increase", "raise"]) && speed_words);
     // A number in a clause about speed is the new limit, and it wins over the clause's relative
@@ -569,7 +667,8 @@ fn speed(toks: &[Tok], w: &Words, negated: bool) -> Option<Intent> {
 fn distances(toks: &[Tok], w: &Words, negated: bool, people: bool) -> Vec<Intent> {
     // Lengths said about "me" or "behind" set the follow distance; about people, the social one.
     let about_me = !people && w.has(&["me", "behind", "back", "follow", "following", "followed"]);
-    let distance_words = w.has(&["distance", "space", "gap", "clearance", "room", "separation"]);
+    // Not "room": a bare number next to it is a room number ("the meeting is in room 4").
+    let distance_words = w.has(&["distance", "space", "gap", "clearance", "separation"]);
     let mut out = Vec::new();
     for t in toks {
         let v = match t {
@@ -622,6 +721,9 @@ fn distances(toks: &[Tok], w: &Words, negated: bool, people: bool) -> Vec<Intent
         "keep your distance",
         "keep away",
         "back off",
+        "some room",
+        "some space",
+        "some distance",
     ]);
     let closer = if closer_said {
         Some(true)

@@ -4,11 +4,17 @@
 //! `understood` for the user. It understands only what is listed below; anything else is "not
 //! understood" and changes nothing.
 //!
+//! Besides the simulator's own sentences (every one must parse to its ground truth), the grammar is
+//! measured on a hand-written set of 155 sentences in the words people type,
+//! `tests/fixtures/sentences.toml`: 154 are read right (score 0.994). The one misread is a
+//! correction by a bare number, "max speed 0.8, actually make it 0.6": a number with no word
+//! about its field is no command, and reading it as the previous clause's field is left out.
+//!
 //! # The grammar
 //!
 //! Case, punctuation and filler words do not matter. A sentence is split into clauses at `,` `;`
 //! `.` `!` `?` `:` and at the words *and, but, then, also, plus, while, however* (commas inside a
-//! coordinate pair do not split). Each clause is read on its own; all clauses apply, in order, and
+//! coordinate pair and the *and* of *you and me* do not split). Each clause is read on its own; all clauses apply, in order, and
 //! when two clauses set the same field the later one wins ("go to the door, no, the kitchen"),
 //! except that two explicit values for the speed limit, the social distance or the follow distance
 //! keep the safer one, the lower speed or the larger distance ("max speed 0.5, go at 2 m/s" keeps
@@ -27,6 +33,12 @@
 //!   full name (`the main exit`, longest name first) or, after *the*, a last word that only one
 //!   landmark has (`the exit` finds `main_exit`). A name right after *from* (`away from the door`)
 //!   is not a goal;
+//! - not a goal either: a place or coordinates in a question (a clause opening with *where, what,
+//!   which, who, whose* in a sentence ending with `?`: `where is the kitchen?`; *what about the
+//!   kitchen?* is a goal), and one after a negation in a clause that commands nothing else but
+//!   following (`don't go to the kitchen`, `never mind the door`, `don't follow me to the door`).
+//!   A negation that belongs to another command leaves the goal (`don't stop until you reach the
+//!   door`, `no need to rush to the kitchen`);
 //! - *come to me, come here, come back, over here*: a P2P goal at the user's position in the latest
 //!   observation (the robot comes to where the user is, then stops: the task stays or becomes P2P,
 //!   it does not start following). Without an observation of the user nothing is set, and `understood`
@@ -40,19 +52,23 @@
 //!
 //! **Stop and resume.** *stop, halt, freeze, pause, wait, hold on, stand still, stay here, stay put,
 //! don't move* set max speed 0. *resume, continue, proceed, carry on, keep going, go on, move on, go
-//! ahead, don't stop* restore the speed limit: the current one when it is not 0, else the newest
+//! ahead, you can go, go now, let's go, don't stop* restore the speed limit: the current one when it is not 0, else the newest
 //! non-zero one in the episode's guidance history, else the default 1.0 m/s. *wait for people* and
-//! *stop for pedestrians* are a norm, not a stop.
+//! *stop for pedestrians* are a norm, not a stop. A *wait* after *no, oh, um, uh, er* that ends its
+//! clause with more of the sentence after it is a correction, not a stop (`go to the door, no
+//! wait, the kitchen`); a closing `no, wait!` stops.
 //!
 //! **Social distance** (gap to pedestrians): a length in a clause about anything but "me"/"behind"
-//! (`keep at least 1.5 m from people`, `keep 2 metres from people`, `150 cm`, `social distance 1.2`).
+//! (`keep at least 1.5 m from people`, `keep 2 metres from people`, `150 cm`), or a bare number in a
+//! clause that says *distance, space, gap, clearance* or *separation* (`social distance 1.2`; not
+//! *room*: `the meeting is in room 4` is no distance).
 //!
 //! **Follow distance** (how far behind the user): a length in a clause that mentions *me, behind,
 //! back* or *follow* and no pedestrians (`stay 2 m behind me`, `keep a metre back`, `follow at 1.5
 //! m`, `follow distance 2`).
 //!
-//! **Closer and further.** *Further*: *more room, more space, more distance, too close, not so
-//! close, further away, further behind, drop back, keep your distance, back off*; *closer*:
+//! **Closer and further.** *Further*: *more room, more space, some room, more distance, too close,
+//! not so close, further away, further behind, drop back, keep your distance, back off*; *closer*:
 //! *closer, nearer, less distance, no need to keep so much distance, too far*. Which distance moves
 //! depends on whom the clause names:
 //! - pedestrians (*people, pedestrians, others, everyone*, ...): the social distance, +`MORE_ROOM_M`
@@ -63,6 +79,7 @@
 //! - no one (`a little closer`, `back off`, `you're too close`): the follow distance when the robot
 //!   follows once the sentence is applied (it follows now and the sentence neither stops following
 //!   nor gives it a goal, or the sentence asks it to follow), else the social distance.
+//!
 //! A negated *follow* with a closeness word (`don't follow so close`, `stop following me so
 //! closely`) is about the follow distance and does not stop following. The constants live in
 //! `crowdsim::language`, shared with the simulator's sentences, so both mean the same number.
@@ -70,9 +87,10 @@
 //! **Speed limit:** a speed (`0.5 m/s`, `half a metre per second`, `3 km/h`), or a bare number in a
 //! clause that says *speed, velocity, fast* or one of the relative words below (`max speed 0.8`,
 //! `no faster than 0.5`, `slow down to 0.3`). Relative: *slow down, slower, not so fast, too fast*
-//! multiply by `SLOWER_FACTOR` (×0.7); *faster, speed up, hurry, quicker, too slow* by
-//! `FASTER_FACTOR` (×1.3), from the stop speed's resume value when the robot is stopped. Relative
-//! results are rounded to 0.01 like the simulator's.
+//! and *no rush, don't hurry, no need to rush, take your time* multiply by `SLOWER_FACTOR` (×0.7);
+//! *faster, speed up, hurry, rush, quicker, too slow* by `FASTER_FACTOR` (×1.3), from the stop
+//! speed's resume value when the robot is stopped. Relative results are rounded to 0.01 like the
+//! simulator's.
 //!
 //! **An explicit value wins in its clause.** When one clause holds both a value and a relative
 //! word for the same field, the value is the command and the relative word is not applied on top:
