@@ -3,72 +3,18 @@
 //! because the harness judges methods on that truth. Then a table of phrasings beyond the templates,
 //! one test per construct of the grammar (offline.rs), plus injection, gibberish and the empty string.
 
+#[path = "support/parse_context.rs"]
+mod parse_context;
+
 use std::collections::{BTreeMap, BTreeSet};
 
 use crowdsim::language::{self, LanguageContext};
-use crowdsim::{Guidance, GuidancePatch, HumanState, Norm, Observation, Point, RobotState, Task};
+use crowdsim::{Guidance, GuidancePatch, Norm, Point, Task};
+use parse_context::{USER, USER_AT, hf, landmarks, observation, p2p, parse, parse_with, with};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use salm::guidance::offline::OfflineParser;
-use salm::guidance::{GuidanceParser, ParseContext, ParseOutcome};
-
-const USER: u32 = 7;
-const USER_AT: Point = Point::new(1.0, 2.0);
-
-fn landmarks() -> BTreeMap<String, Point> {
-    BTreeMap::from([
-        ("door".to_string(), Point::new(4.0, 5.0)),
-        ("main_exit".to_string(), Point::new(-5.0, 0.0)),
-        ("kitchen".to_string(), Point::new(0.0, -6.0)),
-    ])
-}
-
-fn observation(user_id: u32) -> Observation {
-    let human = |id, p: Point| HumanState { id, px: p.x, py: p.y, vx: 0.0, vy: 0.0, radius: 0.3 };
-    Observation {
-        t: 3.0,
-        robot: RobotState { px: 0.0, py: -4.0, vx: 0.0, vy: 0.0, radius: 0.3 },
-        humans: vec![human(3, Point::new(-2.0, 1.0)), human(user_id, USER_AT)],
-        user_id: Some(user_id),
-    }
-}
-
-fn parse_with(
-    text: &str,
-    current: &Guidance,
-    marks: &BTreeMap<String, Point>,
-    history: &[Guidance],
-    obs: Option<&Observation>,
-) -> ParseOutcome {
-    OfflineParser::new().parse_now(
-        text,
-        current,
-        ParseContext { landmarks: marks, history, observation: obs },
-    )
-}
-
-fn parse(text: &str, current: &Guidance) -> ParseOutcome {
-    parse_with(text, current, &landmarks(), &[], Some(&observation(USER)))
-}
-
-/// A P2P guidance already heading somewhere, so a new goal shows in the patch.
-fn p2p() -> Guidance {
-    Guidance::default_for(Task::P2p)
-        .apply(&GuidancePatch { goal: Some(Point::new(1.0, 1.0)), ..Default::default() })
-        .unwrap()
-        .0
-}
-
-fn hf() -> Guidance {
-    Guidance::default_for(Task::Hf)
-        .apply(&GuidancePatch { user_id: Some(USER), ..Default::default() })
-        .unwrap()
-        .0
-}
-
-fn with(g: Guidance, patch: GuidancePatch) -> Guidance {
-    g.apply(&patch).unwrap().0
-}
+use salm::guidance::{GuidanceParser, ParseContext};
 
 /// What a row expects the patch to set.
 #[derive(Clone, Copy)]
@@ -472,4 +418,102 @@ fn two_explicit_values_for_one_field_keep_the_safer_and_say_so() {
     let out = parse("stay 1 m behind me, follow at 2 m", &hf());
     assert_eq!(out.patch.follow_distance_m, Some(2.0), "{}", out.understood);
     assert!(out.understood.contains("keeping the larger"), "{}", out.understood);
+}
+
+#[test]
+fn an_explicit_value_wins_over_the_relative_word_of_its_clause() {
+    table(
+        &p2p(),
+        &[
+            ("stay 1.2 m away from everyone and slow down to 0.3", &[E::Sd(1.2), E::Speed(0.3)]),
+            ("slow down to 0.5", &[E::Speed(0.5)]),
+            ("speed up to 1.5", &[E::Speed(1.5)]),
+            ("hurry up to 1.4", &[E::Speed(1.4)]),
+            ("slow down to 0.3 m/s", &[E::Speed(0.3)]),
+            ("slow down to 3 -2", &[E::Goal(3.0, -2.0), E::Speed(0.7)]),
+        ],
+    );
+    table(&hf(), &[("drop back to 2 m behind me", &[E::Fd(2.0)])]);
+}
+
+#[test]
+fn relative_distance_words_change_the_follow_distance_while_following() {
+    let step = language::FOLLOW_STEP_M;
+    let far = with(hf(), GuidancePatch { follow_distance_m: Some(2.0), ..Default::default() });
+    table(
+        &far,
+        &[
+            ("please follow a little closer", &[E::Fd(2.0 - step)]),
+            ("a little closer", &[E::Fd(2.0 - step)]),
+            ("you can come closer", &[E::Fd(2.0 - step)]),
+            ("don't follow so close", &[E::Fd(2.0 + step)]),
+            ("don't follow me so closely", &[E::Fd(2.0 + step)]),
+            ("stay further behind", &[E::Fd(2.0 + step)]),
+            ("back off a bit", &[E::Fd(2.0 + step)]),
+            ("give people more room", &[E::Sd(0.4 + language::MORE_ROOM_M)]),
+            ("you can get closer to pedestrians", &[E::Sd(0.2)]),
+            ("stop following me and keep a little closer", &[E::Task(Task::P2p), E::Sd(0.2)]),
+        ],
+    );
+    table(
+        &p2p(),
+        &[
+            ("keep a little closer", &[E::Sd(0.2)]),
+            ("follow me, a bit closer please", &[E::Task(Task::Hf), E::User(USER), E::Fd(1.0 - step)]),
+            ("follow me but not so close", &[E::Task(Task::Hf), E::User(USER), E::Fd(1.0 + step)]),
+        ],
+    );
+}
+
+#[test]
+fn a_place_asked_about_or_refused_is_not_a_goal() {
+    table(
+        &p2p(),
+        &[
+            ("where is the kitchen?", &[]),
+            ("robot, which way is the door?", &[]),
+            ("what about the kitchen?", &[E::Goal(0.0, -6.0)]),
+            ("could you go to the kitchen?", &[E::Goal(0.0, -6.0)]),
+            ("don't go to the kitchen", &[]),
+            ("never mind the door, go to the main exit", &[E::Goal(-5.0, 0.0)]),
+            ("don't stop until you reach the door", &[E::Goal(4.0, 5.0)]),
+            ("go to the door not too fast", &[E::Goal(4.0, 5.0), E::Speed(0.7)]),
+        ],
+    );
+    table(&hf(), &[("don't follow me to the door", &[E::Task(Task::P2p)])]);
+}
+
+#[test]
+fn no_wait_before_more_words_corrects_and_a_closing_one_still_stops() {
+    table(
+        &p2p(),
+        &[
+            ("go to the door, no wait, the kitchen", &[E::Goal(0.0, -6.0)]),
+            ("go to the door, oh wait. the kitchen", &[E::Goal(0.0, -6.0)]),
+            ("No, wait!", &[E::Speed(0.0)]),
+            ("no wait, stop", &[E::Speed(0.0)]),
+            ("no, wait for the pedestrians", &[E::Norm(Norm::PedestrianFirst)]),
+        ],
+    );
+}
+
+#[test]
+fn a_bare_number_by_room_is_a_room_number_and_you_and_me_is_one_phrase() {
+    table(&p2p(), &[("the meeting is in room 4", &[]), ("give people more room", &[E::Sd(0.9)])]);
+    table(&hf(), &[("keep 2 m between you and me", &[E::Fd(2.0)])]);
+}
+
+#[test]
+fn no_rush_slows_and_you_can_go_resumes() {
+    let stopped = with(p2p(), GuidancePatch { max_speed: Some(0.0), ..Default::default() });
+    table(&stopped, &[("ok you can go now", &[E::Speed(1.0)]), ("let's go", &[E::Speed(1.0)])]);
+    table(
+        &p2p(),
+        &[
+            ("don't rush", &[E::Speed(0.7)]),
+            ("no need to hurry", &[E::Speed(0.7)]),
+            ("take your time", &[E::Speed(0.7)]),
+            ("rush!", &[E::Speed(1.3)]),
+        ],
+    );
 }

@@ -4,11 +4,17 @@
 //! `understood` for the user. It understands only what is listed below; anything else is "not
 //! understood" and changes nothing.
 //!
+//! Besides the simulator's own sentences (every one must parse to its ground truth), the grammar is
+//! measured on a hand-written set of 155 sentences in the words people type,
+//! `tests/fixtures/sentences.toml`: 154 are read right (score 0.994). The one misread is a
+//! correction by a bare number, "max speed 0.8, actually make it 0.6": a number with no word
+//! about its field is no command, and reading it as the previous clause's field is left out.
+//!
 //! # The grammar
 //!
 //! Case, punctuation and filler words do not matter. A sentence is split into clauses at `,` `;`
 //! `.` `!` `?` `:` and at the words *and, but, then, also, plus, while, however* (commas inside a
-//! coordinate pair do not split). Each clause is read on its own; all clauses apply, in order, and
+//! coordinate pair and the *and* of *you and me* do not split). Each clause is read on its own; all clauses apply, in order, and
 //! when two clauses set the same field the later one wins ("go to the door, no, the kitchen"),
 //! except that two explicit values for the speed limit, the social distance or the follow distance
 //! keep the safer one, the lower speed or the larger distance ("max speed 0.5, go at 2 m/s" keeps
@@ -27,6 +33,12 @@
 //!   full name (`the main exit`, longest name first) or, after *the*, a last word that only one
 //!   landmark has (`the exit` finds `main_exit`). A name right after *from* (`away from the door`)
 //!   is not a goal;
+//! - not a goal either: a place or coordinates in a question (a clause opening with *where, what,
+//!   which, who, whose* in a sentence ending with `?`: `where is the kitchen?`; *what about the
+//!   kitchen?* is a goal), and one after a negation in a clause that commands nothing else but
+//!   following (`don't go to the kitchen`, `never mind the door`, `don't follow me to the door`).
+//!   A negation that belongs to another command leaves the goal (`don't stop until you reach the
+//!   door`, `no need to rush to the kitchen`);
 //! - *come to me, come here, come back, over here*: a P2P goal at the user's position in the latest
 //!   observation (the robot comes to where the user is, then stops: the task stays or becomes P2P,
 //!   it does not start following). Without an observation of the user nothing is set, and `understood`
@@ -40,27 +52,49 @@
 //!
 //! **Stop and resume.** *stop, halt, freeze, pause, wait, hold on, stand still, stay here, stay put,
 //! don't move* set max speed 0. *resume, continue, proceed, carry on, keep going, go on, move on, go
-//! ahead, don't stop* restore the speed limit: the current one when it is not 0, else the newest
+//! ahead, you can go, go now, let's go, don't stop* restore the speed limit: the current one when it is not 0, else the newest
 //! non-zero one in the episode's guidance history, else the default 1.0 m/s. *wait for people* and
-//! *stop for pedestrians* are a norm, not a stop.
+//! *stop for pedestrians* are a norm, not a stop. A *wait* after *no, oh, um, uh, er* that ends its
+//! clause with more of the sentence after it is a correction, not a stop (`go to the door, no
+//! wait, the kitchen`); a closing `no, wait!` stops.
 //!
 //! **Social distance** (gap to pedestrians): a length in a clause about anything but "me"/"behind"
-//! (`keep at least 1.5 m from people`, `keep 2 metres from people`, `150 cm`, `social distance 1.2`).
-//! Relative: *more room, more space, more distance, too close, further away, keep your distance,
-//! back off* add `MORE_ROOM_M` (+0.5 m); *closer, less distance, no need to keep so much distance,
-//! too far* subtract `CLOSER_M` (0.2 m). The constants live in `crowdsim::language`, shared with the
-//! simulator's sentences, so both mean the same number.
+//! (`keep at least 1.5 m from people`, `keep 2 metres from people`, `150 cm`), or a bare number in a
+//! clause that says *distance, space, gap, clearance* or *separation* (`social distance 1.2`; not
+//! *room*: `the meeting is in room 4` is no distance).
 //!
 //! **Follow distance** (how far behind the user): a length in a clause that mentions *me, behind,
 //! back* or *follow* and no pedestrians (`stay 2 m behind me`, `keep a metre back`, `follow at 1.5
-//! m`, `follow distance 2`). Relative: *closer to me* −`FOLLOW_STEP_M` (0.5 m); *give me more room,
-//! stay further back* +`FOLLOW_STEP_M`.
+//! m`, `follow distance 2`).
+//!
+//! **Closer and further.** *Further*: *more room, more space, some room, more distance, too close,
+//! not so close, further away, further behind, drop back, keep your distance, back off*; *closer*:
+//! *closer, nearer, less distance, no need to keep so much distance, too far*. Which distance moves
+//! depends on whom the clause names:
+//! - pedestrians (*people, pedestrians, others, everyone*, ...): the social distance, +`MORE_ROOM_M`
+//!   (0.5 m) further or −`CLOSER_M` (0.2 m) closer (`give people more room`);
+//! - the user (*me, behind, follow*, or *further back*): the follow distance, ±`FOLLOW_STEP_M`
+//!   (0.5 m) (`stay closer to me`, `follow a little closer`, `stay further behind`, `don't follow
+//!   so close`);
+//! - no one (`a little closer`, `back off`, `you're too close`): the follow distance when the robot
+//!   follows once the sentence is applied (it follows now and the sentence neither stops following
+//!   nor gives it a goal, or the sentence asks it to follow), else the social distance.
+//!
+//! A negated *follow* with a closeness word (`don't follow so close`, `stop following me so
+//! closely`) is about the follow distance and does not stop following. The constants live in
+//! `crowdsim::language`, shared with the simulator's sentences, so both mean the same number.
 //!
 //! **Speed limit:** a speed (`0.5 m/s`, `half a metre per second`, `3 km/h`), or a bare number in a
-//! clause that says *speed, velocity* or *fast* (`max speed 0.8`, `no faster than 0.5`). Relative:
-//! *slow down, slower, not so fast, too fast* multiply by `SLOWER_FACTOR` (×0.7); *faster, speed up,
-//! hurry, quicker, too slow* by `FASTER_FACTOR` (×1.3), from the stop speed's resume value when the
-//! robot is stopped. Relative results are rounded to 0.01 like the simulator's.
+//! clause that says *speed, velocity, fast* or one of the relative words below (`max speed 0.8`,
+//! `no faster than 0.5`, `slow down to 0.3`). Relative: *slow down, slower, not so fast, too fast*
+//! and *no rush, don't hurry, no need to rush, take your time* multiply by `SLOWER_FACTOR` (×0.7);
+//! *faster, speed up, hurry, rush, quicker, too slow* by `FASTER_FACTOR` (×1.3), from the stop
+//! speed's resume value when the robot is stopped. Relative results are rounded to 0.01 like the
+//! simulator's.
+//!
+//! **An explicit value wins in its clause.** When one clause holds both a value and a relative
+//! word for the same field, the value is the command and the relative word is not applied on top:
+//! `slow down to 0.3` sets 0.3 m/s, `drop back to 2 m behind me` sets 2 m.
 //!
 //! **Norm.** Pedestrians first: *let pedestrians go first, give way, yield, make way, wait for
 //! people, people have priority*. Robot first: *you have priority, you have the right of way, robot
@@ -82,10 +116,10 @@
 use crowdsim::guidance::{
     DEFAULT_MAX_SPEED, FOLLOW_DISTANCE_RANGE, GOAL_COORD_RANGE, MAX_SPEED_RANGE, Range, SOCIAL_DISTANCE_RANGE,
 };
-use crowdsim::language::{effective_patch, scaled, shifted};
+use crowdsim::language::{CLOSER_M, FOLLOW_STEP_M, MORE_ROOM_M, effective_patch, scaled, shifted};
 use crowdsim::{Guidance, GuidancePatch, Point, Task, guidance::Field};
 
-use super::grammar::{Change, GoalRef, Intent, read};
+use super::grammar::{Change, GoalRef, Intent, Whom, read};
 use super::{Clamp, GuidanceParser, ParseContext, ParseError, ParseOutcome};
 
 /// The grammar above, behind the `GuidanceParser` trait.
@@ -110,8 +144,14 @@ impl OfflineParser {
         };
         let follows = intents.iter().rev().find(|i| matches!(i, Intent::Follow | Intent::Unfollow))
             == Some(&Intent::Follow);
+        // Whether the robot follows once the sentence is applied: a goal of its own ends following.
+        let following = follows
+            || (current.task == Task::Hf
+                && !intents
+                    .iter()
+                    .any(|i| matches!(i, Intent::Unfollow | Intent::ComeToMe | Intent::Goal(_))));
         for intent in &intents {
-            b.apply(intent, follows);
+            b.apply(intent, follows, following);
         }
         let patch = effective_patch(current, &b.patch);
         let understood = if intents.is_empty() {
@@ -153,7 +193,8 @@ struct Builder<'a> {
 }
 
 impl Builder<'_> {
-    fn apply(&mut self, intent: &Intent, follows: bool) {
+    /// `follows`: the sentence asks to follow; `following`: the robot follows once it is applied.
+    fn apply(&mut self, intent: &Intent, follows: bool, following: bool) {
         match intent {
             Intent::Goal(goal) if follows => {
                 let name = match goal {
@@ -209,6 +250,14 @@ impl Builder<'_> {
                 let v = self.number(Field::FollowDistanceM, FOLLOW_DISTANCE_RANGE, now, *change, "m");
                 let v = self.safer(Field::FollowDistanceM, *change, v, "m");
                 self.patch.follow_distance_m = v.or(self.patch.follow_distance_m);
+            }
+            Intent::Nearer { closer, whom } => {
+                let user = match whom {
+                    Whom::User => true,
+                    Whom::People => false,
+                    Whom::Unnamed => following,
+                };
+                self.apply(&nearer(*closer, user), follows, following);
             }
             Intent::Speed(change) => {
                 let mut now = self.patch.max_speed.unwrap_or(self.current.max_speed);
@@ -327,6 +376,17 @@ impl Builder<'_> {
                 Some(c)
             }
         }
+    }
+}
+
+/// A relative "closer" or "further" as a change of the follow distance (about the user) or of the
+/// social distance, by the steps the simulator's sentences use.
+fn nearer(closer: bool, user: bool) -> Intent {
+    match (user, closer) {
+        (true, true) => Intent::FollowDistance(Change::Delta(-FOLLOW_STEP_M)),
+        (true, false) => Intent::FollowDistance(Change::Delta(FOLLOW_STEP_M)),
+        (false, true) => Intent::Social(Change::Delta(-CLOSER_M)),
+        (false, false) => Intent::Social(Change::Delta(MORE_ROOM_M)),
     }
 }
 
