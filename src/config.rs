@@ -122,7 +122,8 @@ settings! {
         request_timeout_ms: u64 = 15_000, "SALM_REQUEST_TIMEOUT_MS";
         /// Largest REST request body, bytes (413 above it).
         body_limit_bytes: usize = 64 * 1024, "SALM_BODY_LIMIT_BYTES";
-        /// Largest WebSocket frame, bytes: larger ones get an `error` frame and are skipped.
+        /// Largest WebSocket frame or message, bytes: a larger one is not read, and the connection is
+        /// closed with 1009 (message too big).
         ws_max_frame_bytes: usize = 1024 * 1024, "SALM_WS_MAX_FRAME_BYTES";
         /// Most humans one observation may carry.
         max_humans: usize = 256, "SALM_MAX_HUMANS";

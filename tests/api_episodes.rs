@@ -121,7 +121,7 @@ async fn bad_bodies_get_their_status_and_a_json_error() {
             .send()
     };
     assert_eq!(error_of(feedback("a".repeat(2001)).await.unwrap()).await, (422, "text_too_long".into()));
-    assert_eq!(error_of(feedback("   ".into()).await.unwrap()).await, (422, "invalid".into()));
+    assert_eq!(error_of(feedback("   ".into()).await.unwrap()).await, (422, "empty_text".into()));
     // The episode is still usable after each refusal.
     assert_eq!(feedback("stop".into()).await.unwrap().status(), 200);
 

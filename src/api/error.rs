@@ -133,7 +133,7 @@ impl From<EpisodeError> for ApiError {
             EpisodeError::Invalid(_) => ApiError::Invalid(e.to_string()),
             EpisodeError::UnknownMethod(_)
             | EpisodeError::UnknownLlm { .. }
-            | EpisodeError::TextTooLong { .. }
+            | EpisodeError::Sentence(_)
             | EpisodeError::TimeWentBack { .. } => {
                 ApiError::Unprocessable { code: e.code(), message: e.to_string() }
             }

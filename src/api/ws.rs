@@ -43,12 +43,8 @@ pub enum FrameError {
     TooManyHumans { n: usize, max: usize },
     #[error("human id {0} appears twice")]
     DuplicateHuman(u32),
-    #[error("feedback is {len} characters; at most {max} are accepted")]
-    TextTooLong { len: usize, max: usize },
-    #[error("feedback text is empty")]
-    EmptyText,
     #[error(transparent)]
-    HiddenCharacter(#[from] crate::episode::HiddenCharacter),
+    Sentence(#[from] crate::episode::SentenceError),
 }
 
 impl FrameError {
@@ -57,12 +53,11 @@ impl FrameError {
             FrameError::TooLarge { .. } => "frame_too_large",
             FrameError::Binary => "binary_not_supported",
             FrameError::BadJson(_) => "bad_json",
-            FrameError::BadFrame(_) | FrameError::DuplicateHuman(_) | FrameError::EmptyText => "bad_frame",
+            FrameError::BadFrame(_) | FrameError::DuplicateHuman(_) => "bad_frame",
             FrameError::NotFinite(_) => "not_finite",
             FrameError::OutOfRange { .. } => "out_of_range",
             FrameError::TooManyHumans { .. } => "too_many_humans",
-            FrameError::TextTooLong { .. } => "text_too_long",
-            FrameError::HiddenCharacter(_) => "hidden_character",
+            FrameError::Sentence(e) => e.code(),
         }
     }
 
@@ -79,16 +74,7 @@ pub fn decode(text: &str, limits: &FrameLimits) -> Result<ClientFrame, FrameErro
     let frame: ClientFrame = serde_json::from_str(text).map_err(classify)?;
     match &frame {
         ClientFrame::Observation(obs) => validate_observation(obs, limits)?,
-        ClientFrame::Feedback(f) => {
-            let len = f.text.chars().count();
-            if len > limits.max_text_chars {
-                return Err(FrameError::TextTooLong { len, max: limits.max_text_chars });
-            }
-            if f.text.trim().is_empty() {
-                return Err(FrameError::EmptyText);
-            }
-            crate::episode::hidden_character(&f.text)?;
-        }
+        ClientFrame::Feedback(f) => crate::episode::check_sentence(&f.text, limits.max_text_chars)?,
     }
     Ok(frame)
 }

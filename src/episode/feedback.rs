@@ -111,7 +111,12 @@ mod tests {
         fn name(&self) -> &'static str {
             "panicking"
         }
-        async fn parse(&self, _: &str, _: &Guidance, _: ParseContext<'_>) -> Result<ParseOutcome, ParseError> {
+        async fn parse(
+            &self,
+            _: &str,
+            _: &Guidance,
+            _: ParseContext<'_>,
+        ) -> Result<ParseOutcome, ParseError> {
             panic!("scripted failure")
         }
     }

@@ -25,7 +25,7 @@ use crate::guidance::Clamp;
 pub use crate::memory::{Channel, EpisodeRow, FeedbackRow, GuidanceVersionRow, StepRow};
 use crate::memory::{EpisodeStatus, MemoryError};
 
-pub use crate::guidance::{HiddenCharacter, hidden_character};
+pub use crate::guidance::{SentenceError, check_sentence};
 
 /// A rate limit: `burst` at once, then `per_minute` on average (a token bucket). Feedback uses one
 /// per episode, shared by REST and WebSocket; creations one per client address.
@@ -56,12 +56,15 @@ pub struct CreateEpisode {
     /// Named places the user may refer to ("the door"), world frame, metres.
     #[serde(default)]
     pub landmarks: Option<BTreeMap<String, Point>>,
-    /// Navigation method (`salm` by default, or a baseline / ablation).
+    /// Navigation method: one of `Method::NAMES`; unset, the server's `default_method` (`salm` when
+    /// its model loaded, else `orca-social`).
     #[serde(default)]
     pub method: Option<String>,
+    /// Unset, the server's `default_mode`.
     #[serde(default)]
     pub mode: Option<Mode>,
-    /// Language backend for this episode's guidance parser (`offline` by default).
+    /// Language backend for this episode's blocks: `offline`, or the backend the server was started
+    /// with (`--llm`); unset, the server's.
     #[serde(default)]
     pub llm: Option<String>,
 }
@@ -223,8 +226,8 @@ pub enum EpisodeError {
     UnknownMethod(String),
     #[error("unknown language backend `{name}` (available: {available})")]
     UnknownLlm { name: String, available: String },
-    #[error("text is {len} characters; at most {max} are accepted")]
-    TextTooLong { len: usize, max: usize },
+    #[error(transparent)]
+    Sentence(#[from] SentenceError),
     #[error("{0}")]
     Busy(String),
     #[error("too many requests: try again in {retry_after_s:.1} s")]
@@ -251,7 +254,7 @@ impl EpisodeError {
             EpisodeError::Invalid(_) => "invalid",
             EpisodeError::UnknownMethod(_) => "unknown_method",
             EpisodeError::UnknownLlm { .. } => "unknown_llm",
-            EpisodeError::TextTooLong { .. } => "text_too_long",
+            EpisodeError::Sentence(e) => e.code(),
             EpisodeError::Busy(_) => "busy",
             EpisodeError::RateLimited { .. } | EpisodeError::ClientLimit(_) => "rate_limited",
             EpisodeError::Forbidden => "forbidden",

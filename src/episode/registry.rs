@@ -470,14 +470,7 @@ impl Registry {
     }
 
     pub fn check_text(&self, text: &str) -> Result<(), EpisodeError> {
-        let len = text.chars().count();
-        if len > self.cfg.max_text_chars {
-            return Err(EpisodeError::TextTooLong { len, max: self.cfg.max_text_chars });
-        }
-        if text.trim().is_empty() {
-            return Err(EpisodeError::Invalid("text is empty".to_string()));
-        }
-        crate::guidance::hidden_character(text).map_err(|e| EpisodeError::Invalid(e.to_string()))
+        Ok(crate::guidance::check_sentence(text, self.cfg.max_text_chars)?)
     }
 
     /// The navigator settings for an episode in `mode` on language backend `llm`.

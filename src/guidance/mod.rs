@@ -29,6 +29,41 @@ pub struct HiddenCharacter {
     pub at: usize,
 }
 
+/// Why a sentence is refused before any parser sees it.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SentenceError {
+    #[error("text is {len} characters; at most {max} are accepted")]
+    TooLong { len: usize, max: usize },
+    #[error("text is empty")]
+    Empty,
+    #[error(transparent)]
+    Hidden(#[from] HiddenCharacter),
+}
+
+impl SentenceError {
+    /// The code clients see, over REST and WebSocket alike.
+    pub fn code(&self) -> &'static str {
+        match self {
+            SentenceError::TooLong { .. } => "text_too_long",
+            SentenceError::Empty => "empty_text",
+            SentenceError::Hidden(_) => "hidden_character",
+        }
+    }
+}
+
+/// The one check every feedback sentence and opening request passes, whichever way it came: at
+/// most `max_chars` characters, not blank, and no hidden character.
+pub fn check_sentence(text: &str, max_chars: usize) -> Result<(), SentenceError> {
+    let len = text.chars().count();
+    if len > max_chars {
+        return Err(SentenceError::TooLong { len, max: max_chars });
+    }
+    if text.trim().is_empty() {
+        return Err(SentenceError::Empty);
+    }
+    Ok(hidden_character(text)?)
+}
+
 /// The first hidden character in `text` (see `HiddenCharacter`), if any.
 pub fn hidden_character(text: &str) -> Result<(), HiddenCharacter> {
     let hidden = |c: char| {

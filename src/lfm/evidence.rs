@@ -255,9 +255,34 @@ fn yield_blocker(obs: &Observation, guidance: &Guidance, v: Vec2, dt: f64) -> Op
     })
 }
 
+/// `action_score`'s weights. Progress and agreement with the recent actions share the base score;
+/// each hard violation multiplies it down, so no progress buys one back.
+pub mod weights {
+    /// Share of the base score for progress toward the target; memory agreement has the rest.
+    pub const PROGRESS: f64 = 0.75;
+    pub const MEMORY: f64 = 1.0 - PROGRESS;
+    /// Memory agreement assumed without memory (neither for nor against).
+    pub const MEMORY_UNKNOWN: f64 = 0.5;
+    /// Kept of the score under a predicted collision.
+    pub const COLLISION: f64 = 0.05;
+    /// Kept at a full intrusion into the social distance ...
+    pub const INTRUSION_FLOOR: f64 = 0.15;
+    /// ... which rises to 1 as an HF robot's lag reaches losing the user.
+    pub const INTRUSION_FLOOR_PER_LAG: f64 = 0.85;
+    /// The power on the kept share of the social distance: steep below the requested distance, so a
+    /// 10 % intrusion costs more than a 40 degree detour.
+    pub const INTRUSION_POWER: i32 = 4;
+    /// Kept under a pedestrian-first violation.
+    pub const NORM: f64 = 0.3;
+    /// Kept over the speed limit.
+    pub const SPEEDING: f64 = 0.2;
+    /// Kept outside the follow band (or behind the user's back) after the tick.
+    pub const OUTSIDE_FOLLOW_BAND: f64 = 0.6;
+}
+
 /// The evidence folded into [0, 1]: progress and agreement with memory, multiplied down by
 /// predicted collision, intrusion into the social distance (less as an HF robot falls behind, see
-/// `lag`), a norm violation, speeding and (HF) leaving the follow band.
+/// `lag`), a norm violation, speeding and (HF) leaving the follow band; the factors are `weights`.
 pub fn action_score(ev: &ActionEvidence, guidance: &Guidance, horizon: Horizon) -> f64 {
     let vmax = guidance.max_speed;
     let stay = 1.0 - (ev.speed / vmax.max(0.1)).min(1.0);
@@ -269,29 +294,28 @@ pub fn action_score(ev: &ActionEvidence, guidance: &Guidance, horizon: Horizon) 
         }
         _ => stay,
     };
-    let memory = ev.memory_agreement.unwrap_or(0.5);
-    let mut score = 0.75 * progress + 0.25 * memory;
+    let memory = ev.memory_agreement.unwrap_or(weights::MEMORY_UNKNOWN);
+    let mut score = weights::PROGRESS * progress + weights::MEMORY * memory;
     if ev.collision_at_s.is_some() {
-        score *= 0.05;
+        score *= weights::COLLISION;
     }
     if guidance.social_distance_m > 0.0 {
-        // Steep below the requested distance: a 10 % intrusion costs more than a 40 degree detour.
         let ratio = (ev.min_separation_m / guidance.social_distance_m).clamp(0.0, 1.0);
         // In HF the intrusion cost gives way as the user gets away: a lost user fails the episode,
         // so at the lost distance only predicted collisions still rank the actions.
-        let floor = 0.15 + 0.85 * ev.lag.unwrap_or(0.0);
-        score *= floor + (1.0 - floor) * ratio.powi(4);
+        let floor = weights::INTRUSION_FLOOR + weights::INTRUSION_FLOOR_PER_LAG * ev.lag.unwrap_or(0.0);
+        score *= floor + (1.0 - floor) * ratio.powi(weights::INTRUSION_POWER);
     }
     if !ev.norm_ok {
-        score *= 0.3;
+        score *= weights::NORM;
     }
     if !ev.speed_ok {
-        score *= 0.2;
+        score *= weights::SPEEDING;
     }
     if ev.follow_ok == Some(false) {
         // Outside the follow band (or behind the user's back) after the tick: every HF action
         // before the user is reached pays it alike, so it only ranks actions once following.
-        score *= 0.6;
+        score *= weights::OUTSIDE_FOLLOW_BAND;
     }
     score.clamp(0.0, 1.0)
 }

@@ -43,14 +43,21 @@ pub fn paper_graph() -> GraphSpec {
         (CHECKLIST_PAIR, "checklist_pair", Operation::Generate, 1, vec![]),
         (SCORE_RL, "score_rl", Operation::Score, 2, vec![CHECKLIST_RL, CHECKLIST_PAIR]),
         (SCORE_LM, "score_lm", Operation::Score, 2, vec![CHECKLIST_LM, CHECKLIST_PAIR]),
-        (AGGREGATE, "aggregate", Operation::Aggregate, 3, vec![SCORE_RL, SCORE_LM, CHECKLIST_RL, CHECKLIST_LM]),
+        (
+            AGGREGATE,
+            "aggregate",
+            Operation::Aggregate,
+            3,
+            vec![SCORE_RL, SCORE_LM, CHECKLIST_RL, CHECKLIST_LM],
+        ),
         (REFINE, "refine", Operation::Refine, 4, vec![AGGREGATE, CHECKLIST_PAIR]),
         // Refine first: on a tie the refined weights are kept.
         (KEEP_BEST, "keep_best", Operation::KeepBest, 4, vec![REFINE, AGGREGATE]),
     ];
     for (expected, name, op, layer, deps) in nodes {
         // A constant table: any mistake in it fails every test that runs the LFM, at once.
-        let id = g.add(name, op, layer, &deps).unwrap_or_else(|e| panic!("the paper graph is malformed: {e}"));
+        let id =
+            g.add(name, op, layer, &deps).unwrap_or_else(|e| panic!("the paper graph is malformed: {e}"));
         assert_eq!(id, expected, "node `{name}` must have the id of its constant");
     }
     g

@@ -26,16 +26,16 @@ const REFINE_GRID: u32 = 4;
 /// 0.968). A margin this size leaves the blend only when it breaks a rule another pair keeps
 /// (predicted collision, pedestrian-first, speed, the follow band). The graph's KeepBest still
 /// takes the aggregate's weights (proportional to the two scores) when they score higher than the
-/// pair Refine kept. Chosen on those seeds among 0.02 to 0.5 (see docs/results.md).
+/// pair Refine kept. Chosen on those seeds among 0.02 to 0.5.
 pub const REFINE_MARGIN: f64 = 0.3;
 /// a_LM's share of the blend Refine starts from, in P2P ...
 pub const START_LM_SHARE_P2P: f64 = 0.65;
-/// ... and in HF. Until session 5 both were 0.5. Chosen on seeds 4000..4999 (1,000 episodes per
+/// ... and in HF. Chosen on seeds 4000..4999 (1,000 episodes per
 /// task) among shares 0.2 to 1.0: SALM's HF SS was 79.96 / 80.49 / 80.05 / 79.20 at 0.2 / 0.35 /
 /// 0.5 / 0.65; its P2P SS was 84.71 / 84.93 / 85.05 / 84.16 / 84.50 at 0.5 / 0.65 / 0.8 / 0.9 / 1.0.
 /// Following a user, more of the RLNM gives a smoother ride (HF jerk 2.95 -> 2.82 m/s^3). Crossing
 /// to a goal, more of the planner gets there sooner (P2P time efficiency 0.756 -> 0.770). Confirmed
-/// on seeds 10000..10999: average SS 81.47 -> 82.02 (docs/results.md).
+/// on seeds 10000..10999 against 0.5 for both: average SS 81.47 -> 82.02.
 pub const START_LM_SHARE_HF: f64 = 0.35;
 
 /// The weights Refine starts from for `task`.
