@@ -6,10 +6,9 @@
 use std::collections::BTreeMap;
 
 use crowdsim::{Field, Guidance, Observation, Point};
-use futures_util::FutureExt;
 
 use super::EpisodeError;
-use crate::guidance::{Clamp, GuidanceParser, ParseContext, ParseError};
+use crate::guidance::{Applied, Clamp, GuidanceParser, ParseContext, apply_sentence};
 use crate::memory::{Channel, FeedbackRecord, Store, now_ms};
 
 /// The stored result of one sentence.
@@ -41,44 +40,8 @@ pub(super) async fn interpret(
     let received_at_ms = now_ms();
     let (current, earlier) = s.history.split_last().expect("an episode always has a guidance version");
     let ctx = ParseContext { landmarks: s.landmarks, history: earlier, observation: s.observation };
-    // A parser that panics is a parser that failed: the sentence is stored with the error and the
-    // guidance stays, rather than the panic ending the episode's actor.
-    let parsed = std::panic::AssertUnwindSafe(parser.parse(s.text, current, ctx)).catch_unwind().await;
-    let parsed = parsed.unwrap_or_else(|panic| {
-        let why = panic
-            .downcast_ref::<&str>()
-            .map(|s| s.to_string())
-            .or_else(|| panic.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "no message".into());
-        tracing::error!(parser = parser.name(), panic = %why, "the guidance parser panicked");
-        Err(ParseError::Backend(format!("the parser stopped unexpectedly ({why})")))
-    });
-    let (next, changed, understood, clamped, error) = match parsed {
-        Ok(outcome) => {
-            let clamped = outcome.clamped.clone();
-            match current.apply(&outcome.patch) {
-                Ok((next, changed)) => (next, changed, outcome.understood, clamped, None),
-                // The parser promised in-range values; if one slips through it is refused whole.
-                Err(e) => (
-                    current.clone(),
-                    vec![],
-                    format!("Not understood: the parser proposed an invalid value ({e}); nothing changed."),
-                    clamped,
-                    Some(e.to_string()),
-                ),
-            }
-        }
-        Err(e) => {
-            metrics::counter!("salm_errors_total", "role" => "guidance").increment(1);
-            (
-                current.clone(),
-                vec![],
-                "Not understood: the guidance parser failed; nothing changed.".to_string(),
-                vec![],
-                Some(e.to_string()),
-            )
-        }
-    };
+    let Applied { next, changed, understood, clamped, error } =
+        apply_sentence(parser, s.text, current, ctx).await;
     let record = FeedbackRecord {
         episode_id: s.episode_id.to_string(),
         channel: s.channel,
@@ -101,7 +64,7 @@ pub(super) async fn interpret(
 mod tests {
     use super::*;
     use crate::control::Mode;
-    use crate::guidance::ParseOutcome;
+    use crate::guidance::{ParseError, ParseOutcome};
     use crate::memory::NewEpisode;
 
     struct Panicking;

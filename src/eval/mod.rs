@@ -63,12 +63,10 @@ pub async fn run_episode_observed(
         let obs = env.observation();
         for utterance in env.take_utterances() {
             let ctx = ParseContext { landmarks: env.landmarks(), history: &history, observation: Some(&obs) };
-            // A parser failure leaves the guidance as it was, exactly as in the service.
-            if let Ok(outcome) = parser.parse(&utterance.text, &guidance, ctx).await
-                && let Ok((next, changed)) = guidance.apply(&outcome.patch)
-                && !changed.is_empty()
-            {
-                history.push(std::mem::replace(&mut guidance, next));
+            // Exactly as in the service: a failure leaves the guidance as it was.
+            let applied = crate::guidance::apply_sentence(parser, &utterance.text, &guidance, ctx).await;
+            if !applied.changed.is_empty() {
+                history.push(std::mem::replace(&mut guidance, applied.next));
             }
         }
         let decision = navigator.decide(&obs, &guidance).await;

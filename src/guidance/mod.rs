@@ -29,6 +29,73 @@ pub struct HiddenCharacter {
     pub at: usize,
 }
 
+/// What one sentence did to the guidance (`apply_sentence`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Applied {
+    /// The guidance afterwards: the current one when nothing changed.
+    pub next: Guidance,
+    pub changed: Vec<Field>,
+    /// What the user is told.
+    pub understood: String,
+    pub clamped: Vec<Clamp>,
+    /// Why nothing changed, when the parser failed or proposed a value the guidance refuses.
+    pub error: Option<String>,
+}
+
+/// Parse, apply, and refuse: the one way a sentence changes guidance, in the server and in the
+/// harness alike. A parser failure, a panic in the parser, or a patch `Guidance::apply` refuses
+/// leaves the guidance as it was, with the reason in `error`.
+pub async fn apply_sentence(
+    parser: &dyn GuidanceParser,
+    text: &str,
+    current: &Guidance,
+    ctx: ParseContext<'_>,
+) -> Applied {
+    use futures_util::FutureExt;
+    let parsed = std::panic::AssertUnwindSafe(parser.parse(text, current, ctx)).catch_unwind().await;
+    let parsed = parsed.unwrap_or_else(|panic| {
+        let why = panic
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| panic.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "no message".into());
+        tracing::error!(parser = parser.name(), panic = %why, "the guidance parser panicked");
+        Err(ParseError::Backend(format!("the parser stopped unexpectedly ({why})")))
+    });
+    let unchanged = |understood: String, clamped, error: String| Applied {
+        next: current.clone(),
+        changed: vec![],
+        understood,
+        clamped,
+        error: Some(error),
+    };
+    match parsed {
+        Ok(outcome) => match current.apply(&outcome.patch) {
+            Ok((next, changed)) => Applied {
+                next,
+                changed,
+                understood: outcome.understood,
+                clamped: outcome.clamped,
+                error: None,
+            },
+            // The parser promised in-range values; if one slips through it is refused whole.
+            Err(e) => unchanged(
+                format!("Not understood: the parser proposed an invalid value ({e}); nothing changed."),
+                outcome.clamped,
+                e.to_string(),
+            ),
+        },
+        Err(e) => {
+            metrics::counter!("salm_errors_total", "role" => "guidance").increment(1);
+            unchanged(
+                "Not understood: the guidance parser failed; nothing changed.".into(),
+                vec![],
+                e.to_string(),
+            )
+        }
+    }
+}
+
 /// Why a sentence is refused before any parser sees it.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum SentenceError {
