@@ -76,6 +76,7 @@ fn describe_metrics() {
     use metrics::{Unit, describe_counter, describe_gauge, describe_histogram};
     describe_gauge!("salm_episodes_active", "Episodes with a running actor");
     describe_gauge!("salm_ws_connections", "Open episode WebSockets");
+    describe_counter!("salm_connections_refused_total", "TCP connections closed at once: max_connections were open");
     describe_counter!("salm_observations_total", "Observations received");
     describe_counter!("salm_observations_dropped_total", "Observations replaced by a newer one before use");
     describe_counter!("salm_commands_dropped_total", "Commands not sent because the client was not reading");
@@ -222,6 +223,10 @@ impl Server {
             .await
             .map_err(|source| AppError::Bind { addr: settings.bind, source })?;
         let addr = listener.local_addr().map_err(|source| AppError::Bind { addr: settings.bind, source })?;
+        let connection_limits = api::listener::ConnectionLimits {
+            header_timeout: std::time::Duration::from_millis(settings.header_timeout_ms),
+            max_connections: settings.max_connections,
+        };
         let mut stop = shutdown.clone();
         let task = tokio::spawn(async move {
             // Histograms and summaries age out only when upkeep runs; without an HTTP listener
@@ -238,10 +243,7 @@ impl Server {
                 let _ = stop.wait_for(|s| *s).await;
                 ready.store(false, Ordering::Relaxed);
             };
-            let service = router.into_make_service_with_connect_info::<SocketAddr>();
-            if let Err(e) = axum::serve(listener, service).with_graceful_shutdown(signal).await {
-                tracing::error!(error = %e, "server failed");
-            }
+            api::listener::serve(listener, router, connection_limits, signal).await;
             registry.shutdown().await;
             if let Err(e) = writer.close().await {
                 tracing::warn!(error = %e, "step writer was already closed");

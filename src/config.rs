@@ -118,6 +118,12 @@ settings! {
         bind: SocketAddr = SocketAddr::from(([127, 0, 0, 1], 8080)), "SALM_BIND";
         /// SQLite database file (created with its migrations if missing; WAL mode).
         db: PathBuf = PathBuf::from("salm.db"), "SALM_DB";
+        /// A connection must send a request's headers within this many milliseconds of opening (or of
+        /// its previous response), or it is closed.
+        header_timeout_ms: u64 = 10_000, "SALM_HEADER_TIMEOUT_MS";
+        /// Most TCP connections open at once (a robot's WebSocket is one); a connection beyond it is
+        /// closed at once and counted (`salm_connections_refused_total`).
+        max_connections: usize = 8192, "SALM_MAX_CONNECTIONS";
         /// Deadline for one REST request, milliseconds (feedback may wait for an LLM parser).
         request_timeout_ms: u64 = 15_000, "SALM_REQUEST_TIMEOUT_MS";
         /// Largest REST request body, bytes (413 above it).
@@ -238,6 +244,9 @@ impl Settings {
         if self.request_timeout_ms == 0 {
             return invalid("request_timeout_ms", "must be positive");
         }
+        if self.header_timeout_ms == 0 {
+            return invalid("header_timeout_ms", "must be positive");
+        }
         if self.body_limit_bytes < 1024 {
             return invalid("body_limit_bytes", "must be at least 1024");
         }
@@ -255,6 +264,7 @@ impl Settings {
             ("feedback_per_minute", self.feedback_per_minute as usize),
             ("feedback_burst", self.feedback_burst as usize),
             ("max_active_episodes", self.max_active_episodes),
+            ("max_connections", self.max_connections),
         ] {
             if v == 0 {
                 return invalid(name, "must be at least 1");

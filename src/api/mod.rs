@@ -6,6 +6,7 @@
 pub mod auth;
 pub mod error;
 pub mod frames;
+pub mod listener;
 pub mod openapi;
 pub mod rest;
 pub mod socket;
