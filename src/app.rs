@@ -76,7 +76,10 @@ fn describe_metrics() {
     use metrics::{Unit, describe_counter, describe_gauge, describe_histogram};
     describe_gauge!("salm_episodes_active", "Episodes with a running actor");
     describe_gauge!("salm_ws_connections", "Open episode WebSockets");
-    describe_counter!("salm_connections_refused_total", "TCP connections closed at once: max_connections were open");
+    describe_counter!(
+        "salm_connections_refused_total",
+        "TCP connections closed at once: max_connections were open"
+    );
     describe_counter!("salm_observations_total", "Observations received");
     describe_counter!("salm_observations_dropped_total", "Observations replaced by a newer one before use");
     describe_counter!("salm_commands_dropped_total", "Commands not sent because the client was not reading");

@@ -15,7 +15,9 @@ use super::AppState;
 use super::auth::Caller;
 use super::error::{ApiError, ErrorBody, Json, Query};
 use crate::control::Mode;
-use crate::episode::{Channel, CreateEpisode, EpisodeRow, EpisodeView, FeedbackReply, Lookup, MemoryPage};
+use crate::episode::{
+    Channel, CreateEpisode, EpisodeRow, EpisodeView, FeedbackReply, Lookup, MemoryCursor, MemoryPage,
+};
 
 /// Largest page of `GET /v1/episodes/{id}/memory`, and the default.
 const MAX_PAGE: u32 = 1000;
@@ -49,7 +51,11 @@ pub struct FeedbackRequest {
 pub struct MemoryQuery {
     /// Return steps with `seq` greater than this.
     pub after: Option<u64>,
-    /// Page size, 1 to 1000 (default 100).
+    /// Return guidance versions after this version.
+    pub versions_after: Option<u32>,
+    /// Return feedback with `id` greater than this.
+    pub feedback_after: Option<i64>,
+    /// Page size of each list, 1 to 1000 (default 100).
     pub limit: Option<u32>,
 }
 
@@ -247,7 +253,12 @@ pub async fn get_memory(
     }
     let caller = Caller::from_request(&state, &headers, None)?;
     state.registry.check_access(&id, |digest| caller.may(digest)).await?;
-    Ok(axum::Json(state.registry.memory_page(&id, q.after, limit).await?))
+    let at = MemoryCursor {
+        steps_after: q.after,
+        versions_after: q.versions_after,
+        feedback_after: q.feedback_after,
+    };
+    Ok(axum::Json(state.registry.memory_page(&id, at, limit).await?))
 }
 
 #[utoipa::path(get, path = "/v1/episodes/{id}/ws", tag = "stream",

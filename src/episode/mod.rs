@@ -124,16 +124,29 @@ pub enum Outbound {
     Error(Notice),
 }
 
-/// One page of an episode's memory (`Registry::memory_page`).
+/// Where a memory page starts: after these, in each of the three lists (`None`: from the start).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct MemoryCursor {
+    pub steps_after: Option<u64>,
+    pub versions_after: Option<u32>,
+    pub feedback_after: Option<i64>,
+}
+
+/// One page of an episode's memory (`Registry::memory_page`): up to `limit` of each list. Each
+/// `next_*` is `null` once its list held fewer than `limit` (a list that is exactly full still
+/// carries it, so its last page may be empty).
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct MemoryPage {
     pub episode_id: String,
     pub guidance_versions: Vec<GuidanceVersionRow>,
     pub feedback: Vec<FeedbackRow>,
     pub steps: Vec<StepRow>,
-    /// Pass as `after` for the next page; `null` once a page holds fewer steps than asked for (a
-    /// page that is exactly full still carries it, so the last page may be empty).
+    /// Pass as `after` for the next page of steps.
     pub next_after: Option<u64>,
+    /// Pass as `versions_after` for the next page of guidance versions.
+    pub next_versions_after: Option<u32>,
+    /// Pass as `feedback_after` for the next page of feedback.
+    pub next_feedback_after: Option<i64>,
 }
 
 /// The answer to a feedback sentence, after it and its guidance version are stored.

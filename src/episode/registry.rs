@@ -14,7 +14,7 @@ use tokio::task::JoinHandle;
 
 use super::actor::{ActorInit, Bucket, EpisodeMeta, spawn};
 use super::feedback::{Sentence, interpret};
-use super::{CreateEpisode, EpisodeError, EpisodeHandle, EpisodeView, MemoryPage};
+use super::{CreateEpisode, EpisodeError, EpisodeHandle, EpisodeView, MemoryCursor, MemoryPage};
 use crate::control::{Method, Mode, Navigator};
 use crate::guidance::GuidanceParser;
 use crate::memory::{Channel, EpisodeRow, EpisodeStatus, NewEpisode, StepWriter, Store, now_ms};
@@ -115,24 +115,30 @@ impl Registry {
         }
     }
 
-    /// One page of an episode's memory: every guidance version and feedback sentence, and up to
-    /// `limit` steps after `after`. Read-your-writes: steps the writer still holds are committed
-    /// first. The caller has been checked with `check_access`.
+    /// One page of an episode's memory: up to `limit` guidance versions, feedback sentences and
+    /// steps after `at`. Read-your-writes: steps the writer still holds are committed first. The
+    /// caller has been checked with `check_access`.
     pub async fn memory_page(
         &self,
         id: &str,
-        after: Option<u64>,
+        at: MemoryCursor,
         limit: u32,
     ) -> Result<MemoryPage, EpisodeError> {
         self.writer.flush().await?;
-        let steps = self.store.steps(id, after, limit).await?;
-        let next_after = (steps.len() as u32 == limit).then(|| steps.last().map(|s| s.seq)).flatten();
+        let steps = self.store.steps(id, at.steps_after, limit).await?;
+        let guidance_versions = self.store.guidance_versions_after(id, at.versions_after, limit).await?;
+        let feedback = self.store.feedback_after(id, at.feedback_after, limit).await?;
+        fn next<T, K>(rows: &[T], limit: u32, key: impl Fn(&T) -> K) -> Option<K> {
+            (rows.len() as u32 == limit).then(|| rows.last().map(key)).flatten()
+        }
         Ok(MemoryPage {
             episode_id: id.to_string(),
-            guidance_versions: self.store.guidance_versions(id).await?,
-            feedback: self.store.feedback(id).await?,
+            next_after: next(&steps, limit, |s| s.seq),
+            next_versions_after: next(&guidance_versions, limit, |v| v.version),
+            next_feedback_after: next(&feedback, limit, |f| f.id),
+            guidance_versions,
+            feedback,
             steps,
-            next_after,
         })
     }
 

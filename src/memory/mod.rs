@@ -210,6 +210,42 @@ impl Store {
         rows.into_iter().map(FeedbackRow::try_from).collect()
     }
 
+    /// Up to `limit` guidance versions after version `after`, in order.
+    pub async fn guidance_versions_after(
+        &self,
+        id: &str,
+        after: Option<u32>,
+        limit: u32,
+    ) -> Result<Vec<GuidanceVersionRow>, MemoryError> {
+        let rows = sqlx::query_as::<_, records::RawGuidanceVersion>(
+            "SELECT * FROM guidance_versions WHERE episode_id = ? AND version > ? ORDER BY version LIMIT ?",
+        )
+        .bind(id)
+        .bind(after.map_or(-1, i64::from))
+        .bind(i64::from(limit))
+        .fetch_all(&self.pool)
+        .await?;
+        rows.into_iter().map(GuidanceVersionRow::try_from).collect()
+    }
+
+    /// Up to `limit` feedback sentences with `id > after`, oldest first.
+    pub async fn feedback_after(
+        &self,
+        id: &str,
+        after: Option<i64>,
+        limit: u32,
+    ) -> Result<Vec<FeedbackRow>, MemoryError> {
+        let rows = sqlx::query_as::<_, records::RawFeedback>(
+            "SELECT * FROM feedback WHERE episode_id = ? AND id > ? ORDER BY id LIMIT ?",
+        )
+        .bind(id)
+        .bind(after.unwrap_or(-1))
+        .bind(i64::from(limit))
+        .fetch_all(&self.pool)
+        .await?;
+        rows.into_iter().map(FeedbackRow::try_from).collect()
+    }
+
     /// Up to `limit` steps with `seq > after`, in order.
     pub async fn steps(&self, id: &str, after: Option<u64>, limit: u32) -> Result<Vec<StepRow>, MemoryError> {
         let after = after.map(|a| a as i64).unwrap_or(-1);
