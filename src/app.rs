@@ -76,6 +76,7 @@ fn describe_metrics() {
     use metrics::{Unit, describe_counter, describe_gauge, describe_histogram};
     describe_gauge!("salm_episodes_active", "Episodes with a running actor");
     describe_gauge!("salm_ws_connections", "Open episode WebSockets");
+    describe_counter!("salm_episodes_deleted_total", "Ended episodes deleted by retention");
     describe_counter!(
         "salm_connections_refused_total",
         "TCP connections closed at once: max_connections were open"
@@ -96,6 +97,9 @@ fn describe_metrics() {
     describe_counter!("salm_steps_dropped_total", "Steps lost (writer queue full or write failed)");
     describe_counter!("salm_llm_records_dropped_total", "LLM call records lost");
 }
+
+/// How often the retention job looks for ended episodes past `retention_days`.
+const RETENTION_EVERY: std::time::Duration = std::time::Duration::from_secs(3600);
 
 /// A running server.
 pub struct Server {
@@ -230,6 +234,24 @@ impl Server {
             header_timeout: std::time::Duration::from_millis(settings.header_timeout_ms),
             max_connections: settings.max_connections,
         };
+        let retention = (settings.retention_days > 0).then(|| {
+            let store = store.clone();
+            let keep_ms = i64::from(settings.retention_days) * 86_400_000;
+            tokio::spawn(async move {
+                let mut tick = tokio::time::interval(RETENTION_EVERY);
+                loop {
+                    tick.tick().await;
+                    match store.delete_ended_before(crate::memory::now_ms() - keep_ms).await {
+                        Ok(0) => {}
+                        Ok(n) => {
+                            metrics::counter!("salm_episodes_deleted_total").increment(n);
+                            tracing::info!(episodes = n, "retention: deleted ended episodes");
+                        }
+                        Err(e) => tracing::warn!(error = %e, "retention pass failed; the next one retries"),
+                    }
+                }
+            })
+        });
         let mut stop = shutdown.clone();
         let task = tokio::spawn(async move {
             // Histograms and summaries age out only when upkeep runs; without an HTTP listener
@@ -247,6 +269,9 @@ impl Server {
                 ready.store(false, Ordering::Relaxed);
             };
             api::listener::serve(listener, router, connection_limits, signal).await;
+            if let Some(job) = retention {
+                job.abort();
+            }
             registry.shutdown().await;
             if let Err(e) = writer.close().await {
                 tracing::warn!(error = %e, "step writer was already closed");

@@ -161,6 +161,9 @@ settings! {
         /// An active episode with no WebSocket and no call for this long, seconds, is ended (its
         /// memory is kept); 0 keeps episodes until they are ended.
         episode_idle_s: u64 = 3600, "SALM_EPISODE_IDLE_S";
+        /// Ended episodes older than this many days are deleted with their steps, feedback and
+        /// guidance versions (checked hourly); `0` keeps everything.
+        retention_days: u32 = 0, "SALM_RETENTION_DAYS";
         /// Active episodes one client address may hold (429 above it; `0` no limit).
         max_episodes_per_client: usize = 1000, "SALM_MAX_EPISODES_PER_CLIENT";
         /// Episodes one client address may create per minute, on average, in bursts of up to a

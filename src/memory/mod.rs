@@ -438,6 +438,35 @@ impl Store {
         Ok(n as u64)
     }
 
+    /// Retention: deletes every episode that ended before `cutoff_ms`, with its steps, feedback and
+    /// guidance versions, and the LLM call records started before it; active episodes are never
+    /// touched. Returns how many episodes went. The freed pages are reused by later writes (the
+    /// file does not shrink; `VACUUM` on a stopped server returns them to the disk).
+    pub async fn delete_ended_before(&self, cutoff_ms: i64) -> Result<u64, MemoryError> {
+        let mut tx = self.pool.begin().await?;
+        let old = "SELECT id FROM episodes WHERE status = 'ended' AND ended_at_ms < ?";
+        for table in ["steps", "guidance_versions", "feedback"] {
+            sqlx::query(&format!("DELETE FROM {table} WHERE episode_id IN ({old})"))
+                .bind(cutoff_ms)
+                .execute(&mut *tx)
+                .await?;
+        }
+        let gone = sqlx::query("DELETE FROM episodes WHERE status = 'ended' AND ended_at_ms < ?")
+            .bind(cutoff_ms)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+        sqlx::query("DELETE FROM llm_calls WHERE started_at_ms < ?")
+            .bind(cutoff_ms)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        // Keeps the WAL from growing with the deletions; the planner's statistics stay current.
+        sqlx::query("PRAGMA wal_checkpoint(PASSIVE)").execute(&self.pool).await?;
+        sqlx::query("PRAGMA optimize").execute(&self.pool).await?;
+        Ok(gone)
+    }
+
     /// A trivial query: the database answers.
     pub async fn ping(&self) -> Result<(), MemoryError> {
         sqlx::query("SELECT 1").execute(&self.pool).await?;
@@ -516,6 +545,43 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(&dir.path().join("m.db")).await.unwrap();
         (dir, store)
+    }
+
+    #[tokio::test]
+    async fn retention_deletes_only_episodes_that_ended_before_the_cutoff() {
+        let (_dir, store) = store().await;
+        let landmarks = BTreeMap::new();
+        let g = Guidance::default_for(Task::P2p);
+        for (id, ended) in [("old", Some(100)), ("recent", Some(5_000)), ("live", None)] {
+            store.create_episode(&NewEpisode { id, ..episode(&landmarks) }, &g).await.unwrap();
+            let fb = FeedbackRecord {
+                episode_id: id.into(),
+                channel: Channel::Rest,
+                text: "slow down".into(),
+                parser: "offline".into(),
+                understood: "nothing".into(),
+                changed: vec![],
+                clamped: vec![],
+                guidance_version: 1,
+                error: None,
+                received_at_ms: 2,
+            };
+            store.commit_feedback(&fb, None).await.unwrap();
+            if let Some(at) = ended {
+                store.end_episode(id, at).await.unwrap();
+            }
+        }
+        assert_eq!(store.delete_ended_before(1_000).await.unwrap(), 1);
+        assert!(store.episode("old").await.unwrap().is_none());
+        assert!(
+            store.feedback("old").await.unwrap().is_empty()
+                && store.guidance_versions("old").await.unwrap().is_empty()
+        );
+        for kept in ["recent", "live"] {
+            assert!(store.episode(kept).await.unwrap().is_some(), "{kept} is kept");
+            assert_eq!(store.feedback(kept).await.unwrap().len(), 1);
+        }
+        assert_eq!(store.delete_ended_before(1_000).await.unwrap(), 0, "nothing twice");
     }
 
     fn episode<'a>(landmarks: &'a BTreeMap<String, Point>) -> NewEpisode<'a> {
