@@ -3,7 +3,7 @@
 
 mod common;
 
-use serde_json::{Value, json};
+use serde_json::json;
 
 #[tokio::test]
 async fn versions_and_feedback_come_in_pages_of_limit() {
