@@ -50,4 +50,25 @@ mod tests {
     fn every_subcommand_has_unique_well_formed_arguments() {
         super::Cli::command().debug_assert();
     }
+
+    /// Every flag of every subcommand (nested ones included), as `salm <cmd> <sub> --flag`, that has no
+    /// help text.
+    fn undocumented(cmd: &clap::Command, path: &str, out: &mut Vec<String>) {
+        for arg in cmd.get_arguments() {
+            let builtin = matches!(arg.get_id().as_str(), "help" | "version");
+            if !builtin && !arg.is_positional() && arg.get_help().is_none() && arg.get_long_help().is_none() {
+                out.push(format!("{path} --{}", arg.get_long().unwrap_or(arg.get_id().as_str())));
+            }
+        }
+        for sub in cmd.get_subcommands() {
+            undocumented(sub, &format!("{path} {}", sub.get_name()), out);
+        }
+    }
+
+    #[test]
+    fn every_flag_of_every_subcommand_has_help_text() {
+        let mut missing = Vec::new();
+        undocumented(&super::Cli::command(), "salm", &mut missing);
+        assert!(missing.is_empty(), "flags without a doc comment:\n{}", missing.join("\n"));
+    }
 }

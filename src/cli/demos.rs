@@ -30,6 +30,7 @@ pub enum DemosCommand {
     Record(RecordArgs),
     /// Print how many demonstrations the database holds.
     Count {
+        /// SQLite database to count in.
         #[arg(long, env = "SALM_DB", default_value = "salm.db")]
         db: PathBuf,
     },
@@ -46,13 +47,16 @@ pub struct RecordArgs {
     /// p2p, hf, or both when absent.
     #[arg(long)]
     pub task: Option<Task>,
+    /// Seed of the first episode (away from the evaluation seeds, which start at 0).
     #[arg(long, default_value_t = 10_000)]
     pub seed: u64,
     /// Keep every k-th step of an episode.
     #[arg(long, default_value_t = 2)]
     pub every: u64,
+    /// SQLite database to add the demonstrations to (the server's `--db`).
     #[arg(long, env = "SALM_DB", default_value = "salm.db")]
     pub db: PathBuf,
+    /// Scenario TOML file (default: the committed circle crossing).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
     #[command(flatten)]

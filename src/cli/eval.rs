@@ -23,6 +23,7 @@ pub struct Args {
     /// Number of episodes; episode i uses seed `seed + i`.
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
+    /// Seed of the first episode (scene, crowd and sentences).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Write the JSON report here.

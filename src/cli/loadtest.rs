@@ -25,7 +25,7 @@ pub struct Args {
     #[arg(long, default_value_t = 10.0)]
     pub seconds: f64,
     /// Method to ask the server for (default: the server's default method).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(crate::control::Method::NAMES))]
     pub method: Option<String>,
     /// Task of every robot's episodes.
     #[arg(long, default_value = "p2p")]

@@ -24,7 +24,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Method to ask the server for (default: the server's default method).
-    #[arg(long)]
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(crate::control::Method::NAMES))]
     pub method: Option<String>,
     /// Scenario TOML file (default: the committed circle crossing).
     #[arg(long)]
