@@ -109,26 +109,41 @@ pub struct ModelPaths<'a> {
     pub library: Option<&'a Path>,
 }
 
-/// Loads the models a set of methods needs (each at most once) into `cfg`. A model that cannot be
-/// loaded is left out and its reason returned, so the methods that need it fail with that reason
-/// when built.
+/// Loads the models a set of methods needs (each at most once) into `cfg`; a relative path is found
+/// as `onnx::locate` says. A model that cannot be loaded is left out and its reason returned (each
+/// reason once), so the methods that need it fail when built.
 pub fn load_models(methods: &[Method], paths: ModelPaths, cfg: &mut NavigatorConfig) -> Vec<String> {
-    let mut problems = Vec::new();
+    // One missing runtime fails every model the same way: it is reported once.
+    let problems = std::cell::RefCell::new(Vec::new());
+    let report = |e: String| {
+        let mut problems = problems.borrow_mut();
+        if !problems.contains(&e) {
+            problems.push(e);
+        }
+    };
     let needed = |model: Model| methods.iter().any(|m| m.model() == Some(model));
-    let mut load = |path: &Path| {
-        let mut rlnm_cfg = RlnmConfig::new(path);
+    let load = |path: &Path| {
+        let mut rlnm_cfg = RlnmConfig::new(crate::onnx::locate(path));
         rlnm_cfg.library = paths.library.map(Path::to_path_buf);
-        rlnm::load(&rlnm_cfg).map_err(|e| problems.push(e.to_string())).ok()
+        rlnm::load(&rlnm_cfg).map_err(|e| report(e.to_string())).ok()
     };
     cfg.rlnm = needed(Model::Rlnm).then(|| load(paths.rlnm)).flatten();
     cfg.navistar = needed(Model::Navistar).then(|| load(paths.navistar)).flatten();
     cfg.cadrl = needed(Model::Cadrl)
-        .then(|| CadrlEngine::load(paths.cadrl, paths.library).map_err(|e| problems.push(e.to_string())).ok())
+        .then(|| {
+            CadrlEngine::load(&crate::onnx::locate(paths.cadrl), paths.library)
+                .map_err(|e| report(e.to_string()))
+                .ok()
+        })
         .flatten();
     cfg.srnn = needed(Model::Srnn)
-        .then(|| SrnnEngine::load(paths.srnn, paths.library).map_err(|e| problems.push(e.to_string())).ok())
+        .then(|| {
+            SrnnEngine::load(&crate::onnx::locate(paths.srnn), paths.library)
+                .map_err(|e| report(e.to_string()))
+                .ok()
+        })
         .flatten();
-    problems
+    problems.into_inner()
 }
 
 /// `model`'s engine from `cfg`, or why `method` cannot run.
@@ -136,7 +151,7 @@ fn loaded<E: Clone>(method: Method, model: Model, engine: &Option<E>) -> Result<
     engine.clone().ok_or_else(|| BuildError::Unavailable {
         method,
         reason: format!(
-            "the {} model is not loaded (see models/README.md; the server logs why at start)",
+            "the {} model did not load (its reason is reported when the models load; see models/README.md)",
             model.label()
         ),
     })
