@@ -174,3 +174,26 @@ async fn after_kill_9_no_step_number_a_robot_has_seen_is_issued_again() {
     assert!(after.iter().all(|s| *s > last_seen), "seen up to {last_seen}, then {after:?}");
     assert!(after.windows(2).all(|w| w[1] == w[0] + 1), "{after:?}");
 }
+
+#[test]
+fn serve_logs_plain_text_to_a_pipe_and_a_missing_runtime_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut child = salm()
+        .args(["serve", "--bind", "127.0.0.1:0", "--ort-library"])
+        .arg(dir.path().join("libonnxruntime.so.1.31.1"))
+        .arg("--db")
+        .arg(dir.path().join("salm.db"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("salm serve starts");
+    let mut stdout = BufReader::new(child.stdout.take().expect("stdout")).lines();
+    while !stdout.next().expect("salm serve printed its address").unwrap().starts_with("salm listening") {}
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let mut log = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut log).unwrap();
+    assert!(log.contains("WARN"), "{log}");
+    assert!(!log.contains('\x1b'), "no colour codes in a pipe: {log:?}");
+    assert_eq!(log.matches("cannot load the ONNX Runtime library").count(), 1, "{log}");
+}

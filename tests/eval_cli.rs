@@ -126,6 +126,91 @@ fn sim_with_a_method_includes_the_robot() {
     assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
     let csv = std::fs::read_to_string(&out).unwrap();
     assert!(csv.lines().nth(1).unwrap().starts_with("0,0.0000,-1,robot,"));
+    let summary = String::from_utf8_lossy(&status.stdout);
+    assert!(
+        summary.starts_with("sim: wrote ")
+            && summary.contains(&format!(" steps of orca on p2p to {} (", out.display()))
+            && summary.contains(" at t="),
+        "one line says what was written where and how the episode ended: {summary}"
+    );
+}
+
+#[test]
+fn sim_without_a_method_says_what_it_wrote() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("humans.csv");
+    let status = salm().args(["sim", "--steps", "7", "--out"]).arg(&out).output().unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    assert_eq!(
+        String::from_utf8_lossy(&status.stdout),
+        format!("sim: wrote 7 steps of the humans alone to {}\n", out.display())
+    );
+}
+
+/// The ONNX Runtime library this test run uses: `ORT_DYLIB_PATH` (scripts/test sets it), else the
+/// wheel scripts/ort-lib installed in this checkout.
+fn runtime_library() -> std::path::PathBuf {
+    std::env::var_os("ORT_DYLIB_PATH")
+        .map(std::path::PathBuf::from)
+        .or_else(|| salm::onnx::venv_library(std::path::Path::new(env!("CARGO_MANIFEST_DIR"))))
+        .expect("an ONNX Runtime library: run scripts/ort-lib or set ORT_DYLIB_PATH")
+}
+
+/// `salm` started in `dir`, with no model path or runtime named by the environment.
+fn salm_in(dir: &std::path::Path) -> Command {
+    let mut cmd = salm();
+    cmd.current_dir(dir);
+    for var in ["ORT_DYLIB_PATH", "SALM_ORT_LIBRARY", "SALM_RLNM_MODEL", "SALM_NAVISTAR_MODEL"] {
+        cmd.env_remove(var);
+    }
+    cmd
+}
+
+#[test]
+fn run_from_another_folder_salm_finds_the_committed_model_and_the_wheel_scripts_ort_lib_installs() {
+    // A folder laid out as scripts/ort-lib leaves a checkout, without the models: the wheel is found
+    // from the working directory, the model from the checkout the binary was built in.
+    let dir = tempfile::tempdir().unwrap();
+    let capi = dir.path().join("target/ort-venv/lib/python3.12/site-packages/onnxruntime/capi");
+    std::fs::create_dir_all(&capi).unwrap();
+    std::os::unix::fs::symlink(runtime_library(), capi.join("libonnxruntime.so.1.31.1")).unwrap();
+    let out = salm_in(dir.path())
+        .args(["eval", "--method", "sa-rlnm", "--episodes", "1", "--humans", "2"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("sa-rlnm"));
+}
+
+#[test]
+fn a_method_whose_runtime_cannot_load_says_which_method_and_what_to_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("libonnxruntime.so.1.31.1");
+    let eval = salm_in(dir.path())
+        .args(["eval", "--method", "sa-rlnm", "--episodes", "1", "--ort-library"])
+        .arg(&missing)
+        .output()
+        .unwrap();
+    assert!(!eval.status.success());
+    let err = String::from_utf8_lossy(&eval.stderr);
+    assert!(err.contains("cannot run sa-rlnm") && err.contains("scripts/ort-lib"), "{err}");
+
+    let table = salm_in(dir.path())
+        .args(["table", "--episodes", "1", "--humans", "2", "--ort-library"])
+        .arg(&missing)
+        .output()
+        .unwrap();
+    assert!(table.status.success(), "{}", String::from_utf8_lossy(&table.stderr));
+    let err = String::from_utf8_lossy(&table.stderr);
+    let skipped: Vec<&str> = err.lines().filter(|l| l.starts_with("table: not running")).collect();
+    assert_eq!(skipped.len(), 1, "one line per reason: {err}");
+    assert!(skipped[0].contains("salm") && skipped[0].contains("scripts/ort-lib"), "{err}");
+    assert!(!err.contains("logs why"), "{err}");
+    let rows = String::from_utf8_lossy(&table.stdout);
+    assert!(
+        rows.contains("| ORCA | ") && rows.contains("| SALM (not run) |"),
+        "the baselines still run: {rows}"
+    );
 }
 
 #[test]

@@ -46,17 +46,49 @@ pub struct ModelArgs {
 }
 
 impl ModelArgs {
-    /// Loads what `methods` need into `cfg`; a model that is needed and cannot load is an error.
+    /// Loads what `methods` need into `cfg`; a model that is needed and cannot load is an error that
+    /// says which methods cannot run, why, and what to run.
     pub fn load_into(
         &self,
         methods: &[Method],
         cfg: &mut crate::navigator::NavigatorConfig,
     ) -> anyhow::Result<()> {
-        let problems = crate::navigator::load_models(methods, self.paths(), cfg);
-        if let Some(problem) = problems.first() {
+        if let Some((ruled_out, reason)) = self.runnable(methods).1.first() {
+            let names: Vec<&str> = ruled_out.iter().map(|m| m.name()).collect();
+            anyhow::bail!("cannot run {}: {reason}", names.join(", "));
+        }
+        if let Some(problem) = crate::navigator::load_models(methods, self.paths(), cfg).first() {
             anyhow::bail!("{problem}");
         }
         Ok(())
+    }
+
+    /// Which of `methods` can run with these models: the runnable ones, and for each reason a model
+    /// could not load, the methods it rules out. Each model is tried once.
+    pub fn runnable(&self, methods: &[Method]) -> (Vec<Method>, Vec<(Vec<Method>, String)>) {
+        let mut tried: Vec<(Option<crate::control::Model>, Option<String>)> = Vec::new();
+        let mut runnable = Vec::new();
+        let mut ruled_out: Vec<(Vec<Method>, String)> = Vec::new();
+        for &method in methods {
+            let model = method.model();
+            let problem = match tried.iter().find(|(m, _)| *m == model) {
+                Some((_, problem)) => problem.clone(),
+                None => {
+                    let mut probe = crate::navigator::NavigatorConfig::default();
+                    let problem = crate::navigator::load_models(&[method], self.paths(), &mut probe).pop();
+                    tried.push((model, problem.clone()));
+                    problem
+                }
+            };
+            match problem {
+                None => runnable.push(method),
+                Some(reason) => match ruled_out.iter_mut().find(|(_, r)| *r == reason) {
+                    Some((methods, _)) => methods.push(method),
+                    None => ruled_out.push((vec![method], reason)),
+                },
+            }
+        }
+        (runnable, ruled_out)
     }
 
     pub fn paths(&self) -> crate::navigator::ModelPaths<'_> {
@@ -145,11 +177,17 @@ pub async fn load_demos(path: Option<&Path>) -> anyhow::Result<Option<std::sync:
     Ok(Some(std::sync::Arc::new(DemoBank::new(demos))))
 }
 
-/// Logs to stderr, filtered by `RUST_LOG` (default `info`).
+/// Logs to stderr, filtered by `RUST_LOG` (default `info`), in colour only when stderr is a terminal
+/// (a log file or a pipe gets plain text).
 pub fn init_tracing() {
+    use std::io::IsTerminal;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .try_init();
 }
 
 /// The scenario at `path`, or `default`; `humans` overrides the count of a generated crowd.

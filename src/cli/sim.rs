@@ -11,7 +11,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args as ClapArgs;
 use crowdsim::env::{AgentKind, Env};
-use crowdsim::metrics::StepRecord;
+use crowdsim::metrics::{Outcome, StepRecord};
 use crowdsim::orca::{Obstacles, OrcaAgent, OrcaParams, OrcaWorld};
 use crowdsim::{Task, Vec2, crowd, geometry::clamp_norm};
 use rand::SeedableRng;
@@ -33,11 +33,13 @@ pub struct Args {
     /// Drive a robot with this method; without it only the humans move.
     #[arg(long, value_parser = super::method_parser())]
     pub method: Option<Method>,
+    /// With `--method`: p2p (point to point) or hf (human following).
     #[arg(long, default_value = "p2p")]
     pub task: Task,
     /// Seed for generated crowds.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// CSV file for every agent's state per step (`step,t,agent,kind,px,py,vx,vy`).
     #[arg(long)]
     pub out: PathBuf,
     /// With `--method`: also write one row per step taken with the ground truth it was judged
@@ -62,8 +64,11 @@ fn row(csv: &mut String, step: usize, t: f64, agent: i64, kind: &str, p: Vec2, v
 pub async fn run(args: Args) -> anyhow::Result<()> {
     let scenario =
         super::load_scenario(args.scenario.as_deref(), None, crowdsim::scenario::Scenario::default_circle())?;
-    let (csv, judged) = match &args.method {
-        None => (humans_alone(&scenario, args.seed, args.steps)?, None),
+    let (csv, judged, (what, outcome)) = match &args.method {
+        None => {
+            let humans = humans_alone(&scenario, args.seed, args.steps)?;
+            (humans, None, (format!("{} steps of the humans alone", args.steps), String::new()))
+        }
         Some(method) => {
             let mut cfg = NavigatorConfig {
                 time_step: scenario.time_step,
@@ -72,14 +77,31 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
             };
             args.models.load_into(&[*method], &mut cfg)?;
             let env = with_robot(&scenario, *method, args.task, args.seed, args.steps, &cfg).await?;
-            (agents_csv(&env), args.judged.as_ref().map(|_| judged_csv(env.records())))
+            let summary = outcome_summary(&env, *method, args.task);
+            (agents_csv(&env), args.judged.as_ref().map(|_| judged_csv(env.records())), summary)
         }
     };
     std::fs::write(&args.out, csv).with_context(|| format!("writing --out {}", args.out.display()))?;
     if let (Some(path), Some(judged)) = (&args.judged, judged) {
         std::fs::write(path, judged).with_context(|| format!("writing --judged {}", path.display()))?;
     }
+    let judged = args.judged.as_ref().map(|p| format!(" and the judged steps to {}", p.display()));
+    println!("sim: wrote {what} to {}{}{outcome}", args.out.display(), judged.unwrap_or_default());
     Ok(())
+}
+
+/// `("<n> steps of <method> on <task>", " (<outcome> at t=<s> s)")`, for the line `run` prints.
+fn outcome_summary(env: &Env, method: Method, task: Task) -> (String, String) {
+    let steps = env.frames().len().saturating_sub(1);
+    let outcome = match env.outcome() {
+        Some(Outcome::Success) => "reached the goal",
+        Some(Outcome::Collision) => "collided",
+        Some(Outcome::Timeout) => "timed out",
+        Some(Outcome::LostUser) => "lost the user",
+        Some(Outcome::Error) => "the method failed",
+        None => "still running at --steps",
+    };
+    (format!("{steps} steps of {method} on {task}"), format!(" ({outcome} at t={:.2} s)", env.time()))
 }
 
 fn humans_alone(scenario: &crowdsim::scenario::Scenario, seed: u64, steps: usize) -> anyhow::Result<String> {

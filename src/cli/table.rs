@@ -16,15 +16,19 @@ use crate::navigator;
 
 #[derive(Debug, ClapArgs)]
 pub struct Args {
+    /// Episodes per method and task; episode i uses seed `seed + i`.
     #[arg(long, default_value_t = 50)]
     pub episodes: usize,
+    /// Seed of the first episode (scene, crowd and sentences).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Methods to run, comma-separated (default: every paper row this build has, in the paper's order).
     #[arg(long, value_delimiter = ',', value_parser = super::method_parser())]
     pub methods: Option<Vec<Method>>,
+    /// Write the table as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Write the table as Markdown here (what is printed).
     #[arg(long)]
     pub markdown: Option<PathBuf>,
     /// SVG bar chart of the average SR and SS, ours beside the paper's.
@@ -37,26 +41,20 @@ pub struct Args {
 pub async fn run(args: Args) -> anyhow::Result<()> {
     let super::Harness { scenario, navigator: mut cfg, parser, llm } =
         args.harness.setup_in(crowdsim::scenario::Scenario::navistar()).await?;
-    let mut skipped = Vec::new();
     let methods: Vec<Method> = match &args.methods {
-        Some(m) => {
-            args.harness.models.load_into(m, &mut cfg)?;
-            m.clone()
-        }
+        Some(m) => m.clone(),
         // Every paper row, in the paper's order; rows whose model cannot load are reported, not fatal.
         None => {
             let wanted: Vec<Method> = PAPER.iter().map(|r| r.method).collect();
-            for p in navigator::load_models(&wanted, args.harness.models.paths(), &mut cfg) {
-                eprintln!("table: {p}");
+            let (runnable, ruled_out) = args.harness.models.runnable(&wanted);
+            for (methods, reason) in ruled_out {
+                let names: Vec<&str> = methods.iter().map(|m| m.name()).collect();
+                eprintln!("table: not running {}: {reason}", names.join(", "));
             }
-            let mut available =
-                |m: Method| navigator::build(m, &cfg).map_err(|e| skipped.push(e.to_string())).is_ok();
-            wanted.into_iter().filter(|m| available(*m)).collect()
+            runnable
         }
     };
-    for reason in &skipped {
-        eprintln!("table: {reason}");
-    }
+    args.harness.models.load_into(&methods, &mut cfg)?;
     let bar = ProgressBar::new((methods.len() * 2 * args.episodes) as u64);
     bar.set_style(
         ProgressStyle::with_template("{msg:>16} [{bar:30}] {pos}/{len} episodes ({elapsed})")?
