@@ -58,10 +58,11 @@ def client(tmp_path_factory):
 
 
 def salm_binary(into: Path) -> Path:
-    """Builds `salm` and copies it to `into`, so another build in the same target directory cannot
-    replace it while it runs."""
+    """Builds `salm` (release, the profile scripts/serve and scripts/test build, so nothing new is
+    compiled after them) and copies it to `into`, so another build in the same target directory
+    cannot replace it while it runs."""
     build = subprocess.run(
-        ["cargo", "build", "--bin", "salm", "--locked", "--message-format=json-render-diagnostics"],
+        ["cargo", "build", "--release", "--bin", "salm", "--locked", "--message-format=json-render-diagnostics"],
         cwd=REPO, stdout=subprocess.PIPE, text=True, check=True,
     )
     built = None
