@@ -62,7 +62,8 @@ def salm_binary(into: Path) -> Path:
     compiled after them) and copies it to `into`, so another build in the same target directory
     cannot replace it while it runs."""
     build = subprocess.run(
-        ["cargo", "build", "--release", "--bin", "salm", "--locked", "--message-format=json-render-diagnostics"],
+        ["cargo", "build", "--release", "--bin", "salm", "--locked",
+         "--message-format=json-render-diagnostics"],
         cwd=REPO, stdout=subprocess.PIPE, text=True, check=True,
     )
     built = None
