@@ -31,16 +31,16 @@ fn lnm_input(o: Observation, g: &Guidance) -> LnmInput {
 
 async fn plan(o: Observation, g: &Guidance) -> Vec2 {
     let out = OfflineLnm::default().act(&lnm_input(o, g)).await.unwrap();
-    Vec2::new(out.velocity[0], out.velocity[1])
+    out.velocity
 }
 
 fn lfm_input(o: Observation, g: &Guidance, a_rl: [f64; 2], a_lm: [f64; 2]) -> LfmInput {
     LfmInput {
         history: vec![o],
         guidance: g.clone(),
-        a_rl,
-        a_lm,
-        recent_actions: vec![[0.8, 0.0], [0.8, 0.0]],
+        a_rl: Vec2::new(a_rl[0], a_rl[1]),
+        a_lm: Vec2::new(a_lm[0], a_lm[1]),
+        recent_actions: vec![Vec2::new(0.8, 0.0), Vec2::new(0.8, 0.0)],
         lnm_prompt: String::new(),
     }
 }

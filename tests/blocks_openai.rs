@@ -64,7 +64,7 @@ async fn the_lnm_sends_t_hri_and_returns_the_models_velocity() {
     let server = ScriptedLlm::start(vec![Reply::content(r#"{"vx": 0.4, "vy": 0.3}"#)]).await;
     let lnm = OpenAiLnm::new(client(&server.base_url, Duration::from_secs(2)), prompts());
     let out = lnm.act(&lnm_input()).await.unwrap();
-    assert_eq!(out.velocity, [0.4, 0.3]);
+    assert_eq!(out.velocity, crowdsim::Vec2::new(0.4, 0.3));
     assert_eq!(out.trace.backend, "openai:qwen2.5:7b");
     assert_eq!(out.trace.raw_answer.as_deref(), Some(r#"{"vx": 0.4, "vy": 0.3}"#));
     let user = server.received()[0].user().to_string();
@@ -199,9 +199,9 @@ fn lfm_input() -> LfmInput {
     LfmInput {
         history: vec![scene()],
         guidance: p2p_guidance(),
-        a_rl: [1.0, 0.0],
-        a_lm: [0.5, 0.5],
-        recent_actions: vec![[0.5, 0.0]],
+        a_rl: crowdsim::Vec2::new(1.0, 0.0),
+        a_lm: crowdsim::Vec2::new(0.5, 0.5),
+        recent_actions: vec![crowdsim::Vec2::new(0.5, 0.0)],
         lnm_prompt: "T_HRI text".into(),
     }
 }
@@ -290,7 +290,7 @@ async fn non_finite_proposals_are_refused_before_any_call() {
     let lfm =
         OpenAiLfm::new(client(&server.base_url, Duration::from_secs(2)), prompts(), Duration::from_secs(1));
     let mut input = lfm_input();
-    input.a_lm = [f64::NAN, 0.0];
+    input.a_lm = crowdsim::Vec2::new(f64::NAN, 0.0);
     assert_eq!(lfm.weigh(&input).await.unwrap_err(), LfmError::NonFiniteAction("a_LM"));
     assert!(server.received().is_empty());
 }

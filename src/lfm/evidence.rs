@@ -151,7 +151,7 @@ pub fn evaluate(
     obs: &Observation,
     guidance: &Guidance,
     v: Vec2,
-    recent: &[[f64; 2]],
+    recent: &[Vec2],
     horizon: Horizon,
 ) -> ActionEvidence {
     let p = obs.robot.position();
@@ -205,9 +205,7 @@ pub fn evaluate(
 
     let memory_agreement = (!recent.is_empty()).then(|| {
         let n = recent.len().min(4);
-        let mean =
-            recent[recent.len() - n..].iter().fold(Vec2::zeros(), |acc, a| acc + Vec2::new(a[0], a[1]))
-                / n as f64;
+        let mean = recent[recent.len() - n..].iter().fold(Vec2::zeros(), |acc, a| acc + a) / n as f64;
         let scale = 2.0 * guidance.max_speed.max(0.1);
         1.0 - ((v - mean).norm() / scale).min(1.0)
     });
@@ -390,7 +388,7 @@ pub fn evaluate_pair(
     guidance: &Guidance,
     a_rl: Vec2,
     a_lm: Vec2,
-    recent: &[[f64; 2]],
+    recent: &[Vec2],
     horizon: Horizon,
 ) -> PairEvidence {
     PairEvidence {
@@ -549,7 +547,13 @@ mod tests {
     fn memory_agreement_is_one_for_the_same_motion() {
         let obs = obs_with(vec![]);
         let g = p2p_to(5.0, 0.0);
-        let ev = evaluate(&obs, &g, Vec2::new(0.5, 0.0), &[[0.5, 0.0], [0.5, 0.0]], Horizon::default());
+        let ev = evaluate(
+            &obs,
+            &g,
+            Vec2::new(0.5, 0.0),
+            &[Vec2::new(0.5, 0.0), Vec2::new(0.5, 0.0)],
+            Horizon::default(),
+        );
         assert_eq!(ev.memory_agreement, Some(1.0));
         assert!(ev.min_separation_m.is_infinite() && ev.distance_ok);
     }

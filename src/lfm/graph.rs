@@ -137,12 +137,8 @@ impl Scene {
     }
 }
 
-fn finite(a: [f64; 2], name: &'static str) -> Result<Vec2, LfmError> {
-    if a[0].is_finite() && a[1].is_finite() {
-        Ok(Vec2::new(a[0], a[1]))
-    } else {
-        Err(LfmError::NonFiniteAction(name))
-    }
+fn finite(a: Vec2, name: &'static str) -> Result<Vec2, LfmError> {
+    if a.x.is_finite() && a.y.is_finite() { Ok(a) } else { Err(LfmError::NonFiniteAction(name)) }
 }
 
 /// A Refine answer before the code scores it.

@@ -19,7 +19,7 @@ pub mod graph;
 pub mod offline;
 pub mod openai;
 
-use crowdsim::{Guidance, Observation};
+use crowdsim::{Guidance, Observation, Vec2};
 
 pub use got::{GotError, GraphTrace, Thought};
 pub use offline::OfflineLfm;
@@ -30,10 +30,10 @@ pub struct LfmInput {
     /// Observations, oldest first; the last one is now.
     pub history: Vec<Observation>,
     pub guidance: Guidance,
-    pub a_rl: [f64; 2],
-    pub a_lm: [f64; 2],
+    pub a_rl: Vec2,
+    pub a_lm: Vec2,
     /// a_M: the most recent executed actions, oldest first.
-    pub recent_actions: Vec<[f64; 2]>,
+    pub recent_actions: Vec<Vec2>,
     /// T_HRI as the LNM saw it.
     pub lnm_prompt: String,
 }

@@ -13,7 +13,7 @@
 pub mod offline;
 pub mod openai;
 
-use crowdsim::{Guidance, Observation};
+use crowdsim::{Guidance, Observation, Vec2};
 
 use crate::llm::prompts::{PromptError, PromptId, Prompts};
 use crate::llm::{BlockTrace, LlmError};
@@ -50,7 +50,7 @@ impl LnmInput {
 #[derive(Debug, Clone, PartialEq)]
 pub struct LnmOutput {
     /// a_LM in m/s, world frame; finite and within the guidance's speed limit.
-    pub velocity: [f64; 2],
+    pub velocity: Vec2,
     pub trace: BlockTrace,
 }
 

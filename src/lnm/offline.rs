@@ -80,7 +80,7 @@ impl OfflineLnm {
     pub fn plan(&self, input: &LnmInput) -> Result<Plan, LnmError> {
         let now = input.now()?;
         // Smoothness: agreement with the velocity the robot has now.
-        let current = [[now.robot.vx, now.robot.vy]];
+        let current = [Vec2::new(now.robot.vx, now.robot.vy)];
         let candidates = self.candidates(input)?;
         let mut best: Option<Plan> = None;
         for v in &candidates {
@@ -111,9 +111,6 @@ impl Lnm for OfflineLnm {
             "candidates": plan.candidates,
             "evidence": plan.evidence,
         });
-        Ok(LnmOutput {
-            velocity: [plan.velocity.x, plan.velocity.y],
-            trace: clock.trace("lnm", NAME, None, None, parsed),
-        })
+        Ok(LnmOutput { velocity: plan.velocity, trace: clock.trace("lnm", NAME, None, None, parsed) })
     }
 }

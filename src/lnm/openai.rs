@@ -6,6 +6,7 @@
 
 use std::sync::{Arc, LazyLock};
 
+use crowdsim::Vec2;
 use serde_json::{Value, json};
 
 use super::{Lnm, LnmError, LnmInput, LnmOutput, hri_prompt};
@@ -46,7 +47,7 @@ impl OpenAiLnm {
 }
 
 /// `{"vx": number, "vy": number}` and nothing else, finite, at most `max_speed` fast.
-pub fn parse_velocity(v: &Value, max_speed: f64) -> Result<[f64; 2], String> {
+pub fn parse_velocity(v: &Value, max_speed: f64) -> Result<Vec2, String> {
     let obj = v.as_object().ok_or("not an object")?;
     if let Some(extra) = obj.keys().find(|k| *k != "vx" && *k != "vy") {
         return Err(format!("unexpected field `{extra}`"));
@@ -61,7 +62,7 @@ pub fn parse_velocity(v: &Value, max_speed: f64) -> Result<[f64; 2], String> {
     if speed > max_speed + SPEED_EPS {
         return Err(format!("speed {speed:.3} m/s exceeds the limit {max_speed:.3} m/s"));
     }
-    Ok([vx, vy])
+    Ok(Vec2::new(vx, vy))
 }
 
 #[async_trait::async_trait]
@@ -83,7 +84,7 @@ impl Lnm for OpenAiLnm {
             deadline: None,
         };
         let reply = self.client.call(request, |v| parse_velocity(v, max_speed)).await?;
-        let [vx, vy] = reply.value;
+        let (vx, vy) = (reply.value.x, reply.value.y);
         Ok(LnmOutput {
             velocity: reply.value,
             trace: clock.trace(
@@ -103,7 +104,7 @@ mod tests {
 
     #[test]
     fn only_two_finite_numbers_within_the_limit_pass() {
-        assert_eq!(parse_velocity(&json!({"vx": 0.3, "vy": -0.4}), 1.0), Ok([0.3, -0.4]));
+        assert_eq!(parse_velocity(&json!({"vx": 0.3, "vy": -0.4}), 1.0), Ok(Vec2::new(0.3, -0.4)));
         assert!(parse_velocity(&json!({"vx": 0.3}), 1.0).unwrap_err().contains("missing `vy`"));
         assert!(parse_velocity(&json!({"vx": "0.3", "vy": 0}), 1.0).is_err());
         assert!(parse_velocity(&json!({"vx": 0.9, "vy": 0.9}), 1.0).unwrap_err().contains("exceeds"));

@@ -15,7 +15,7 @@ use crowdsim::{Guidance, Observation, Policy, Vec2};
 use tokio::task::JoinHandle;
 
 use super::{LanguageBlocks, NavigatorConfig};
-use crate::control::{Decision, Method, Mode, Navigator, NavigatorTrace, Sources};
+use crate::control::{Decision, Method, Mode, Navigator, NavigatorTrace, Sources, wire};
 use crate::fusion::{decoder, safety};
 use crate::lfm::{Lfm, LfmInput};
 use crate::llm::prompts::Prompts;
@@ -77,7 +77,7 @@ impl RlSource for RlnmPolicy {
 }
 
 struct CycleResult {
-    a_lm: [f64; 2],
+    a_lm: Vec2,
     weights: [f64; 2],
     obs_t: f64,
     trace: NavigatorTrace,
@@ -102,7 +102,7 @@ pub struct LanguageNavigator {
     blocks: Arc<Blocks>,
     cfg: NavigatorConfig,
     history: VecDeque<Observation>,
-    recent_actions: VecDeque<[f64; 2]>,
+    recent_actions: VecDeque<Vec2>,
     latest: Option<CycleResult>,
     latest_version: u32,
     in_flight: Option<Cycle>,
@@ -148,12 +148,12 @@ impl LanguageNavigator {
             self.recent_actions
                 .iter()
                 .enumerate()
-                .map(|(i, a)| format!("step -{}: executed ({:.2}, {:.2})", n - i, a[0], a[1])),
+                .map(|(i, a)| format!("step -{}: executed ({:.2}, {:.2})", n - i, a.x, a.y)),
         );
         lines.join("\n")
     }
 
-    fn cycle_inputs(&self, obs: &Observation, guidance: &Guidance) -> (LnmInput, Vec<[f64; 2]>) {
+    fn cycle_inputs(&self, obs: &Observation, guidance: &Guidance) -> (LnmInput, Vec<Vec2>) {
         let input = LnmInput {
             history: self.history.iter().cloned().collect(),
             guidance: guidance.clone(),
@@ -178,7 +178,7 @@ async fn run_cycle(
     blocks: Arc<Blocks>,
     fusion: Fusion,
     input: LnmInput,
-    recent: Vec<[f64; 2]>,
+    recent: Vec<Vec2>,
     a_rl: impl std::future::Future<Output = Option<Vec2>>,
 ) -> (Option<Vec2>, Option<CycleResult>) {
     let (a_rl, lm) = tokio::join!(a_rl, blocks.lnm.act(&input));
@@ -190,7 +190,6 @@ async fn run_cycle(
             return (a_rl, None);
         }
     };
-    let a_rl_arr = a_rl.map_or([0.0, 0.0], |v| [v.x, v.y]);
     let (weights, graph) = match fusion {
         Fusion::LnmOnly => ([0.0, 1.0], None),
         Fusion::Fixed => ([0.5, 0.5], None),
@@ -207,7 +206,7 @@ async fn run_cycle(
                 let lfm_input = LfmInput {
                     history: input.history.clone(),
                     guidance: input.guidance.clone(),
-                    a_rl: a_rl_arr,
+                    a_rl: a_rl.unwrap_or_else(Vec2::zeros),
                     a_lm: lm.velocity,
                     recent_actions: recent,
                     lnm_prompt: prompt,
@@ -297,7 +296,7 @@ impl Navigator for LanguageNavigator {
         let (proposal, sources) = match (&self.latest, a_rl) {
             (Some(r), rl) => {
                 let age = (obs.t - r.obs_t).max(0.0);
-                let a_lm = Vec2::new(r.a_lm[0], r.a_lm[1]);
+                let a_lm = r.a_lm;
                 let (proposal, weights) = match rl {
                     Some(a_rl) => {
                         let w = decoder::aged(r.weights, age, half_life);
@@ -307,20 +306,19 @@ impl Navigator for LanguageNavigator {
                     None => (Vec2::zeros(), None),
                 };
                 let sources =
-                    Sources { rl: rl.map(|v| [v.x, v.y]), lm: Some(r.a_lm), weights, lm_age_s: Some(age) };
+                    Sources { rl: rl.map(wire), lm: Some(wire(r.a_lm)), weights, lm_age_s: Some(age) };
                 (proposal, sources)
             }
-            (None, Some(a_rl)) => (
-                a_rl,
-                Sources { rl: Some([a_rl.x, a_rl.y]), weights: Some([1.0, 0.0]), ..Default::default() },
-            ),
+            (None, Some(a_rl)) => {
+                (a_rl, Sources { rl: Some(wire(a_rl)), weights: Some([1.0, 0.0]), ..Default::default() })
+            }
             // The LNM alone with no answer yet: stand still rather than guess.
             (None, None) => (Vec2::zeros(), Sources::default()),
         };
         let mut alternatives = Vec::with_capacity(2);
         alternatives.extend(a_rl);
         if let Some(r) = &self.latest {
-            alternatives.push(Vec2::new(r.a_lm[0], r.a_lm[1]));
+            alternatives.push(r.a_lm);
         }
         let current = Vec2::new(obs.robot.vx, obs.robot.vy);
         let proposal = decoder::limit_acceleration(proposal, current, self.cfg.max_accel, self.cfg.time_step);
@@ -328,7 +326,7 @@ impl Navigator for LanguageNavigator {
         if self.recent_actions.len() == RECENT_ACTIONS {
             self.recent_actions.pop_front();
         }
-        self.recent_actions.push_back([velocity.x, velocity.y]);
+        self.recent_actions.push_back(velocity);
         Decision { velocity, sources, safety }
     }
 }

@@ -5,7 +5,7 @@
 use salm::llm::BlockTrace;
 use salm::lnm::LnmOutput;
 
-pub fn output(backend: &str, velocity: [f64; 2], latency_ms: f64) -> LnmOutput {
+pub fn output(backend: &str, [vx, vy]: [f64; 2], latency_ms: f64) -> LnmOutput {
     let trace = BlockTrace {
         block: "lnm".into(),
         backend: backend.into(),
@@ -15,5 +15,5 @@ pub fn output(backend: &str, velocity: [f64; 2], latency_ms: f64) -> LnmOutput {
         started_at_ms: 0,
         latency_ms,
     };
-    LnmOutput { velocity, trace }
+    LnmOutput { velocity: crowdsim::Vec2::new(vx, vy), trace }
 }
