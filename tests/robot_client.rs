@@ -178,6 +178,7 @@ async fn the_load_tool_streams_a_few_robots_and_accounts_for_every_observation()
         method: Some("orca".into()),
         task: Task::P2p,
         seed: 0,
+        flood: 0,
     };
     let report = load::run(&t.base, &Scenario::default_circle(), &plan).await.unwrap();
     println!("{report:#?}");
@@ -194,7 +195,8 @@ async fn the_load_tool_streams_a_few_robots_and_accounts_for_every_observation()
 
 #[tokio::test]
 async fn the_load_tool_refuses_a_server_that_is_not_on_this_machine() {
-    let plan = LoadPlan { sessions: 1, hz: 4.0, seconds: 1.0, method: None, task: Task::P2p, seed: 0 };
+    let plan =
+        LoadPlan { sessions: 1, hz: 4.0, seconds: 1.0, method: None, task: Task::P2p, seed: 0, flood: 0 };
     let err = load::run("http://192.0.2.1:8080", &Scenario::default_circle(), &plan).await.unwrap_err();
     assert!(err.to_string().contains("loopback"), "{err}");
     let too_many = LoadPlan { sessions: load::MAX_SESSIONS + 1, ..plan };

@@ -1,6 +1,7 @@
 //! `salm loadtest`: many simulated robots streaming to a running SALM server on this machine at a
 //! fixed rate; prints observation->command latency (p50/p99/max), commands, unanswered and dropped
-//! frames, and errors. Loopback only and bounded (see `robot_client::load`).
+//! frames, and errors; with `--flood N`, N heavy-frame flooders alongside, reported apart. Loopback
+//! only and bounded (see `robot_client::load`).
 
 use std::path::PathBuf;
 
@@ -36,6 +37,10 @@ pub struct Args {
     /// Scenario TOML file (default: the committed circle crossing).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
+    /// Extra clients, each on its own episode, that send 256-human observation frames as fast as the
+    /// server takes them, never waiting for a command (reported apart from the robots).
+    #[arg(long, default_value_t = 0)]
+    pub flood: usize,
     /// Write the report as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -51,6 +56,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         method: args.method.clone(),
         task: args.task,
         seed: args.seed,
+        flood: args.flood,
     };
     let report = load::run(&args.url, &scenario, &plan)
         .await
@@ -100,6 +106,29 @@ fn summary(args: &Args, r: &LoadReport) -> String {
     ));
     for e in &r.error_samples {
         out.push_str(&format!("  error: {e}\n"));
+    }
+    let f = &r.flood;
+    if f.clients > 0 {
+        out.push_str(&format!(
+            "flood: {} clients ({} connected) sent {} frames of {} humans ({:.0}/s); the server took {}, \
+             replaced {} before deciding, dropped {} commands, rejected {}; they read {} commands and \
+             {} error frames; errors {}\n",
+            f.clients,
+            f.connected,
+            f.frames_sent,
+            f.humans_per_frame,
+            f.frames_per_s,
+            f.server_observations,
+            f.server_dropped_observations,
+            f.server_dropped_commands,
+            f.server_rejected_frames,
+            f.commands,
+            f.error_frames,
+            f.errors
+        ));
+        for e in &f.error_samples {
+            out.push_str(&format!("  flood error: {e}\n"));
+        }
     }
     out
 }

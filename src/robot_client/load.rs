@@ -8,6 +8,8 @@
 //! Bounded by construction: at most `MAX_SESSIONS` robots for at most `MAX_SECONDS`, and only
 //! against a loopback address. A command that has not come by the next tick counts as unanswered
 //! (the robot keeps its last velocity, as a real one would); one that comes later still is late.
+//! With `flood`, heavy-frame flooders (`flood`) run on episodes of their own over the same window,
+//! and their numbers are reported apart from the robots'.
 
 use std::net::IpAddr;
 use std::sync::Arc;
@@ -20,6 +22,7 @@ use futures_util::StreamExt;
 use serde::Serialize;
 use tokio::time::MissedTickBehavior;
 
+use super::flood::{self, FloodReport};
 use super::{Api, ClientError, Created, NewEpisode, ServerCounters, ServerFrame, Stream};
 
 pub const MAX_SESSIONS: usize = 2000;
@@ -28,7 +31,7 @@ pub const MAX_HZ: f64 = 50.0;
 /// Episodes created and connected at once while setting up.
 const SETUP_CONCURRENCY: usize = 16;
 /// Error messages kept for the report; the rest are only counted.
-const ERROR_SAMPLES: usize = 10;
+pub(super) const ERROR_SAMPLES: usize = 10;
 
 #[derive(Debug, Clone)]
 pub struct LoadPlan {
@@ -40,6 +43,8 @@ pub struct LoadPlan {
     pub task: Task,
     /// Robot `i` starts from scene `seed + i`; its next errands from `seed + i + k * sessions`.
     pub seed: u64,
+    /// Flooders streaming heavy frames alongside the robots, each on its own episode (`flood`).
+    pub flood: usize,
 }
 
 /// Latency percentiles, microseconds (nearest rank).
@@ -87,6 +92,8 @@ pub struct LoadReport {
     pub round_trip: Latency,
     /// Observation received to command ready, as the server reports it in each command.
     pub server: Latency,
+    /// The flooders' own numbers, apart from the robots' above.
+    pub flood: FloodReport,
 }
 
 impl LoadReport {
@@ -130,6 +137,9 @@ pub fn check(api: &Api, plan: &LoadPlan) -> Result<(), ClientError> {
     if !(plan.seconds > 0.0 && plan.seconds <= MAX_SECONDS) {
         return bad(format!("--seconds must be above 0 and at most {MAX_SECONDS}"));
     }
+    if plan.flood > flood::MAX_FLOOD {
+        return bad(format!("--flood must be at most {}", flood::MAX_FLOOD));
+    }
     Ok(())
 }
 
@@ -140,8 +150,13 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
     check(&api, plan)?;
     api.healthz().await?;
     let scenario = Arc::new(scenario.clone());
-    let mut report =
-        LoadReport { sessions: plan.sessions, hz: plan.hz, seconds: plan.seconds, ..Default::default() };
+    let mut report = LoadReport {
+        sessions: plan.sessions,
+        hz: plan.hz,
+        seconds: plan.seconds,
+        flood: FloodReport::new(plan.flood),
+        ..Default::default()
+    };
 
     let setups: Vec<_> = futures_util::stream::iter(0..plan.sessions)
         .map(|i| setup(&api, &scenario, plan, plan.seed + i as u64))
@@ -156,6 +171,13 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
         }
     }
     report.connected = sessions.len();
+    // Flooders take scenes after every robot's first one.
+    let flood_seed = plan.seed + plan.sessions as u64;
+    let flooders: Vec<_> = futures_util::stream::iter(0..plan.flood)
+        .map(|i| flood::setup(&api, &scenario, plan.task, plan.method.clone(), flood_seed + i as u64))
+        .buffer_unordered(SETUP_CONCURRENCY)
+        .collect()
+        .await;
 
     // Robots are not synchronised: spread their ticks evenly over one period.
     let period = Duration::from_secs_f64(1.0 / plan.hz);
@@ -168,6 +190,20 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
         let scenario = scenario.clone();
         let next_seed_step = plan.sessions as u64;
         tasks.spawn(stream(session, scenario, clock, next_seed_step));
+    }
+    let mut floods = tokio::task::JoinSet::new();
+    for f in flooders {
+        match f {
+            Ok(f) => {
+                report.flood.connected += 1;
+                let time_step = scenario.time_step;
+                floods.spawn(async move {
+                    tokio::time::sleep_until(start).await;
+                    flood::run(f, time_step, deadline).await
+                });
+            }
+            Err(e) => report.flood.error(e),
+        }
     }
     let mut finished = Vec::new();
     let mut rtt = Vec::new();
@@ -185,9 +221,32 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
     }
     report.round_trip = Latency::of(rtt);
     report.server = Latency::of(server);
+    let mut flooded = Vec::new();
+    while let Some(done) = floods.join_next().await {
+        match done {
+            Ok((created, stats)) => {
+                report.flood.merge(stats);
+                flooded.push(created);
+            }
+            Err(e) => report.flood.error(format!("a flooder task failed: {e}")),
+        }
+    }
+    report.flood.frames_per_s = report.flood.frames_sent as f64 / plan.seconds;
+    let api = &api;
+    let ended: Vec<_> = futures_util::stream::iter(flooded)
+        .map(|c| async move { end_episode(api, &c).await })
+        .buffer_unordered(SETUP_CONCURRENCY)
+        .collect()
+        .await;
+    for c in ended {
+        match c {
+            Ok(c) => report.flood.add_counters(&c),
+            Err(e) => report.flood.error(e),
+        }
+    }
 
     let teardowns: Vec<_> = futures_util::stream::iter(finished)
-        .map(|s| teardown(&api, s))
+        .map(|s| teardown(api, s))
         .buffer_unordered(SETUP_CONCURRENCY)
         .collect()
         .await;
@@ -354,9 +413,15 @@ async fn advance(
 }
 
 async fn teardown(api: &Api, s: Session) -> Result<ServerCounters, ClientError> {
-    let counters = api.counters(&s.created.id, &s.created.token).await;
-    let deleted = api.delete(&s.created.id, &s.created.token).await;
+    let ended = end_episode(api, &s.created).await;
     s.stream.close().await;
+    ended
+}
+
+/// Reads an episode's counters, then deletes it.
+async fn end_episode(api: &Api, created: &Created) -> Result<ServerCounters, ClientError> {
+    let counters = api.counters(&created.id, &created.token).await;
+    let deleted = api.delete(&created.id, &created.token).await;
     let counters = counters?;
     deleted?;
     Ok(counters)

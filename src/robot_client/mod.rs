@@ -8,6 +8,7 @@
 //! knows the server only through HTTP and JSON, never through the server's own types.
 
 pub mod episode;
+pub mod flood;
 pub mod load;
 
 use std::collections::BTreeMap;
@@ -349,10 +350,7 @@ impl Stream {
     }
 
     async fn send_text(&mut self, text: String, what: &str) -> Result<(), ClientError> {
-        self.ws
-            .send(Message::Text(text.into()))
-            .await
-            .map_err(|e| ClientError::WebSocket { what: what.into(), source: Box::new(e) })
+        send_text(&mut self.ws, text, what).await
     }
 
     /// The next frame from the server, within `frame_timeout`.
@@ -365,35 +363,88 @@ impl Stream {
 
     /// The next frame, however long it takes (for callers that race it against their own clock).
     pub async fn next_untimed(&mut self, what: &str) -> Result<ServerFrame, ClientError> {
-        loop {
-            let msg = match self.ws.next().await {
-                None => return Err(ClientError::Closed { what: what.into(), reason: String::new() }),
-                Some(Err(e)) => {
-                    return Err(ClientError::WebSocket { what: what.into(), source: Box::new(e) });
-                }
-                Some(Ok(msg)) => msg,
-            };
-            match msg {
-                Message::Text(text) => return decode_frame(text.as_str(), what),
-                Message::Close(frame) => {
-                    let reason =
-                        frame.map(|f| format!(" ({} {})", u16::from(f.code), f.reason)).unwrap_or_default();
-                    return Err(ClientError::Closed { what: what.into(), reason });
-                }
-                Message::Binary(_) => {
-                    return Err(ClientError::BadAnswer {
-                        what: what.into(),
-                        reason: "a binary frame (the protocol is JSON text)".into(),
-                    });
-                }
-                Message::Ping(_) | Message::Pong(_) | Message::Frame(_) => continue,
-            }
-        }
+        read_frame(&mut self.ws, what).await
+    }
+
+    /// The stream in two halves, so that one task sends while another reads: a client that sends
+    /// without waiting for answers.
+    pub fn split(self) -> (StreamSender, StreamReader) {
+        let (sink, source) = self.ws.split();
+        (StreamSender { sink }, StreamReader { source })
     }
 
     /// Closes the connection politely; errors are ignored (the episode may already be gone).
     pub async fn close(mut self) {
         let _ = self.ws.close(None).await;
+    }
+}
+
+/// The sending half of a split `Stream`.
+pub struct StreamSender {
+    sink: futures_util::stream::SplitSink<WsStream, Message>,
+}
+
+impl StreamSender {
+    pub async fn send_observation(&mut self, obs: &Observation) -> Result<(), ClientError> {
+        send_text(&mut self.sink, observation_frame(obs), "sending an observation").await
+    }
+
+    /// Closes the connection politely; errors are ignored (the episode may already be gone).
+    pub async fn close(mut self) {
+        let _ = self.sink.close().await;
+    }
+}
+
+/// The reading half of a split `Stream`.
+pub struct StreamReader {
+    source: futures_util::stream::SplitStream<WsStream>,
+}
+
+impl StreamReader {
+    /// The next frame, however long it takes.
+    pub async fn next_untimed(&mut self, what: &str) -> Result<ServerFrame, ClientError> {
+        read_frame(&mut self.source, what).await
+    }
+}
+
+async fn send_text<S>(sink: &mut S, text: String, what: &str) -> Result<(), ClientError>
+where
+    S: futures_util::Sink<Message, Error = tungstenite::Error> + Unpin,
+{
+    sink.send(Message::Text(text.into()))
+        .await
+        .map_err(|e| ClientError::WebSocket { what: what.into(), source: Box::new(e) })
+}
+
+/// The next server frame from `source`; pings and pongs are skipped, anything else that is not a
+/// JSON text frame is an error.
+async fn read_frame<S>(source: &mut S, what: &str) -> Result<ServerFrame, ClientError>
+where
+    S: futures_util::Stream<Item = Result<Message, tungstenite::Error>> + Unpin,
+{
+    loop {
+        let msg = match source.next().await {
+            None => return Err(ClientError::Closed { what: what.into(), reason: String::new() }),
+            Some(Err(e)) => {
+                return Err(ClientError::WebSocket { what: what.into(), source: Box::new(e) });
+            }
+            Some(Ok(msg)) => msg,
+        };
+        match msg {
+            Message::Text(text) => return decode_frame(text.as_str(), what),
+            Message::Close(frame) => {
+                let reason =
+                    frame.map(|f| format!(" ({} {})", u16::from(f.code), f.reason)).unwrap_or_default();
+                return Err(ClientError::Closed { what: what.into(), reason });
+            }
+            Message::Binary(_) => {
+                return Err(ClientError::BadAnswer {
+                    what: what.into(),
+                    reason: "a binary frame (the protocol is JSON text)".into(),
+                });
+            }
+            Message::Ping(_) | Message::Pong(_) | Message::Frame(_) => continue,
+        }
     }
 }
 
