@@ -85,6 +85,10 @@ pub async fn serve(
                 break;
             }
         }
+        // One frame per scheduling turn: a client that keeps the socket full of heavy frames would
+        // otherwise decode frame after frame from the read buffer without giving up its worker,
+        // and every other connection on that worker would wait behind it.
+        tokio::task::yield_now().await;
     }
     episode.detach(conn);
     metrics::gauge!("salm_ws_connections").decrement(1.0);

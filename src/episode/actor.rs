@@ -246,7 +246,7 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
     });
     let actor = Actor {
         history: init.history,
-        navigator: init.navigator,
+        navigator: Some(init.navigator),
         parser: init.parser,
         store: init.store,
         writer: init.writer,
@@ -281,7 +281,8 @@ type InFlight = JoinHandle<(Waiting, Result<Interpreted, EpisodeError>)>;
 struct Actor {
     meta: EpisodeMeta,
     history: Vec<Guidance>,
-    navigator: Box<dyn Navigator>,
+    /// Away (`None`) only while a decision runs on the blocking pool (`decide_apart`).
+    navigator: Option<Box<dyn Navigator>>,
     parser: Arc<dyn GuidanceParser>,
     store: Store,
     writer: StepWriter,
@@ -395,7 +396,7 @@ impl Actor {
                     guidance: self.guidance().clone(),
                     connected: self.outbox.as_ref().is_some_and(|(_, tx)| !tx.is_closed()),
                     last_command: self.last_command.clone(),
-                    trace: self.navigator.trace(),
+                    trace: self.navigator.as_ref().and_then(|n| n.trace()),
                 });
             }
             Control::Stop { .. } => unreachable!("handled in run"),
@@ -418,8 +419,9 @@ impl Actor {
 
     async fn step(&mut self, obs: Observation, received: Instant) {
         self.reserve_seq().await;
-        let guidance = self.history.last().expect("an episode always has a guidance version");
-        let decision = self.navigator.decide(&obs, guidance).await;
+        let navigator = self.navigator.take().expect("the navigator is back after every decision");
+        let (navigator, obs, decision) = decide_apart(navigator, obs, self.guidance().clone()).await;
+        self.navigator = Some(navigator);
         let latency = received.elapsed();
         let guidance_version = self.guidance().version;
         let command = Command {
@@ -532,6 +534,30 @@ impl Actor {
                 None => self.push(Outbound::Error(Notice { code: "internal", message: e.to_string() })),
             },
         }
+    }
+}
+
+/// Runs one decision on the blocking pool and hands the navigator back. A decision can be CPU-heavy
+/// (hundreds of humans through a planner or a model's features); on a runtime worker it would hold
+/// up every socket and episode queued on that worker until it ended, while on a thread of its own
+/// the OS shares the cores among all of them. The decision may still await (a model's inference
+/// thread, a lockstep language cycle): it is driven by the runtime's handle from that thread.
+async fn decide_apart(
+    mut navigator: Box<dyn Navigator>,
+    obs: Observation,
+    guidance: Guidance,
+) -> (Box<dyn Navigator>, Observation, crate::control::Decision) {
+    let runtime = tokio::runtime::Handle::current();
+    let decided = tokio::task::spawn_blocking(move || {
+        let decision = runtime.block_on(navigator.decide(&obs, &guidance));
+        (navigator, obs, decision)
+    });
+    match decided.await {
+        Ok(done) => done,
+        // A panicking navigator ends its episode, as it would have on the actor's own task.
+        Err(e) if e.is_panic() => std::panic::resume_unwind(e.into_panic()),
+        // Cancelled: only at runtime shutdown, which drops this task next.
+        Err(_) => std::future::pending().await,
     }
 }
 
