@@ -209,6 +209,7 @@ impl Server {
                 max_bytes: settings.ws_max_frame_bytes,
                 max_humans: settings.max_humans,
                 max_text_chars: settings.max_feedback_chars,
+                frames_per_s: settings.ws_frames_per_s,
             },
             public_url: settings.public_url.clone(),
             admin_token_sha256: settings.admin_token.as_ref().map(|t| token_digest(&t.0)),

@@ -152,6 +152,10 @@ settings! {
         feedback_per_minute: u32 = 60, "SALM_FEEDBACK_PER_MINUTE";
         /// Sentences one episode may send in a burst before the per-minute rate applies.
         feedback_burst: u32 = 10, "SALM_FEEDBACK_BURST";
+        /// Frames one WebSocket connection is read a second, on average, and at once after a quiet
+        /// second: beyond it the server stops reading that socket until the allowance refills, so a
+        /// client flooding frames slows only itself. Well above any robot's control rate.
+        ws_frames_per_s: u32 = 100, "SALM_WS_FRAMES_PER_S";
         /// An active episode with no WebSocket and no call for this long, seconds, is ended (its
         /// memory is kept); 0 keeps episodes until they are ended.
         episode_idle_s: u64 = 3600, "SALM_EPISODE_IDLE_S";
@@ -254,6 +258,7 @@ impl Settings {
             ("feedback_queue", self.feedback_queue),
             ("feedback_per_minute", self.feedback_per_minute as usize),
             ("feedback_burst", self.feedback_burst as usize),
+            ("ws_frames_per_s", self.ws_frames_per_s as usize),
             ("max_active_episodes", self.max_active_episodes),
         ] {
             if v == 0 {

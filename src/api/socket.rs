@@ -4,6 +4,10 @@
 //! connection to the same episode takes over, when the episode ends, at server shutdown, or when a
 //! frame is over the size limit (close code 1009: the protocol layer stops reading it, so nothing
 //! over the limit is ever buffered).
+//!
+//! One connection cannot hold up the others: it is read at most `frames_per_s` frames a second
+//! (beyond that the socket is not read until its allowance refills, so the client's sends wait and
+//! nothing is dropped or reordered), and it handles one frame per scheduling turn.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -15,7 +19,7 @@ use tokio::sync::watch;
 use super::error::INTERNAL_MESSAGE;
 use super::frames::{ClientFrame, ErrorFrame, ServerFrame};
 use super::ws::{FrameError, FrameLimits, decode};
-use crate::episode::{Counters, EpisodeError, EpisodeHandle};
+use crate::episode::{Bucket, Counters, EpisodeError, EpisodeHandle, Rate};
 
 /// Close codes: 1001 going away (shutdown), 1009 message too big, 4000 replaced by a newer
 /// connection or episode ended.
@@ -36,10 +40,16 @@ pub async fn serve(
     };
     let conn = attachment.conn;
     let mut outbox = attachment.outbox;
+    let per_s = limits.frames_per_s.max(1);
+    let mut allowance = Bucket::new(Rate { per_minute: per_s.saturating_mul(60), burst: per_s });
+    // While set, the allowance is spent: nothing is read until then (commands still go out).
+    let mut paused: Option<tokio::time::Instant> = None;
     metrics::gauge!("salm_ws_connections").increment(1.0);
     loop {
         tokio::select! {
-            incoming = rx.next() => {
+            _ = sleep_until(paused), if paused.is_some() => paused = next_pause(&mut allowance),
+            incoming = rx.next(), if paused.is_none() => {
+                paused = next_pause(&mut allowance);
                 let msg = match incoming {
                     Some(Ok(msg)) => msg,
                     Some(Err(e)) => {
@@ -92,6 +102,25 @@ pub async fn serve(
     }
     episode.detach(conn);
     metrics::gauge!("salm_ws_connections").decrement(1.0);
+}
+
+/// Takes the allowance for the next frame: `None` when it may be read now, else when to try again.
+fn next_pause(allowance: &mut Bucket) -> Option<tokio::time::Instant> {
+    match allowance.take() {
+        Ok(()) => None,
+        Err(EpisodeError::RateLimited { retry_after_s }) => {
+            metrics::counter!("salm_ws_reads_paused_total").increment(1);
+            let wait = std::time::Duration::from_secs_f64(retry_after_s.clamp(0.0, 1.0));
+            Some(tokio::time::Instant::now() + wait)
+        }
+        Err(_) => None,
+    }
+}
+
+async fn sleep_until(at: Option<tokio::time::Instant>) {
+    if let Some(at) = at {
+        tokio::time::sleep_until(at).await;
+    }
 }
 
 fn on_text(episode: &EpisodeHandle, text: &str, limits: &FrameLimits) -> Result<(), ErrorFrame> {

@@ -14,6 +14,8 @@ pub struct FrameLimits {
     pub max_bytes: usize,
     pub max_humans: usize,
     pub max_text_chars: usize,
+    /// Frames a connection is read a second (and at once): `api::socket` waits beyond it.
+    pub frames_per_s: u32,
 }
 
 /// Coordinates (m) beyond this are a unit or frame mistake, not a place.
@@ -137,7 +139,8 @@ fn check(field: &str, value: f64, min: f64, max: f64) -> Result<(), FrameError> 
 mod tests {
     use super::*;
 
-    const LIMITS: FrameLimits = FrameLimits { max_bytes: 1 << 20, max_humans: 256, max_text_chars: 2000 };
+    const LIMITS: FrameLimits =
+        FrameLimits { max_bytes: 1 << 20, max_humans: 256, max_text_chars: 2000, frames_per_s: 100 };
 
     fn obs_json(humans: &str) -> String {
         format!(

@@ -193,15 +193,16 @@ pub(super) struct ActorInit {
     pub feedback_rate: super::Rate,
 }
 
-/// The token bucket behind `Rate` (and the registry's per-client creation rate).
-pub(super) struct Bucket {
+/// The token bucket behind `Rate` (the feedback rate, the registry's per-client creation rate, a
+/// WebSocket's frame allowance).
+pub struct Bucket {
     rate: super::Rate,
     tokens: f64,
     at: Instant,
 }
 
 impl Bucket {
-    pub(super) fn new(rate: super::Rate) -> Self {
+    pub fn new(rate: super::Rate) -> Self {
         Self { rate, tokens: f64::from(rate.burst.max(1)), at: Instant::now() }
     }
 
@@ -212,7 +213,7 @@ impl Bucket {
     }
 
     /// Takes one token, or says how long until one is there.
-    pub(super) fn take(&mut self) -> Result<(), EpisodeError> {
+    pub fn take(&mut self) -> Result<(), EpisodeError> {
         let per_s = f64::from(self.rate.per_minute) / 60.0;
         let now = Instant::now();
         let refill = now.duration_since(self.at).as_secs_f64() * per_s;

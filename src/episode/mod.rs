@@ -34,7 +34,7 @@ pub struct Rate {
     pub per_minute: u32,
     pub burst: u32,
 }
-pub use actor::{Attachment, EpisodeHandle};
+pub use actor::{Attachment, Bucket, EpisodeHandle};
 pub use registry::{ClientLimits, Created, Lookup, Registry, RegistryConfig, token_digest};
 
 /// What `POST /v1/episodes` asks for.
