@@ -133,6 +133,9 @@ pub async fn run(f: Flooder, time_step: f64, deadline: tokio::time::Instant) -> 
                 break;
             }
             sent += 1;
+            // While the server keeps taking frames the send never waits; yield so that the robots
+            // sharing this client's runtime are not measured behind the flood.
+            tokio::task::yield_now().await;
         }
     };
     let _ = tokio::time::timeout_at(deadline, flood).await;
