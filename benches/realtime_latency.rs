@@ -95,8 +95,15 @@ async fn main() {
         "realtime_latency: {sessions} robots at 4 Hz for {seconds} s per method, model answers after 1 s"
     );
     for method in ["sa-rlnm", "salm"] {
-        let plan =
-            LoadPlan { sessions, hz: 4.0, seconds, method: Some(method.into()), task: Task::P2p, seed: 0 };
+        let plan = LoadPlan {
+            sessions,
+            hz: 4.0,
+            seconds,
+            method: Some(method.into()),
+            task: Task::P2p,
+            seed: 0,
+            flood: 0,
+        };
         calls.lock().expect("counter").clear();
         let report = load::run(&url, &scenario, &plan).await.expect("load run");
         let answers = calls.lock().expect("counter").clone();

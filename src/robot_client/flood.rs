@@ -101,7 +101,7 @@ pub fn frame(base: &Observation, k: u64, time_step: f64) -> Observation {
             }
         })
         .collect();
-    Observation { t, robot: base.robot.clone(), humans, user_id: None }
+    Observation { t, robot: base.robot, humans, user_id: None }
 }
 
 /// Sends flood frames until `deadline`, each as soon as the last one is taken; reads and counts what
