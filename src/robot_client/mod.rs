@@ -450,9 +450,10 @@ where
 
 /// The JSON text of an `observation` frame.
 pub fn observation_frame(obs: &Observation) -> String {
-    let mut value = serde_json::to_value(obs).expect("an observation is plain data");
-    value["type"] = serde_json::Value::from("observation");
-    value.to_string()
+    // Written straight to text with the tag spliced in front: no intermediate JSON tree, which for
+    // a 256-human flood frame costs the client as much as the server's decoding.
+    let json = serde_json::to_string(obs).expect("an observation is plain data");
+    format!("{{\"type\":\"observation\",{}", &json[1..])
 }
 
 fn decode_frame(text: &str, what: &str) -> Result<ServerFrame, ClientError> {
