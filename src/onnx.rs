@@ -32,14 +32,18 @@ pub enum RuntimeError {
 static RUNTIME: Mutex<Option<&'static ort::environment::Environment>> = Mutex::new(None);
 
 /// Where to find the ONNX Runtime library: the setting, else `ORT_DYLIB_PATH`, else the wheel
-/// `scripts/ort-lib` installed under one of the `search_roots`.
+/// `scripts/ort-lib` installed under the working directory or one of the `search_roots`.
 pub fn library_path(setting: Option<&Path>) -> Result<PathBuf, RuntimeError> {
     if let Some(p) = setting {
         return Ok(p.to_path_buf());
     }
     match std::env::var_os(ORT_DYLIB_ENV) {
         Some(p) if !p.is_empty() => Ok(PathBuf::from(p)),
-        _ => search_roots().iter().find_map(|root| venv_library(root)).ok_or(RuntimeError::NoLibrary),
+        // The working directory first (salm run from a checkout), then the search roots.
+        _ => std::iter::once(PathBuf::from("."))
+            .chain(search_roots())
+            .find_map(|root| venv_library(&root))
+            .ok_or(RuntimeError::NoLibrary),
     }
 }
 
