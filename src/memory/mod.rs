@@ -190,24 +190,12 @@ impl Store {
 
     /// Every guidance version of an episode, oldest first.
     pub async fn guidance_versions(&self, id: &str) -> Result<Vec<GuidanceVersionRow>, MemoryError> {
-        let rows = sqlx::query_as::<_, records::RawGuidanceVersion>(
-            "SELECT * FROM guidance_versions WHERE episode_id = ? ORDER BY version",
-        )
-        .bind(id)
-        .fetch_all(&self.pool)
-        .await?;
-        rows.into_iter().map(GuidanceVersionRow::try_from).collect()
+        self.guidance_versions_after(id, None, u32::MAX).await
     }
 
     /// Every feedback sentence of an episode, oldest first.
     pub async fn feedback(&self, id: &str) -> Result<Vec<FeedbackRow>, MemoryError> {
-        let rows = sqlx::query_as::<_, records::RawFeedback>(
-            "SELECT * FROM feedback WHERE episode_id = ? ORDER BY id",
-        )
-        .bind(id)
-        .fetch_all(&self.pool)
-        .await?;
-        rows.into_iter().map(FeedbackRow::try_from).collect()
+        self.feedback_after(id, None, u32::MAX).await
     }
 
     /// Up to `limit` guidance versions after version `after`, in order.
