@@ -95,6 +95,11 @@ fn describe_metrics() {
     describe_counter!("salm_http_errors_total", "REST error responses, by code");
     describe_counter!("salm_steps_written_total", "Steps committed to memory");
     describe_counter!("salm_steps_dropped_total", "Steps lost (writer queue full or write failed)");
+    describe_counter!(
+        "salm_step_flush_waits_total",
+        "Commands held because a step older than step_flush_ms was not yet committed"
+    );
+    describe_histogram!("salm_step_flush_wait_seconds", "How long a command was held for the step writer");
     describe_counter!("salm_llm_records_dropped_total", "LLM call records lost");
 }
 
@@ -130,7 +135,7 @@ impl Server {
     ) -> Result<Server, AppError> {
         let store = Store::open(&settings.db).await?;
         let (writer, writer_task) =
-            StepWriter::spawn(store.clone(), settings.step_queue, settings.step_batch);
+            StepWriter::spawn(store.clone(), settings.step_queue, settings.step_batch, settings.step_flush());
         let prompts = Arc::new(Prompts::embedded());
         let blocks =
             LanguageBlocks::new(backend, prompts.clone(), Arc::new(writer.clone()), settings.time_step_s)?;

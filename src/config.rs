@@ -145,6 +145,12 @@ settings! {
         step_queue: usize = 16_384, "SALM_STEP_QUEUE";
         /// Most steps written in one SQLite transaction.
         step_batch: usize = 512, "SALM_STEP_BATCH";
+        /// The loss window, milliseconds: no command leaves while one of its episode's steps
+        /// submitted longer ago than this is not yet committed, so a crash loses at most the steps
+        /// of the last this-many milliseconds of commands. When the database falls that far behind,
+        /// commands wait for it (counted). 0: commands never wait, and a crash loses whatever the
+        /// writer had not committed.
+        step_flush_ms: u64 = 250, "SALM_STEP_FLUSH_MS";
         /// Capacity of one WebSocket's outbound queue (commands, guidance); a client that reads
         /// slower than that loses commands, counted.
         ws_outbox: usize = 64, "SALM_WS_OUTBOX";
@@ -211,6 +217,11 @@ settings! {
 }
 
 impl Settings {
+    /// The step writer's loss window (`step_flush_ms`); `None` when it is 0 (commands never wait).
+    pub fn step_flush(&self) -> Option<std::time::Duration> {
+        (self.step_flush_ms > 0).then(|| std::time::Duration::from_millis(self.step_flush_ms))
+    }
+
     /// Defaults, then the TOML file (if any), then `cli` (environment and flags, as clap read them).
     pub fn load(file: Option<&Path>, cli: SettingsLayer) -> Result<Settings, ConfigError> {
         let from_file = match file {

@@ -31,9 +31,14 @@ impl Drop for Serve {
 /// Lockstep episodes, so a seed gives the same decisions on every machine and both runs of a seed
 /// differ only by the feedback (in realtime, which language result lands when depends on timing).
 fn serve(db: &Path) -> Serve {
+    serve_with(db, &[])
+}
+
+fn serve_with(db: &Path, extra: &[&str]) -> Serve {
     let mut child = salm()
         .args(["serve", "--bind", "127.0.0.1:0", "--default-mode", "lockstep", "--db"])
         .arg(db)
+        .args(extra)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -173,6 +178,116 @@ async fn after_kill_9_no_step_number_a_robot_has_seen_is_issued_again() {
     let last_seen = *seen.last().unwrap();
     assert!(after.iter().all(|s| *s > last_seen), "seen up to {last_seen}, then {after:?}");
     assert!(after.windows(2).all(|w| w[1] == w[0] + 1), "{after:?}");
+}
+
+/// The loss window while the database is stalled: another process holds SQLite's write lock, so
+/// the step writer can commit nothing. With `--step-flush-ms 200` the server stops answering once
+/// a step is 200 ms overdue and carries on when the lock goes; killed (`kill -9`) during a second
+/// stall, the steps it lost belong only to the last 200 ms of commands the robot heard. Without the
+/// bound the robot kept hearing commands through the whole stall and lost all of them.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stalled_database_holds_commands_so_a_crash_loses_at_most_step_flush_ms_of_them() {
+    use std::sync::{Arc, Mutex};
+    use std::time::{Duration, Instant};
+
+    use futures_util::{SinkExt, StreamExt};
+    use sqlx::{Connection, Row};
+    use tokio_tungstenite::tungstenite::{Message, client::IntoClientRequest};
+
+    const BOUND: Duration = Duration::from_millis(200);
+    // What loopback, a busy 2-core machine and the 50 ms observation period may add to the bound.
+    const SLACK: Duration = Duration::from_millis(250);
+    const STALL: Duration = Duration::from_millis(1500);
+
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("salm.db");
+    let server = serve_with(&db, &["--step-flush-ms", "200"]);
+    let created: Value = reqwest::Client::new()
+        .post(format!("{}/v1/episodes", server.url))
+        .json(&serde_json::json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca"}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    let (id, token) = (created["id"].as_str().unwrap().to_string(), created["token"].as_str().unwrap());
+    let ws_url = format!("{}/v1/episodes/{id}/ws", server.url.replacen("http", "ws", 1));
+    let mut req = ws_url.into_client_request().unwrap();
+    req.headers_mut().insert("authorization", format!("Bearer {token}").parse().unwrap());
+    let (ws, _) = tokio_tungstenite::connect_async(req).await.expect("ws connects");
+    let (mut tx, mut rx) = ws.split();
+
+    // Every command heard, with when it was heard.
+    let heard: Arc<Mutex<Vec<(u64, Instant)>>> = Arc::default();
+    let reader = {
+        let heard = heard.clone();
+        tokio::spawn(async move {
+            while let Some(Ok(msg)) = rx.next().await {
+                let Message::Text(text) = msg else { continue };
+                let frame: Value = serde_json::from_str(text.as_str()).unwrap();
+                if frame["type"] == "command" {
+                    heard.lock().unwrap().push((frame["seq"].as_u64().unwrap(), Instant::now()));
+                }
+            }
+        })
+    };
+    // Observations every 50 ms until the server is killed.
+    let sender = tokio::spawn(async move {
+        for i in 0.. {
+            let obs = serde_json::json!({"type": "observation", "t": i as f64 * 0.05,
+                "robot": {"px": 0.0, "py": 0.0, "vx": 0.0, "vy": 0.0, "radius": 0.3},
+                "humans": [{"id": 1, "px": 2.0, "py": 0.5, "vx": -0.5, "vy": 0.0, "radius": 0.3}]});
+            if tx.send(Message::Text(obs.to_string().into())).await.is_err() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    });
+    let heard_since = |at: Instant| heard.lock().unwrap().iter().filter(|(_, t)| *t >= at).count();
+
+    let options =
+        sqlx::sqlite::SqliteConnectOptions::new().filename(&db).busy_timeout(Duration::from_secs(5));
+    let mut lock = sqlx::SqliteConnection::connect_with(&options).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    assert!(heard_since(Instant::now() - Duration::from_millis(500)) >= 3, "commands flow before the stall");
+
+    // A first stall, released: commands stop within the bound and come back after it.
+    sqlx::query("BEGIN IMMEDIATE").execute(&mut lock).await.unwrap();
+    let stalled = Instant::now();
+    tokio::time::sleep(STALL).await;
+    let during = heard_since(stalled + BOUND + SLACK);
+    sqlx::query("ROLLBACK").execute(&mut lock).await.unwrap();
+    assert_eq!(during, 0, "commands went on while the database was stalled");
+    let released = Instant::now();
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    assert!(heard_since(released) >= 3, "commands came back after the stall");
+
+    // A second stall, and the server killed during it.
+    sqlx::query("BEGIN IMMEDIATE").execute(&mut lock).await.unwrap();
+    tokio::time::sleep(STALL).await;
+    drop(server); // SIGKILL while the writer waits for the lock
+    sqlx::query("ROLLBACK").execute(&mut lock).await.unwrap();
+    sender.abort();
+    reader.abort();
+
+    let stored: std::collections::BTreeSet<u64> = sqlx::query("SELECT seq FROM steps WHERE episode_id = ?")
+        .bind(&id)
+        .fetch_all(&mut lock)
+        .await
+        .unwrap()
+        .iter()
+        .map(|r| r.get::<i64, _>("seq") as u64)
+        .collect();
+    let heard = heard.lock().unwrap().clone();
+    let last = heard.last().expect("commands were heard").1;
+    let lost: Vec<(u64, Duration)> =
+        heard.iter().filter(|(seq, _)| !stored.contains(seq)).map(|(seq, at)| (*seq, last - *at)).collect();
+    assert!(!lost.is_empty(), "the kill during a stall lost nothing: the stall did not hold the writer");
+    assert!(
+        lost.iter().all(|(_, before_last)| *before_last <= BOUND + SLACK),
+        "steps lost from earlier than the bound before the last command heard: {lost:?}"
+    );
 }
 
 #[test]

@@ -23,7 +23,7 @@ use super::{Command, Counters, EpisodeError, FeedbackReply, GuidanceUpdate, Noti
 use crate::control::Mode;
 use crate::control::{Navigator, NavigatorTrace};
 use crate::guidance::GuidanceParser;
-use crate::memory::{Channel, StepRecord, StepWriter, Store, now_ms};
+use crate::memory::{Channel, StepRecord, StepTrail, StepWriter, Store, now_ms};
 
 type FeedbackResult = Result<FeedbackReply, EpisodeError>;
 
@@ -250,7 +250,7 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
         navigator: Some(init.navigator),
         parser: init.parser,
         store: init.store,
-        writer: init.writer,
+        steps: init.writer.trail(),
         next_seq: init.next_seq,
         seq_reserved: init.next_seq,
         outbox_capacity: init.outbox_capacity,
@@ -286,7 +286,8 @@ struct Actor {
     navigator: Option<Box<dyn Navigator>>,
     parser: Arc<dyn GuidanceParser>,
     store: Store,
-    writer: StepWriter,
+    /// This episode's steps on their way to the database.
+    steps: StepTrail,
     counters: Arc<Counters>,
     slot: Arc<ObservationSlot>,
     next_seq: u64,
@@ -439,7 +440,7 @@ impl Actor {
         self.next_seq += 1;
         Counters::bump(&self.counters.commands);
         metrics::histogram!("salm_command_latency_seconds").record(latency.as_secs_f64());
-        self.writer.submit(StepRecord {
+        self.steps.submit(StepRecord {
             episode_id: self.meta.id.clone(),
             seq: command.seq,
             t: obs.t,
@@ -454,6 +455,8 @@ impl Actor {
         });
         self.last_obs = Some(obs);
         self.last_command = Some(command.clone());
+        // The loss window: the robot hears no more while older steps are not on disk.
+        self.steps.hold_to_bound().await;
         self.push(Outbound::Command(command));
     }
 

@@ -25,7 +25,7 @@ use crate::llm::record::LlmCallRecord;
 pub use records::{
     Channel, EpisodeRow, EpisodeStatus, FeedbackRecord, FeedbackRow, GuidanceVersionRow, StepRecord, StepRow,
 };
-pub use writer::StepWriter;
+pub use writer::{StepTrail, StepWriter};
 
 #[derive(Debug, thiserror::Error)]
 pub enum MemoryError {
