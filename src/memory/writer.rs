@@ -1,8 +1,10 @@
 //! The batching writer: one task that takes steps and LLM-call records off the control path and
-//! writes them to SQLite in transactions of up to `batch` rows. Submitting never waits: the queue is
-//! bounded, and a full queue drops the record and counts it (`salm_steps_dropped_total`) rather than
-//! slow a command. `flush` waits until everything submitted before it is on disk; `close` flushes
-//! and ends the task (graceful shutdown).
+//! writes them to SQLite in transactions of up to `batch` rows (and 1 MiB of observations).
+//! Submitting never waits: the queue is bounded, and a full queue drops the record and counts it
+//! (`salm_steps_dropped_total`) rather than slow a command. Transactions are fair: they take the
+//! waiting episodes' oldest steps in turn, so an episode that floods the writer waits behind its own
+//! backlog, not others. `flush` waits until everything submitted before it is on disk; `close`
+//! flushes and ends the task (graceful shutdown).
 //!
 //! The loss window. An episode submits its steps through a `StepTrail`, which knows how far the
 //! writer has settled them (committed, or given up on and counted). With a flush bound set
@@ -10,7 +12,7 @@
 //! episode's steps older than the bound is unsettled, so a crash can only lose the steps of the last
 //! bound's worth of commands a robot received. Without one, commands never wait.
 
-use std::collections::VecDeque;
+use std::collections::{HashMap, VecDeque};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -51,7 +53,7 @@ impl StepWriter {
         flush_bound: Option<Duration>,
     ) -> (StepWriter, JoinHandle<()>) {
         let (tx, rx) = mpsc::channel(queue);
-        let task = tokio::spawn(run(store, rx, batch.max(1)));
+        let task = tokio::spawn(run(store, rx, batch.max(1), queue));
         (StepWriter { tx, flush_bound }, task)
     }
 
@@ -161,6 +163,11 @@ impl StepTrail {
     }
 }
 
+/// Observation bytes one transaction takes at most, so that a few 256-human episodes cannot make
+/// one transaction, and the steps of every other episode behind it, long.
+const BATCH_BYTES: usize = 1 << 20;
+
+/// One transaction's worth of records.
 #[derive(Default)]
 struct Pending {
     steps: Vec<StepRecord>,
@@ -168,58 +175,123 @@ struct Pending {
     calls: Vec<LlmCallRecord>,
 }
 
-impl Pending {
-    fn push_step(&mut self, step: StepRecord, settle: Option<Settle>) {
-        self.steps.push(step);
-        self.settles.extend(settle);
+/// A flush or a close: the end of an intake, answered once everything before it is written.
+enum Barrier {
+    Flush(oneshot::Sender<()>),
+    Close(oneshot::Sender<()>),
+}
+
+/// What the writer has taken off the queue and not written yet, per episode, so that one
+/// episode's backlog never holds up another's next step: each transaction takes the episodes'
+/// oldest steps in turn.
+#[derive(Default)]
+struct Backlog {
+    episodes: HashMap<Arc<str>, VecDeque<(StepRecord, Option<Settle>)>>,
+    /// The episodes with steps waiting, in the order they get their next turn.
+    turns: VecDeque<Arc<str>>,
+    steps: usize,
+    calls: Vec<LlmCallRecord>,
+}
+
+impl Backlog {
+    fn is_empty(&self) -> bool {
+        self.steps == 0 && self.calls.is_empty()
+    }
+
+    /// Keeps a record; a flush or a close is handed back.
+    fn take(&mut self, msg: Msg) -> Option<Barrier> {
+        match msg {
+            Msg::Step(step, settle) => {
+                let queue = self.episodes.entry(step.episode_id.clone()).or_default();
+                if queue.is_empty() {
+                    self.turns.push_back(step.episode_id.clone());
+                }
+                queue.push_back((step, settle));
+                self.steps += 1;
+                None
+            }
+            Msg::LlmCall(call) => {
+                self.calls.push(call);
+                None
+            }
+            Msg::Flush(ack) => Some(Barrier::Flush(ack)),
+            Msg::Close(ack) => Some(Barrier::Close(ack)),
+        }
+    }
+
+    /// The next transaction: one step of each waiting episode per round, until `rows` steps or
+    /// `BATCH_BYTES` of observations; every waiting LLM call record.
+    fn next_batch(&mut self, rows: usize) -> Pending {
+        let mut batch = Pending::default();
+        let mut bytes = 0;
+        while batch.steps.len() < rows && bytes < BATCH_BYTES {
+            let Some(id) = self.turns.pop_front() else { break };
+            let queue = self.episodes.get_mut(&id).expect("an episode with a turn has steps");
+            let (step, settle) = queue.pop_front().expect("an episode with a turn has steps");
+            bytes += step.observation_json.len();
+            batch.steps.push(step);
+            batch.settles.extend(settle);
+            self.steps -= 1;
+            if queue.is_empty() {
+                self.episodes.remove(&id);
+            } else {
+                self.turns.push_back(id);
+            }
+        }
+        batch.calls = std::mem::take(&mut self.calls);
+        batch
+    }
+
+    /// Writes everything waiting, in fair transactions.
+    async fn write_all(&mut self, store: &Store, rows: usize) {
+        while !self.is_empty() {
+            write(store, &mut self.next_batch(rows)).await;
+        }
     }
 }
 
-async fn run(store: Store, mut rx: mpsc::Receiver<Msg>, batch: usize) {
-    let mut pending = Pending::default();
-    while let Some(first) = rx.recv().await {
-        let mut acks = Vec::new();
-        let mut closing = None;
-        let mut next = Some(first);
-        // Take whatever is already queued, up to a batch: under load the queue fills while the
-        // previous transaction runs, so batches grow exactly when they need to.
-        while let Some(msg) = next.take() {
-            match msg {
-                Msg::Step(s, settle) => pending.push_step(s, settle),
-                Msg::LlmCall(c) => pending.calls.push(c),
-                Msg::Flush(ack) => acks.push(ack),
-                Msg::Close(ack) => {
-                    closing = Some(ack);
-                    break;
-                }
+/// The writer task. Takes what is queued (up to `capacity` steps held at once), writes one fair
+/// transaction, and again; a flush or a close first writes everything taken before it.
+async fn run(store: Store, mut rx: mpsc::Receiver<Msg>, rows: usize, capacity: usize) {
+    let mut backlog = Backlog::default();
+    loop {
+        let mut barrier = None;
+        if backlog.is_empty() {
+            match rx.recv().await {
+                Some(msg) => barrier = backlog.take(msg),
+                None => break,
             }
-            if pending.steps.len() + pending.calls.len() >= batch {
-                break;
+        }
+        while barrier.is_none() && backlog.steps < capacity {
+            match rx.try_recv() {
+                Ok(msg) => barrier = backlog.take(msg),
+                Err(_) => break,
             }
-            next = rx.try_recv().ok();
         }
-        write(&store, &mut pending).await;
-        for ack in acks {
-            let _ = ack.send(());
-        }
-        if let Some(ack) = closing {
-            rx.close();
-            // Anything that raced in before the close took effect is still written.
-            while let Ok(msg) = rx.try_recv() {
-                match msg {
-                    Msg::Step(s, settle) => pending.push_step(s, settle),
-                    Msg::LlmCall(c) => pending.calls.push(c),
-                    Msg::Flush(a) | Msg::Close(a) => {
-                        let _ = a.send(());
+        match barrier {
+            None => write(&store, &mut backlog.next_batch(rows)).await,
+            Some(Barrier::Flush(ack)) => {
+                backlog.write_all(&store, rows).await;
+                let _ = ack.send(());
+            }
+            Some(Barrier::Close(ack)) => {
+                rx.close();
+                // Anything that raced in before the close took effect is still written.
+                let mut acks = vec![ack];
+                while let Ok(msg) = rx.try_recv() {
+                    if let Some(Barrier::Flush(a) | Barrier::Close(a)) = backlog.take(msg) {
+                        acks.push(a);
                     }
                 }
+                backlog.write_all(&store, rows).await;
+                for ack in acks {
+                    let _ = ack.send(());
+                }
+                return;
             }
-            write(&store, &mut pending).await;
-            let _ = ack.send(());
-            return;
         }
     }
-    write(&store, &mut pending).await;
+    backlog.write_all(&store, rows).await;
 }
 
 /// Writes and clears `pending`. A failed transaction is retried once after a short pause (SQLite
@@ -258,5 +330,69 @@ async fn write(store: &Store, pending: &mut Pending) {
             metrics::counter!("salm_llm_records_dropped_total").increment(pending.calls.len() as u64);
         }
         pending.calls.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn step(episode: &Arc<str>, seq: u64, observation_bytes: usize) -> StepRecord {
+        StepRecord {
+            episode_id: episode.clone(),
+            seq,
+            t: seq as f64 * 0.25,
+            observation_json: "x".repeat(observation_bytes),
+            guidance_version: 1,
+            sources: Default::default(),
+            vx: 0.0,
+            vy: 0.0,
+            safety: "none".into(),
+            latency_us: 0,
+            created_at_ms: 0,
+        }
+    }
+
+    fn seqs_of(batch: &Pending, episode: &Arc<str>) -> Vec<u64> {
+        batch.steps.iter().filter(|s| &s.episode_id == episode).map(|s| s.seq).collect()
+    }
+
+    #[test]
+    fn one_episodes_backlog_does_not_hold_up_another_episodes_next_step() {
+        let (flooder, robot): (Arc<str>, Arc<str>) = ("flooder".into(), "robot".into());
+        let mut backlog = Backlog::default();
+        for seq in 0..1000 {
+            assert!(backlog.take(Msg::Step(step(&flooder, seq, 30_000), None)).is_none());
+        }
+        backlog.take(Msg::Step(step(&robot, 0, 1_400), None));
+        backlog.take(Msg::Step(step(&robot, 1, 1_400), None));
+
+        // The first transaction has the robot's steps although 1,000 came before them, and stops
+        // at the byte budget.
+        let first = backlog.next_batch(512);
+        assert_eq!(seqs_of(&first, &robot), vec![0, 1]);
+        let flooded = seqs_of(&first, &flooder);
+        assert_eq!(flooded, (0..flooded.len() as u64).collect::<Vec<_>>(), "each episode in order");
+        assert_eq!(flooded.len(), BATCH_BYTES.div_ceil(30_000), "the byte budget ends the batch");
+        let second = backlog.next_batch(512);
+        assert_eq!(seqs_of(&second, &flooder)[0], flooded.len() as u64);
+        let mut rest = 0;
+        while backlog.steps > 0 {
+            let batch = backlog.next_batch(512);
+            assert!(seqs_of(&batch, &robot).is_empty());
+            rest += batch.steps.len();
+        }
+        assert_eq!(first.steps.len() + second.steps.len() + rest, 1002);
+        assert!(backlog.episodes.is_empty() && backlog.turns.is_empty() && backlog.is_empty());
+    }
+
+    #[test]
+    fn a_flush_or_a_close_ends_the_intake() {
+        let mut backlog = Backlog::default();
+        let (ack, _wait) = oneshot::channel();
+        assert!(matches!(backlog.take(Msg::Flush(ack)), Some(Barrier::Flush(_))));
+        let (ack, _wait) = oneshot::channel();
+        assert!(matches!(backlog.take(Msg::Close(ack)), Some(Barrier::Close(_))));
+        assert!(backlog.is_empty());
     }
 }
