@@ -12,6 +12,16 @@
 Attention masks use a large finite negative instead of -inf so a row with no human at all (an empty
 scene, a padded column) gives a finite average of zero vectors, never NaN, and exports to ONNX as is.
 Kept separate from ppo.py so export.py and the parity fixtures build exactly the same module.
+
+`RLNM.forward` / `RLNM.features` are the network as exported. `RLNM.train_features` is the same
+function computed in fewer operations for the trainer (one head only; `test_model.py` checks that
+outputs and gradients agree): the human columns are cut to the largest number any scene in the batch
+holds (the columns are the latest step's humans, nearest first, so padding is a suffix and every
+padded column is identical), the temporal keys and values are never projected per history step
+(attention is linear in them: the query is folded through the key and embedding weights instead,
+and the softmax-weighted history is projected once), projections of one input share one matrix
+product, and softmaxes over the few keys run along a middle axis (torch's CPU softmax is several
+times slower along a last axis shorter than a vector register).
 """
 
 from __future__ import annotations
@@ -20,8 +30,10 @@ import math
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 NEG = -1e9
+HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 
 
 class Attention(nn.Module):
@@ -63,6 +75,35 @@ class Attention(nn.Module):
 def mask_bias(mask: torch.Tensor) -> torch.Tensor:
     """[B, L] with 1 = attend into the additive bias [B, 1, L]."""
     return ((1.0 - mask) * NEG)[:, None, :]
+
+
+def columns_in_use(mask: torch.Tensor) -> int:
+    """Human columns any scene in the batch holds at the latest step (at least one). Columns are the
+    latest step's humans nearest first, so the rest are padding at every step: all zero, all masked,
+    all alike, and attention to them adds nothing (or, for an empty scene, the mean of identical
+    vectors, which one of them gives as well)."""
+    return max(1, int(mask[:, -1].sum(-1).max()))
+
+
+def _project(x: torch.Tensor, *layers: nn.Linear):
+    """Several linear layers of one input in one matrix product."""
+    w = torch.cat([l.weight for l in layers])
+    b = torch.cat([l.bias for l in layers])
+    return F.linear(x, w, b).split([l.out_features for l in layers], dim=-1)
+
+
+def _attend(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """One-head attention with the keys on the middle axis: q [B, Lq, d], k, v [B, Lk, d], bias [B, Lk, 1]."""
+    a = (k @ q.transpose(1, 2) + bias).softmax(1)  # [B, Lk, Lq]
+    return a.transpose(1, 2) @ v
+
+
+def _finish(att: "Attention", query: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """`Attention.forward` after the attention itself: output projection, residual, norms, feed-forward."""
+    x = att.norm(query + att.o(out))
+    if att.ff is None:
+        return x
+    return att.norm2(x + att.ff(x))
 
 
 class RLNM(nn.Module):
@@ -109,6 +150,50 @@ class RLNM(nn.Module):
         fused = self.fusion(queries, humans, h_bias)
         return self.trunk(torch.cat([fused[:, 0], fused[:, 1], r, g], dim=-1))
 
+    def train_features(self, human, mask, robot, guidance):
+        """`features` computed the trainer's way (see the module docstring); same values and gradients."""
+        if self.temporal.h != 1:
+            return self.features(human, mask, robot, guidance)
+        n = columns_in_use(mask)
+        if n < human.shape[2]:
+            human, mask = human[:, :, :n], mask[:, :, :n]
+        h = human.shape[1]
+        d = self.step_embed.shape[1]
+        scale = 1.0 / math.sqrt(d)
+        e1, e2 = self.human_embed[0], self.human_embed[2]
+        step = self.step_embed
+        r = F.relu(F.linear(human, e1.weight, e1.bias))  # [B, H, N, d], before the second embed layer
+        latest = F.linear(r[:, h - 1], e2.weight, e2.bias) + step[h - 1]  # [B, N, d]
+        # Temporal: q . k_t = (q Wk) . tok_t + q . bk with tok_t = r_t W2^T + b2 + step_t. The softmax
+        # weights sum to 1, so the attended value is (sum_t a_t tok_t) Wv^T + bv, where
+        # sum_t a_t tok_t = (sum_t a_t r_t) W2^T + b2 + sum_t a_t step_t.
+        tm = self.temporal
+        q = F.linear(latest, tm.q.weight, tm.q.bias) * scale  # [B, N, d]
+        u = q @ tm.k.weight
+        per_step = u @ (e2.bias + step).T + (q @ tm.k.bias)[..., None]  # [B, N, H]
+        scores = (r * (u @ e2.weight)[:, None]).sum(-1) + per_step.transpose(1, 2)
+        a = (scores + (1.0 - mask) * NEG).softmax(1)  # [B, H, N]
+        mixed = F.linear((r * a[..., None]).sum(1), e2.weight, e2.bias) + a.transpose(1, 2) @ step
+        x_t = _finish(tm, latest, F.linear(mixed, tm.v.weight, tm.v.bias))
+        # Spatial and cross-modal attention, keys on the middle axis: bias [B, N, 1].
+        bias = ((1.0 - mask[:, h - 1]) * NEG)[:, :, None]
+        sp = self.spatial
+        q, k, v = _project(latest, sp.q, sp.k, sp.v)
+        x_s = _finish(sp, latest, _attend(q * scale, k, v, bias))
+        cs, ct = self.cross_s, self.cross_t
+        q_s, k_t, v_t = _project(x_s, cs.q, ct.k, ct.v)
+        q_t, k_s, v_s = _project(x_t, ct.q, cs.k, cs.v)
+        x_s2 = _finish(cs, x_s, _attend(q_s * scale, k_s, v_s, bias))
+        x_t2 = _finish(ct, x_t, _attend(q_t * scale, k_t, v_t, bias))
+        fu = self.fusion
+        k, v = _project(torch.cat([x_s2, x_t2], dim=1), fu.k, fu.v)
+        rt = self.robot_embed(robot)
+        g = self.guidance_embed(guidance)
+        queries = torch.stack([rt, g], dim=1)  # [B, 2, d]
+        q = F.linear(queries, fu.q.weight, fu.q.bias) * scale
+        fused = _finish(fu, queries, _attend(q, k, v, torch.cat([bias, bias], dim=1)))
+        return self.trunk(torch.cat([fused[:, 0], fused[:, 1], rt, g], dim=-1))
+
     def forward(self, human, mask, robot, guidance):
         """Deterministic action (tanh of the mean, in [-1, 1]) and value: what is exported."""
         z = self.features(human, mask, robot, guidance)
@@ -128,3 +213,18 @@ class Agent(nn.Module):
         mean = torch.tanh(self.net.mean(z))
         std = self.log_std.exp().expand_as(mean)
         return torch.distributions.Normal(mean, std), self.net.value(z).squeeze(-1)
+
+    def mean_and_value(self, obs):
+        """Policy mean and value through `RLNM.train_features` (what `dist_and_value` gives, faster)."""
+        z = self.net.train_features(obs["human"], obs["mask"], obs["robot"], obs["guidance"])
+        return torch.tanh(self.net.mean(z)), self.net.value(z).squeeze(-1)
+
+    def log_prob(self, mean: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Log density of `action` under the policy at `mean`, summed over the action axes (as
+        `Normal(mean, exp(log_std)).log_prob(action).sum(-1)`)."""
+        var = self.log_std.exp() ** 2
+        return (-((action - mean) ** 2) / (2 * var) - self.log_std - HALF_LOG_2PI).sum(-1)
+
+    def entropy(self) -> torch.Tensor:
+        """Entropy of the policy (state independent), summed over the action axes."""
+        return (0.5 + HALF_LOG_2PI + self.log_std).sum()

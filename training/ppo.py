@@ -27,7 +27,7 @@ from torch import nn
 
 import crowdsim_py
 from crowdsim_py import F_G, F_H, F_R, H, N_MAX, VecCrowdEnv
-from model import RLNM, Agent
+from model import RLNM, Agent, columns_in_use
 
 KEYS = ("human", "mask", "robot", "guidance")
 
@@ -109,7 +109,7 @@ def main(argv=None):
     torch.manual_seed(args.seed)
 
     agent = build_agent(args)
-    optimizer = torch.optim.Adam(agent.parameters(), lr=args.lr, eps=1e-5)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=args.lr, eps=1e-5, foreach=True)
     batch_size = args.num_envs * args.num_steps
     minibatch = batch_size // args.num_minibatches
     num_updates = args.total_timesteps // batch_size
@@ -156,12 +156,13 @@ def main(argv=None):
             for k in KEYS:
                 obs_buf[k][step] = next_obs[k]
             dones[step] = next_done
-            with torch.no_grad():
-                dist, value = agent.dist_and_value(next_obs)
-                action = dist.sample()
+            with torch.inference_mode():
+                mean, value = agent.mean_and_value(next_obs)
+                action = torch.normal(mean, agent.log_std.exp().expand_as(mean))  # as Normal.sample draws it
+                logprob = agent.log_prob(mean, action)
             values[step] = value
             actions[step] = action
-            logprobs[step] = dist.log_prob(action).sum(-1)
+            logprobs[step] = logprob
             obs, reward, term, trunc, info = env.step(action.numpy())
             rewards[step] = torch.from_numpy(reward)
             next_obs, next_done = to_torch(obs), torch.from_numpy((term | trunc).astype(np.float32))
@@ -169,8 +170,9 @@ def main(argv=None):
                 finished.append((info["episode_return"][i], info["outcome"][i],
                                  info["episode_intrusion_ratio"][i], info["task_hf"][i]))
 
+        with torch.inference_mode():
+            _, next_value = agent.mean_and_value(next_obs)
         with torch.no_grad():
-            _, next_value = agent.dist_and_value(next_obs)
             adv = torch.zeros_like(rewards)
             last = 0.0
             for t in reversed(range(args.num_steps)):
@@ -182,6 +184,10 @@ def main(argv=None):
             returns = adv + values
 
         b_obs = {k: v.reshape((-1,) + v.shape[2:]) for k, v in obs_buf.items()}
+        # Human columns no scene of the rollout holds are padding throughout: cut them once here.
+        n_used = columns_in_use(b_obs["mask"])
+        b_obs["human"] = b_obs["human"][:, :, :n_used].contiguous()
+        b_obs["mask"] = b_obs["mask"][:, :, :n_used].contiguous()
         b_act, b_logp = actions.reshape(-1, 2), logprobs.reshape(-1)
         b_adv, b_ret = adv.reshape(-1), returns.reshape(-1)
         idx = np.arange(batch_size)
@@ -189,9 +195,9 @@ def main(argv=None):
         for _epoch in range(args.update_epochs):
             np.random.shuffle(idx)
             for s in range(0, batch_size, minibatch):
-                mb = idx[s : s + minibatch]
-                dist, v = agent.dist_and_value({k: b_obs[k][mb] for k in KEYS})
-                logp = dist.log_prob(b_act[mb]).sum(-1)
+                mb = torch.from_numpy(idx[s : s + minibatch])
+                mean, v = agent.mean_and_value({k: b_obs[k].index_select(0, mb) for k in KEYS})
+                logp = agent.log_prob(mean, b_act[mb])
                 ratio = (logp - b_logp[mb]).exp()
                 with torch.no_grad():
                     kl = ((ratio - 1) - (logp - b_logp[mb])).mean()
@@ -199,11 +205,11 @@ def main(argv=None):
                 a = (a - a.mean()) / (a.std() + 1e-8)
                 pg_loss = torch.max(-a * ratio, -a * ratio.clamp(1 - args.clip_coef, 1 + args.clip_coef)).mean()
                 v_loss = 0.5 * ((v - b_ret[mb]) ** 2).mean()
-                entropy = dist.entropy().sum(-1).mean()
+                entropy = agent.entropy()
                 loss = pg_loss - args.ent_coef * entropy + args.vf_coef * v_loss
                 optimizer.zero_grad()
                 loss.backward()
-                nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm)
+                nn.utils.clip_grad_norm_(agent.parameters(), args.max_grad_norm, foreach=True)
                 optimizer.step()
             if args.target_kl and kl > args.target_kl:
                 break
