@@ -17,9 +17,9 @@ Kept separate from ppo.py so export.py and the parity fixtures build exactly the
 function computed in fewer operations for the trainer (one head only; `test_model.py` checks that
 outputs and gradients agree): the human columns are cut to the largest number any scene in the batch
 holds (the columns are the latest step's humans, nearest first, so padding is a suffix and every
-padded column is identical), the temporal keys and values are never projected per history step
-(attention is linear in them: the query is folded through the key and embedding weights instead,
-and the softmax-weighted history is projected once), projections of one input share one matrix
+padded column is identical), the temporal and fusion keys and values are never projected per key
+(attention is linear in them: the query is folded through the key (and embedding) weights instead,
+and the softmax-weighted keys are projected once), projections of one input share one matrix
 product, and softmaxes over the few keys run along a middle axis (torch's CPU softmax is several
 times slower along a last axis shorter than a vector register).
 """
@@ -157,13 +157,19 @@ class RLNM(nn.Module):
         n = columns_in_use(mask)
         if n < human.shape[2]:
             human, mask = human[:, :, :n], mask[:, :, :n]
+        return self.train_features_uncut(human, mask, robot, guidance)
+
+    def train_features_uncut(self, human, mask, robot, guidance):
+        """`train_features` without cutting padded columns (for inputs already cut)."""
         h = human.shape[1]
         d = self.step_embed.shape[1]
         scale = 1.0 / math.sqrt(d)
         e1, e2 = self.human_embed[0], self.human_embed[2]
         step = self.step_embed
         r = F.relu(F.linear(human, e1.weight, e1.bias))  # [B, H, N, d], before the second embed layer
-        latest = F.linear(r[:, h - 1], e2.weight, e2.bias) + step[h - 1]  # [B, N, d]
+        # The latest step's tokens from the input again: cheaper than slicing r, whose gradient would
+        # be a zero-filled full-size tensor.
+        latest = self.human_embed(human[:, h - 1]) + step[h - 1]  # [B, N, d]
         # Temporal: q . k_t = (q Wk) . tok_t + q . bk with tok_t = r_t W2^T + b2 + step_t. The softmax
         # weights sum to 1, so the attended value is (sum_t a_t tok_t) Wv^T + bv, where
         # sum_t a_t tok_t = (sum_t a_t r_t) W2^T + b2 + sum_t a_t step_t.
@@ -185,13 +191,17 @@ class RLNM(nn.Module):
         q_t, k_s, v_s = _project(x_t, ct.q, cs.k, cs.v)
         x_s2 = _finish(cs, x_s, _attend(q_s * scale, k_s, v_s, bias))
         x_t2 = _finish(ct, x_t, _attend(q_t * scale, k_t, v_t, bias))
+        # Fusion: two queries over 2N keys, folded like the temporal attention (keys and values are
+        # never projected; the query goes through Wk, the weighted keys through Wv).
         fu = self.fusion
-        k, v = _project(torch.cat([x_s2, x_t2], dim=1), fu.k, fu.v)
+        humans = torch.cat([x_s2, x_t2], dim=1)  # [B, 2N, d]
         rt = self.robot_embed(robot)
         g = self.guidance_embed(guidance)
         queries = torch.stack([rt, g], dim=1)  # [B, 2, d]
         q = F.linear(queries, fu.q.weight, fu.q.bias) * scale
-        fused = _finish(fu, queries, _attend(q, k, v, torch.cat([bias, bias], dim=1)))
+        scores = humans @ (q @ fu.k.weight).transpose(1, 2) + (q @ fu.k.bias)[:, None, :]  # [B, 2N, 2]
+        a = (scores + torch.cat([bias, bias], dim=1)).softmax(1)
+        fused = _finish(fu, queries, F.linear(a.transpose(1, 2) @ humans, fu.v.weight, fu.v.bias))
         return self.trunk(torch.cat([fused[:, 0], fused[:, 1], rt, g], dim=-1))
 
     def forward(self, human, mask, robot, guidance):
