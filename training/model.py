@@ -232,9 +232,9 @@ class Agent(nn.Module):
     def log_prob(self, mean: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """Log density of `action` under the policy at `mean`, summed over the action axes (as
         `Normal(mean, exp(log_std)).log_prob(action).sum(-1)`)."""
-        var = self.log_std.exp() ** 2
-        return (-((action - mean) ** 2) / (2 * var) - self.log_std - HALF_LOG_2PI).sum(-1)
+        scale = self.log_std.exp()  # Normal's own formula, term for term
+        return (-((action - mean) ** 2) / (2 * scale**2) - scale.log() - HALF_LOG_2PI).sum(-1)
 
     def entropy(self) -> torch.Tensor:
         """Entropy of the policy (state independent), summed over the action axes."""
-        return (0.5 + HALF_LOG_2PI + self.log_std).sum()
+        return (0.5 + HALF_LOG_2PI + self.log_std.exp().log()).sum()
