@@ -17,11 +17,12 @@ Kept separate from ppo.py so export.py and the parity fixtures build exactly the
 function computed in fewer operations for the trainer (one head only; `test_model.py` checks that
 outputs and gradients agree): the human columns are cut to the largest number any scene in the batch
 holds (the columns are the latest step's humans, nearest first, so padding is a suffix and every
-padded column is identical), the temporal and fusion keys and values are never projected per key
-(attention is linear in them: the query is folded through the key (and embedding) weights instead,
-and the softmax-weighted keys are projected once), projections of one input share one matrix
-product, and softmaxes over the few keys run along a middle axis (torch's CPU softmax is several
-times slower along a last axis shorter than a vector register).
+padded column is identical), and the attention projections are folded into each other: scores are
+linear in the keys and outputs linear in the values (whose softmax weights sum to 1), so keys and
+values are never projected per key (the query goes through Wk instead, the weighted keys through
+Wo Wv), and the temporal history is never embedded past the first layer (its second layer is folded
+in the same way). The softmaxes over the few keys run along a middle axis (torch's CPU softmax is
+several times slower along a last axis shorter than a vector register).
 """
 
 from __future__ import annotations
@@ -85,22 +86,22 @@ def columns_in_use(mask: torch.Tensor) -> int:
     return max(1, int(mask[:, -1].sum(-1).max()))
 
 
-def _project(x: torch.Tensor, *layers: nn.Linear):
-    """Several linear layers of one input in one matrix product."""
-    w = torch.cat([l.weight for l in layers])
-    b = torch.cat([l.bias for l in layers])
-    return F.linear(x, w, b).split([l.out_features for l in layers], dim=-1)
-
-
-def _attend(q: torch.Tensor, k: torch.Tensor, v: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-    """One-head attention with the keys on the middle axis: q [B, Lq, d], k, v [B, Lk, d], bias [B, Lk, 1]."""
-    a = (k @ q.transpose(1, 2) + bias).softmax(1)  # [B, Lk, Lq]
-    return a.transpose(1, 2) @ v
+def _attend(att: "Attention", xq: torch.Tensor, xk: torch.Tensor, bias: torch.Tensor, scale: float) -> torch.Tensor:
+    """`att` (one head) for queries xq [B, Lq, d] over keys xk [B, Lk, d], bias [B, Lk, 1], with its
+    projections folded: q . k_j = (q Wk) . xk_j + q . bk, both from xq in one linear map; the
+    softmax weights sum to 1, so o(sum_j a_j v_j) = (sum_j a_j xk_j) (Wo Wv)^T + Wo bv + bo. The
+    softmax runs over the keys on the middle axis."""
+    wq, bq, wk, bk = att.q.weight * scale, att.q.bias * scale, att.k.weight, att.k.bias
+    fold = torch.cat([wk, bk[:, None]], dim=1)  # [d, d + 1]
+    g, qb = F.linear(xq, fold.T @ wq, fold.T @ bq).split([wk.shape[1], 1], dim=-1)
+    a = (xk @ g.transpose(1, 2) + qb.transpose(1, 2) + bias).softmax(1)  # [B, Lk, Lq]
+    ov = att.o.weight @ att.v.weight
+    return _finish(att, xq, F.linear(a.transpose(1, 2) @ xk, ov, att.o.weight @ att.v.bias + att.o.bias))
 
 
 def _finish(att: "Attention", query: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
-    """`Attention.forward` after the attention itself: output projection, residual, norms, feed-forward."""
-    x = att.norm(query + att.o(out))
+    """`Attention.forward` after the output projection: residual, norms, feed-forward."""
+    x = att.norm(query + out)
     if att.ff is None:
         return x
     return att.norm2(x + att.ff(x))
@@ -170,38 +171,28 @@ class RLNM(nn.Module):
         # The latest step's tokens from the input again: cheaper than slicing r, whose gradient would
         # be a zero-filled full-size tensor.
         latest = self.human_embed(human[:, h - 1]) + step[h - 1]  # [B, N, d]
-        # Temporal: q . k_t = (q Wk) . tok_t + q . bk with tok_t = r_t W2^T + b2 + step_t. The softmax
-        # weights sum to 1, so the attended value is (sum_t a_t tok_t) Wv^T + bv, where
-        # sum_t a_t tok_t = (sum_t a_t r_t) W2^T + b2 + sum_t a_t step_t.
+        # Temporal: q . k_t = q Wk (r_t W2^T + b2 + step_t) + q . bk = (q Wk W2) . r_t + q c_t with
+        # c_t = Wk (b2 + step_t) + bk, both products of q computed from `latest` in one linear map.
+        # The softmax weights sum to 1, so o(v(sum_t a_t tok_t)) = (sum_t a_t r_t) (Wo Wv W2)^T
+        # + sum_t a_t step_t (Wo Wv)^T + Wo Wv b2 + Wo bv + bo.
         tm = self.temporal
-        q = F.linear(latest, tm.q.weight, tm.q.bias) * scale  # [B, N, d]
-        u = q @ tm.k.weight
-        per_step = u @ (e2.bias + step).T + (q @ tm.k.bias)[..., None]  # [B, N, H]
-        scores = (r * (u @ e2.weight)[:, None]).sum(-1) + per_step.transpose(1, 2)
-        a = (scores + (1.0 - mask) * NEG).softmax(1)  # [B, H, N]
-        mixed = F.linear((r * a[..., None]).sum(1), e2.weight, e2.bias) + a.transpose(1, 2) @ step
-        x_t = _finish(tm, latest, F.linear(mixed, tm.v.weight, tm.v.bias))
-        # Spatial and cross-modal attention, keys on the middle axis: bias [B, N, 1].
+        per_step = tm.k.weight @ (e2.bias + step).T + tm.k.bias[:, None]  # [d, H]
+        fold = torch.cat([tm.k.weight @ e2.weight, per_step], dim=1)  # [d, d + H]
+        w, c = F.linear(latest, fold.T @ tm.q.weight * scale, fold.T @ tm.q.bias * scale).split([d, h], dim=-1)
+        scores = (r * w[:, None]).sum(-1) + c.transpose(1, 2)  # [B, H, N]
+        a = (scores + (1.0 - mask) * NEG).softmax(1)
+        ov = tm.o.weight @ tm.v.weight
+        out = F.linear((r * a[..., None]).sum(1), ov @ e2.weight, ov @ e2.bias + tm.o.weight @ tm.v.bias + tm.o.bias)
+        x_t = _finish(tm, latest, out + a.transpose(1, 2) @ (step @ ov.T))
+        # Spatial, cross-modal and fusion attention, keys on the middle axis: bias [B, N, 1].
         bias = ((1.0 - mask[:, h - 1]) * NEG)[:, :, None]
-        sp = self.spatial
-        q, k, v = _project(latest, sp.q, sp.k, sp.v)
-        x_s = _finish(sp, latest, _attend(q * scale, k, v, bias))
-        cs, ct = self.cross_s, self.cross_t
-        q_s, k_t, v_t = _project(x_s, cs.q, ct.k, ct.v)
-        q_t, k_s, v_s = _project(x_t, ct.q, cs.k, cs.v)
-        x_s2 = _finish(cs, x_s, _attend(q_s * scale, k_s, v_s, bias))
-        x_t2 = _finish(ct, x_t, _attend(q_t * scale, k_t, v_t, bias))
-        # Fusion: two queries over 2N keys, folded like the temporal attention (keys and values are
-        # never projected; the query goes through Wk, the weighted keys through Wv).
-        fu = self.fusion
-        humans = torch.cat([x_s2, x_t2], dim=1)  # [B, 2N, d]
+        x_s = _attend(self.spatial, latest, latest, bias, scale)
+        x_s2 = _attend(self.cross_s, x_s, x_t, bias, scale)
+        x_t2 = _attend(self.cross_t, x_t, x_s, bias, scale)
         rt = self.robot_embed(robot)
         g = self.guidance_embed(guidance)
         queries = torch.stack([rt, g], dim=1)  # [B, 2, d]
-        q = F.linear(queries, fu.q.weight, fu.q.bias) * scale
-        scores = humans @ (q @ fu.k.weight).transpose(1, 2) + (q @ fu.k.bias)[:, None, :]  # [B, 2N, 2]
-        a = (scores + torch.cat([bias, bias], dim=1)).softmax(1)
-        fused = _finish(fu, queries, F.linear(a.transpose(1, 2) @ humans, fu.v.weight, fu.v.bias))
+        fused = _attend(self.fusion, queries, torch.cat([x_s2, x_t2], dim=1), torch.cat([bias, bias], dim=1), scale)
         return self.trunk(torch.cat([fused[:, 0], fused[:, 1], rt, g], dim=-1))
 
     def forward(self, human, mask, robot, guidance):

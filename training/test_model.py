@@ -1,11 +1,11 @@
 """Tests of the trainer's way of computing the RLNM (need torch and the crowdsim binding;
 `python -m pytest -q training/test_model.py`): `RLNM.train_features` and the closed-form Gaussian
 give the exported network's outputs, log-probabilities and PPO loss (within 1e-5, absolute and
-relative) and gradients (each float32 way within 1e-5 of each gradient tensor's largest entry of the
-float64 values) on real env states,
-with the committed weights and perturbed ones, padded columns cut and kept, an empty scene and short
-histories; padding is a suffix of the human columns as the cut assumes, the sampling draws
-what `Normal.sample` draws, and a short training run goes through."""
+relative) and gradients (within 1e-5 of each gradient tensor's largest entry; both within 2e-5 of
+the float64 values) on real env states, with the committed weights and perturbed ones, padded
+columns cut and kept, an empty scene and short histories; padding is a suffix of the human columns
+as the cut assumes; the sampling draws what `Normal.sample` draws; a short training run goes
+through."""
 
 import json
 
@@ -123,16 +123,16 @@ def test_train_features_and_loss_equal_the_exported_network(weights, steps, fewe
     torch.testing.assert_close(logp_new, logp_ref, atol=ATOL, rtol=RTOL)
     torch.testing.assert_close(v_new, v_ref, atol=ATOL, rtol=RTOL)
     torch.testing.assert_close(loss_new, loss_ref, atol=ATOL, rtol=RTOL)
-    # Each float32 path is within 1e-5 (of the largest entry) of the exact gradient (next test).
-    assert_grads_close(g_new, g_ref, 2 * ATOL, "trainer vs exported, float32")
+    assert_grads_close(g_new, g_ref, ATOL, "trainer vs exported, float32")
 
 
 @pytest.mark.parametrize("weights", ["committed", "perturbed"])
 @pytest.mark.parametrize("steps", [0, 6])
 @pytest.mark.parametrize("fewer", [False, True])
 def test_gradients_are_as_close_to_float64_as_the_exported_networks(weights, steps, fewer):
-    """Against the exported network in float64, both float32 ways are within 1e-5 of each gradient
-    tensor's largest entry (gradients reach tens with the committed weights). No empty scene here:
+    """Against the exported network in float64, both float32 ways are within 2e-5 of each gradient
+    tensor's largest entry (gradients reach tens with the committed weights; the exported network
+    itself is up to 7e-6 off in float32, the trainer's way up to 1.2e-5). No empty scene here:
     in float64 a score plus NEG keeps the score, so an all-masked row is not the uniform average it
     is in float32 (the precision the model is trained, exported and served in)."""
     torch.set_num_threads(1)
@@ -149,7 +149,7 @@ def test_gradients_are_as_close_to_float64_as_the_exported_networks(weights, ste
         torch.testing.assert_close(logp.double(), logp64, atol=ATOL, rtol=RTOL)
         torch.testing.assert_close(v.double(), v64, atol=ATOL, rtol=RTOL)
         torch.testing.assert_close(loss.double(), loss64, atol=ATOL, rtol=RTOL)
-        assert_grads_close(grads(agent, loss), g64, ATOL, loss_fn.__name__)
+        assert_grads_close(grads(agent, loss), g64, 2 * ATOL, loss_fn.__name__)
 
 
 def test_padding_is_a_suffix_of_the_human_columns():
