@@ -86,17 +86,22 @@ def columns_in_use(mask: torch.Tensor) -> int:
     return max(1, int(mask[:, -1].sum(-1).max()))
 
 
-def _attend(att: "Attention", xq: torch.Tensor, xk: torch.Tensor, bias: torch.Tensor, scale: float) -> torch.Tensor:
-    """`att` (one head) for queries xq [B, Lq, d] over keys xk [B, Lk, d], bias [B, Lk, 1], with its
-    projections folded: q . k_j = (q Wk) . xk_j + q . bk, both from xq in one linear map; the
-    softmax weights sum to 1, so o(sum_j a_j v_j) = (sum_j a_j xk_j) (Wo Wv)^T + Wo bv + bo. The
-    softmax runs over the keys on the middle axis."""
-    wq, bq, wk, bk = att.q.weight * scale, att.q.bias * scale, att.k.weight, att.k.bias
-    fold = torch.cat([wk, bk[:, None]], dim=1)  # [d, d + 1]
-    g, qb = F.linear(xq, fold.T @ wq, fold.T @ bq).split([wk.shape[1], 1], dim=-1)
+def _fold(att: "Attention", scale: float):
+    """The folded weights of one `Attention` (one head): q . k_j = (q Wk) . xk_j + q . bk, both from the
+    query input in one linear map (weight, bias); the softmax weights sum to 1, so o(sum_j a_j v_j) =
+    (sum_j a_j xk_j) (Wo Wv)^T + Wo bv + bo (weight, bias)."""
+    fold = torch.cat([att.k.weight, att.k.bias[:, None]], dim=1)  # [d, d + 1]
+    return (fold.T @ att.q.weight * scale, fold.T @ att.q.bias * scale,
+            att.o.weight @ att.v.weight, att.o.weight @ att.v.bias + att.o.bias)
+
+
+def _attend(att: "Attention", folded, xq: torch.Tensor, xk: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """`att` for queries xq [B, Lq, d] over keys xk [B, Lk, d], bias [B, Lk, 1], through its folded
+    weights (`_fold`), the softmax over the keys on the middle axis."""
+    wg, bg, wov, bov = folded
+    g, qb = F.linear(xq, wg, bg).split([xq.shape[-1], 1], dim=-1)
     a = (xk @ g.transpose(1, 2) + qb.transpose(1, 2) + bias).softmax(1)  # [B, Lk, Lq]
-    ov = att.o.weight @ att.v.weight
-    return _finish(att, xq, F.linear(a.transpose(1, 2) @ xk, ov, att.o.weight @ att.v.bias + att.o.bias))
+    return _finish(att, xq, F.linear(a.transpose(1, 2) @ xk, wov, bov))
 
 
 def _finish(att: "Attention", query: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
@@ -151,48 +156,60 @@ class RLNM(nn.Module):
         fused = self.fusion(queries, humans, h_bias)
         return self.trunk(torch.cat([fused[:, 0], fused[:, 1], r, g], dim=-1))
 
-    def train_features(self, human, mask, robot, guidance):
-        """`features` computed the trainer's way (see the module docstring); same values and gradients."""
+    def train_features(self, human, mask, robot, guidance, folded: dict | None = None):
+        """`features` computed the trainer's way (see the module docstring); same values and
+        gradients. `folded`: `self.folded()` if already computed for the current parameters."""
         if self.temporal.h != 1:
             return self.features(human, mask, robot, guidance)
         n = columns_in_use(mask)
         if n < human.shape[2]:
             human, mask = human[:, :, :n], mask[:, :, :n]
-        return self.train_features_uncut(human, mask, robot, guidance)
+        return self.train_features_uncut(human, mask, robot, guidance, folded)
 
-    def train_features_uncut(self, human, mask, robot, guidance):
-        """`train_features` without cutting padded columns (for inputs already cut)."""
-        h = human.shape[1]
+    def folded(self) -> dict:
+        """The weight products `train_features` uses, functions of the parameters only: computed
+        inside each training forward (so gradients flow through them), or once per rollout while
+        the parameters stand still."""
         d = self.step_embed.shape[1]
         scale = 1.0 / math.sqrt(d)
-        e1, e2 = self.human_embed[0], self.human_embed[2]
-        step = self.step_embed
-        r = F.relu(F.linear(human, e1.weight, e1.bias))  # [B, H, N, d], before the second embed layer
-        # The latest step's tokens from the input again: cheaper than slicing r, whose gradient would
-        # be a zero-filled full-size tensor.
-        latest = self.human_embed(human[:, h - 1]) + step[h - 1]  # [B, N, d]
+        e2, step, tm = self.human_embed[2], self.step_embed, self.temporal
         # Temporal: q . k_t = q Wk (r_t W2^T + b2 + step_t) + q . bk = (q Wk W2) . r_t + q c_t with
-        # c_t = Wk (b2 + step_t) + bk, both products of q computed from `latest` in one linear map.
-        # The softmax weights sum to 1, so o(v(sum_t a_t tok_t)) = (sum_t a_t r_t) (Wo Wv W2)^T
-        # + sum_t a_t step_t (Wo Wv)^T + Wo Wv b2 + Wo bv + bo.
-        tm = self.temporal
+        # c_t = Wk (b2 + step_t) + bk, both products of q computed from the latest tokens in one
+        # linear map. The softmax weights sum to 1, so o(v(sum_t a_t tok_t)) = (sum_t a_t r_t)
+        # (Wo Wv W2)^T + sum_t a_t step_t (Wo Wv)^T + Wo Wv b2 + Wo bv + bo.
         per_step = tm.k.weight @ (e2.bias + step).T + tm.k.bias[:, None]  # [d, H]
         fold = torch.cat([tm.k.weight @ e2.weight, per_step], dim=1)  # [d, d + H]
-        w, c = F.linear(latest, fold.T @ tm.q.weight * scale, fold.T @ tm.q.bias * scale).split([d, h], dim=-1)
-        scores = (r * w[:, None]).sum(-1) + c.transpose(1, 2)  # [B, H, N]
-        a = (scores + (1.0 - mask) * NEG).softmax(1)
         ov = tm.o.weight @ tm.v.weight
-        out = F.linear((r * a[..., None]).sum(1), ov @ e2.weight, ov @ e2.bias + tm.o.weight @ tm.v.bias + tm.o.bias)
-        x_t = _finish(tm, latest, out + a.transpose(1, 2) @ (step @ ov.T))
+        return {
+            "temporal": (fold.T @ tm.q.weight * scale, fold.T @ tm.q.bias * scale, ov @ e2.weight,
+                         ov @ e2.bias + tm.o.weight @ tm.v.bias + tm.o.bias, step @ ov.T),
+            **{name: _fold(getattr(self, name), scale) for name in ("spatial", "cross_s", "cross_t", "fusion")},
+        }
+
+    def train_features_uncut(self, human, mask, robot, guidance, folded: dict | None = None):
+        """`train_features` without cutting padded columns (for inputs already cut); `folded` is
+        `self.folded()`, computed here when not given."""
+        f = self.folded() if folded is None else folded
+        h, d = human.shape[1], self.step_embed.shape[1]
+        r = F.relu(self.human_embed[0](human))  # [B, H, N, d], before the second embed layer
+        # The latest step's tokens from the input again: cheaper than slicing r, whose gradient would
+        # be a zero-filled full-size tensor.
+        latest = self.human_embed(human[:, h - 1]) + self.step_embed[h - 1]  # [B, N, d]
+        wq, bq, wr, br, ws = f["temporal"]
+        w, c = F.linear(latest, wq, bq).split([d, h], dim=-1)
+        a = ((r * w[:, None]).sum(-1) + c.transpose(1, 2) + (1.0 - mask) * NEG).softmax(1)  # [B, H, N]
+        out = F.linear((r * a[..., None]).sum(1), wr, br) + a.transpose(1, 2) @ ws
+        x_t = _finish(self.temporal, latest, out)
         # Spatial, cross-modal and fusion attention, keys on the middle axis: bias [B, N, 1].
         bias = ((1.0 - mask[:, h - 1]) * NEG)[:, :, None]
-        x_s = _attend(self.spatial, latest, latest, bias, scale)
-        x_s2 = _attend(self.cross_s, x_s, x_t, bias, scale)
-        x_t2 = _attend(self.cross_t, x_t, x_s, bias, scale)
+        x_s = _attend(self.spatial, f["spatial"], latest, latest, bias)
+        x_s2 = _attend(self.cross_s, f["cross_s"], x_s, x_t, bias)
+        x_t2 = _attend(self.cross_t, f["cross_t"], x_t, x_s, bias)
         rt = self.robot_embed(robot)
         g = self.guidance_embed(guidance)
         queries = torch.stack([rt, g], dim=1)  # [B, 2, d]
-        fused = _attend(self.fusion, queries, torch.cat([x_s2, x_t2], dim=1), torch.cat([bias, bias], dim=1), scale)
+        humans = torch.cat([x_s2, x_t2], dim=1)
+        fused = _attend(self.fusion, f["fusion"], queries, humans, torch.cat([bias, bias], dim=1))
         return self.trunk(torch.cat([fused[:, 0], fused[:, 1], rt, g], dim=-1))
 
     def forward(self, human, mask, robot, guidance):
@@ -215,9 +232,10 @@ class Agent(nn.Module):
         std = self.log_std.exp().expand_as(mean)
         return torch.distributions.Normal(mean, std), self.net.value(z).squeeze(-1)
 
-    def mean_and_value(self, obs):
-        """Policy mean and value through `RLNM.train_features` (what `dist_and_value` gives, faster)."""
-        z = self.net.train_features(obs["human"], obs["mask"], obs["robot"], obs["guidance"])
+    def mean_and_value(self, obs, folded: dict | None = None):
+        """Policy mean and value through `RLNM.train_features` (what `dist_and_value` gives, faster);
+        `folded` as there."""
+        z = self.net.train_features(obs["human"], obs["mask"], obs["robot"], obs["guidance"], folded)
         return torch.tanh(self.net.mean(z)), self.net.value(z).squeeze(-1)
 
     def log_prob(self, mean: torch.Tensor, action: torch.Tensor) -> torch.Tensor:

@@ -109,7 +109,7 @@ def main(argv=None):
     torch.manual_seed(args.seed)
 
     agent = build_agent(args)
-    optimizer = torch.optim.Adam(agent.parameters(), lr=args.lr, eps=1e-5, foreach=True)
+    optimizer = torch.optim.Adam(agent.parameters(), lr=args.lr, eps=1e-5, fused=True)
     batch_size = args.num_envs * args.num_steps
     minibatch = batch_size // args.num_minibatches
     num_updates = args.total_timesteps // batch_size
@@ -151,13 +151,15 @@ def main(argv=None):
         lr = args.lr * (1.0 - (update - 1.0) / num_updates) if args.anneal_lr else args.lr
         optimizer.param_groups[0]["lr"] = lr
         finished = []  # (return, outcome, intrusion ratio, is_hf)
+        with torch.inference_mode():
+            folded = agent.net.folded()  # the parameters stand still for the whole rollout
         for step in range(args.num_steps):
             global_step += args.num_envs
             for k in KEYS:
                 obs_buf[k][step] = next_obs[k]
             dones[step] = next_done
             with torch.inference_mode():
-                mean, value = agent.mean_and_value(next_obs)
+                mean, value = agent.mean_and_value(next_obs, folded)
                 action = torch.normal(mean, agent.log_std.exp().expand_as(mean))  # as Normal.sample draws it
                 logprob = agent.log_prob(mean, action)
             values[step] = value
@@ -171,7 +173,7 @@ def main(argv=None):
                                  info["episode_intrusion_ratio"][i], info["task_hf"][i]))
 
         with torch.inference_mode():
-            _, next_value = agent.mean_and_value(next_obs)
+            _, next_value = agent.mean_and_value(next_obs, folded)
         with torch.no_grad():
             adv = torch.zeros_like(rewards)
             last = 0.0

@@ -4,8 +4,8 @@ give the exported network's outputs, log-probabilities and PPO loss (within 1e-5
 relative) and gradients (within 1e-5 of each gradient tensor's largest entry; both within 2e-5 of
 the float64 values) on real env states, with the committed weights and perturbed ones, padded
 columns cut and kept, an empty scene and short histories; padding is a suffix of the human columns
-as the cut assumes; the sampling draws what `Normal.sample` draws; a short training run goes
-through."""
+as the cut assumes; weights folded once per rollout give what each forward folds; the sampling
+draws what `Normal.sample` draws; a short training run goes through."""
 
 import json
 
@@ -150,6 +150,17 @@ def test_gradients_are_as_close_to_float64_as_the_exported_networks(weights, ste
         torch.testing.assert_close(v.double(), v64, atol=ATOL, rtol=RTOL)
         torch.testing.assert_close(loss.double(), loss64, atol=ATOL, rtol=RTOL)
         assert_grads_close(grads(agent, loss), g64, 2 * ATOL, loss_fn.__name__)
+
+
+def test_weights_folded_once_give_what_each_forward_folds():
+    agent = agent_with("perturbed")
+    obs = env_batch(n=16)
+    with torch.inference_mode():
+        folded = agent.net.folded()
+        once = agent.mean_and_value(obs, folded)
+        each = agent.mean_and_value(obs)
+    for x, y in zip(once, each):
+        torch.testing.assert_close(x, y, atol=0, rtol=0)
 
 
 def test_padding_is_a_suffix_of_the_human_columns():
