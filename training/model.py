@@ -86,6 +86,29 @@ def columns_in_use(mask: torch.Tensor) -> int:
     return max(1, int(mask[:, -1].sum(-1).max()))
 
 
+class _InputLinear(torch.autograd.Function):
+    """`F.linear` of an input that needs no gradient (the policy input), whose weight gradient is
+    taken as (x^T g)^T: MKL is about four times faster at that than at g^T x for a long, narrow x
+    (tens of thousands of rows, F_H = 9 columns)."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias):
+        ctx.save_for_backward(x)
+        return F.linear(x, weight, bias)
+
+    @staticmethod
+    def backward(ctx, grad):
+        (x,) = ctx.saved_tensors
+        g = grad.reshape(-1, grad.shape[-1])
+        return None, (x.reshape(-1, x.shape[-1]).T @ g).T, g.sum(0)
+
+
+def _input_linear(x: torch.Tensor, layer: nn.Linear) -> torch.Tensor:
+    if x.requires_grad or not (layer.weight.requires_grad and torch.is_grad_enabled()):
+        return layer(x)
+    return _InputLinear.apply(x, layer.weight, layer.bias)
+
+
 def _fold(att: "Attention", scale: float):
     """The folded weights of one `Attention` (one head): q . k_j = (q Wk) . xk_j + q . bk, both from the
     query input in one linear map (weight, bias); the softmax weights sum to 1, so o(sum_j a_j v_j) =
@@ -191,7 +214,7 @@ class RLNM(nn.Module):
         `self.folded()`, computed here when not given."""
         f = self.folded() if folded is None else folded
         h, d = human.shape[1], self.step_embed.shape[1]
-        r = F.relu(self.human_embed[0](human))  # [B, H, N, d], before the second embed layer
+        r = F.relu(_input_linear(human, self.human_embed[0]))  # [B, H, N, d], before the second embed layer
         # The latest step's tokens from the input again: cheaper than slicing r, whose gradient would
         # be a zero-filled full-size tensor.
         latest = self.human_embed(human[:, h - 1]) + self.step_embed[h - 1]  # [B, N, d]
