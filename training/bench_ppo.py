@@ -1,7 +1,9 @@
-"""Where the PPO trainer's time goes, on the RLNM's own configuration (`ppo.py`'s defaults in the
-paper's scenario): the rollout (policy forward without autograd plus the Rust env step, per env
-step) and the update (forward and backward of a minibatch, per sample and epoch), each measured
-alone, and the trainer's throughput ceiling they imply:
+"""Where the PPO trainer's time went before `RLNM.train_features`, on the RLNM's own configuration
+(`ppo.py`'s defaults in the paper's scenario), computing the network the exported way
+(`Agent.dist_and_value`): the rollout (policy forward without autograd plus the Rust env step, per
+env step) and the update (forward and backward of a minibatch, per sample and epoch), each measured
+alone, and the trainer's throughput ceiling they imply. `bench_trainer.py` measures today's trainer
+against that one, whole iterations side by side.
 
     steps/s = 1 / (1 / rollout + update_epochs / update)
 

@@ -2,7 +2,8 @@
 
 The environment is `crowdsim_py.VecCrowdEnv` (crowdsim stepped in Rust, features from
 `crowdsim::features`, reward in the CrowdNav/DSRNN family, guidance from the episode's ground truth).
-The network is `model.RLNM`. A run writes into --run-dir: `checkpoint.pt` every --save-every updates
+The network is `model.RLNM`, computed through `RLNM.train_features` (the same function and gradients
+in fewer operations; `test_model.py`). A run writes into --run-dir: `checkpoint.pt` every --save-every updates
 (and at the end), `curve.csv` (one row per update), `curve.png`, `eval.json` (deterministic policy on
 held-out seeds) and `config.json`. `--resume` continues a run from its checkpoint, so a long training
 survives a killed shell. Export with `export.py`.
