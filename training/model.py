@@ -12,6 +12,17 @@
 Attention masks use a large finite negative instead of -inf so a row with no human at all (an empty
 scene, a padded column) gives a finite average of zero vectors, never NaN, and exports to ONNX as is.
 Kept separate from ppo.py so export.py and the parity fixtures build exactly the same module.
+
+`RLNM.forward` / `RLNM.features` are the network as exported. `RLNM.train_features` is the same
+function computed in fewer operations for the trainer (one head only; `test_model.py` checks that
+outputs and gradients agree): the human columns are cut to the largest number any scene in the batch
+holds (the columns are the latest step's humans, nearest first, so padding is a suffix and every
+padded column is identical), and the attention projections are folded into each other: scores are
+linear in the keys and outputs linear in the values (whose softmax weights sum to 1), so keys and
+values are never projected per key (the query goes through Wk instead, the weighted keys through
+Wo Wv), and the temporal history is never embedded past the first layer (its second layer is folded
+in the same way). The softmaxes over the few keys run along a middle axis (torch's CPU softmax is
+several times slower along a last axis shorter than a vector register).
 """
 
 from __future__ import annotations
@@ -20,8 +31,10 @@ import math
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 NEG = -1e9
+HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
 
 
 class Attention(nn.Module):
@@ -63,6 +76,63 @@ class Attention(nn.Module):
 def mask_bias(mask: torch.Tensor) -> torch.Tensor:
     """[B, L] with 1 = attend into the additive bias [B, 1, L]."""
     return ((1.0 - mask) * NEG)[:, None, :]
+
+
+def columns_in_use(mask: torch.Tensor) -> int:
+    """Human columns any scene in the batch holds at the latest step (at least one). Columns are the
+    latest step's humans nearest first, so the rest are padding at every step: all zero, all masked,
+    all alike, and attention to them adds nothing (or, for an empty scene, the mean of identical
+    vectors, which one of them gives as well)."""
+    return max(1, int(mask[:, -1].sum(-1).max()))
+
+
+class _InputLinear(torch.autograd.Function):
+    """`F.linear` of an input that needs no gradient (the policy input), whose weight gradient is
+    taken as (x^T g)^T: MKL is about four times faster at that than at g^T x for a long, narrow x
+    (tens of thousands of rows, F_H = 9 columns)."""
+
+    @staticmethod
+    def forward(ctx, x, weight, bias):
+        ctx.save_for_backward(x)
+        return F.linear(x, weight, bias)
+
+    @staticmethod
+    def backward(ctx, grad):
+        (x,) = ctx.saved_tensors
+        g = grad.reshape(-1, grad.shape[-1])
+        return None, (x.reshape(-1, x.shape[-1]).T @ g).T, g.sum(0)
+
+
+def _input_linear(x: torch.Tensor, layer: nn.Linear) -> torch.Tensor:
+    if x.requires_grad or not (layer.weight.requires_grad and torch.is_grad_enabled()):
+        return layer(x)
+    return _InputLinear.apply(x, layer.weight, layer.bias)
+
+
+def _fold(att: "Attention", scale: float):
+    """The folded weights of one `Attention` (one head): q . k_j = (q Wk) . xk_j + q . bk, both from the
+    query input in one linear map (weight, bias); the softmax weights sum to 1, so o(sum_j a_j v_j) =
+    (sum_j a_j xk_j) (Wo Wv)^T + Wo bv + bo (weight, bias)."""
+    fold = torch.cat([att.k.weight, att.k.bias[:, None]], dim=1)  # [d, d + 1]
+    return (fold.T @ att.q.weight * scale, fold.T @ att.q.bias * scale,
+            att.o.weight @ att.v.weight, att.o.weight @ att.v.bias + att.o.bias)
+
+
+def _attend(att: "Attention", folded, xq: torch.Tensor, xk: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+    """`att` for queries xq [B, Lq, d] over keys xk [B, Lk, d], bias [B, Lk, 1], through its folded
+    weights (`_fold`), the softmax over the keys on the middle axis."""
+    wg, bg, wov, bov = folded
+    g, qb = F.linear(xq, wg, bg).split([xq.shape[-1], 1], dim=-1)
+    a = (xk @ g.transpose(1, 2) + qb.transpose(1, 2) + bias).softmax(1)  # [B, Lk, Lq]
+    return _finish(att, xq, F.linear(a.transpose(1, 2) @ xk, wov, bov))
+
+
+def _finish(att: "Attention", query: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+    """`Attention.forward` after the output projection: residual, norms, feed-forward."""
+    x = att.norm(query + out)
+    if att.ff is None:
+        return x
+    return att.norm2(x + att.ff(x))
 
 
 class RLNM(nn.Module):
@@ -109,6 +179,62 @@ class RLNM(nn.Module):
         fused = self.fusion(queries, humans, h_bias)
         return self.trunk(torch.cat([fused[:, 0], fused[:, 1], r, g], dim=-1))
 
+    def train_features(self, human, mask, robot, guidance, folded: dict | None = None):
+        """`features` computed the trainer's way (see the module docstring); same values and
+        gradients. `folded`: `self.folded()` if already computed for the current parameters."""
+        if self.temporal.h != 1:
+            return self.features(human, mask, robot, guidance)
+        n = columns_in_use(mask)
+        if n < human.shape[2]:
+            human, mask = human[:, :, :n], mask[:, :, :n]
+        return self.train_features_uncut(human, mask, robot, guidance, folded)
+
+    def folded(self) -> dict:
+        """The weight products `train_features` uses, functions of the parameters only: computed
+        inside each training forward (so gradients flow through them), or once per rollout while
+        the parameters stand still."""
+        d = self.step_embed.shape[1]
+        scale = 1.0 / math.sqrt(d)
+        e2, step, tm = self.human_embed[2], self.step_embed, self.temporal
+        # Temporal: q . k_t = q Wk (r_t W2^T + b2 + step_t) + q . bk = (q Wk W2) . r_t + q c_t with
+        # c_t = Wk (b2 + step_t) + bk, both products of q computed from the latest tokens in one
+        # linear map. The softmax weights sum to 1, so o(v(sum_t a_t tok_t)) = (sum_t a_t r_t)
+        # (Wo Wv W2)^T + sum_t a_t step_t (Wo Wv)^T + Wo Wv b2 + Wo bv + bo.
+        per_step = tm.k.weight @ (e2.bias + step).T + tm.k.bias[:, None]  # [d, H]
+        fold = torch.cat([tm.k.weight @ e2.weight, per_step], dim=1)  # [d, d + H]
+        ov = tm.o.weight @ tm.v.weight
+        return {
+            "temporal": (fold.T @ tm.q.weight * scale, fold.T @ tm.q.bias * scale, ov @ e2.weight,
+                         ov @ e2.bias + tm.o.weight @ tm.v.bias + tm.o.bias, step @ ov.T),
+            **{name: _fold(getattr(self, name), scale) for name in ("spatial", "cross_s", "cross_t", "fusion")},
+        }
+
+    def train_features_uncut(self, human, mask, robot, guidance, folded: dict | None = None):
+        """`train_features` without cutting padded columns (for inputs already cut); `folded` is
+        `self.folded()`, computed here when not given."""
+        f = self.folded() if folded is None else folded
+        h, d = human.shape[1], self.step_embed.shape[1]
+        r = F.relu(_input_linear(human, self.human_embed[0]))  # [B, H, N, d], before the second embed layer
+        # The latest step's tokens from the input again: cheaper than slicing r, whose gradient would
+        # be a zero-filled full-size tensor.
+        latest = self.human_embed(human[:, h - 1]) + self.step_embed[h - 1]  # [B, N, d]
+        wq, bq, wr, br, ws = f["temporal"]
+        w, c = F.linear(latest, wq, bq).split([d, h], dim=-1)
+        a = ((r * w[:, None]).sum(-1) + c.transpose(1, 2) + (1.0 - mask) * NEG).softmax(1)  # [B, H, N]
+        out = F.linear((r * a[..., None]).sum(1), wr, br) + a.transpose(1, 2) @ ws
+        x_t = _finish(self.temporal, latest, out)
+        # Spatial, cross-modal and fusion attention, keys on the middle axis: bias [B, N, 1].
+        bias = ((1.0 - mask[:, h - 1]) * NEG)[:, :, None]
+        x_s = _attend(self.spatial, f["spatial"], latest, latest, bias)
+        x_s2 = _attend(self.cross_s, f["cross_s"], x_s, x_t, bias)
+        x_t2 = _attend(self.cross_t, f["cross_t"], x_t, x_s, bias)
+        rt = self.robot_embed(robot)
+        g = self.guidance_embed(guidance)
+        queries = torch.stack([rt, g], dim=1)  # [B, 2, d]
+        humans = torch.cat([x_s2, x_t2], dim=1)
+        fused = _attend(self.fusion, f["fusion"], queries, humans, torch.cat([bias, bias], dim=1))
+        return self.trunk(torch.cat([fused[:, 0], fused[:, 1], rt, g], dim=-1))
+
     def forward(self, human, mask, robot, guidance):
         """Deterministic action (tanh of the mean, in [-1, 1]) and value: what is exported."""
         z = self.features(human, mask, robot, guidance)
@@ -128,3 +254,19 @@ class Agent(nn.Module):
         mean = torch.tanh(self.net.mean(z))
         std = self.log_std.exp().expand_as(mean)
         return torch.distributions.Normal(mean, std), self.net.value(z).squeeze(-1)
+
+    def mean_and_value(self, obs, folded: dict | None = None):
+        """Policy mean and value through `RLNM.train_features` (what `dist_and_value` gives, faster);
+        `folded` as there."""
+        z = self.net.train_features(obs["human"], obs["mask"], obs["robot"], obs["guidance"], folded)
+        return torch.tanh(self.net.mean(z)), self.net.value(z).squeeze(-1)
+
+    def log_prob(self, mean: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """Log density of `action` under the policy at `mean`, summed over the action axes (as
+        `Normal(mean, exp(log_std)).log_prob(action).sum(-1)`)."""
+        scale = self.log_std.exp()  # Normal's own formula, term for term
+        return (-((action - mean) ** 2) / (2 * scale**2) - scale.log() - HALF_LOG_2PI).sum(-1)
+
+    def entropy(self) -> torch.Tensor:
+        """Entropy of the policy (state independent), summed over the action axes."""
+        return (0.5 + HALF_LOG_2PI + self.log_std.exp().log()).sum()
