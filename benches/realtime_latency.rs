@@ -77,7 +77,7 @@ async fn main() {
     let dir = tempfile::tempdir().expect("temporary directory");
     let settings = Settings {
         bind: "127.0.0.1:0".parse().expect("address"),
-        db: dir.path().join("salm.db"),
+        db: salm::memory::DbLocation::Sqlite(dir.path().join("salm.db")),
         ..Settings::default()
     };
     let mut llm = LlmConfig::for_preset(BackendPreset::Vllm, "scripted-1s");

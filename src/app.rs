@@ -20,7 +20,7 @@ use crate::guidance::offline::OfflineParser;
 use crate::llm::config::LlmBackend;
 use crate::llm::prompts::Prompts;
 use crate::memory::demos::DemoBank;
-use crate::memory::{MemoryError, StepWriter, Store};
+use crate::memory::{DbLocation, MemoryError, StepWriter, Store};
 use crate::navigator::LanguageBlocks;
 
 /// Demonstrations loaded into memory at start for T_H lookups.
@@ -32,6 +32,9 @@ use crate::navigator::{self, NavigatorConfig};
 pub enum AppError {
     #[error("memory: {0}")]
     Memory(#[from] MemoryError),
+    /// The database the `db` setting names cannot be opened (unreachable, refused, not migratable).
+    #[error("setting `db` ({db}): {source}")]
+    Db { db: DbLocation, source: MemoryError },
     #[error("cannot listen on {addr}: {source}")]
     Bind { addr: SocketAddr, source: std::io::Error },
     #[error("default method: {0}")]
@@ -128,7 +131,9 @@ impl Server {
         mut parsers: BTreeMap<String, Arc<dyn GuidanceParser>>,
         backend: &LlmBackend,
     ) -> Result<Server, AppError> {
-        let store = Store::open(&settings.db).await?;
+        let store = Store::connect(&settings.db)
+            .await
+            .map_err(|source| AppError::Db { db: settings.db.clone(), source })?;
         let (writer, writer_task) =
             StepWriter::spawn(store.clone(), settings.step_queue, settings.step_batch);
         let prompts = Arc::new(Prompts::embedded());

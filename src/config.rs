@@ -15,6 +15,7 @@ use std::str::FromStr;
 use serde::Deserialize;
 
 use crate::control::{Method, Mode};
+use crate::memory::DbLocation;
 
 /// The committed models, relative to the repository root (see models/README.md).
 pub const DEFAULT_RLNM_MODEL: &str = "models/rlnm.onnx";
@@ -116,8 +117,11 @@ settings! {
     required {
         /// Address to listen on. Loopback by default: exposing a robot's controls is a decision.
         bind: SocketAddr = SocketAddr::from(([127, 0, 0, 1], 8080)), "SALM_BIND";
-        /// SQLite database file (created with its migrations if missing; WAL mode).
-        db: PathBuf = PathBuf::from("salm.db"), "SALM_DB";
+        /// Where memory lives: an SQLite file (created with its migrations if missing; WAL mode),
+        /// also written `sqlite://PATH`, or a PostgreSQL database, `postgres://user@host/database`
+        /// (migrated at start; the password is better left to `PGPASSWORD` or `~/.pgpass` than put
+        /// on a command line).
+        db: DbLocation = DbLocation::Sqlite(PathBuf::from("salm.db")), "SALM_DB";
         /// A connection must send a request's headers within this many milliseconds of opening (or of
         /// its previous response), or it is closed.
         header_timeout_ms: u64 = 10_000, "SALM_HEADER_TIMEOUT_MS";
@@ -305,7 +309,7 @@ mod tests {
         std::fs::write(&path, "db = \"from-file.db\"\nmax_humans = 10\n").unwrap();
         let cli = SettingsLayer { max_humans: Some(20), ..Default::default() };
         let s = Settings::load(Some(&path), cli).unwrap();
-        assert_eq!(s.db, PathBuf::from("from-file.db"));
+        assert_eq!(s.db, DbLocation::Sqlite(PathBuf::from("from-file.db")));
         assert_eq!(s.max_humans, 20);
         assert_eq!(s.ws_max_frame_bytes, 1024 * 1024);
     }

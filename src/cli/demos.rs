@@ -14,8 +14,8 @@ use indicatif::ProgressBar;
 use crate::control::Method;
 use crate::eval::run_episode_observed;
 use crate::guidance::offline::OfflineParser;
-use crate::memory::Store;
 use crate::memory::demos::Demonstration;
+use crate::memory::{DbLocation, Store};
 use crate::navigator::{self, NavigatorConfig};
 
 #[derive(Debug, ClapArgs)]
@@ -30,9 +30,9 @@ pub enum DemosCommand {
     Record(RecordArgs),
     /// Print how many demonstrations the database holds.
     Count {
-        /// SQLite database to count in.
+        /// Database to count in: an SQLite file or a postgres:// URL (the server's `--db`).
         #[arg(long, env = "SALM_DB", default_value = "salm.db")]
-        db: PathBuf,
+        db: DbLocation,
     },
 }
 
@@ -53,9 +53,10 @@ pub struct RecordArgs {
     /// Keep every k-th step of an episode.
     #[arg(long, default_value_t = 2)]
     pub every: u64,
-    /// SQLite database to add the demonstrations to (the server's `--db`).
+    /// Database to add the demonstrations to: an SQLite file or a postgres:// URL (the server's
+    /// `--db`).
     #[arg(long, env = "SALM_DB", default_value = "salm.db")]
-    pub db: PathBuf,
+    pub db: DbLocation,
     /// Scenario TOML file (default: the committed circle crossing).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
@@ -66,7 +67,7 @@ pub struct RecordArgs {
 pub async fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         DemosCommand::Count { db } => {
-            let store = Store::open(&db).await.with_context(|| format!("opening {}", db.display()))?;
+            let store = Store::connect(&db).await.with_context(|| format!("--db {db}"))?;
             println!("{}", store.demonstrations(u32::MAX).await?.len());
             store.close().await;
             Ok(())
@@ -79,7 +80,7 @@ async fn record(args: RecordArgs) -> anyhow::Result<()> {
     anyhow::ensure!(args.every >= 1, "--every must be at least 1");
     let scenario =
         super::load_scenario(args.scenario.as_deref(), None, crowdsim::scenario::Scenario::default_circle())?;
-    let store = Store::open(&args.db).await.with_context(|| format!("opening {}", args.db.display()))?;
+    let store = Store::connect(&args.db).await.with_context(|| format!("--db {}", args.db))?;
     let mut cfg = NavigatorConfig { time_step: scenario.time_step, ..NavigatorConfig::default() };
     args.models.load_into(&[args.method], &mut cfg)?;
     let mut nav = navigator::build(args.method, &cfg)?;
@@ -115,8 +116,7 @@ async fn record(args: RecordArgs) -> anyhow::Result<()> {
     store.close().await;
     println!(
         "recorded {kept} demonstrations from {successes} successful episodes of {} into {}",
-        args.method,
-        args.db.display()
+        args.method, args.db
     );
     Ok(())
 }

@@ -1,12 +1,18 @@
-//! Memory: the paper's memory mechanism as SQLite storage. Episodes, guidance versions, feedback,
-//! steps and LLM calls, in the tables of `migrations/` (run at open, WAL mode).
+//! Memory: the paper's memory mechanism as a database. Episodes, guidance versions, feedback,
+//! steps and LLM calls, in the tables of `migrations/` (run at open). Two backends sit behind one
+//! `Store`: an SQLite file (the embedded default, WAL mode) and a PostgreSQL server (`--db
+//! postgres://...`), each with its migrations in `migrations/<backend>/` at the same versions.
 //!
 //! `Store` is the transactional side: what the API acknowledges (episodes, guidance, feedback) is
 //! committed by these calls before they return. Steps and LLM-call records, which arrive at control
 //! rate, go through `writer::StepWriter`, a batching task off the control path. Every statement binds
-//! its values; no SQL is ever built from text.
+//! its values; no SQL is ever built from text. The statements are written once, in the SQL both
+//! dialects read (`$n` placeholders, `ON CONFLICT`, `RETURNING`), and compiled once per backend by
+//! `on_pool!`, so each is type-checked against its own driver. Nothing here assumes that this
+//! process is the database's only client: every change is one statement or one transaction.
 
 pub mod demos;
+mod location;
 mod records;
 pub mod writer;
 
@@ -16,16 +22,34 @@ use std::str::FromStr;
 use std::time::Duration;
 
 use crowdsim::{Guidance, Point, Task};
-use sqlx::sqlite::{SqliteConnectOptions, SqliteJournalMode, SqlitePoolOptions, SqliteSynchronous};
-use sqlx::{Row, SqlitePool};
+use sqlx::migrate::Migrator;
+use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions};
+use sqlx::sqlite::{
+    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
+};
+use sqlx::{ConnectOptions, Connection, Row};
 
 use crate::control::Mode;
 use crate::llm::record::LlmCallRecord;
 
+pub use location::DbLocation;
 pub use records::{
     Channel, EpisodeRow, EpisodeStatus, FeedbackRecord, FeedbackRow, GuidanceVersionRow, StepRecord, StepRow,
 };
 pub use writer::StepWriter;
+
+static SQLITE_MIGRATIONS: Migrator = sqlx::migrate!("./migrations/sqlite");
+static POSTGRES_MIGRATIONS: Migrator = sqlx::migrate!("./migrations/postgres");
+
+/// Connections one server keeps to a PostgreSQL server: the step writer's transaction, the
+/// acknowledged writes and the reads of a busy replica at once, while three replicas stay far below
+/// PostgreSQL's default `max_connections` (100).
+const POSTGRES_CONNECTIONS: u32 = 8;
+
+/// How long opening a PostgreSQL database, or waiting for a free connection, may take before it is
+/// an error: long enough for a server across a network, short enough that a wrong `--db` fails at
+/// start rather than hangs.
+const POSTGRES_CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
 
 #[derive(Debug, thiserror::Error)]
 pub enum MemoryError {
@@ -40,6 +64,8 @@ pub enum MemoryError {
     WriterClosed,
     #[error("database file: {0}")]
     Io(String),
+    #[error("no connection to the database within {0:?}")]
+    ConnectTimeout(Duration),
 }
 
 /// Milliseconds since the Unix epoch, the unit every time column uses.
@@ -78,13 +104,40 @@ fn create_private(path: &Path) -> Result<(), MemoryError> {
     }
 }
 
+/// The open pool of whichever backend the store runs on.
+#[derive(Clone)]
+enum Pool {
+    Sqlite(SqlitePool),
+    Postgres(PgPool),
+}
+
+/// Evaluates `$body` with `$pool` bound to the store's concrete pool, once per backend: the same
+/// statement text, compiled and type-checked against each driver.
+macro_rules! on_pool {
+    ($store:expr, $pool:ident => $body:expr) => {
+        match &$store.pool {
+            Pool::Sqlite($pool) => $body,
+            Pool::Postgres($pool) => $body,
+        }
+    };
+}
+
 #[derive(Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pool: Pool,
 }
 
 impl Store {
-    /// Opens (creating if missing) the database at `path` and runs the migrations.
+    /// Opens the database `db` names (an SQLite file is created if missing) and runs its backend's
+    /// migrations.
+    pub async fn connect(db: &DbLocation) -> Result<Store, MemoryError> {
+        match db {
+            DbLocation::Sqlite(path) => Store::open(path).await,
+            DbLocation::Postgres(url) => Store::open_postgres(url).await,
+        }
+    }
+
+    /// Opens (creating if missing) the SQLite database at `path` and runs the migrations.
     pub async fn open(path: &Path) -> Result<Store, MemoryError> {
         create_private(path)?;
         let options = SqliteConnectOptions::new()
@@ -97,30 +150,59 @@ impl Store {
             .foreign_keys(true)
             .busy_timeout(Duration::from_secs(5));
         let pool = SqlitePoolOptions::new().max_connections(4).connect_with(options).await?;
-        sqlx::migrate!("./migrations").run(&pool).await?;
-        Ok(Store { pool })
+        SQLITE_MIGRATIONS.run(&pool).await?;
+        Ok(Store { pool: Pool::Sqlite(pool) })
+    }
+
+    /// Connects to the PostgreSQL database at `url` and runs the migrations. Several servers may
+    /// open one database at once: the migrator holds PostgreSQL's advisory lock while it runs.
+    async fn open_postgres(url: &str) -> Result<Store, MemoryError> {
+        let options = PgConnectOptions::from_str(url)?;
+        // One connection first, so that an unreachable server or a refused login is reported as
+        // itself; the pool would retry a refused connection until its timeout and say only that.
+        let probe = tokio::time::timeout(POSTGRES_CONNECT_TIMEOUT, options.connect())
+            .await
+            .map_err(|_| MemoryError::ConnectTimeout(POSTGRES_CONNECT_TIMEOUT))??;
+        probe.close().await?;
+        let pool = PgPoolOptions::new()
+            .max_connections(POSTGRES_CONNECTIONS)
+            .acquire_timeout(POSTGRES_CONNECT_TIMEOUT)
+            .connect_with(options)
+            .await?;
+        POSTGRES_MIGRATIONS.run(&pool).await?;
+        Ok(Store { pool: Pool::Postgres(pool) })
+    }
+
+    /// `sqlite` or `postgres`.
+    pub fn backend(&self) -> &'static str {
+        match self.pool {
+            Pool::Sqlite(_) => "sqlite",
+            Pool::Postgres(_) => "postgres",
+        }
     }
 
     /// Stores the episode and its first guidance version in one transaction.
     pub async fn create_episode(&self, ep: &NewEpisode<'_>, guidance: &Guidance) -> Result<(), MemoryError> {
         let landmarks = json(ep.landmarks);
-        let mut tx = self.pool.begin().await?;
-        sqlx::query(
-            "INSERT INTO episodes (id, token_sha256, task, method, mode, llm, landmarks, status, created_at_ms)
-             VALUES (?, ?, ?, ?, ?, ?, ?, 'active', ?)",
-        )
-        .bind(ep.id)
-        .bind(ep.token_sha256)
-        .bind(ep.task.to_string())
-        .bind(ep.method)
-        .bind(ep.mode.as_str())
-        .bind(ep.llm)
-        .bind(landmarks)
-        .bind(ep.created_at_ms)
-        .execute(&mut *tx)
-        .await?;
-        insert_guidance(&mut tx, ep.id, guidance, None, ep.created_at_ms).await?;
-        tx.commit().await?;
+        on_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            sqlx::query(
+                "INSERT INTO episodes (id, token_sha256, task, method, mode, llm, landmarks, status, created_at_ms)
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, 'active', $8)",
+            )
+            .bind(ep.id)
+            .bind(ep.token_sha256)
+            .bind(ep.task.to_string())
+            .bind(ep.method)
+            .bind(ep.mode.as_str())
+            .bind(ep.llm)
+            .bind(&landmarks)
+            .bind(ep.created_at_ms)
+            .execute(&mut *tx)
+            .await?;
+            insert_guidance(ep.id, guidance, None, ep.created_at_ms).execute(&mut *tx).await?;
+            tx.commit().await?;
+        });
         Ok(())
     }
 
@@ -131,60 +213,67 @@ impl Store {
         fb: &FeedbackRecord,
         new_guidance: Option<&Guidance>,
     ) -> Result<i64, MemoryError> {
-        let mut tx = self.pool.begin().await?;
-        let row = sqlx::query(
-            "INSERT INTO feedback (episode_id, channel, text, parser, understood, changed, clamped,
-                                   guidance_version, error, received_at_ms)
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?) RETURNING id",
-        )
-        .bind(&fb.episode_id)
-        .bind(fb.channel.as_str())
-        .bind(&fb.text)
-        .bind(&fb.parser)
-        .bind(&fb.understood)
-        .bind(json(&fb.changed))
-        .bind(json(&fb.clamped))
-        .bind(fb.guidance_version as i64)
-        .bind(&fb.error)
-        .bind(fb.received_at_ms)
-        .fetch_one(&mut *tx)
-        .await?;
-        let id: i64 = row.try_get("id")?;
-        if let Some(g) = new_guidance {
-            insert_guidance(&mut tx, &fb.episode_id, g, Some(id), fb.received_at_ms).await?;
-        }
-        tx.commit().await?;
+        let (changed, clamped) = (json(&fb.changed), json(&fb.clamped));
+        let id = on_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            let row = sqlx::query(
+                "INSERT INTO feedback (episode_id, channel, text, parser, understood, changed, clamped,
+                                       guidance_version, error, received_at_ms)
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10) RETURNING id",
+            )
+            .bind(&fb.episode_id)
+            .bind(fb.channel.as_str())
+            .bind(&fb.text)
+            .bind(&fb.parser)
+            .bind(&fb.understood)
+            .bind(&changed)
+            .bind(&clamped)
+            .bind(i64::from(fb.guidance_version))
+            .bind(&fb.error)
+            .bind(fb.received_at_ms)
+            .fetch_one(&mut *tx)
+            .await?;
+            let id: i64 = row.try_get("id")?;
+            if let Some(g) = new_guidance {
+                insert_guidance(&fb.episode_id, g, Some(id), fb.received_at_ms).execute(&mut *tx).await?;
+            }
+            tx.commit().await?;
+            id
+        });
         Ok(id)
     }
 
     /// Marks an episode ended. Returns false when it was not active.
     pub async fn end_episode(&self, id: &str, ended_at_ms: i64) -> Result<bool, MemoryError> {
-        let done = sqlx::query(
-            "UPDATE episodes SET status = 'ended', ended_at_ms = ? WHERE id = ? AND status = 'active'",
+        let done = on_pool!(self, pool => sqlx::query(
+            "UPDATE episodes SET status = 'ended', ended_at_ms = $1 WHERE id = $2 AND status = 'active'",
         )
         .bind(ended_at_ms)
         .bind(id)
-        .execute(&self.pool)
-        .await?;
-        Ok(done.rows_affected() == 1)
+        .execute(pool)
+        .await?
+        .rows_affected());
+        Ok(done == 1)
     }
 
     pub async fn episode(&self, id: &str) -> Result<Option<EpisodeRow>, MemoryError> {
-        let row = sqlx::query_as::<_, records::RawEpisode>("SELECT * FROM episodes WHERE id = ?")
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?;
+        let row = on_pool!(self, pool => sqlx::query_as::<_, records::RawEpisode>(
+            "SELECT * FROM episodes WHERE id = $1",
+        )
+        .bind(id)
+        .fetch_optional(pool)
+        .await?);
         row.map(EpisodeRow::try_from).transpose()
     }
 
     /// Episodes, newest first.
     pub async fn episodes(&self, limit: u32) -> Result<Vec<EpisodeRow>, MemoryError> {
-        let rows = sqlx::query_as::<_, records::RawEpisode>(
-            "SELECT * FROM episodes ORDER BY created_at_ms DESC, id LIMIT ?",
+        let rows = on_pool!(self, pool => sqlx::query_as::<_, records::RawEpisode>(
+            "SELECT * FROM episodes ORDER BY created_at_ms DESC, id LIMIT $1",
         )
-        .bind(limit as i64)
-        .fetch_all(&self.pool)
-        .await?;
+        .bind(i64::from(limit))
+        .fetch_all(pool)
+        .await?);
         rows.into_iter().map(EpisodeRow::try_from).collect()
     }
 
@@ -205,14 +294,14 @@ impl Store {
         after: Option<u32>,
         limit: u32,
     ) -> Result<Vec<GuidanceVersionRow>, MemoryError> {
-        let rows = sqlx::query_as::<_, records::RawGuidanceVersion>(
-            "SELECT * FROM guidance_versions WHERE episode_id = ? AND version > ? ORDER BY version LIMIT ?",
+        let rows = on_pool!(self, pool => sqlx::query_as::<_, records::RawGuidanceVersion>(
+            "SELECT * FROM guidance_versions WHERE episode_id = $1 AND version > $2 ORDER BY version LIMIT $3",
         )
         .bind(id)
         .bind(after.map_or(-1, i64::from))
         .bind(i64::from(limit))
-        .fetch_all(&self.pool)
-        .await?;
+        .fetch_all(pool)
+        .await?);
         rows.into_iter().map(GuidanceVersionRow::try_from).collect()
     }
 
@@ -223,271 +312,275 @@ impl Store {
         after: Option<i64>,
         limit: u32,
     ) -> Result<Vec<FeedbackRow>, MemoryError> {
-        let rows = sqlx::query_as::<_, records::RawFeedback>(
-            "SELECT * FROM feedback WHERE episode_id = ? AND id > ? ORDER BY id LIMIT ?",
+        let rows = on_pool!(self, pool => sqlx::query_as::<_, records::RawFeedback>(
+            "SELECT * FROM feedback WHERE episode_id = $1 AND id > $2 ORDER BY id LIMIT $3",
         )
         .bind(id)
         .bind(after.unwrap_or(-1))
         .bind(i64::from(limit))
-        .fetch_all(&self.pool)
-        .await?;
+        .fetch_all(pool)
+        .await?);
         rows.into_iter().map(FeedbackRow::try_from).collect()
     }
 
     /// Up to `limit` steps with `seq > after`, in order.
     pub async fn steps(&self, id: &str, after: Option<u64>, limit: u32) -> Result<Vec<StepRow>, MemoryError> {
         let after = after.map(|a| a as i64).unwrap_or(-1);
-        let rows = sqlx::query_as::<_, records::RawStep>(
-            "SELECT * FROM steps WHERE episode_id = ? AND seq > ? ORDER BY seq LIMIT ?",
+        let rows = on_pool!(self, pool => sqlx::query_as::<_, records::RawStep>(
+            "SELECT * FROM steps WHERE episode_id = $1 AND seq > $2 ORDER BY seq LIMIT $3",
         )
         .bind(id)
         .bind(after)
-        .bind(limit as i64)
-        .fetch_all(&self.pool)
-        .await?;
+        .bind(i64::from(limit))
+        .fetch_all(pool)
+        .await?);
         rows.into_iter().map(StepRow::try_from).collect()
     }
 
-    /// Step numbers below this may have been issued (`migrations/0003_seq_reservations.sql`).
+    /// Step numbers below this may have been issued (`migrations/*/0003_seq_reservations.sql`).
     pub async fn seq_reserved(&self, id: &str) -> Result<u64, MemoryError> {
-        let row = sqlx::query("SELECT seq_reserved FROM episodes WHERE id = ?")
-            .bind(id)
-            .fetch_optional(&self.pool)
-            .await?;
-        let seq: i64 = match row {
-            Some(r) => r.try_get("seq_reserved")?,
-            None => 0,
-        };
-        Ok(seq.max(0) as u64)
+        let seq: Option<i64> = on_pool!(self, pool => sqlx::query_scalar(
+            "SELECT seq_reserved FROM episodes WHERE id = $1",
+        )
+        .bind(id)
+        .fetch_optional(pool)
+        .await?);
+        Ok(seq.unwrap_or(0).max(0) as u64)
     }
 
     /// Records that step numbers below `below` may be issued; committed before the first of them is.
+    /// A reservation only ever grows here, whoever else writes the row.
     pub async fn reserve_seqs(&self, id: &str, below: u64) -> Result<(), MemoryError> {
-        sqlx::query("UPDATE episodes SET seq_reserved = MAX(seq_reserved, ?) WHERE id = ?")
-            .bind(below as i64)
-            .bind(id)
-            .execute(&self.pool)
-            .await?;
+        on_pool!(self, pool => sqlx::query(
+            "UPDATE episodes SET seq_reserved = $1 WHERE id = $2 AND seq_reserved < $1",
+        )
+        .bind(below as i64)
+        .bind(id)
+        .execute(pool)
+        .await
+        .map(drop)?);
         Ok(())
     }
 
     /// At a clean stop: exactly the numbers below `next` were issued.
     pub async fn release_seqs(&self, id: &str, next: u64) -> Result<(), MemoryError> {
-        sqlx::query("UPDATE episodes SET seq_reserved = ? WHERE id = ?")
+        on_pool!(self, pool => sqlx::query("UPDATE episodes SET seq_reserved = $1 WHERE id = $2")
             .bind(next as i64)
             .bind(id)
-            .execute(&self.pool)
-            .await?;
+            .execute(pool)
+            .await
+            .map(drop)?);
         Ok(())
     }
 
     /// The highest stored step number of an episode.
     pub async fn last_seq(&self, id: &str) -> Result<Option<u64>, MemoryError> {
-        let row = sqlx::query("SELECT MAX(seq) AS seq FROM steps WHERE episode_id = ?")
-            .bind(id)
-            .fetch_one(&self.pool)
-            .await?;
-        let seq: Option<i64> = row.try_get("seq")?;
+        let seq: Option<i64> = on_pool!(self, pool => sqlx::query_scalar(
+            "SELECT MAX(seq) FROM steps WHERE episode_id = $1",
+        )
+        .bind(id)
+        .fetch_one(pool)
+        .await?);
         Ok(seq.map(|s| s as u64))
     }
 
     pub(crate) async fn insert_steps(&self, steps: &[StepRecord]) -> Result<(), MemoryError> {
-        let mut tx = self.pool.begin().await?;
-        for s in steps {
-            let [rl_vx, rl_vy] = split(s.sources.rl);
-            let [lm_vx, lm_vy] = split(s.sources.lm);
-            let [w_rl, w_lm] = split(s.sources.weights);
-            // OR IGNORE: a step re-sent after a writer retry must not fail the whole batch.
-            sqlx::query(
-                "INSERT OR IGNORE INTO steps (episode_id, seq, t, observation, guidance_version, rl_vx, rl_vy,
-                    lm_vx, lm_vy, w_rl, w_lm, lm_age_s, vx, vy, safety, latency_us, created_at_ms)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            )
-            .bind(&*s.episode_id)
-            .bind(s.seq as i64)
-            .bind(s.t)
-            .bind(&s.observation_json)
-            .bind(s.guidance_version as i64)
-            .bind(rl_vx)
-            .bind(rl_vy)
-            .bind(lm_vx)
-            .bind(lm_vy)
-            .bind(w_rl)
-            .bind(w_lm)
-            .bind(s.sources.lm_age_s)
-            .bind(s.vx)
-            .bind(s.vy)
-            .bind(&s.safety)
-            .bind(s.latency_us as i64)
-            .bind(s.created_at_ms)
-            .execute(&mut *tx)
-            .await?;
-        }
-        tx.commit().await?;
+        on_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            for s in steps {
+                let [rl_vx, rl_vy] = split(s.sources.rl);
+                let [lm_vx, lm_vy] = split(s.sources.lm);
+                let [w_rl, w_lm] = split(s.sources.weights);
+                // DO NOTHING: a step re-sent after a writer retry must not fail the whole batch.
+                sqlx::query(
+                    "INSERT INTO steps (episode_id, seq, t, observation, guidance_version, rl_vx, rl_vy,
+                        lm_vx, lm_vy, w_rl, w_lm, lm_age_s, vx, vy, safety, latency_us, created_at_ms)
+                     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17)
+                     ON CONFLICT DO NOTHING",
+                )
+                .bind(&*s.episode_id)
+                .bind(s.seq as i64)
+                .bind(s.t)
+                .bind(&s.observation_json)
+                .bind(i64::from(s.guidance_version))
+                .bind(rl_vx)
+                .bind(rl_vy)
+                .bind(lm_vx)
+                .bind(lm_vy)
+                .bind(w_rl)
+                .bind(w_lm)
+                .bind(s.sources.lm_age_s)
+                .bind(s.vx)
+                .bind(s.vy)
+                .bind(&s.safety)
+                .bind(s.latency_us as i64)
+                .bind(s.created_at_ms)
+                .execute(&mut *tx)
+                .await?;
+            }
+            tx.commit().await?;
+        });
         Ok(())
     }
 
     pub(crate) async fn insert_llm_calls(&self, calls: &[LlmCallRecord]) -> Result<(), MemoryError> {
-        let mut tx = self.pool.begin().await?;
-        for c in calls {
-            sqlx::query(
-                "INSERT INTO llm_calls (role, model, started_at_ms, latency_ms, attempts, prompt_tokens,
-                    completion_tokens, outcome, error, prompt_sha256)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            )
-            .bind(c.role.as_str())
-            .bind(&c.model)
-            .bind(c.started_at_ms as i64)
-            .bind(c.latency_ms as i64)
-            .bind(c.attempts as i64)
-            .bind(c.prompt_tokens.map(i64::from))
-            .bind(c.completion_tokens.map(i64::from))
-            .bind(c.outcome.as_str())
-            .bind(&c.error)
-            .bind(&c.prompt_hash)
-            .execute(&mut *tx)
-            .await?;
-        }
-        tx.commit().await?;
+        on_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            for c in calls {
+                sqlx::query(
+                    "INSERT INTO llm_calls (role, model, started_at_ms, latency_ms, attempts, prompt_tokens,
+                        completion_tokens, outcome, error, prompt_sha256)
+                     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10)",
+                )
+                .bind(c.role.as_str())
+                .bind(&c.model)
+                .bind(c.started_at_ms as i64)
+                .bind(c.latency_ms as i64)
+                .bind(c.attempts as i64)
+                .bind(c.prompt_tokens.map(i64::from))
+                .bind(c.completion_tokens.map(i64::from))
+                .bind(c.outcome.as_str())
+                .bind(&c.error)
+                .bind(&c.prompt_hash)
+                .execute(&mut *tx)
+                .await?;
+            }
+            tx.commit().await?;
+        });
         Ok(())
     }
 
     /// Stores demonstrations in one transaction.
     pub async fn insert_demonstrations(&self, demos: &[demos::Demonstration]) -> Result<(), MemoryError> {
         let now = now_ms();
-        let mut tx = self.pool.begin().await?;
-        for d in demos {
-            let s = &d.situation;
-            sqlx::query(
-                "INSERT INTO demonstrations (method, task, seed, step, target_distance, nearest_gap, \
-                 nearest_bearing, social_distance, max_speed, norm, forward, lateral, created_at_ms) \
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            )
-            .bind(&d.method)
-            .bind(s.task.to_string())
-            .bind(d.seed as i64)
-            .bind(d.step as i64)
-            .bind(s.target_distance)
-            .bind(s.nearest_gap)
-            .bind(s.nearest_bearing)
-            .bind(s.social_distance)
-            .bind(s.max_speed)
-            .bind(s.norm.to_string())
-            .bind(d.forward)
-            .bind(d.lateral)
-            .bind(now)
-            .execute(&mut *tx)
-            .await?;
-        }
-        tx.commit().await?;
+        on_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            for d in demos {
+                let s = &d.situation;
+                sqlx::query(
+                    // `lateral` is quoted: a reserved word in PostgreSQL.
+                    "INSERT INTO demonstrations (method, task, seed, step, target_distance, nearest_gap, \
+                     nearest_bearing, social_distance, max_speed, norm, forward, \"lateral\", created_at_ms) \
+                     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13)",
+                )
+                .bind(&d.method)
+                .bind(s.task.to_string())
+                .bind(d.seed as i64)
+                .bind(d.step as i64)
+                .bind(s.target_distance)
+                .bind(s.nearest_gap)
+                .bind(s.nearest_bearing)
+                .bind(s.social_distance)
+                .bind(s.max_speed)
+                .bind(s.norm.to_string())
+                .bind(d.forward)
+                .bind(d.lateral)
+                .bind(now)
+                .execute(&mut *tx)
+                .await?;
+            }
+            tx.commit().await?;
+        });
         Ok(())
     }
 
     /// Up to `limit` demonstrations, oldest first.
     pub async fn demonstrations(&self, limit: u32) -> Result<Vec<demos::Demonstration>, MemoryError> {
-        let rows = sqlx::query("SELECT * FROM demonstrations ORDER BY id LIMIT ?")
-            .bind(i64::from(limit))
-            .fetch_all(&self.pool)
-            .await?;
-        rows.iter()
-            .map(|r| {
-                let corrupt = |reason: String| MemoryError::Corrupt { table: "demonstrations", reason };
-                let task: String = r.try_get("task")?;
-                let norm: String = r.try_get("norm")?;
-                let norm = match norm.as_str() {
-                    "pedestrian_first" => crowdsim::Norm::PedestrianFirst,
-                    "robot_first" => crowdsim::Norm::RobotFirst,
-                    other => return Err(corrupt(format!("norm `{other}`"))),
-                };
-                Ok(demos::Demonstration {
-                    method: r.try_get("method")?,
-                    seed: r.try_get::<i64, _>("seed")? as u64,
-                    step: r.try_get::<i64, _>("step")? as u64,
-                    situation: demos::Situation {
-                        task: Task::from_str(&task).map_err(corrupt)?,
-                        target_distance: r.try_get("target_distance")?,
-                        nearest_gap: r.try_get("nearest_gap")?,
-                        nearest_bearing: r.try_get("nearest_bearing")?,
-                        social_distance: r.try_get("social_distance")?,
-                        max_speed: r.try_get("max_speed")?,
-                        norm,
-                    },
-                    forward: r.try_get("forward")?,
-                    lateral: r.try_get("lateral")?,
-                })
-            })
-            .collect()
+        let rows = on_pool!(self, pool => sqlx::query_as::<_, records::RawDemonstration>(
+            "SELECT * FROM demonstrations ORDER BY id LIMIT $1",
+        )
+        .bind(i64::from(limit))
+        .fetch_all(pool)
+        .await?);
+        rows.into_iter().map(demos::Demonstration::try_from).collect()
     }
 
     /// How many LLM calls are stored (for tests and `/readyz`-style checks).
     pub async fn llm_call_count(&self) -> Result<u64, MemoryError> {
-        let row = sqlx::query("SELECT COUNT(*) AS n FROM llm_calls").fetch_one(&self.pool).await?;
-        let n: i64 = row.try_get("n")?;
+        let n: i64 = on_pool!(self, pool => sqlx::query_scalar("SELECT COUNT(*) FROM llm_calls")
+            .fetch_one(pool)
+            .await?);
         Ok(n as u64)
     }
 
     /// Retention: deletes every episode that ended before `cutoff_ms`, with its steps, feedback and
     /// guidance versions, and the LLM call records started before it; active episodes are never
-    /// touched. Returns how many episodes went. The freed pages are reused by later writes (the
-    /// file does not shrink; `VACUUM` on a stopped server returns them to the disk).
+    /// touched. Returns how many episodes went. The freed space is reused by later writes (an SQLite
+    /// file does not shrink; `VACUUM` on a stopped server returns it to the disk; PostgreSQL's
+    /// autovacuum reclaims its own).
     pub async fn delete_ended_before(&self, cutoff_ms: i64) -> Result<u64, MemoryError> {
-        let mut tx = self.pool.begin().await?;
-        let old = "SELECT id FROM episodes WHERE status = 'ended' AND ended_at_ms < ?";
-        for table in ["steps", "guidance_versions", "feedback"] {
-            sqlx::query(&format!("DELETE FROM {table} WHERE episode_id IN ({old})"))
+        let old = "SELECT id FROM episodes WHERE status = 'ended' AND ended_at_ms < $1";
+        let gone = on_pool!(self, pool => {
+            let mut tx = pool.begin().await?;
+            for table in ["steps", "guidance_versions", "feedback"] {
+                sqlx::query(&format!("DELETE FROM {table} WHERE episode_id IN ({old})"))
+                    .bind(cutoff_ms)
+                    .execute(&mut *tx)
+                    .await?;
+            }
+            let gone = sqlx::query("DELETE FROM episodes WHERE status = 'ended' AND ended_at_ms < $1")
+                .bind(cutoff_ms)
+                .execute(&mut *tx)
+                .await?
+                .rows_affected();
+            sqlx::query("DELETE FROM llm_calls WHERE started_at_ms < $1")
                 .bind(cutoff_ms)
                 .execute(&mut *tx)
                 .await?;
+            tx.commit().await?;
+            gone
+        });
+        if let Pool::Sqlite(pool) = &self.pool {
+            // Keeps the WAL from growing with the deletions; the planner's statistics stay current.
+            sqlx::query("PRAGMA wal_checkpoint(PASSIVE)").execute(pool).await?;
+            sqlx::query("PRAGMA optimize").execute(pool).await?;
         }
-        let gone = sqlx::query("DELETE FROM episodes WHERE status = 'ended' AND ended_at_ms < ?")
-            .bind(cutoff_ms)
-            .execute(&mut *tx)
-            .await?
-            .rows_affected();
-        sqlx::query("DELETE FROM llm_calls WHERE started_at_ms < ?")
-            .bind(cutoff_ms)
-            .execute(&mut *tx)
-            .await?;
-        tx.commit().await?;
-        // Keeps the WAL from growing with the deletions; the planner's statistics stay current.
-        sqlx::query("PRAGMA wal_checkpoint(PASSIVE)").execute(&self.pool).await?;
-        sqlx::query("PRAGMA optimize").execute(&self.pool).await?;
         Ok(gone)
     }
 
     /// A trivial query: the database answers.
     pub async fn ping(&self) -> Result<(), MemoryError> {
-        sqlx::query("SELECT 1").execute(&self.pool).await?;
+        on_pool!(self, pool => sqlx::query("SELECT 1").execute(pool).await.map(drop)?);
         Ok(())
     }
 
-    /// Checkpoints the WAL into the main file and closes every connection.
+    /// Closes every connection; on SQLite, checkpoints the WAL into the main file first.
     pub async fn close(&self) {
-        if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&self.pool).await {
-            tracing::warn!(error = %e, "WAL checkpoint at close failed");
+        match &self.pool {
+            Pool::Sqlite(pool) => {
+                if let Err(e) = sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(pool).await {
+                    tracing::warn!(error = %e, "WAL checkpoint at close failed");
+                }
+                pool.close().await;
+            }
+            Pool::Postgres(pool) => pool.close().await,
         }
-        self.pool.close().await;
     }
 }
 
-async fn insert_guidance(
-    tx: &mut sqlx::Transaction<'_, sqlx::Sqlite>,
-    episode_id: &str,
+/// The statement that stores one guidance version, for either backend's transaction.
+fn insert_guidance<'q, DB>(
+    episode_id: &'q str,
     g: &Guidance,
     feedback_id: Option<i64>,
     at_ms: i64,
-) -> Result<(), MemoryError> {
+) -> sqlx::query::Query<'q, DB, DB::Arguments<'q>>
+where
+    DB: sqlx::Database,
+    &'q str: sqlx::Encode<'q, DB> + sqlx::Type<DB>,
+    String: sqlx::Encode<'q, DB> + sqlx::Type<DB>,
+    i64: sqlx::Encode<'q, DB> + sqlx::Type<DB>,
+    Option<i64>: sqlx::Encode<'q, DB> + sqlx::Type<DB>,
+{
     sqlx::query(
-        "INSERT INTO guidance_versions (episode_id, version, guidance, feedback_id, created_at_ms) VALUES (?, ?, ?, ?, ?)",
+        "INSERT INTO guidance_versions (episode_id, version, guidance, feedback_id, created_at_ms)
+         VALUES ($1, $2, $3, $4, $5)",
     )
     .bind(episode_id)
-    .bind(g.version as i64)
+    .bind(i64::from(g.version))
     .bind(json(g))
     .bind(feedback_id)
     .bind(at_ms)
-    .execute(&mut **tx)
-    .await?;
-    Ok(())
 }
 
 fn json<T: serde::Serialize + ?Sized>(v: &T) -> String {
@@ -516,135 +609,19 @@ impl FromStr for EpisodeStatus {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::control::Sources;
-    use std::sync::Arc;
 
+    // The store's behaviour on both backends is pinned by tests/store.rs; what is SQLite's alone
+    // (the file on disk) is pinned here.
     #[cfg(unix)]
     #[tokio::test]
     async fn a_new_database_file_is_private_to_its_owner() {
         use std::os::unix::fs::PermissionsExt;
-        let (dir, store) = store().await;
-        store.close().await;
-        let mode = std::fs::metadata(dir.path().join("m.db")).unwrap().permissions().mode();
-        assert_eq!(mode & 0o777, 0o600, "{mode:o}");
-    }
-
-    async fn store() -> (tempfile::TempDir, Store) {
         let dir = tempfile::tempdir().unwrap();
-        let store = Store::open(&dir.path().join("m.db")).await.unwrap();
-        (dir, store)
-    }
-
-    #[tokio::test]
-    async fn retention_deletes_only_episodes_that_ended_before_the_cutoff() {
-        let (_dir, store) = store().await;
-        let landmarks = BTreeMap::new();
-        let g = Guidance::default_for(Task::P2p);
-        for (id, ended) in [("old", Some(100)), ("recent", Some(5_000)), ("live", None)] {
-            store.create_episode(&NewEpisode { id, ..episode(&landmarks) }, &g).await.unwrap();
-            let fb = FeedbackRecord {
-                episode_id: id.into(),
-                channel: Channel::Rest,
-                text: "slow down".into(),
-                parser: "offline".into(),
-                understood: "nothing".into(),
-                changed: vec![],
-                clamped: vec![],
-                guidance_version: 1,
-                error: None,
-                received_at_ms: 2,
-            };
-            store.commit_feedback(&fb, None).await.unwrap();
-            if let Some(at) = ended {
-                store.end_episode(id, at).await.unwrap();
-            }
-        }
-        assert_eq!(store.delete_ended_before(1_000).await.unwrap(), 1);
-        assert!(store.episode("old").await.unwrap().is_none());
-        assert!(
-            store.feedback("old").await.unwrap().is_empty()
-                && store.guidance_versions("old").await.unwrap().is_empty()
-        );
-        for kept in ["recent", "live"] {
-            assert!(store.episode(kept).await.unwrap().is_some(), "{kept} is kept");
-            assert_eq!(store.feedback(kept).await.unwrap().len(), 1);
-        }
-        assert_eq!(store.delete_ended_before(1_000).await.unwrap(), 0, "nothing twice");
-    }
-
-    fn episode<'a>(landmarks: &'a BTreeMap<String, Point>) -> NewEpisode<'a> {
-        NewEpisode {
-            id: "ep1",
-            token_sha256: "00",
-            task: Task::P2p,
-            method: "orca",
-            mode: Mode::Realtime,
-            llm: "offline",
-            landmarks,
-            created_at_ms: 1,
-        }
-    }
-
-    #[tokio::test]
-    async fn an_episode_and_its_feedback_read_back_as_written() {
-        let (_dir, store) = store().await;
-        let landmarks = BTreeMap::from([("door".to_string(), Point::new(3.0, 4.0))]);
-        let g1 = Guidance::default_for(Task::P2p);
-        store.create_episode(&episode(&landmarks), &g1).await.unwrap();
-        let mut g2 = g1.clone();
-        g2.version = 2;
-        g2.social_distance_m = 1.5;
-        let fb = FeedbackRecord {
-            episode_id: "ep1".into(),
-            channel: Channel::Rest,
-            text: "keep 1.5 m".into(),
-            parser: "offline".into(),
-            understood: "social distance 1.5 m".into(),
-            changed: vec![crowdsim::Field::SocialDistanceM],
-            clamped: vec![],
-            guidance_version: 2,
-            error: None,
-            received_at_ms: 2,
-        };
-        let id = store.commit_feedback(&fb, Some(&g2)).await.unwrap();
-        let ep = store.episode("ep1").await.unwrap().unwrap();
-        assert_eq!(ep.landmarks, landmarks);
-        assert_eq!(ep.status, EpisodeStatus::Active);
-        let versions = store.guidance_versions("ep1").await.unwrap();
-        assert_eq!(versions.len(), 2);
-        assert_eq!(versions[1].guidance, g2);
-        assert_eq!(versions[1].feedback_id, Some(id));
-        let feedback = store.feedback("ep1").await.unwrap();
-        assert_eq!(feedback[0].changed, vec![crowdsim::Field::SocialDistanceM]);
-        assert!(store.end_episode("ep1", 3).await.unwrap());
-        assert!(!store.end_episode("ep1", 4).await.unwrap(), "ending twice reports it");
-    }
-
-    #[tokio::test]
-    async fn steps_page_by_sequence_number() {
-        let (_dir, store) = store().await;
-        let landmarks = BTreeMap::new();
-        store.create_episode(&episode(&landmarks), &Guidance::default_for(Task::P2p)).await.unwrap();
-        let obs = r#"{"t":0.0,"robot":{"px":0,"py":0,"vx":0,"vy":0,"radius":0.3},"humans":[]}"#;
-        let steps: Vec<StepRecord> = (0..10)
-            .map(|seq| StepRecord {
-                episode_id: Arc::from("ep1"),
-                seq,
-                t: seq as f64 * 0.25,
-                observation_json: obs.to_string(),
-                guidance_version: 1,
-                sources: Sources { rl: Some([0.1, 0.2]), ..Default::default() },
-                vx: 0.1,
-                vy: 0.2,
-                safety: "none".into(),
-                latency_us: 5,
-                created_at_ms: 1,
-            })
-            .collect();
-        store.insert_steps(&steps).await.unwrap();
-        let page = store.steps("ep1", Some(3), 4).await.unwrap();
-        assert_eq!(page.iter().map(|s| s.seq).collect::<Vec<_>>(), vec![4, 5, 6, 7]);
-        assert_eq!(page[0].sources.rl, Some([0.1, 0.2]));
-        assert_eq!(store.last_seq("ep1").await.unwrap(), Some(9));
+        let path = dir.path().join("m.db");
+        let store = Store::connect(&DbLocation::Sqlite(path.clone())).await.unwrap();
+        assert_eq!(store.backend(), "sqlite");
+        store.close().await;
+        let mode = std::fs::metadata(&path).unwrap().permissions().mode();
+        assert_eq!(mode & 0o777, 0o600, "{mode:o}");
     }
 }

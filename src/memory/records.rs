@@ -4,10 +4,11 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use crowdsim::{Field, Guidance, Observation, Point, Task};
+use crowdsim::{Field, Guidance, Norm, Observation, Point, Task};
 use serde::Serialize;
 
 use super::MemoryError;
+use super::demos::{Demonstration, Situation};
 use crate::control::{Mode, Sources};
 use crate::guidance::Clamp;
 
@@ -191,6 +192,22 @@ pub(super) struct RawStep {
     created_at_ms: i64,
 }
 
+#[derive(sqlx::FromRow)]
+pub(super) struct RawDemonstration {
+    method: String,
+    task: String,
+    seed: i64,
+    step: i64,
+    target_distance: f64,
+    nearest_gap: f64,
+    nearest_bearing: f64,
+    social_distance: f64,
+    max_speed: f64,
+    norm: String,
+    forward: f64,
+    lateral: f64,
+}
+
 fn corrupt(table: &'static str, reason: impl Into<String>) -> MemoryError {
     MemoryError::Corrupt { table, reason: reason.into() }
 }
@@ -272,6 +289,33 @@ impl TryFrom<RawStep> for StepRow {
             safety: r.safety,
             latency_us: r.latency_us as u64,
             created_at_ms: r.created_at_ms,
+        })
+    }
+}
+
+impl TryFrom<RawDemonstration> for Demonstration {
+    type Error = MemoryError;
+    fn try_from(r: RawDemonstration) -> Result<Self, MemoryError> {
+        let norm = match r.norm.as_str() {
+            "pedestrian_first" => Norm::PedestrianFirst,
+            "robot_first" => Norm::RobotFirst,
+            other => return Err(corrupt("demonstrations", format!("norm `{other}`"))),
+        };
+        Ok(Demonstration {
+            method: r.method,
+            seed: r.seed as u64,
+            step: r.step as u64,
+            situation: Situation {
+                task: r.task.parse().map_err(|e: String| corrupt("demonstrations", e))?,
+                target_distance: r.target_distance,
+                nearest_gap: r.nearest_gap,
+                nearest_bearing: r.nearest_bearing,
+                social_distance: r.social_distance,
+                max_speed: r.max_speed,
+                norm,
+            },
+            forward: r.forward,
+            lateral: r.lateral,
         })
     }
 }

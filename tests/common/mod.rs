@@ -2,12 +2,15 @@
 //! real SQLite file in a temporary directory, an HTTP client, and a WebSocket client.
 #![allow(dead_code)]
 
+pub mod postgres;
+
 use std::path::Path;
 use std::time::Duration;
 
 use futures_util::{SinkExt, StreamExt};
 use salm::app::{Server, default_parsers};
 use salm::config::Settings;
+use salm::memory::DbLocation;
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
@@ -22,7 +25,12 @@ pub struct TestServer {
 }
 
 pub fn settings(db: &Path) -> Settings {
-    Settings { bind: "127.0.0.1:0".parse().unwrap(), db: db.to_path_buf(), ..Settings::default() }
+    settings_on(DbLocation::Sqlite(db.to_path_buf()))
+}
+
+/// Settings for a server on 127.0.0.1:0 with its memory in `db`.
+pub fn settings_on(db: DbLocation) -> Settings {
+    Settings { bind: "127.0.0.1:0".parse().unwrap(), db, ..Settings::default() }
 }
 
 pub async fn start() -> TestServer {
