@@ -10,6 +10,7 @@ use clap::Args as ClapArgs;
 use crowdsim::Task;
 
 use crate::eval::EvalReport;
+use crate::robot_client::Backoff;
 use crate::robot_client::episode::{self, RobotPlan, RobotRun};
 
 #[derive(Debug, ClapArgs)]
@@ -35,6 +36,10 @@ pub struct Args {
     /// Longest wait for any one answer from the server, seconds.
     #[arg(long, default_value_t = 10.0)]
     pub timeout_s: f64,
+    /// When the WebSocket drops, keep trying to reconnect (with backoff) for this long, seconds;
+    /// `0` ends the run at the first drop.
+    #[arg(long, default_value_t = 30.0)]
+    pub reconnect_for_s: f64,
     /// Write the whole run (metrics, feedback, every step) as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -47,12 +52,19 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     if !(args.timeout_s.is_finite() && args.timeout_s > 0.0) {
         anyhow::bail!("--timeout-s must be a positive number of seconds");
     }
+    if !(args.reconnect_for_s.is_finite() && args.reconnect_for_s >= 0.0) {
+        anyhow::bail!("--reconnect-for-s must be a number of seconds, 0 or more");
+    }
     let plan = RobotPlan {
         task: args.task,
         seed: args.seed,
         method: args.method.clone(),
         feedback_at: feedback_at(&args.feedback_at)?,
         frame_timeout: Duration::from_secs_f64(args.timeout_s),
+        reconnect: Backoff {
+            give_up_after: Duration::from_secs_f64(args.reconnect_for_s),
+            ..Backoff::default()
+        },
     };
     let started = Instant::now();
     let run = episode::run(&args.url, &scenario, &plan)
@@ -94,6 +106,12 @@ fn summary(run: &RobotRun, scenario: &str, wall_s: f64) -> String {
         run.commands,
         run.guidance.version
     );
+    for r in &run.reconnects {
+        out.push_str(&format!(
+            "  step {:>3} reconnected after {} attempt(s), guidance version {}: {}\n",
+            r.step, r.attempts, r.guidance_version, r.cause
+        ));
+    }
     for f in &run.feedback {
         out.push_str(&format!(
             "  step {:>3} {:<4} \"{}\" -> {} (changed: [{}], version {})\n",

@@ -4,6 +4,12 @@
 //! `feedback` frames and scripted ones (`--feedback-at`) by REST, and the episode is deleted at the
 //! end. Simulated time waits for the server, so a run is reproducible from its seed.
 //!
+//! A dropped socket does not end the run: the robot reconnects with backoff (`RobotPlan::reconnect`)
+//! and resumes the same episode, wherever the server (or a restarted one on the same database)
+//! holds it. The guidance the server states on the new connection is the one in force; the
+//! observation whose command was lost is sent again, and a feedback frame whose answer was lost is
+//! said again unless the stated guidance shows it took effect.
+//!
 //! The server only ever sees what a real robot would send; the env judges the run against its own
 //! ground truth (`crowdsim::metrics`), exactly as `salm eval` does in process.
 
@@ -15,7 +21,9 @@ use crowdsim::scenario::Scenario;
 use crowdsim::{Guidance, Observation, Task, Vec2};
 use serde::Serialize;
 
-use super::{Api, ClientError, CommandFrame, NewEpisode, ServerFrame, Stream, check_command};
+use super::{
+    Api, Backoff, ClientError, CommandFrame, GuidanceFrame, NewEpisode, ServerFrame, Stream, check_command,
+};
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -28,6 +36,8 @@ pub struct RobotPlan {
     pub feedback_at: Vec<(usize, String)>,
     /// Longest wait for any one answer from the server.
     pub frame_timeout: Duration,
+    /// How to reconnect when the WebSocket drops.
+    pub reconnect: Backoff,
 }
 
 impl RobotPlan {
@@ -38,6 +48,7 @@ impl RobotPlan {
             method: None,
             feedback_at: Vec::new(),
             frame_timeout: Duration::from_secs(10),
+            reconnect: Backoff::default(),
         }
     }
 }
@@ -84,6 +95,19 @@ pub struct StepLog {
     pub round_trip_us: u64,
 }
 
+/// A WebSocket that dropped during the run and the connection that replaced it.
+#[derive(Debug, Clone, Serialize)]
+pub struct ReconnectLog {
+    /// The step in progress when the connection was lost.
+    pub step: usize,
+    /// What failed.
+    pub cause: String,
+    /// Connection attempts it took (1: the first one succeeded).
+    pub attempts: u32,
+    /// The guidance version the server stated on the new connection.
+    pub guidance_version: u32,
+}
+
 /// A finished run.
 #[derive(Debug, Clone, Serialize)]
 pub struct RobotRun {
@@ -96,6 +120,7 @@ pub struct RobotRun {
     pub commands: usize,
     pub guidance: Guidance,
     pub feedback: Vec<FeedbackLog>,
+    pub reconnects: Vec<ReconnectLog>,
     pub metrics: EpisodeMetrics,
     pub steps: Vec<StepLog>,
 }
@@ -132,7 +157,7 @@ async fn drive(
     mut said: Vec<String>,
     plan: &RobotPlan,
 ) -> Result<RobotRun, ClientError> {
-    let (mut stream, hello) = Stream::connect(&created.ws_url, &created.token, plan.frame_timeout).await?;
+    let (stream, hello) = Stream::connect(&created.ws_url, &created.token, plan.frame_timeout).await?;
     if hello.guidance != created.guidance {
         return Err(ClientError::BadAnswer {
             what: "the guidance stated on connect".into(),
@@ -142,22 +167,22 @@ async fn drive(
             ),
         });
     }
+    let mut link = Link { stream, created, plan, reconnects: Vec::new() };
     let mut guidance = hello.guidance;
     let mut feedback = Vec::new();
     let mut steps = Vec::new();
     for step in 0.. {
         let obs = env.observation();
         for text in said.drain(..) {
-            let log = say_over_ws(&mut stream, &mut guidance, step, text).await?;
+            let log = link.say_over_ws(&mut guidance, step, text).await?;
             feedback.push(log);
         }
         for (_, text) in plan.feedback_at.iter().filter(|(s, _)| *s == step) {
-            let log = say_over_rest(api, created, &mut stream, &mut guidance, step, text).await?;
+            let log = link.say_over_rest(api, &mut guidance, step, text).await?;
             feedback.push(log);
         }
         let sent = Instant::now();
-        stream.send_observation(&obs).await?;
-        let cmd = await_command(&mut stream, &mut guidance, &obs).await?;
+        let cmd = link.exchange(&mut guidance, step, &obs).await?;
         let round_trip_us = sent.elapsed().as_micros() as u64;
         check_command(&cmd, &guidance)?;
         steps.push(StepLog {
@@ -179,7 +204,7 @@ async fn drive(
             break;
         }
     }
-    stream.close().await;
+    link.stream.close().await;
     let metrics = env.metrics();
     Ok(RobotRun {
         episode_id: created.id.clone(),
@@ -191,9 +216,133 @@ async fn drive(
         commands: steps.len(),
         guidance,
         feedback,
+        reconnects: link.reconnects,
         metrics,
         steps,
     })
+}
+
+/// The episode's WebSocket as the run sees it: every exchange over it survives the connection
+/// dropping, by reconnecting and doing the exchange again.
+struct Link<'a> {
+    stream: Stream,
+    created: &'a super::Created,
+    plan: &'a RobotPlan,
+    reconnects: Vec<ReconnectLog>,
+}
+
+impl Link<'_> {
+    /// Sends `obs` and returns the command that answers it; after a reconnect, sends it again.
+    async fn exchange(
+        &mut self,
+        guidance: &mut Guidance,
+        step: usize,
+        obs: &Observation,
+    ) -> Result<CommandFrame, ClientError> {
+        loop {
+            let answer = match self.stream.send_observation(obs).await {
+                Ok(()) => await_command(&mut self.stream, guidance, obs).await,
+                Err(e) => Err(e),
+            };
+            match answer {
+                Err(e) if e.is_connection_lost() => *guidance = self.reconnect(step, e).await?.guidance,
+                answer => return answer,
+            }
+        }
+    }
+
+    /// Says `text` in a `feedback` frame. If the connection drops before the answer, the sentence
+    /// is said again on the new one, unless the guidance stated there shows that it took effect.
+    async fn say_over_ws(
+        &mut self,
+        guidance: &mut Guidance,
+        step: usize,
+        text: String,
+    ) -> Result<FeedbackLog, ClientError> {
+        let before = guidance.version;
+        loop {
+            match say_over_ws(&mut self.stream, guidance, step, text.clone()).await {
+                Err(e) if e.is_connection_lost() => {
+                    *guidance = self.reconnect(step, e).await?.guidance;
+                    if guidance.version != before {
+                        return Ok(FeedbackLog {
+                            step,
+                            channel: Channel::Ws,
+                            text,
+                            understood: "(answered while the connection was lost)".into(),
+                            changed: Vec::new(),
+                            version: guidance.version,
+                        });
+                    }
+                }
+                answer => return answer,
+            }
+        }
+    }
+
+    /// Says `text` by REST; if the socket drops while waiting for the guidance frame that follows,
+    /// the guidance stated on the new connection already includes the change.
+    async fn say_over_rest(
+        &mut self,
+        api: &Api,
+        guidance: &mut Guidance,
+        step: usize,
+        text: &str,
+    ) -> Result<FeedbackLog, ClientError> {
+        let answer = api.feedback(&self.created.id, &self.created.token, text).await?;
+        if !answer.changed.is_empty()
+            && let Err(e) = await_guidance(&mut self.stream, answer.guidance.version).await
+        {
+            if !e.is_connection_lost() {
+                return Err(e);
+            }
+            self.reconnect(step, e).await?;
+        }
+        *guidance = answer.guidance.clone();
+        Ok(FeedbackLog {
+            step,
+            channel: Channel::Rest,
+            text: text.to_string(),
+            understood: answer.understood,
+            changed: answer.changed,
+            version: answer.guidance.version,
+        })
+    }
+
+    /// Connects again, with backoff, until a connection states the guidance or the plan's
+    /// `give_up_after` has passed since `cause`; a refusal (the episode ended, the token is wrong)
+    /// ends the attempts at once.
+    async fn reconnect(&mut self, step: usize, cause: ClientError) -> Result<GuidanceFrame, ClientError> {
+        let backoff = self.plan.reconnect;
+        let lost_at = Instant::now();
+        let mut attempt = 0;
+        loop {
+            let wait = backoff.delay(attempt);
+            if lost_at.elapsed() + wait > backoff.give_up_after {
+                return Err(ClientError::Lost {
+                    after: lost_at.elapsed(),
+                    attempts: attempt,
+                    cause: Box::new(cause),
+                });
+            }
+            tokio::time::sleep(wait).await;
+            attempt += 1;
+            match Stream::connect(&self.created.ws_url, &self.created.token, self.plan.frame_timeout).await {
+                Ok((stream, hello)) => {
+                    self.stream = stream;
+                    self.reconnects.push(ReconnectLog {
+                        step,
+                        cause: cause.to_string(),
+                        attempts: attempt,
+                        guidance_version: hello.guidance.version,
+                    });
+                    return Ok(hello);
+                }
+                Err(e) if e.is_connection_lost() => continue,
+                Err(e) => return Err(e),
+            }
+        }
+    }
 }
 
 /// Sends a `feedback` frame and waits for the `guidance` frame that answers it.
@@ -227,38 +376,18 @@ async fn say_over_ws(
     }
 }
 
-/// Posts feedback by REST; once it changed something, waits for the `guidance` frame the server
-/// pushes for it, so later frames on the stream are in the order they were caused.
-async fn say_over_rest(
-    api: &Api,
-    created: &super::Created,
-    stream: &mut Stream,
-    guidance: &mut Guidance,
-    step: usize,
-    text: &str,
-) -> Result<FeedbackLog, ClientError> {
-    let answer = api.feedback(&created.id, &created.token, text).await?;
-    let version = answer.guidance.version;
-    if !answer.changed.is_empty() {
-        let what = "waiting for the guidance frame pushed after REST feedback";
-        loop {
-            match stream.next(what).await? {
-                ServerFrame::Guidance(g) if g.guidance.version == version => break,
-                ServerFrame::Guidance(_) => continue,
-                ServerFrame::Error(e) => return Err(refused(what, e)),
-                ServerFrame::Command(c) => return Err(unexpected(what, &c)),
-            }
+/// Waits for the `guidance` frame of `version`, the one the server pushes after REST feedback, so
+/// that later frames on the stream are in the order they were caused.
+async fn await_guidance(stream: &mut Stream, version: u32) -> Result<(), ClientError> {
+    let what = "waiting for the guidance frame pushed after REST feedback";
+    loop {
+        match stream.next(what).await? {
+            ServerFrame::Guidance(g) if g.guidance.version == version => return Ok(()),
+            ServerFrame::Guidance(_) => continue,
+            ServerFrame::Error(e) => return Err(refused(what, e)),
+            ServerFrame::Command(c) => return Err(unexpected(what, &c)),
         }
     }
-    *guidance = answer.guidance;
-    Ok(FeedbackLog {
-        step,
-        channel: Channel::Rest,
-        text: text.to_string(),
-        understood: answer.understood,
-        changed: answer.changed,
-        version,
-    })
 }
 
 /// The command answering `obs`; guidance frames on the way are taken into account.

@@ -38,13 +38,66 @@ pub enum ClientError {
     #[error("{what}: WebSocket failed: {source}")]
     WebSocket { what: String, source: Box<tungstenite::Error> },
     #[error("{what}: the server closed the WebSocket{reason}")]
-    Closed { what: String, reason: String },
+    Closed { what: String, code: Option<u16>, reason: String },
     #[error("{what}: no answer within {after:?}")]
     Timeout { what: String, after: Duration },
+    #[error("the WebSocket was lost ({cause}); {attempts} attempts to reconnect over {after:?} failed")]
+    Lost { after: Duration, attempts: u32, cause: Box<ClientError> },
     #[error("{what}: the server refused a frame: `{code}`: {message}")]
     Refused { what: String, code: String, message: String },
     #[error("simulator: {0}")]
     Env(#[from] crowdsim::env::EnvError),
+}
+
+/// Close codes after which a new connection would not help: the frame was too big (1009), or a
+/// newer connection took the episode over or the episode ended (4000).
+const FINAL_CLOSE_CODES: [u16; 2] = [1009, 4000];
+
+impl ClientError {
+    /// Whether this is the connection failing rather than the server refusing: the socket dropped
+    /// or timed out, the server went away (1001, a restart), or an upgrade met a gateway with no
+    /// server behind it (5xx). A robot reconnects after these and only these.
+    pub fn is_connection_lost(&self) -> bool {
+        match self {
+            ClientError::Timeout { .. } => true,
+            ClientError::Closed { code, .. } => !code.is_some_and(|c| FINAL_CLOSE_CODES.contains(&c)),
+            ClientError::WebSocket { source, .. } => match source.as_ref() {
+                tungstenite::Error::Http(resp) => resp.status().is_server_error(),
+                tungstenite::Error::Url(_) | tungstenite::Error::Capacity(_) => false,
+                _ => true,
+            },
+            _ => false,
+        }
+    }
+}
+
+/// How a client waits between attempts to reconnect: `first`, doubling up to `max`, each wait
+/// drawn from its upper half (so that a fleet dropped at once does not come back at once), until
+/// `give_up_after` has passed since the connection was lost.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Backoff {
+    pub first: Duration,
+    pub max: Duration,
+    pub give_up_after: Duration,
+}
+
+impl Default for Backoff {
+    /// Long enough to ride out a replica's restart or a load balancer's failover.
+    fn default() -> Self {
+        Backoff {
+            first: Duration::from_millis(100),
+            max: Duration::from_secs(2),
+            give_up_after: Duration::from_secs(30),
+        }
+    }
+}
+
+impl Backoff {
+    /// The wait before attempt `attempt` (0-based).
+    pub fn delay(&self, attempt: u32) -> Duration {
+        let full = self.first.saturating_mul(1u32 << attempt.min(16)).min(self.max);
+        full.mul_f64(rand::random_range(0.5..=1.0))
+    }
 }
 
 /// What the robot asks for when it creates an episode (the `POST /v1/episodes` body).
@@ -424,7 +477,7 @@ where
 {
     loop {
         let msg = match source.next().await {
-            None => return Err(ClientError::Closed { what: what.into(), reason: String::new() }),
+            None => return Err(ClientError::Closed { what: what.into(), code: None, reason: String::new() }),
             Some(Err(e)) => {
                 return Err(ClientError::WebSocket { what: what.into(), source: Box::new(e) });
             }
@@ -433,9 +486,10 @@ where
         match msg {
             Message::Text(text) => return decode_frame(text.as_str(), what),
             Message::Close(frame) => {
+                let code = frame.as_ref().map(|f| u16::from(f.code));
                 let reason =
                     frame.map(|f| format!(" ({} {})", u16::from(f.code), f.reason)).unwrap_or_default();
-                return Err(ClientError::Closed { what: what.into(), reason });
+                return Err(ClientError::Closed { what: what.into(), code, reason });
             }
             Message::Binary(_) => {
                 return Err(ClientError::BadAnswer {
