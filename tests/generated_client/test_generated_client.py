@@ -5,8 +5,9 @@ starts the `salm serve` binary (built with cargo, copied out of the shared targe
 free port with a fresh SQLite file, and with the generated functions and models creates an episode,
 steers it with feedback, reads it and its memory, ends it, and reads a refusal as the typed error
 body. The WebSocket frames are read with the generated frame models, chosen by the discriminator of
-the document's frame unions. Needs openapi-python-client (which brings httpx and attrs) and
-websockets; skipped only where openapi-python-client is not installed (CI installs both).
+the document's frame unions. The Python robot of docs/server.md runs against the server too, which
+is restarted under it. Needs openapi-python-client (which brings httpx and attrs) and websockets;
+skipped only where openapi-python-client is not installed (CI installs both).
 """
 
 import glob
@@ -88,17 +89,14 @@ def ort_library():
     return found[0] if found else None
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    """`salm serve` on 127.0.0.1 with a fresh SQLite file; yields its base URL."""
-    tmp = tmp_path_factory.mktemp("serve")
+def start_salm(binary, db, bind="127.0.0.1:0"):
+    """`salm serve` on `bind` with its memory in `db`; returns the process and its base URL."""
     env = dict(os.environ)
     library = ort_library()
     if library:
         env["ORT_DYLIB_PATH"] = library
     process = subprocess.Popen(
-        [str(salm_binary(tmp)), "serve", "--bind", "127.0.0.1:0", "--db", str(tmp / "salm.db"),
-         "--shutdown-drain-ms", "0"],
+        [str(binary), "serve", "--bind", bind, "--db", str(db), "--shutdown-drain-ms", "0"],
         cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )
     found = {}
@@ -112,16 +110,35 @@ def server(tmp_path_factory):
                 listening.set()
 
     threading.Thread(target=read_stdout, daemon=True).start()
+    if not listening.wait(START_TIMEOUT_S):
+        stop_salm(process)
+        pytest.fail("salm serve printed no address")
+    return process, found["url"]
+
+
+def stop_salm(process):
+    """SIGTERM, the graceful shutdown; killed if it has not ended within 30 s."""
+    process.send_signal(signal.SIGTERM)
     try:
-        assert listening.wait(START_TIMEOUT_S), "salm serve printed no address"
-        yield found["url"]
+        process.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+
+
+@pytest.fixture(scope="module")
+def binary(tmp_path_factory):
+    return salm_binary(tmp_path_factory.mktemp("bin"))
+
+
+@pytest.fixture(scope="module")
+def server(binary, tmp_path_factory):
+    """`salm serve` on 127.0.0.1 with a fresh SQLite file; yields its base URL."""
+    process, url = start_salm(binary, tmp_path_factory.mktemp("serve") / "salm.db")
+    try:
+        yield url
     finally:
-        process.send_signal(signal.SIGTERM)
-        try:
-            process.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+        stop_salm(process)
 
 
 def ready(client, url):
@@ -235,3 +252,39 @@ def test_the_generated_frame_models_read_and_write_the_websocket(client, server)
         while not isinstance(refused, ServerFrameError):
             refused = read(ws)
         assert refused.code == "bad_frame"
+
+
+def docs_robot():
+    """The Python robot of docs/server.md ("A robot in Python"), as the reader copies it."""
+    text = (REPO / "docs" / "server.md").read_text()
+    start = text.index("```python\n", text.index("A robot in Python")) + len("```python\n")
+    return text[start:text.index("```", start)]
+
+
+def test_the_docs_python_robot_carries_on_when_its_server_restarts(binary, tmp_path):
+    """The robot drives 20 ticks; mid-run its server stops and starts again on the same database and
+    port, and the robot reconnects and finishes under the same guidance version."""
+    db = tmp_path / "salm.db"
+    process, url = start_salm(binary, db)
+    script = tmp_path / "robot.py"
+    script.write_text(docs_robot().replace('BASE = "http://127.0.0.1:8080"', f'BASE = "{url}"'))
+    robot = subprocess.Popen([sys.executable, "-u", str(script)], stdout=subprocess.PIPE, text=True)
+    lines = []
+    try:
+        for line in robot.stdout:
+            lines.append(line.split())
+            if len(lines) == 6:  # the guidance, then 5 commands
+                break
+        stop_salm(process)
+        process, _ = start_salm(binary, db, bind=url.removeprefix("http://"))
+        lines += [line.split() for line in robot.stdout]
+        assert robot.wait(timeout=60) == 0
+    finally:
+        robot.kill()
+        stop_salm(process)
+    assert lines[0] == ["guidance", "version", "2"], lines  # the opening request made version 2
+    assert ["reconnected;", "guidance", "version", "2"] in lines, lines
+    commands = [l for l in lines[1:] if l[0].isdigit()]
+    assert len(commands) == 20 and all(c[1] == "2" for c in commands), lines
+    seqs = [int(c[0]) for c in commands]
+    assert seqs == sorted(set(seqs)), "the numbering carries on over the restart"
