@@ -165,7 +165,7 @@ async fn steps_from_the_writer_page_by_sequence_number_and_a_resent_step_is_kept
 ) {
     let landmarks = BTreeMap::new();
     store.create_episode(&episode("ep1", &landmarks, 1), &Guidance::default_for(Task::P2p)).await.unwrap();
-    let (writer, task) = StepWriter::spawn(store.clone(), 64, 4);
+    let (writer, task) = StepWriter::spawn(store.clone(), 64, 4, None);
     for seq in 0..10 {
         assert!(writer.submit(step("ep1", seq)));
     }
@@ -218,7 +218,7 @@ async fn a_seq_reservation_only_grows_until_it_is_released(store: &Store, _: &Db
 async fn retention_deletes_only_episodes_that_ended_before_the_cutoff(store: &Store, _: &DbLocation) {
     let landmarks = BTreeMap::new();
     let mut g = Guidance::default_for(Task::P2p);
-    let (writer, task) = StepWriter::spawn(store.clone(), 64, 16);
+    let (writer, task) = StepWriter::spawn(store.clone(), 64, 16, None);
     for (id, ended) in [("old", Some(100)), ("recent", Some(5_000)), ("live", None)] {
         g.version = 1;
         store.create_episode(&episode(id, &landmarks, 1), &g).await.unwrap();

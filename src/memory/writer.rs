@@ -1,5 +1,5 @@
 //! The batching writer: one task that takes steps and LLM-call records off the control path and
-//! writes them to SQLite in transactions of up to `batch` rows (and 1 MiB of observations).
+//! writes them to the database in transactions of up to `batch` rows (and 1 MiB of observations).
 //! Submitting never waits: the queue is bounded, and a full queue drops the record and counts it
 //! (`salm_steps_dropped_total`) rather than slow a command. Transactions are fair: they take the
 //! waiting episodes' oldest steps in turn, so an episode that floods the writer waits behind its own
