@@ -103,6 +103,7 @@ async fn main() {
             task: Task::P2p,
             seed: 0,
             flood: 0,
+            watchers: 0,
         };
         calls.lock().expect("counter").clear();
         let report = load::run(&url, &scenario, &plan).await.expect("load run");

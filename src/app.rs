@@ -191,6 +191,7 @@ impl Server {
                 max_text_chars: settings.max_feedback_chars,
                 outbox_capacity: settings.ws_outbox,
                 feedback_queue: settings.feedback_queue,
+                max_watchers: settings.max_watchers_per_episode,
                 feedback_rate: crate::episode::Rate {
                     per_minute: settings.feedback_per_minute,
                     burst: settings.feedback_burst,
@@ -309,7 +310,8 @@ impl Server {
     }
 }
 
-async fn wait_for_signal() {
+/// Waits for SIGINT (Ctrl-C) or SIGTERM.
+pub async fn wait_for_signal() {
     let ctrl_c = async {
         let _ = tokio::signal::ctrl_c().await;
     };

@@ -150,6 +150,8 @@ settings! {
         ws_outbox: usize = 64, "SALM_WS_OUTBOX";
         /// Feedback sentences one episode may have waiting for its parser (503 above it).
         feedback_queue: usize = 8, "SALM_FEEDBACK_QUEUE";
+        /// Viewers one episode's watch stream (`/v1/episodes/{id}/watch`) takes at once (503 above it).
+        max_watchers_per_episode: usize = 32, "SALM_MAX_WATCHERS_PER_EPISODE";
         /// On SIGINT or SIGTERM, `/readyz` answers 503 for this long while everything else is still
         /// served, so that a load balancer stops sending robots here before the listener closes.
         shutdown_drain_ms: u64 = 2000, "SALM_SHUTDOWN_DRAIN_MS";
@@ -268,6 +270,7 @@ impl Settings {
             ("step_batch", self.step_batch),
             ("ws_outbox", self.ws_outbox),
             ("feedback_queue", self.feedback_queue),
+            ("max_watchers_per_episode", self.max_watchers_per_episode),
             ("feedback_per_minute", self.feedback_per_minute as usize),
             ("feedback_burst", self.feedback_burst as usize),
             ("ws_frames_per_s", self.ws_frames_per_s as usize),

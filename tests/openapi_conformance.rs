@@ -143,6 +143,7 @@ async fn every_status_a_bad_request_gets_is_documented_for_its_operation() {
     let feedback = "/v1/episodes/{id}/feedback";
     let memory = "/v1/episodes/{id}/memory";
     let stream = "/v1/episodes/{id}/ws";
+    let watch = "/v1/episodes/{id}/watch";
     let at = |template: &str, id: &str| t.url(&template.replace("{id}", id));
     let say = json!({"text": "keep at least 1.5 m from people"});
     for (method, template) in [
@@ -151,6 +152,7 @@ async fn every_status_a_bad_request_gets_is_documented_for_its_operation() {
         (Method::POST, feedback),
         (Method::GET, memory),
         (Method::GET, stream),
+        (Method::GET, watch),
     ] {
         let req = |id: &str| http.request(method.clone(), at(template, id)).json(&say);
         doc.expect(method.clone(), template, req(id), 401).await;
@@ -178,11 +180,13 @@ async fn every_status_a_bad_request_gets_is_documented_for_its_operation() {
 
     // A plain GET, not an upgrade.
     doc.expect(Method::GET, stream, http.get(at(stream, id)).bearer_auth(token), 400).await;
+    doc.expect(Method::GET, watch, http.get(at(watch, id)).bearer_auth(token), 400).await;
 
     doc.expect(Method::DELETE, episode, http.delete(at(episode, id)).bearer_auth(token), 202).await;
     doc.expect(Method::DELETE, episode, http.delete(at(episode, id)).bearer_auth(token), 409).await;
     doc.expect(Method::POST, feedback, steer().json(&say), 409).await;
     doc.expect(Method::GET, stream, http.get(at(stream, id)).bearer_auth(token), 409).await;
+    doc.expect(Method::GET, watch, http.get(at(watch, id)).bearer_auth(token), 409).await;
 
     let untested: Vec<_> = operations(&doc.doc)
         .into_iter()
@@ -224,6 +228,27 @@ async fn every_frame_on_the_wire_matches_its_variant_in_the_frame_unions() {
         seen.insert(frame["type"].as_str().unwrap().to_string());
     }
     assert_eq!(seen, BTreeSet::from(["command", "guidance", "error"].map(String::from)));
+    t.server.shutdown().await;
+}
+
+#[tokio::test]
+async fn every_frame_of_the_watch_stream_matches_its_variant_in_the_watch_union() {
+    let t = common::start().await;
+    let doc = Doc::served(&t).await;
+    let (id, token) = t.create_p2p().await;
+    let (mut viewer, hello) = t.watch(&id, &token).await;
+    doc.conforms("WatchFrame", &hello);
+    let mut robot = t.ws(&id, &token).await;
+    common::send(&mut robot, &common::observation(0.0, 2)).await;
+    common::send(&mut robot, &json!({"type": "feedback", "text": "go slower"})).await;
+    common::send(&mut viewer, &json!({"type": "feedback", "text": "go faster"})).await;
+    let mut seen = BTreeSet::from(["hello".to_string()]);
+    while seen.len() < 5 {
+        let frame = common::next_frame(&mut viewer).await;
+        doc.conforms("WatchFrame", &frame);
+        seen.insert(frame["type"].as_str().unwrap().to_string());
+    }
+    assert_eq!(seen, BTreeSet::from(["hello", "step", "feedback", "guidance", "error"].map(String::from)));
     t.server.shutdown().await;
 }
 

@@ -21,6 +21,13 @@ async fn the_committed_openapi_document_matches_the_served_one() {
         "ServerFrameCommand",
         "ServerFrameGuidance",
         "ServerFrameError",
+        "WatchFrame",
+        "WatchFrameHello",
+        "WatchFrameStep",
+        "WatchFrameGuidance",
+        "WatchFrameFeedback",
+        "WatchFrameSkipped",
+        "WatchFrameError",
     ] {
         assert!(served["components"]["schemas"].get(frame).is_some(), "{frame} schema is a component");
     }

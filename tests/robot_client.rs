@@ -179,6 +179,7 @@ async fn the_load_tool_streams_a_few_robots_and_accounts_for_every_observation()
         task: Task::P2p,
         seed: 0,
         flood: 0,
+        watchers: 2,
     };
     let report = load::run(&t.base, &Scenario::default_circle(), &plan).await.unwrap();
     println!("{report:#?}");
@@ -190,13 +191,24 @@ async fn the_load_tool_streams_a_few_robots_and_accounts_for_every_observation()
     assert!(report.round_trip.p50_us <= report.round_trip.p99_us);
     assert!(report.round_trip.p99_us <= report.round_trip.max_us);
     assert!(report.round_trip.max_us < Duration::from_secs(1).as_micros() as u64);
+    let w = &report.watch;
+    assert_eq!((w.connected, w.errors, w.skipped), (8, 0, 0), "{w:?}");
+    assert_eq!(w.steps, 2 * report.commands, "every viewer saw every command of its episode: {w:?}");
     t.server.shutdown().await;
 }
 
 #[tokio::test]
 async fn the_load_tool_refuses_a_server_that_is_not_on_this_machine() {
-    let plan =
-        LoadPlan { sessions: 1, hz: 4.0, seconds: 1.0, method: None, task: Task::P2p, seed: 0, flood: 0 };
+    let plan = LoadPlan {
+        sessions: 1,
+        hz: 4.0,
+        seconds: 1.0,
+        method: None,
+        task: Task::P2p,
+        seed: 0,
+        flood: 0,
+        watchers: 0,
+    };
     let err = load::run("http://192.0.2.1:8080", &Scenario::default_circle(), &plan).await.unwrap_err();
     assert!(err.to_string().contains("loopback"), "{err}");
     let too_many = LoadPlan { sessions: load::MAX_SESSIONS + 1, ..plan };

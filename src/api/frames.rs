@@ -1,5 +1,6 @@
 //! WebSocket wire types: every frame is a JSON text message tagged by `type`. Clients send
-//! `observation` and `feedback`; the server sends `command`, `guidance` and `error`. The payloads
+//! `observation` and `feedback`; the server sends `command`, `guidance` and `error`. Viewers of the
+//! watch stream get `hello`, `step`, `guidance`, `feedback`, `skipped` and `error`. The payloads
 //! are the episode's own types, so the schema in the OpenAPI components is exactly what is sent.
 //!
 //! The two unions' schemas are written here rather than derived: each variant is a named
@@ -16,7 +17,7 @@ use utoipa::openapi::schema::{Discriminator, ObjectBuilder, OneOfBuilder, Schema
 use utoipa::openapi::{Ref, RefOr};
 use utoipa::{PartialSchema, ToSchema};
 
-use crate::episode::{Command, GuidanceUpdate, Outbound};
+use crate::episode::{Command, EpisodeView, GuidanceUpdate, Outbound, Watched, WatchedFeedback, WatchedStep};
 
 /// A frame from the robot.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -53,6 +54,49 @@ pub struct ErrorFrame {
     /// frame over the size limit closes the connection with 1009 instead.)
     pub code: String,
     pub message: String,
+}
+
+/// A frame to a viewer of the watch stream (`GET /v1/episodes/{id}/watch`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+pub enum WatchFrame {
+    /// The episode as it stands when the viewer joins; every later event follows it.
+    Hello(WatchHello),
+    /// One control step: the observation and the command sent for it.
+    Step(WatchedStep),
+    /// A new guidance version.
+    Guidance(GuidanceUpdate),
+    /// A sentence the user said (by REST or WebSocket) and what it was understood as.
+    Feedback(WatchedFeedback),
+    /// The viewer fell behind and this many events were skipped.
+    Skipped(SkippedFrame),
+    /// A frame the viewer sent was refused (the stream is read-only); the connection stays open.
+    Error(ErrorFrame),
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct WatchHello {
+    pub episode: EpisodeView,
+    /// Half-width of the band around `follow_distance_m` that counts as following (HF), metres.
+    pub follow_band_half_width_m: f64,
+    /// Events a viewer may be behind before it skips the oldest.
+    pub buffer: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
+pub struct SkippedFrame {
+    /// Events skipped just now.
+    pub skipped: u64,
+}
+
+impl From<&Watched> for WatchFrame {
+    fn from(event: &Watched) -> Self {
+        match event {
+            Watched::Step(s) => WatchFrame::Step(s.clone()),
+            Watched::Guidance(g) => WatchFrame::Guidance(g.clone()),
+            Watched::Feedback(f) => WatchFrame::Feedback(f.clone()),
+        }
+    }
 }
 
 impl From<Outbound> for ServerFrame {
@@ -145,6 +189,53 @@ fn server_variants() -> [Variant; 3] {
             "A frame that was refused, or an asynchronous failure; the connection stays open.",
         ),
     ]
+}
+
+fn watch_variants() -> [Variant; 6] {
+    [
+        Variant::of::<WatchHello>(
+            "hello",
+            "WatchFrameHello",
+            "The episode as it stands when the viewer joins; every later event follows it.",
+        ),
+        Variant::of::<WatchedStep>(
+            "step",
+            "WatchFrameStep",
+            "One control step: the observation and the command sent for it.",
+        ),
+        Variant::of::<GuidanceUpdate>("guidance", "WatchFrameGuidance", "A new guidance version."),
+        Variant::of::<WatchedFeedback>(
+            "feedback",
+            "WatchFrameFeedback",
+            "A sentence the user said (by REST or WebSocket) and what it was understood as.",
+        ),
+        Variant::of::<SkippedFrame>(
+            "skipped",
+            "WatchFrameSkipped",
+            "The viewer fell behind and this many events were skipped.",
+        ),
+        Variant::of::<ErrorFrame>(
+            "error",
+            "WatchFrameError",
+            "A frame the viewer sent was refused (the stream is read-only); the connection stays open.",
+        ),
+    ]
+}
+
+impl PartialSchema for WatchFrame {
+    fn schema() -> RefOr<Schema> {
+        union("A frame to a viewer of the watch stream.", &watch_variants())
+    }
+}
+
+impl ToSchema for WatchFrame {
+    fn name() -> Cow<'static, str> {
+        Cow::Borrowed("WatchFrame")
+    }
+
+    fn schemas(schemas: &mut Vec<(String, RefOr<Schema>)>) {
+        components(&watch_variants(), schemas);
+    }
 }
 
 impl PartialSchema for ClientFrame {

@@ -1,6 +1,7 @@
-//! The HTTP surface: REST under `/v1`, the episode WebSocket, health, metrics, `/openapi.json` and
-//! `/docs`. Routes are collected with utoipa-axum so the served OpenAPI document is generated from
-//! the very handlers that answer. The API layer knows episodes only through `episode::Registry`
+//! The HTTP surface: REST under `/v1`, the episode WebSocket and its read-only watch stream,
+//! health, metrics, `/openapi.json`, `/docs` and the browser console at `/console`. Routes are
+//! collected with utoipa-axum so the served OpenAPI document is generated from the very handlers
+//! that answer. The API layer knows episodes only through `episode::Registry`
 //! and `EpisodeHandle`; it holds no episode state of its own.
 
 pub mod auth;
@@ -10,6 +11,7 @@ pub mod listener;
 pub mod openapi;
 pub mod rest;
 pub mod socket;
+pub mod viewer;
 pub mod ws;
 
 use std::sync::Arc;
@@ -57,6 +59,7 @@ fn api_routes() -> OpenApiRouter<AppState> {
         .routes(routes!(rest::post_feedback))
         .routes(routes!(rest::get_memory))
         .routes(routes!(rest::open_stream))
+        .routes(routes!(rest::watch_episode))
         .routes(routes!(rest::healthz))
         .routes(routes!(rest::readyz))
         .routes(routes!(rest::metrics))

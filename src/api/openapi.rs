@@ -1,5 +1,6 @@
 //! The OpenAPI 3.1 document's fixed parts: title, tags, the bearer security scheme, and the
-//! WebSocket frame schemas (which no REST handler mentions, so they are listed here). Paths are
+//! WebSocket frame schemas, the watch stream's included (which no REST handler mentions, so they
+//! are listed here). Paths are
 //! added by utoipa-axum from the handlers. The committed copy is `openapi/openapi.json`;
 //! `tests/openapi_drift.rs` fails when it differs (regenerate with
 //! `SALM_UPDATE_OPENAPI=1 cargo test --test openapi_drift`).
@@ -7,7 +8,7 @@
 use utoipa::Modify;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 
-use super::frames::{ClientFrame, ServerFrame};
+use super::frames::{ClientFrame, ServerFrame, WatchFrame};
 
 #[derive(utoipa::OpenApi)]
 #[openapi(
@@ -17,11 +18,11 @@ use super::frames::{ClientFrame, ServerFrame};
             the WebSocket and get velocity commands back; send what the user says as feedback. Units follow \
             REP-103 (metres, seconds, m/s, world frame)."
     ),
-    components(schemas(ClientFrame, ServerFrame)),
+    components(schemas(ClientFrame, ServerFrame, WatchFrame)),
     modifiers(&BearerAuth),
     tags(
         (name = "episodes", description = "Create, inspect, steer and end episodes"),
-        (name = "stream", description = "The episode WebSocket"),
+        (name = "stream", description = "The episode WebSocket, and the read-only watch stream"),
         (name = "ops", description = "Health, readiness, metrics")
     )
 )]

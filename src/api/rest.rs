@@ -302,6 +302,50 @@ pub async fn open_stream(
         .on_upgrade(move |socket| super::socket::serve(socket, episode, limits, shutdown)))
 }
 
+#[utoipa::path(get, path = "/v1/episodes/{id}/watch", tag = "stream",
+    security(("bearer" = [])),
+    params(("id" = String, Path, description = "Episode id"), TokenQuery),
+    responses(
+        (status = 101, description = "WebSocket, read-only, for any number of viewers. The server sends \
+            `WatchFrame`s: `hello` (the episode as it stands) first, then a `step` for every command (the \
+            observation and the command with its `sources` and `safety`), a `guidance` for every new version, \
+            a `feedback` for every sentence answered, and `skipped` when the viewer fell behind and missed \
+            events; a frame the viewer sends is answered by an `error` (`read_only`). JSON text tagged by \
+            `type`; schemas in components."),
+        (status = 400, description = "Not a WebSocket request, or a query string that does not parse", body = ErrorBody),
+        (status = 401, description = "No token (header or `?token=`), or a malformed `Authorization`",
+            body = ErrorBody, headers(("WWW-Authenticate" = String))),
+        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
+        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 408, description = "The episode answered later than the request timeout", body = ErrorBody),
+        (status = 409, description = "Episode ended", body = ErrorBody),
+        (status = 422, description = "A stored episode this server cannot resume (its method or language \
+            backend is not configured here)", body = ErrorBody),
+        (status = 500, description = "Storage failed", body = ErrorBody),
+        (status = 503, description = "The episode has `max_watchers_per_episode` viewers already, or too many \
+            episodes are active to resume this one", body = ErrorBody)))]
+pub async fn watch_episode(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    Query(q): Query<TokenQuery>,
+    headers: HeaderMap,
+    upgrade: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
+) -> Result<Response, ApiError> {
+    let caller = Caller::from_request(&state, &headers, q.token.as_deref())?;
+    let found = state.registry.lookup(&id, |digest| caller.may(digest)).await?;
+    if let Lookup::Ended(_) = found {
+        return Err(ApiError::Conflict(format!("episode `{id}` has ended")));
+    }
+    let upgrade = upgrade.map_err(|e| ApiError::BadRequest(e.body_text()))?;
+    let (episode, watcher) = state.registry.watch(&found).await?;
+    let limits = state.frame_limits;
+    let shutdown = state.shutdown.clone();
+    Ok(upgrade
+        .max_message_size(limits.max_bytes)
+        .max_frame_size(limits.max_bytes)
+        .on_upgrade(move |socket| super::viewer::serve(socket, episode, watcher, limits, shutdown)))
+}
+
 #[utoipa::path(get, path = "/healthz", tag = "ops", responses((status = 200, description = "The process answers", body = Health)))]
 pub async fn healthz() -> axum::Json<Health> {
     axum::Json(Health { status: "ok".into() })

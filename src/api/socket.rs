@@ -23,9 +23,9 @@ use crate::episode::{Bucket, Counters, EpisodeError, EpisodeHandle, Rate};
 
 /// Close codes: 1001 going away (shutdown), 1009 message too big, 4000 replaced by a newer
 /// connection or episode ended.
-const GOING_AWAY: u16 = 1001;
-const MESSAGE_TOO_BIG: u16 = 1009;
-const TAKEN_OVER: u16 = 4000;
+pub(super) const GOING_AWAY: u16 = 1001;
+pub(super) const MESSAGE_TOO_BIG: u16 = 1009;
+pub(super) const TAKEN_OVER: u16 = 4000;
 
 pub async fn serve(
     socket: WebSocket,
@@ -105,7 +105,7 @@ pub async fn serve(
 }
 
 /// Takes the allowance for the next frame: `None` when it may be read now, else when to try again.
-fn next_pause(allowance: &mut Bucket) -> Option<tokio::time::Instant> {
+pub(super) fn next_pause(allowance: &mut Bucket) -> Option<tokio::time::Instant> {
     match allowance.take() {
         Ok(()) => None,
         Err(EpisodeError::RateLimited { retry_after_s }) => {
@@ -117,7 +117,7 @@ fn next_pause(allowance: &mut Bucket) -> Option<tokio::time::Instant> {
     }
 }
 
-async fn sleep_until(at: Option<tokio::time::Instant>) {
+pub(super) async fn sleep_until(at: Option<tokio::time::Instant>) {
     if let Some(at) = at {
         tokio::time::sleep_until(at).await;
     }
@@ -141,7 +141,7 @@ fn error_frame(e: EpisodeError) -> ErrorFrame {
     ErrorFrame { code: e.code().to_string(), message: e.to_string() }
 }
 
-async fn send<S>(tx: &mut S, frame: &ServerFrame) -> Result<(), axum::Error>
+pub(super) async fn send<S>(tx: &mut S, frame: &impl serde::Serialize) -> Result<(), axum::Error>
 where
     S: futures_util::Sink<Message, Error = axum::Error> + Unpin,
 {
@@ -150,7 +150,7 @@ where
 }
 
 /// Whether a read failed because a message or frame was over the size limit.
-fn too_big(e: axum::Error) -> bool {
+pub(super) fn too_big(e: axum::Error) -> bool {
     use tokio_tungstenite::tungstenite::{Error, error::CapacityError};
     matches!(
         e.into_inner().downcast_ref::<Error>(),
@@ -158,6 +158,6 @@ fn too_big(e: axum::Error) -> bool {
     )
 }
 
-fn close(code: u16, reason: &str) -> Message {
+pub(super) fn close(code: u16, reason: &str) -> Message {
     Message::Close(Some(CloseFrame { code, reason: reason.into() }))
 }

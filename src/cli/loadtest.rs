@@ -1,7 +1,8 @@
 //! `salm loadtest`: many simulated robots streaming to a running SALM server on this machine at a
 //! fixed rate; prints observation->command latency (p50/p99/max), commands, unanswered and dropped
-//! frames, and errors; with `--flood N`, N heavy-frame flooders alongside, reported apart. Loopback
-//! only and bounded (see `robot_client::load`).
+//! frames, and errors; with `--flood N`, N heavy-frame flooders alongside, reported apart; with
+//! `--watchers N`, N viewers of every robot's watch stream reading along. Loopback only and bounded
+//! (see `robot_client::load`).
 
 use std::path::PathBuf;
 
@@ -41,6 +42,10 @@ pub struct Args {
     /// server takes them, never waiting for a command (reported apart from the robots).
     #[arg(long, default_value_t = 0)]
     pub flood: usize,
+    /// Viewers of each robot's watch stream (`/v1/episodes/{id}/watch`), reading every frame
+    /// alongside (at most 32 per episode).
+    #[arg(long, default_value_t = 0)]
+    pub watchers: usize,
     /// Write the report as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -57,6 +62,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         task: args.task,
         seed: args.seed,
         flood: args.flood,
+        watchers: args.watchers,
     };
     let report = load::run(&args.url, &scenario, &plan)
         .await
@@ -106,6 +112,16 @@ fn summary(args: &Args, r: &LoadReport) -> String {
     ));
     for e in &r.error_samples {
         out.push_str(&format!("  error: {e}\n"));
+    }
+    let w = &r.watch;
+    if w.per_episode > 0 {
+        out.push_str(&format!(
+            "watch: {} viewers per episode ({} connected) read {} steps, skipped {}; errors {}\n",
+            w.per_episode, w.connected, w.steps, w.skipped, w.errors
+        ));
+        for e in &w.error_samples {
+            out.push_str(&format!("  watch error: {e}\n"));
+        }
     }
     let f = &r.flood;
     if f.clients > 0 {

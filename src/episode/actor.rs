@@ -19,6 +19,7 @@ use tokio::task::JoinHandle;
 
 use super::feedback::{Interpreted, Sentence, interpret};
 use super::slot::ObservationSlot;
+use super::watch::{Broadcaster, Watched, WatchedFeedback, WatchedStep, Watcher};
 use super::{Command, Counters, EpisodeError, FeedbackReply, GuidanceUpdate, Notice, Outbound};
 use crate::control::Mode;
 use crate::control::{Navigator, NavigatorTrace};
@@ -83,6 +84,8 @@ pub struct EpisodeHandle {
     /// what idle expiry looks at.
     last_used_ms: std::sync::atomic::AtomicI64,
     sockets: std::sync::atomic::AtomicUsize,
+    /// Where viewers subscribe; the actor holds the only strong sender.
+    viewers: tokio::sync::broadcast::WeakSender<Arc<Watched>>,
 }
 
 impl EpisodeHandle {
@@ -133,6 +136,14 @@ impl EpisodeHandle {
         let _ = self.ctrl.try_send(Control::Detach { conn });
         self.sockets.fetch_sub(1, std::sync::atomic::Ordering::Relaxed);
         self.touch();
+    }
+
+    /// A new viewer of the episode's events, and how many watch it now (itself included); `None`
+    /// once the actor has ended.
+    pub(super) fn subscribe(&self) -> Option<(Watcher, usize)> {
+        let tx = self.viewers.upgrade()?;
+        let rx = tx.subscribe();
+        Some((Watcher::new(rx, self.counters.clone()), tx.receiver_count()))
     }
 
     /// Marks the episode as used now.
@@ -234,6 +245,7 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
     let (ctrl_tx, ctrl_rx) = mpsc::channel(32);
     let slot = Arc::new(ObservationSlot::default());
     let counters = Arc::new(Counters::default());
+    let (viewers, subscribe) = Broadcaster::new();
     let handle = Arc::new(EpisodeHandle {
         meta: init.meta.clone(),
         counters: counters.clone(),
@@ -244,6 +256,7 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
         feedback_bucket: std::sync::Mutex::new(Bucket::new(init.feedback_rate)),
         last_used_ms: std::sync::atomic::AtomicI64::new(now_ms()),
         sockets: std::sync::atomic::AtomicUsize::new(0),
+        viewers: subscribe,
     });
     let actor = Actor {
         history: init.history,
@@ -265,6 +278,7 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
         waiting: VecDeque::new(),
         socket_sentences: 0,
         in_flight_channel: None,
+        viewers,
     };
     let task = tokio::spawn(actor.run(ctrl_rx));
     *handle.task.lock().unwrap_or_else(|e| e.into_inner()) = Some(task);
@@ -303,6 +317,7 @@ struct Actor {
     socket_sentences: usize,
     /// The channel of the sentence being interpreted (its `Waiting` is inside the task).
     in_flight_channel: Option<Channel>,
+    viewers: Broadcaster,
 }
 
 impl Actor {
@@ -455,6 +470,11 @@ impl Actor {
         self.last_obs = Some(obs);
         self.last_command = Some(command.clone());
         self.push(Outbound::Command(command));
+        // After the robot's command: viewers never come first.
+        self.viewers.send_with(|| {
+            let observation = self.last_obs.clone().expect("just set");
+            Watched::Step(WatchedStep { observation, command: self.last_command.clone().expect("just set") })
+        });
     }
 
     /// Sends to the attached connection without waiting; a full queue means the client is not
@@ -511,6 +531,25 @@ impl Actor {
             Ok(done) => {
                 if !done.changed.is_empty() {
                     self.history.push(done.guidance.clone());
+                }
+                self.viewers.send_with(|| {
+                    Watched::Feedback(WatchedFeedback {
+                        text: w.text.clone(),
+                        channel: done.channel,
+                        understood: done.understood.clone(),
+                        changed: done.changed.clone(),
+                        clamped: done.clamped.clone(),
+                        guidance_version: done.guidance.version,
+                    })
+                });
+                if !done.changed.is_empty() {
+                    self.viewers.send_with(|| {
+                        Watched::Guidance(GuidanceUpdate {
+                            guidance: done.guidance.clone(),
+                            understood: Some(done.understood.clone()),
+                            changed: done.changed.clone(),
+                        })
+                    });
                 }
                 if !done.changed.is_empty() || done.channel == Channel::Ws {
                     self.push(Outbound::Guidance(GuidanceUpdate {

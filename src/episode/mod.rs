@@ -11,6 +11,7 @@ mod actor;
 mod feedback;
 mod registry;
 mod slot;
+mod watch;
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -36,6 +37,7 @@ pub struct Rate {
 }
 pub use actor::{Attachment, Bucket, EpisodeHandle};
 pub use registry::{ClientLimits, Created, Lookup, Registry, RegistryConfig, token_digest};
+pub use watch::{Next, WATCH_BUFFER, Watched, WatchedFeedback, WatchedStep, Watcher};
 
 /// What `POST /v1/episodes` asks for.
 #[derive(Debug, Clone, Deserialize, utoipa::ToSchema)]
@@ -169,6 +171,7 @@ pub struct Counters {
     pub dropped_commands: AtomicU64,
     pub rejected_frames: AtomicU64,
     pub feedback: AtomicU64,
+    pub watch_skipped: AtomicU64,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]
@@ -181,6 +184,8 @@ pub struct CountersView {
     pub dropped_commands: u64,
     pub rejected_frames: u64,
     pub feedback: u64,
+    /// Events skipped by viewers of the watch stream that fell behind, all viewers together.
+    pub watch_skipped: u64,
 }
 
 impl Counters {
@@ -193,6 +198,7 @@ impl Counters {
             dropped_commands: get(&self.dropped_commands),
             rejected_frames: get(&self.rejected_frames),
             feedback: get(&self.feedback),
+            watch_skipped: get(&self.watch_skipped),
         }
     }
 

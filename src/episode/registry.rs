@@ -14,7 +14,7 @@ use tokio::task::JoinHandle;
 
 use super::actor::{ActorInit, Bucket, EpisodeMeta, spawn};
 use super::feedback::{Sentence, interpret};
-use super::{CreateEpisode, EpisodeError, EpisodeHandle, EpisodeView, MemoryCursor, MemoryPage};
+use super::{CreateEpisode, EpisodeError, EpisodeHandle, EpisodeView, MemoryCursor, MemoryPage, Watcher};
 use crate::control::{Method, Mode, Navigator};
 use crate::guidance::GuidanceParser;
 use crate::memory::{Channel, EpisodeRow, EpisodeStatus, NewEpisode, StepWriter, Store, now_ms};
@@ -35,6 +35,8 @@ pub struct RegistryConfig {
     pub outbox_capacity: usize,
     pub feedback_queue: usize,
     pub feedback_rate: super::Rate,
+    /// Most viewers of one episode's watch stream at once.
+    pub max_watchers: usize,
     pub client_limits: ClientLimits,
     /// Episodes idle this long (no socket, no call) are ended; `None` never.
     pub idle_after: Option<std::time::Duration>,
@@ -373,6 +375,24 @@ impl Registry {
                 })
             }
         }
+    }
+
+    /// A new viewer of an active episode's events, and the episode as it stands once subscribed
+    /// (so nothing after the view is missed). Refused as busy at `max_watchers`.
+    pub async fn watch(&self, found: &Lookup) -> Result<(EpisodeView, Watcher), EpisodeError> {
+        let handle = match found {
+            Lookup::Ended(row) => return Err(EpisodeError::Ended(row.id.clone())),
+            Lookup::Active(h) => h,
+        };
+        let (watcher, watching) =
+            handle.subscribe().ok_or_else(|| EpisodeError::Ended(handle.meta.id.to_string()))?;
+        if watching > self.cfg.max_watchers {
+            return Err(EpisodeError::Busy(format!(
+                "episode `{}` has {} viewers, the most it takes",
+                handle.meta.id, self.cfg.max_watchers
+            )));
+        }
+        Ok((self.view(found).await?, watcher))
     }
 
     /// Ends an episode: stored as ended before this returns; its actor finishes the feedback in

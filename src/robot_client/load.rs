@@ -9,7 +9,9 @@
 //! against a loopback address. A command that has not come by the next tick counts as unanswered
 //! (the robot keeps its last velocity, as a real one would); one that comes later still is late.
 //! With `flood`, heavy-frame flooders (`flood`) run on episodes of their own over the same window,
-//! and their numbers are reported apart from the robots'.
+//! and their numbers are reported apart from the robots'. With `watchers`, every robot's episode
+//! has that many viewers of its watch stream (`watch`) reading along, so that what they cost the
+//! robots shows in the robots' latency.
 
 use std::net::IpAddr;
 use std::sync::Arc;
@@ -23,6 +25,7 @@ use serde::Serialize;
 use tokio::time::MissedTickBehavior;
 
 use super::flood::{self, FloodReport};
+use super::watch::{self, WatchReport};
 use super::{Api, ClientError, Created, NewEpisode, ServerCounters, ServerFrame, Stream};
 
 pub const MAX_SESSIONS: usize = 2000;
@@ -45,6 +48,8 @@ pub struct LoadPlan {
     pub seed: u64,
     /// Flooders streaming heavy frames alongside the robots, each on its own episode (`flood`).
     pub flood: usize,
+    /// Viewers of each robot's watch stream, reading along.
+    pub watchers: usize,
 }
 
 /// Latency percentiles, microseconds (nearest rank).
@@ -94,6 +99,8 @@ pub struct LoadReport {
     pub server: Latency,
     /// The flooders' own numbers, apart from the robots' above.
     pub flood: FloodReport,
+    /// The watch-stream viewers' numbers.
+    pub watch: WatchReport,
 }
 
 impl LoadReport {
@@ -140,6 +147,9 @@ pub fn check(api: &Api, plan: &LoadPlan) -> Result<(), ClientError> {
     if plan.flood > flood::MAX_FLOOD {
         return bad(format!("--flood must be at most {}", flood::MAX_FLOOD));
     }
+    if plan.watchers > watch::MAX_WATCHERS {
+        return bad(format!("--watchers must be at most {}", watch::MAX_WATCHERS));
+    }
     Ok(())
 }
 
@@ -155,6 +165,7 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
         hz: plan.hz,
         seconds: plan.seconds,
         flood: FloodReport::new(plan.flood),
+        watch: WatchReport { per_episode: plan.watchers, ..Default::default() },
         ..Default::default()
     };
 
@@ -179,10 +190,29 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
         .collect()
         .await;
 
+    let viewers: Vec<_> = futures_util::stream::iter(
+        sessions.iter().flat_map(|s| std::iter::repeat_n(&s.created, plan.watchers)),
+    )
+    .map(|c| watch::connect(&c.ws_url, &c.token, Duration::from_secs(30)))
+    .buffer_unordered(SETUP_CONCURRENCY)
+    .collect()
+    .await;
+
     // Robots are not synchronised: spread their ticks evenly over one period.
     let period = Duration::from_secs_f64(1.0 / plan.hz);
     let start = tokio::time::Instant::now() + Duration::from_millis(200);
     let deadline = start + Duration::from_secs_f64(plan.seconds);
+    let mut watching = tokio::task::JoinSet::new();
+    for v in viewers {
+        match v {
+            Ok(ws) => {
+                report.watch.connected += 1;
+                // A second past the robots' end, for the last steps to come through.
+                watching.spawn(watch::read_until(ws, deadline + Duration::from_secs(1)));
+            }
+            Err(e) => report.watch.error(e),
+        }
+    }
     let n = sessions.len().max(1) as u32;
     let mut tasks = tokio::task::JoinSet::new();
     for (i, session) in sessions.into_iter().enumerate() {
@@ -232,6 +262,12 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
         }
     }
     report.flood.frames_per_s = report.flood.frames_sent as f64 / plan.seconds;
+    while let Some(done) = watching.join_next().await {
+        match done {
+            Ok(stats) => report.watch.merge(stats),
+            Err(e) => report.watch.error(format!("a viewer task failed: {e}")),
+        }
+    }
     let api = &api;
     let ended: Vec<_> = futures_util::stream::iter(flooded)
         .map(|c| async move { end_episode(api, &c).await })

@@ -10,6 +10,7 @@
 pub mod episode;
 pub mod flood;
 pub mod load;
+pub mod watch;
 
 use std::collections::BTreeMap;
 use std::time::Duration;
@@ -316,20 +317,7 @@ impl Stream {
         frame_timeout: Duration,
     ) -> Result<(Stream, GuidanceFrame), ClientError> {
         let what = "opening the episode WebSocket";
-        let mut req = ws_url.into_client_request().map_err(|e| ClientError::BadAnswer {
-            what: what.into(),
-            reason: format!("ws_url `{ws_url}`: {e}"),
-        })?;
-        let auth = format!("Bearer {token}").parse().map_err(|_| ClientError::BadAnswer {
-            what: what.into(),
-            reason: "token is not a header value".into(),
-        })?;
-        req.headers_mut().insert("authorization", auth);
-        let connect = tokio_tungstenite::connect_async(req);
-        let (ws, _) = tokio::time::timeout(frame_timeout, connect)
-            .await
-            .map_err(|_| ClientError::Timeout { what: what.into(), after: frame_timeout })?
-            .map_err(|e| ClientError::WebSocket { what: what.into(), source: Box::new(e) })?;
+        let ws = open_ws(ws_url, token, frame_timeout, what).await?;
         let mut stream = Stream { ws, frame_timeout };
         match stream.next("the first frame after connecting").await? {
             ServerFrame::Guidance(g) => Ok((stream, g)),
@@ -377,6 +365,30 @@ impl Stream {
     pub async fn close(mut self) {
         let _ = self.ws.close(None).await;
     }
+}
+
+/// Opens the WebSocket at `url` with the bearer `token`, within `timeout`.
+pub(super) async fn open_ws(
+    url: &str,
+    token: &str,
+    timeout: Duration,
+    what: &str,
+) -> Result<WsStream, ClientError> {
+    let mut req = url.into_client_request().map_err(|e| ClientError::BadAnswer {
+        what: what.into(),
+        reason: format!("WebSocket URL `{url}`: {e}"),
+    })?;
+    let auth = format!("Bearer {token}").parse().map_err(|_| ClientError::BadAnswer {
+        what: what.into(),
+        reason: "token is not a header value".into(),
+    })?;
+    req.headers_mut().insert("authorization", auth);
+    let connect = tokio_tungstenite::connect_async(req);
+    let (ws, _) = tokio::time::timeout(timeout, connect)
+        .await
+        .map_err(|_| ClientError::Timeout { what: what.into(), after: timeout })?
+        .map_err(|e| ClientError::WebSocket { what: what.into(), source: Box::new(e) })?;
+    Ok(ws)
 }
 
 /// The sending half of a split `Stream`.

@@ -77,6 +77,17 @@ impl TestServer {
     }
 }
 
+impl TestServer {
+    /// A viewer of the episode's watch stream; returns it and its `hello` frame.
+    pub async fn watch(&self, id: &str, token: &str) -> (Ws, Value) {
+        let url = format!("ws://{}/v1/episodes/{id}/watch?token={token}", self.server.addr);
+        let (mut ws, _) = tokio_tungstenite::connect_async(url).await.expect("watch connects");
+        let hello = next_frame(&mut ws).await;
+        assert_eq!(hello["type"], "hello", "the first frame of the watch stream is `hello`");
+        (ws, hello)
+    }
+}
+
 /// An observation frame: robot at the origin, `humans` in a row ahead.
 pub fn observation(t: f64, humans: usize) -> Value {
     let humans: Vec<Value> = (0..humans)

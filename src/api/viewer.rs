@@ -1,0 +1,85 @@
+//! One viewer of the watch stream: sends the `hello` frame, then every event the episode
+//! broadcasts, as it comes. Read-only: whatever the viewer sends is answered by an `error` frame
+//! (`read_only`) and the connection carries on. A viewer that reads slower than the episode runs
+//! is told how many events it skipped (`skipped`); it never holds up the robot, whose socket and
+//! actor never wait on a viewer. It ends when the viewer closes, when the episode ends (4000), at
+//! server shutdown (1001), or on a frame over the size limit (1009).
+
+use axum::extract::ws::{Message, WebSocket};
+use futures_util::{SinkExt, StreamExt};
+use tokio::sync::watch;
+
+use super::frames::{ErrorFrame, SkippedFrame, WatchFrame, WatchHello};
+use super::socket::{GOING_AWAY, MESSAGE_TOO_BIG, TAKEN_OVER, close, next_pause, send, sleep_until, too_big};
+use super::ws::FrameLimits;
+use crate::episode::{Bucket, EpisodeView, Next, Rate, WATCH_BUFFER, Watcher};
+
+pub async fn serve(
+    socket: WebSocket,
+    episode: EpisodeView,
+    mut watcher: Watcher,
+    limits: FrameLimits,
+    mut shutdown: watch::Receiver<bool>,
+) {
+    let (mut tx, mut rx) = socket.split();
+    metrics::gauge!("salm_watch_connections").increment(1.0);
+    let hello = WatchFrame::Hello(WatchHello {
+        episode,
+        follow_band_half_width_m: crowdsim::task::FOLLOW_BAND_HALF_WIDTH,
+        buffer: WATCH_BUFFER,
+    });
+    let per_s = limits.frames_per_s.max(1);
+    let mut allowance = Bucket::new(Rate { per_minute: per_s.saturating_mul(60), burst: per_s });
+    let mut paused: Option<tokio::time::Instant> = None;
+    if send(&mut tx, &hello).await.is_ok() {
+        loop {
+            tokio::select! {
+                event = watcher.next() => {
+                    let frame = match event {
+                        Some(Next::Event(e)) => WatchFrame::from(e.as_ref()),
+                        Some(Next::Skipped(skipped)) => WatchFrame::Skipped(SkippedFrame { skipped }),
+                        None => {
+                            let _ = tx.send(close(TAKEN_OVER, "the episode ended")).await;
+                            break;
+                        }
+                    };
+                    if send(&mut tx, &frame).await.is_err() {
+                        break;
+                    }
+                }
+                _ = sleep_until(paused), if paused.is_some() => paused = next_pause(&mut allowance),
+                incoming = rx.next(), if paused.is_none() => {
+                    paused = next_pause(&mut allowance);
+                    match incoming {
+                        Some(Ok(Message::Text(_) | Message::Binary(_))) => {
+                            let refused = WatchFrame::Error(ErrorFrame {
+                                code: "read_only".into(),
+                                message: "the watch stream is read-only: steer the episode with \
+                                    POST /v1/episodes/{id}/feedback or its own WebSocket"
+                                    .into(),
+                            });
+                            if send(&mut tx, &refused).await.is_err() {
+                                break;
+                            }
+                        }
+                        // Pings are answered by the protocol layer.
+                        Some(Ok(Message::Ping(_) | Message::Pong(_))) => {}
+                        Some(Err(e)) => {
+                            if too_big(e) {
+                                let reason = format!("a frame over {} bytes", limits.max_bytes);
+                                let _ = tx.send(close(MESSAGE_TOO_BIG, &reason)).await;
+                            }
+                            break;
+                        }
+                        Some(Ok(Message::Close(_))) | None => break,
+                    }
+                }
+                _ = shutdown.changed() => {
+                    let _ = tx.send(close(GOING_AWAY, "server shutting down")).await;
+                    break;
+                }
+            }
+        }
+    }
+    metrics::gauge!("salm_watch_connections").decrement(1.0);
+}
