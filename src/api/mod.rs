@@ -5,6 +5,7 @@
 //! and `EpisodeHandle`; it holds no episode state of its own.
 
 pub mod auth;
+pub mod console;
 pub mod error;
 pub mod frames;
 pub mod listener;
@@ -86,6 +87,7 @@ pub fn router(state: AppState, settings: &Settings) -> Router {
     });
     let app = routes
         .merge(SwaggerUi::new("/docs").url("/openapi.json", spec))
+        .merge(console::router())
         .layer(RequestBodyLimitLayer::new(settings.body_limit_bytes))
         .layer(TimeoutLayer::with_status_code(
             StatusCode::REQUEST_TIMEOUT,
