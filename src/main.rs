@@ -26,6 +26,8 @@ enum Command {
     Robot(salm::cli::robot::Args),
     /// Stream many simulated robots to a running server on this machine and measure latency.
     Loadtest(salm::cli::loadtest::Args),
+    /// Serve the API and a simulated robot, to watch and talk to in the browser console (/console).
+    Demo(Box<salm::cli::demo::Args>),
 }
 
 #[tokio::main]
@@ -39,6 +41,7 @@ async fn main() -> anyhow::Result<()> {
         Command::Serve(args) => salm::cli::serve::run(*args).await,
         Command::Robot(args) => salm::cli::robot::run(args).await,
         Command::Loadtest(args) => salm::cli::loadtest::run(args).await,
+        Command::Demo(args) => salm::cli::demo::run(*args).await,
     }
 }
 

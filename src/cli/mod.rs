@@ -1,6 +1,7 @@
 //! Command-line front ends. Each subcommand has its own module with `Args` (clap) and `run`; the
 //! work itself lives in the library modules they call.
 
+pub mod demo;
 pub mod demos;
 pub mod eval;
 pub mod loadtest;

@@ -1,12 +1,14 @@
 //! A client of the SALM service, as a robot would use it: REST to create, steer and end an episode,
 //! the episode WebSocket to stream observations and read commands. `episode` drives one simulated
 //! robot through a whole crowdsim episode with it (`salm robot`, the integration tests); `load`
-//! runs many at once against a clock (`salm loadtest`).
+//! runs many at once against a clock (`salm loadtest`); `demo` drives one episode for ever, scene
+//! after scene in real time, for a person to watch (`salm demo`).
 //!
 //! This module decodes what the server sends into its own client-side types and refuses anything
 //! that does not fit, naming what was wrong; it never trusts a velocity it has not checked. It
 //! knows the server only through HTTP and JSON, never through the server's own types.
 
+pub mod demo;
 pub mod episode;
 pub mod flood;
 pub mod load;

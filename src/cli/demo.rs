@@ -1,0 +1,107 @@
+//! `salm demo`: the server and a simulated robot in one process, to try the console. Starts `salm
+//! serve` on its usual settings, then drives one episode with crowdsim scenes, one after another,
+//! over the real REST and WebSocket path (`robot_client::demo`), and prints the console's address
+//! with the episode's id and token. Runs until SIGINT or SIGTERM. Should the robot's episode fail
+//! (the person ended it, say), a new one starts and its address is printed.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use anyhow::Context;
+use crowdsim::Task;
+
+use crate::app::{Server, default_parsers, wait_for_signal};
+use crate::config::{Settings, SettingsLayer};
+use crate::llm::config::LlmArgs;
+use crate::robot_client::Api;
+use crate::robot_client::demo::{self, DemoEvent, DemoPlan};
+
+/// How long to wait before starting a new episode after the robot's failed.
+const RESTART_AFTER: Duration = Duration::from_secs(1);
+
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// TOML settings file of the server (keys as `salm serve`'s flags, with underscores).
+    #[arg(long, env = "SALM_CONFIG")]
+    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub settings: SettingsLayer,
+    #[command(flatten)]
+    pub llm: LlmArgs,
+    /// Task of the simulated robot: p2p (point to point) or hf (human following).
+    #[arg(long, default_value = "p2p")]
+    pub task: Task,
+    /// Seed of the first scene; scene k runs seed + k.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Method to ask the server for (default: the server's default method).
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(crate::control::Method::NAMES))]
+    pub method: Option<String>,
+    /// Scenario TOML file (default: the committed circle crossing).
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Simulated seconds per second of wall-clock time (1: real time).
+    #[arg(long, default_value_t = 1.0)]
+    pub speed: f64,
+}
+
+pub async fn run(args: Args) -> anyhow::Result<()> {
+    if !(args.speed.is_finite() && args.speed > 0.0 && args.speed <= 100.0) {
+        anyhow::bail!("--speed must be above 0 and at most 100");
+    }
+    let scenario =
+        super::load_scenario(args.scenario.as_deref(), None, crowdsim::scenario::Scenario::default_circle())?;
+    let settings = Settings::load(args.config.as_deref(), args.settings).context("loading settings")?;
+    let backend = args.llm.to_backend().context("language backend")?;
+    let server = Server::start_with_llm(&settings, default_parsers(), &backend)
+        .await
+        .context("starting the server")?;
+    let base = format!("http://{}", server.addr);
+    println!("salm listening on {base} (docs at /docs)");
+    let plan = DemoPlan {
+        task: args.task,
+        seed: args.seed,
+        method: args.method,
+        speed: args.speed,
+        frame_timeout: Duration::from_secs(10),
+    };
+    let api = Api::new(&base)?;
+    let robot = tokio::spawn(async move { drive(api, base, scenario, plan).await });
+    wait_for_signal().await;
+    robot.abort();
+    server.shutdown().await;
+    Ok(())
+}
+
+/// The robot, for ever: an episode, driven until it fails, then the next.
+async fn drive(api: Api, base: String, scenario: crowdsim::scenario::Scenario, mut plan: DemoPlan) {
+    // Where the next episode starts: past every scene already run.
+    let next_seed = AtomicU64::new(plan.seed);
+    loop {
+        plan.seed = next_seed.load(Ordering::Relaxed);
+        match demo::start(&api, &scenario, &plan).await {
+            Ok(episode) => {
+                let c = &episode.created;
+                println!("console: {base}/console#id={}&token={}", c.id, c.token);
+                println!(
+                    "episode {} ({}, {}): open the console above and type, e.g., \"keep at least 1.5 m from people\"",
+                    c.id, c.method, plan.task
+                );
+                let result = demo::run(episode, &scenario, &plan, |event| match event {
+                    DemoEvent::Scene { seed, previous, steps } => {
+                        println!("scene ended ({previous} after {steps} steps); next scene, seed {seed}");
+                        next_seed.store(seed, Ordering::Relaxed);
+                    }
+                })
+                .await;
+                if let Err(e) = result {
+                    eprintln!("the simulated robot stopped: {e}; starting a new episode");
+                }
+                next_seed.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(e) => eprintln!("could not start the simulated robot: {e}"),
+        }
+        tokio::time::sleep(RESTART_AFTER).await;
+    }
+}
