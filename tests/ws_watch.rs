@@ -1,7 +1,8 @@
 //! The watch stream end to end: any number of read-only viewers of an episode see every step (the
 //! observation and its command), every guidance change and every feedback answer, in order; what
 //! a viewer sends is refused and the connection kept; a viewer that stops reading skips events
-//! (told and counted) while the robot gets every command; the episode's viewer limit holds.
+//! (told and counted) while the robot gets every command, and cannot hold up the shutdown; the
+//! episode's viewer limit holds.
 
 mod common;
 
@@ -107,7 +108,12 @@ async fn a_viewer_that_stops_reading_skips_events_and_never_holds_up_the_robot()
     let tcp = socket.connect(t.server.addr).await.unwrap();
     let tcp = tokio_tungstenite::MaybeTlsStream::Plain(tcp);
     let (mut stalled, _) =
-        tokio_tungstenite::client_async(url.into_client_request().unwrap(), tcp).await.unwrap();
+        tokio_tungstenite::client_async(url.clone().into_client_request().unwrap(), tcp).await.unwrap();
+    // And one that never reads again.
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.set_recv_buffer_size(4096).unwrap();
+    let tcp = tokio_tungstenite::MaybeTlsStream::Plain(socket.connect(t.server.addr).await.unwrap());
+    let (_gone, _) = tokio_tungstenite::client_async(url.into_client_request().unwrap(), tcp).await.unwrap();
     let mut robot = t.ws(&id, &token).await;
     let steps = 1500;
     for i in 0..steps {
@@ -134,7 +140,10 @@ async fn a_viewer_that_stops_reading_skips_events_and_never_holds_up_the_robot()
     let view = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
     assert_eq!(view["counters"]["watch_skipped"], skipped, "{view}");
     let _ = stalled.close(None).await;
-    t.server.shutdown().await;
+    // A viewer that never reads cannot hold up the shutdown (its send waits on it, and gives up).
+    tokio::time::timeout(std::time::Duration::from_secs(30), t.server.shutdown())
+        .await
+        .expect("the server shuts down with a viewer that stopped reading");
 }
 
 #[tokio::test]

@@ -61,7 +61,7 @@ pub struct ErrorFrame {
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum WatchFrame {
     /// The episode as it stands when the viewer joins; every later event follows it.
-    Hello(WatchHello),
+    Hello(Box<WatchHello>),
     /// One control step: the observation and the command sent for it.
     Step(WatchedStep),
     /// A new guidance version.

@@ -3,7 +3,8 @@
 //! (`read_only`) and the connection carries on. A viewer that reads slower than the episode runs
 //! is told how many events it skipped (`skipped`); it never holds up the robot, whose socket and
 //! actor never wait on a viewer. It ends when the viewer closes, when the episode ends (4000), at
-//! server shutdown (1001), or on a frame over the size limit (1009).
+//! server shutdown (1001; also while a send waits on a viewer that stopped reading, so such a
+//! viewer cannot hold up the shutdown), or on a frame over the size limit (1009).
 
 use axum::extract::ws::{Message, WebSocket};
 use futures_util::{SinkExt, StreamExt};
@@ -23,15 +24,15 @@ pub async fn serve(
 ) {
     let (mut tx, mut rx) = socket.split();
     metrics::gauge!("salm_watch_connections").increment(1.0);
-    let hello = WatchFrame::Hello(WatchHello {
+    let hello = WatchFrame::Hello(Box::new(WatchHello {
         episode,
         follow_band_half_width_m: crowdsim::task::FOLLOW_BAND_HALF_WIDTH,
         buffer: WATCH_BUFFER,
-    });
+    }));
     let per_s = limits.frames_per_s.max(1);
     let mut allowance = Bucket::new(Rate { per_minute: per_s.saturating_mul(60), burst: per_s });
     let mut paused: Option<tokio::time::Instant> = None;
-    if send(&mut tx, &hello).await.is_ok() {
+    if sent(send(&mut tx, &hello), &mut shutdown).await {
         loop {
             tokio::select! {
                 event = watcher.next() => {
@@ -43,7 +44,7 @@ pub async fn serve(
                             break;
                         }
                     };
-                    if send(&mut tx, &frame).await.is_err() {
+                    if !sent(send(&mut tx, &frame), &mut shutdown).await {
                         break;
                     }
                 }
@@ -58,7 +59,7 @@ pub async fn serve(
                                     POST /v1/episodes/{id}/feedback or its own WebSocket"
                                     .into(),
                             });
-                            if send(&mut tx, &refused).await.is_err() {
+                            if !sent(send(&mut tx, &refused), &mut shutdown).await {
                                 break;
                             }
                         }
@@ -82,4 +83,15 @@ pub async fn serve(
         }
     }
     metrics::gauge!("salm_watch_connections").decrement(1.0);
+}
+
+/// Whether `sending` went through before the server began shutting down.
+async fn sent(
+    sending: impl std::future::Future<Output = Result<(), axum::Error>>,
+    shutdown: &mut watch::Receiver<bool>,
+) -> bool {
+    tokio::select! {
+        done = sending => done.is_ok(),
+        _ = shutdown.wait_for(|stopping| *stopping) => false,
+    }
 }
