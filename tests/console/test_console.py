@@ -14,14 +14,13 @@ target/console-test/ (or $SALM_CONSOLE_OUT). Needs `chromium` (CI installs Debia
 websockets; skipped only where chromium is not installed.
 """
 
-import glob
-import importlib.util
 import itertools
 import json
 import os
 import shutil
 import signal
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -38,6 +37,9 @@ if CHROMIUM is None:
 from websockets.sync.client import connect  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "tests" / "support"))
+from salm_binary import ort_library, salm_binary  # noqa: E402
+
 OUT = Path(os.environ.get("SALM_CONSOLE_OUT", REPO / "target" / "console-test"))
 # How long the demo may take to print its console address, and Chromium its DevTools port.
 START_TIMEOUT_S = 60.0
@@ -45,38 +47,6 @@ START_TIMEOUT_S = 60.0
 WAIT_S = 20.0
 SENTENCE = "keep at least 1.5 m from people"
 PAGE_BUDGET_BYTES = 300 * 1024
-
-
-def salm_binary(into: Path) -> Path:
-    """Builds `salm` (release, the profile scripts/test builds, so nothing new is compiled after
-    it) and copies it to `into`, so another build in the same target directory cannot replace it
-    while it runs; $SALM_BIN names an already built one instead."""
-    if os.environ.get("SALM_BIN"):
-        return Path(shutil.copy2(os.environ["SALM_BIN"], into / "salm"))
-    build = subprocess.run(
-        ["cargo", "build", "--release", "--bin", "salm", "--locked", "--message-format=json-render-diagnostics"],
-        cwd=REPO, stdout=subprocess.PIPE, text=True, check=True,
-    )
-    built = None
-    for line in build.stdout.splitlines():
-        message = json.loads(line)
-        target = message.get("target", {})
-        if message.get("reason") == "compiler-artifact" and target.get("name") == "salm" and "bin" in target.get("kind", []):
-            built = message["executable"]
-    assert built, "cargo reported no `salm` executable"
-    return Path(shutil.copy2(built, into / "salm"))
-
-
-def ort_library():
-    """ONNX Runtime for the server's models: ORT_DYLIB_PATH, else the onnxruntime wheel importable
-    here. Without one the demo's robot runs `orca-social`."""
-    if os.environ.get("ORT_DYLIB_PATH"):
-        return os.environ["ORT_DYLIB_PATH"]
-    spec = importlib.util.find_spec("onnxruntime")
-    if spec is None or not spec.submodule_search_locations:
-        return None
-    found = sorted(glob.glob(os.path.join(spec.submodule_search_locations[0], "capi", "libonnxruntime.so.*")))
-    return found[0] if found else None
 
 
 @pytest.fixture(scope="module")

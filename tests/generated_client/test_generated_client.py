@@ -9,12 +9,10 @@ the document's frame unions. Needs openapi-python-client (which brings httpx and
 websockets; skipped only where openapi-python-client is not installed (CI installs both).
 """
 
-import glob
 import importlib
 import importlib.util
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -28,6 +26,9 @@ if importlib.util.find_spec("openapi_python_client") is None:
     pytest.skip("openapi-python-client is not installed", allow_module_level=True)
 
 REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(REPO / "tests" / "support"))
+from salm_binary import ort_library, salm_binary  # noqa: E402
+
 DOCUMENT = REPO / "openapi" / "openapi.json"
 PACKAGE = "salm_client"
 # How long the server may take to print its address and to answer /readyz.
@@ -55,37 +56,6 @@ def client(tmp_path_factory):
         yield importlib.import_module(PACKAGE)
     finally:
         sys.path.remove(str(out))
-
-
-def salm_binary(into: Path) -> Path:
-    """Builds `salm` (release, the profile scripts/serve and scripts/test build, so nothing new is
-    compiled after them) and copies it to `into`, so another build in the same target directory
-    cannot replace it while it runs."""
-    build = subprocess.run(
-        ["cargo", "build", "--release", "--bin", "salm", "--locked",
-         "--message-format=json-render-diagnostics"],
-        cwd=REPO, stdout=subprocess.PIPE, text=True, check=True,
-    )
-    built = None
-    for line in build.stdout.splitlines():
-        message = json.loads(line)
-        target = message.get("target", {})
-        if message.get("reason") == "compiler-artifact" and target.get("name") == "salm" and "bin" in target.get("kind", []):
-            built = message["executable"]
-    assert built, "cargo reported no `salm` executable"
-    return Path(shutil.copy2(built, into / "salm"))
-
-
-def ort_library():
-    """ONNX Runtime for the server's models: ORT_DYLIB_PATH, else the onnxruntime wheel importable
-    here (the CI venv has it). Without one the server runs the methods that need no model."""
-    if os.environ.get("ORT_DYLIB_PATH"):
-        return os.environ["ORT_DYLIB_PATH"]
-    spec = importlib.util.find_spec("onnxruntime")
-    if spec is None or not spec.submodule_search_locations:
-        return None
-    found = sorted(glob.glob(os.path.join(spec.submodule_search_locations[0], "capi", "libonnxruntime.so.*")))
-    return found[0] if found else None
 
 
 @pytest.fixture(scope="module")
