@@ -8,12 +8,9 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
-use anyhow::Context;
 use crowdsim::Task;
 
-use crate::app::{Server, default_parsers, wait_for_signal};
-use crate::config::{Settings, SettingsLayer};
-use crate::llm::config::LlmArgs;
+use crate::app::wait_for_signal;
 use crate::robot_client::Api;
 use crate::robot_client::demo::{self, DemoEvent, DemoPlan};
 
@@ -22,13 +19,9 @@ const RESTART_AFTER: Duration = Duration::from_secs(1);
 
 #[derive(Debug, clap::Args)]
 pub struct Args {
-    /// TOML settings file of the server (keys as `salm serve`'s flags, with underscores).
-    #[arg(long, env = "SALM_CONFIG")]
-    pub config: Option<PathBuf>,
+    /// The server's settings and language backend, as `salm serve` takes them.
     #[command(flatten)]
-    pub settings: SettingsLayer,
-    #[command(flatten)]
-    pub llm: LlmArgs,
+    pub server: super::serve::Args,
     /// Task of the simulated robot: p2p (point to point) or hf (human following).
     #[arg(long, default_value = "p2p")]
     pub task: Task,
@@ -52,13 +45,8 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     }
     let scenario =
         super::load_scenario(args.scenario.as_deref(), None, crowdsim::scenario::Scenario::default_circle())?;
-    let settings = Settings::load(args.config.as_deref(), args.settings).context("loading settings")?;
-    let backend = args.llm.to_backend().context("language backend")?;
-    let server = Server::start_with_llm(&settings, default_parsers(), &backend)
-        .await
-        .context("starting the server")?;
+    let server = args.server.start().await?;
     let base = format!("http://{}", server.addr);
-    println!("salm listening on {base} (docs at /docs)");
     let plan = DemoPlan {
         task: args.task,
         seed: args.seed,

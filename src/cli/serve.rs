@@ -22,12 +22,19 @@ pub struct Args {
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let settings = Settings::load(args.config.as_deref(), args.settings).context("loading settings")?;
-    let backend = args.llm.to_backend().context("language backend")?;
-    let server = Server::start_with_llm(&settings, default_parsers(), &backend)
-        .await
-        .context("starting the server")?;
-    println!("salm listening on http://{} (docs at /docs)", server.addr);
-    server.run_until_signal().await;
+    args.start().await?.run_until_signal().await;
     Ok(())
+}
+
+impl Args {
+    /// Loads the settings, starts the server and prints where it listens (`salm demo` too).
+    pub async fn start(self) -> anyhow::Result<Server> {
+        let settings = Settings::load(self.config.as_deref(), self.settings).context("loading settings")?;
+        let backend = self.llm.to_backend().context("language backend")?;
+        let server = Server::start_with_llm(&settings, default_parsers(), &backend)
+            .await
+            .context("starting the server")?;
+        println!("salm listening on http://{} (docs at /docs)", server.addr);
+        Ok(server)
+    }
 }
