@@ -84,7 +84,7 @@ pub(super) async fn connect(ws_url: &str, token: &str, timeout: Duration) -> Res
             reason: format!("the first frame should be `hello`, got {other:?}"),
         }),
         Ok(Some(Err(e))) => Err(e),
-        Ok(None) => Err(ClientError::Closed { what: what.into(), reason: String::new() }),
+        Ok(None) => Err(ClientError::Closed { what: what.into(), code: None, reason: String::new() }),
         Err(_) => Err(ClientError::Timeout { what: what.into(), after: timeout }),
     }
 }
