@@ -127,14 +127,36 @@ fn serve_robot_and_rest_feedback_keep_pedestrians_farther() {
     );
 }
 
-/// Streams `n` observations from time `t0` on one socket, one at a time; returns the commands' seqs.
-async fn stream(url: &str, id: &str, token: &str, t0: f64, n: usize) -> Vec<u64> {
-    use futures_util::{SinkExt, StreamExt};
-    use tokio_tungstenite::tungstenite::{Message, client::IntoClientRequest};
+/// A new `orca` P2P episode on the server at `url`: its id and token.
+async fn create_orca_episode(url: &str) -> (String, String) {
+    let created: Value = reqwest::Client::new()
+        .post(format!("{url}/v1/episodes"))
+        .json(&serde_json::json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca"}))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    (created["id"].as_str().unwrap().to_string(), created["token"].as_str().unwrap().to_string())
+}
+
+type Socket = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+/// The robot's WebSocket of episode `id`.
+async fn connect_ws(url: &str, id: &str, token: &str) -> Socket {
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
     let ws_url = format!("{}/v1/episodes/{id}/ws", url.replacen("http", "ws", 1));
     let mut req = ws_url.into_client_request().unwrap();
     req.headers_mut().insert("authorization", format!("Bearer {token}").parse().unwrap());
-    let (mut ws, _) = tokio_tungstenite::connect_async(req).await.expect("ws connects");
+    tokio_tungstenite::connect_async(req).await.expect("ws connects").0
+}
+
+/// Streams `n` observations from time `t0` on one socket, one at a time; returns the commands' seqs.
+async fn stream(url: &str, id: &str, token: &str, t0: f64, n: usize) -> Vec<u64> {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::Message;
+    let mut ws = connect_ws(url, id, token).await;
     let mut seqs = Vec::new();
     for i in 0..n {
         let obs = serde_json::json!({"type": "observation", "t": t0 + i as f64 * 0.25,
@@ -158,23 +180,13 @@ async fn after_kill_9_no_step_number_a_robot_has_seen_is_issued_again() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("salm.db");
     let server = serve(&db);
-    let http = reqwest::Client::new();
-    let created: Value = http
-        .post(format!("{}/v1/episodes", server.url))
-        .json(&serde_json::json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca"}))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
-    let (id, token) = (created["id"].as_str().unwrap(), created["token"].as_str().unwrap());
-    let seen = stream(&server.url, id, token, 0.0, 40).await;
+    let (id, token) = create_orca_episode(&server.url).await;
+    let seen = stream(&server.url, &id, &token, 0.0, 40).await;
     assert_eq!(seen, (0..40).collect::<Vec<u64>>());
     drop(server); // SIGKILL: the step writer's last batch may never reach the file
 
     let server = serve(&db);
-    let after = stream(&server.url, id, token, 100.0, 3).await;
+    let after = stream(&server.url, &id, &token, 100.0, 3).await;
     let last_seen = *seen.last().unwrap();
     assert!(after.iter().all(|s| *s > last_seen), "seen up to {last_seen}, then {after:?}");
     assert!(after.windows(2).all(|w| w[1] == w[0] + 1), "{after:?}");
@@ -192,7 +204,7 @@ async fn a_stalled_database_holds_commands_so_a_crash_loses_at_most_step_flush_m
 
     use futures_util::{SinkExt, StreamExt};
     use sqlx::{Connection, Row};
-    use tokio_tungstenite::tungstenite::{Message, client::IntoClientRequest};
+    use tokio_tungstenite::tungstenite::Message;
 
     const BOUND: Duration = Duration::from_millis(200);
     // What loopback, a busy 2-core machine and the 50 ms observation period may add to the bound.
@@ -202,21 +214,8 @@ async fn a_stalled_database_holds_commands_so_a_crash_loses_at_most_step_flush_m
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("salm.db");
     let server = serve_with(&db, &["--step-flush-ms", "200"]);
-    let created: Value = reqwest::Client::new()
-        .post(format!("{}/v1/episodes", server.url))
-        .json(&serde_json::json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca"}))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
-    let (id, token) = (created["id"].as_str().unwrap().to_string(), created["token"].as_str().unwrap());
-    let ws_url = format!("{}/v1/episodes/{id}/ws", server.url.replacen("http", "ws", 1));
-    let mut req = ws_url.into_client_request().unwrap();
-    req.headers_mut().insert("authorization", format!("Bearer {token}").parse().unwrap());
-    let (ws, _) = tokio_tungstenite::connect_async(req).await.expect("ws connects");
-    let (mut tx, mut rx) = ws.split();
+    let (id, token) = create_orca_episode(&server.url).await;
+    let (mut tx, mut rx) = connect_ws(&server.url, &id, &token).await.split();
 
     // Every command heard, with when it was heard.
     let heard: Arc<Mutex<Vec<(u64, Instant)>>> = Arc::default();
