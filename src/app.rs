@@ -14,7 +14,7 @@ use tokio::task::JoinHandle;
 
 use crate::api::{self, AppState, ws::FrameLimits};
 use crate::config::Settings;
-use crate::episode::{Registry, RegistryConfig, token_digest};
+use crate::episode::{Registry, RegistryConfig, Replica, token_digest};
 use crate::guidance::GuidanceParser;
 use crate::guidance::offline::OfflineParser;
 use crate::llm::config::LlmBackend;
@@ -37,6 +37,8 @@ pub enum AppError {
     Db { db: DbLocation, source: MemoryError },
     #[error("cannot listen on {addr}: {source}")]
     Bind { addr: SocketAddr, source: std::io::Error },
+    #[error("registering this replica in the database: {0}")]
+    Lease(String),
     #[error("default method: {0}")]
     Method(String),
     #[error("default language backend `{0}` has no guidance parser")]
@@ -80,6 +82,11 @@ fn describe_metrics() {
     describe_gauge!("salm_episodes_active", "Episodes with a running actor");
     describe_gauge!("salm_ws_connections", "Open episode WebSockets");
     describe_counter!("salm_episodes_deleted_total", "Ended episodes deleted by retention");
+    describe_counter!(
+        "salm_episodes_moved_total",
+        "Episodes stopped here because another replica took them over while this one was cut off"
+    );
+    describe_counter!("salm_lease_renewals_failed_total", "Failed renewals of this replica's lease");
     describe_counter!(
         "salm_connections_refused_total",
         "TCP connections closed at once: max_connections were open"
@@ -189,6 +196,18 @@ impl Server {
         if !parsers.contains_key(&default_llm) {
             return Err(AppError::Llm(default_llm));
         }
+        let listener = tokio::net::TcpListener::bind(settings.bind)
+            .await
+            .map_err(|source| AppError::Bind { addr: settings.bind, source })?;
+        let addr = listener.local_addr().map_err(|source| AppError::Bind { addr: settings.bind, source })?;
+        let replica_url = settings
+            .replica_url
+            .clone()
+            .or_else(|| (!addr.ip().is_unspecified()).then(|| format!("http://{addr}")));
+        let replica =
+            Arc::new(Replica::new(replica_url, std::time::Duration::from_millis(settings.lease_ms)));
+        // Registered before the first episode names it as its lease owner.
+        replica.heartbeat(&store).await.map_err(|e| AppError::Lease(e.to_string()))?;
         let registry = Arc::new(Registry::new(
             store.clone(),
             writer.clone(),
@@ -214,8 +233,10 @@ impl Server {
                     .then(|| std::time::Duration::from_secs(settings.episode_idle_s)),
                 navigator: nav_cfg,
                 language,
+                replica: replica.clone(),
             },
         ));
+        let heartbeat = registry.spawn_heartbeat();
         let (trigger, shutdown) = watch::channel(false);
         registry.spawn_idle_expiry(shutdown.clone());
         let ready = Arc::new(AtomicBool::new(true));
@@ -238,10 +259,6 @@ impl Server {
         };
         let readiness = ready.clone();
         let router = api::router(state, settings);
-        let listener = tokio::net::TcpListener::bind(settings.bind)
-            .await
-            .map_err(|source| AppError::Bind { addr: settings.bind, source })?;
-        let addr = listener.local_addr().map_err(|source| AppError::Bind { addr: settings.bind, source })?;
         let connection_limits = api::listener::ConnectionLimits {
             header_timeout: std::time::Duration::from_millis(settings.header_timeout_ms),
             max_connections: settings.max_connections,
@@ -264,6 +281,7 @@ impl Server {
                 }
             })
         });
+        let replica_id = replica.id.clone();
         let mut stop = shutdown.clone();
         let task = tokio::spawn(async move {
             // Histograms and summaries age out only when upkeep runs; without an HTTP listener
@@ -285,6 +303,12 @@ impl Server {
                 job.abort();
             }
             registry.shutdown().await;
+            // Every actor has given its lease up; the row goes, with any long-dead replica's.
+            heartbeat.abort();
+            let day_ago = crate::memory::now_ms() - 86_400_000;
+            if let Err(e) = store.retire_replica(&replica.id, day_ago).await {
+                tracing::warn!(error = %e, "could not remove this replica's row; it expires by itself");
+            }
             if let Err(e) = writer.close().await {
                 tracing::warn!(error = %e, "step writer was already closed");
             }
@@ -293,7 +317,7 @@ impl Server {
             upkeep.abort();
             tracing::info!("shut down cleanly");
         });
-        tracing::info!(%addr, "listening");
+        tracing::info!(%addr, replica = %replica_id, "listening");
         Ok(Server { addr, trigger, task, ready: readiness, drain })
     }
 

@@ -162,6 +162,11 @@ settings! {
         feedback_queue: usize = 8, "SALM_FEEDBACK_QUEUE";
         /// Viewers one episode's watch stream (`/v1/episodes/{id}/watch`) takes at once (503 above it).
         max_watchers_per_episode: usize = 32, "SALM_MAX_WATCHERS_PER_EPISODE";
+        /// How long, milliseconds, an episode stays this replica's after its last lease renewal
+        /// (renewed every quarter of it). Replicas sharing one database take over the episodes of
+        /// one that died after this long; a call for an episode another live replica runs waits
+        /// at most this long before it is redirected there.
+        lease_ms: u64 = 2000, "SALM_LEASE_MS";
         /// On SIGINT or SIGTERM, `/readyz` answers 503 for this long while everything else is still
         /// served, so that a load balancer stops sending robots here before the listener closes.
         shutdown_drain_ms: u64 = 2000, "SALM_SHUTDOWN_DRAIN_MS";
@@ -202,6 +207,11 @@ settings! {
         /// Base URL clients reach this server at (for `ws_url`), e.g. `http://robot-gw:8080`.
         /// Unset: taken from the request's `Host` header.
         public_url: String, "SALM_PUBLIC_URL";
+        /// Base URL this replica can be reached at directly, e.g. `http://10.0.0.5:8080`, given
+        /// in redirects to the episodes it runs when several replicas share one database. Unset:
+        /// `http://` and the bound address, unless that is a wildcard (`0.0.0.0`), when
+        /// redirects to this replica name no address (503 `elsewhere`).
+        replica_url: String, "SALM_REPLICA_URL";
         /// A file holding the admin token (its first line), for deployments that keep secrets in
         /// files; used when `admin_token` is not set.
         admin_token_file: PathBuf, "SALM_ADMIN_TOKEN_FILE";
@@ -296,10 +306,15 @@ impl Settings {
                 return invalid(name, "must be at least 1");
             }
         }
-        if let Some(url) = &self.public_url
-            && !(url.starts_with("http://") || url.starts_with("https://"))
-        {
-            return invalid("public_url", "must start with http:// or https://");
+        for (name, url) in [("public_url", &self.public_url), ("replica_url", &self.replica_url)] {
+            if let Some(url) = url
+                && !(url.starts_with("http://") || url.starts_with("https://"))
+            {
+                return invalid(name, "must start with http:// or https://");
+            }
+        }
+        if self.lease_ms < 100 {
+            return invalid("lease_ms", "must be at least 100");
         }
         Ok(())
     }

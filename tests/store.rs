@@ -57,6 +57,8 @@ on_both_backends!(
     demonstrations_read_back_as_written,
     episodes_list_newest_first,
     two_stores_on_one_database_see_each_others_commits,
+    a_lease_passes_only_from_a_replica_that_expired_or_gave_it_up,
+    of_two_replicas_racing_for_a_free_lease_exactly_one_wins,
 );
 
 fn episode<'a>(id: &'a str, landmarks: &'a BTreeMap<String, Point>, created_at_ms: i64) -> NewEpisode<'a> {
@@ -69,6 +71,7 @@ fn episode<'a>(id: &'a str, landmarks: &'a BTreeMap<String, Point>, created_at_m
         llm: "offline",
         landmarks,
         created_at_ms,
+        lease_owner: "replica-a",
     }
 }
 
@@ -210,9 +213,72 @@ async fn a_seq_reservation_only_grows_until_it_is_released(store: &Store, _: &Db
     assert_eq!(store.seq_reserved("ep1").await.unwrap(), 64, "a reservation never shrinks");
     store.reserve_seqs("ep1", 128).await.unwrap();
     assert_eq!(store.seq_reserved("ep1").await.unwrap(), 128);
-    store.release_seqs("ep1", 70).await.unwrap();
+    assert!(!store.release_seqs("ep1", 10, "replica-b").await.unwrap(), "not replica-b's to release");
+    assert_eq!(store.seq_reserved("ep1").await.unwrap(), 128);
+    assert!(store.release_seqs("ep1", 70, "replica-a").await.unwrap());
     assert_eq!(store.seq_reserved("ep1").await.unwrap(), 70, "a clean stop sets the next unissued");
     assert_eq!(store.seq_reserved("no-such-episode").await.unwrap(), 0);
+}
+
+async fn a_lease_passes_only_from_a_replica_that_expired_or_gave_it_up(store: &Store, _: &DbLocation) {
+    let now = salm::memory::now_ms();
+    store.renew_replica("replica-a", Some("http://10.0.0.1:8080"), now + 60_000).await.unwrap();
+    store.renew_replica("replica-b", None, now + 60_000).await.unwrap();
+    store
+        .create_episode(&episode("ep1", &BTreeMap::new(), 1), &Guidance::default_for(Task::P2p))
+        .await
+        .unwrap();
+    let holder = store.lease_holder("ep1").await.unwrap().unwrap();
+    assert_eq!((holder.replica.as_str(), holder.url.as_deref()), ("replica-a", Some("http://10.0.0.1:8080")));
+    assert!(!store.acquire_lease("ep1", "replica-b", now).await.unwrap(), "replica-a is alive");
+    assert!(store.acquire_lease("ep1", "replica-a", now).await.unwrap(), "its own lease, again");
+    assert_eq!(store.leased_by("replica-a").await.unwrap(), vec!["ep1".to_string()]);
+
+    // replica-a's row runs out: it is taken as dead.
+    store.renew_replica("replica-a", Some("http://10.0.0.1:8080"), now - 1).await.unwrap();
+    assert!(store.acquire_lease("ep1", "replica-b", now).await.unwrap());
+    assert_eq!(store.lease_holder("ep1").await.unwrap().unwrap().replica, "replica-b");
+    assert!(store.leased_by("replica-a").await.unwrap().is_empty());
+    assert!(!store.acquire_lease("ep1", "replica-a", now).await.unwrap(), "replica-b is alive");
+
+    // A clean stop gives it up: anyone may take it at once, whoever is alive.
+    assert!(store.release_seqs("ep1", 5, "replica-b").await.unwrap());
+    assert_eq!(store.lease_holder("ep1").await.unwrap(), None);
+    assert!(store.acquire_lease("ep1", "replica-a", now).await.unwrap());
+
+    // A retired replica's row is gone, which counts as expired.
+    store.renew_replica("replica-a", None, now + 60_000).await.unwrap();
+    store.retire_replica("replica-a", now - 86_400_000).await.unwrap();
+    assert_eq!(store.lease_holder("ep1").await.unwrap(), None, "no row, no holder");
+    assert!(store.acquire_lease("ep1", "replica-b", now).await.unwrap());
+
+    // An ended episode is nobody's to take.
+    store.end_episode("ep1", 9).await.unwrap();
+    assert!(!store.acquire_lease("ep1", "replica-a", now).await.unwrap());
+    assert!(store.leased_by("replica-b").await.unwrap().is_empty());
+}
+
+async fn of_two_replicas_racing_for_a_free_lease_exactly_one_wins(store: &Store, db: &DbLocation) {
+    let other = Store::connect(db).await.unwrap();
+    let now = salm::memory::now_ms();
+    for id in ["replica-b", "replica-c"] {
+        store.renew_replica(id, None, now + 60_000).await.unwrap();
+    }
+    let g = Guidance::default_for(Task::P2p);
+    for i in 0..20 {
+        let id = format!("ep{i}");
+        store.create_episode(&episode(&id, &BTreeMap::new(), 1), &g).await.unwrap();
+        // replica-a (the creator) never registered: its episodes are free.
+        let (b, c) = tokio::join!(
+            store.acquire_lease(&id, "replica-b", now),
+            other.acquire_lease(&id, "replica-c", now)
+        );
+        let (b, c) = (b.unwrap(), c.unwrap());
+        assert!(b ^ c, "{id}: replica-b won {b}, replica-c won {c}");
+        let winner = if b { "replica-b" } else { "replica-c" };
+        assert_eq!(store.lease_holder(&id).await.unwrap().unwrap().replica, winner);
+    }
+    other.close().await;
 }
 
 async fn retention_deletes_only_episodes_that_ended_before_the_cutoff(store: &Store, _: &DbLocation) {

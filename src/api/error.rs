@@ -52,9 +52,17 @@ pub enum ApiError {
     Busy(String),
     #[error("{message}")]
     TooManyRequests { message: String, retry_after_s: u64 },
+    /// Another replica runs the episode: 307 to `url` (the same path and query there) when it is
+    /// known, else 503.
+    #[error("{message}")]
+    Elsewhere { message: String, url: Option<String> },
     #[error("{0}")]
     Internal(String),
 }
+
+/// Marks a response as a redirect to another replica; `locate_redirects` adds the `Location`.
+#[derive(Debug, Clone)]
+struct RedirectTo(String);
 
 impl ApiError {
     pub fn status(&self) -> StatusCode {
@@ -69,6 +77,8 @@ impl ApiError {
             ApiError::Conflict(_) => StatusCode::CONFLICT,
             ApiError::Unavailable(_) | ApiError::Busy(_) => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::TooManyRequests { .. } => StatusCode::TOO_MANY_REQUESTS,
+            ApiError::Elsewhere { url: Some(_), .. } => StatusCode::TEMPORARY_REDIRECT,
+            ApiError::Elsewhere { url: None, .. } => StatusCode::SERVICE_UNAVAILABLE,
             ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
         }
     }
@@ -88,6 +98,7 @@ impl ApiError {
             ApiError::Unavailable(_) => "unavailable",
             ApiError::Busy(_) => "busy",
             ApiError::TooManyRequests { .. } => "rate_limited",
+            ApiError::Elsewhere { .. } => "elsewhere",
             ApiError::Internal(_) => "internal",
         }
     }
@@ -113,6 +124,9 @@ impl IntoResponse for ApiError {
             && let Ok(v) = header::HeaderValue::from_str(&retry_after_s.to_string())
         {
             resp.headers_mut().insert(header::RETRY_AFTER, v);
+        }
+        if let ApiError::Elsewhere { url: Some(url), .. } = &self {
+            resp.extensions_mut().insert(RedirectTo(url.trim_end_matches('/').to_string()));
         }
         if status == StatusCode::UNAUTHORIZED {
             resp.headers_mut().insert(header::WWW_AUTHENTICATE, header::HeaderValue::from_static("Bearer"));
@@ -146,6 +160,9 @@ impl From<EpisodeError> for ApiError {
                 message: e.to_string(),
                 retry_after_s: retry_after_s.ceil().clamp(1.0, 3600.0) as u64,
             },
+            EpisodeError::Elsewhere { ref url, .. } => {
+                ApiError::Elsewhere { url: url.clone(), message: e.to_string() }
+            }
             EpisodeError::Store(_) => ApiError::Internal(e.to_string()),
         }
     }
@@ -191,6 +208,19 @@ impl<S: Send + Sync, T: serde::de::DeserializeOwned> FromRequestParts<S> for Que
         let axum::extract::Query(v) = axum::extract::Query::<T>::from_request_parts(parts, state).await?;
         Ok(Query(v))
     }
+}
+
+/// Completes a redirect to another replica: `Location` is that replica's base URL with this
+/// request's path and query.
+pub async fn locate_redirects(req: Request, next: axum::middleware::Next) -> Response {
+    let target = req.uri().path_and_query().map(|pq| pq.as_str().to_string()).unwrap_or_default();
+    let mut resp = next.run(req).await;
+    if let Some(RedirectTo(base)) = resp.extensions_mut().remove::<RedirectTo>()
+        && let Ok(v) = header::HeaderValue::from_str(&format!("{base}{target}"))
+    {
+        resp.headers_mut().insert(header::LOCATION, v);
+    }
+    resp
 }
 
 /// Gives errors made outside the handlers (413 from the body limit, 408 from the timeout, 404 and

@@ -107,6 +107,10 @@ impl From<Outbound> for ServerFrame {
             Outbound::Error(n) => {
                 ServerFrame::Error(ErrorFrame { code: n.code.to_string(), message: n.message })
             }
+            Outbound::Moved => ServerFrame::Error(ErrorFrame {
+                code: "moved".to_string(),
+                message: "the episode moved to another replica; reconnect to resume it".to_string(),
+            }),
         }
     }
 }

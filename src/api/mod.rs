@@ -94,6 +94,7 @@ pub fn router(state: AppState, settings: &Settings) -> Router {
             Duration::from_millis(settings.request_timeout_ms),
         ))
         .layer(axum::middleware::map_response(error::json_errors))
+        .layer(axum::middleware::from_fn(error::locate_redirects))
         .layer(PropagateRequestIdLayer::new(request_id.clone()))
         // The span names the path, never the query: a WebSocket may carry its token as `?token=`.
         .layer(TraceLayer::new_for_http().make_span_with(|req: &axum::http::Request<axum::body::Body>| {

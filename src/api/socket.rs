@@ -19,12 +19,13 @@ use tokio::sync::watch;
 use super::error::INTERNAL_MESSAGE;
 use super::frames::{ClientFrame, ErrorFrame, ServerFrame};
 use super::ws::{FrameError, FrameLimits, decode};
-use crate::episode::{Bucket, Counters, EpisodeError, EpisodeHandle, Rate};
+use crate::episode::{Bucket, Counters, EpisodeError, EpisodeHandle, Outbound, Rate};
 
-/// Close codes: 1001 going away (shutdown), 1009 message too big, 4000 replaced by a newer
-/// connection or episode ended.
+/// Close codes: 1001 going away (shutdown), 1009 message too big, 1012 the episode moved to another
+/// replica (reconnect), 4000 replaced by a newer connection or episode ended.
 pub(super) const GOING_AWAY: u16 = 1001;
 pub(super) const MESSAGE_TOO_BIG: u16 = 1009;
+pub(super) const SERVICE_RESTART: u16 = 1012;
 pub(super) const TAKEN_OVER: u16 = 4000;
 
 pub async fn serve(
@@ -80,6 +81,11 @@ pub async fn serve(
                 }
             }
             out = outbox.recv() => match out {
+                Some(Outbound::Moved) => {
+                    let _ = send(&mut tx, &ServerFrame::from(Outbound::Moved)).await;
+                    let _ = tx.send(close(SERVICE_RESTART, "episode moved to another replica")).await;
+                    break;
+                }
                 Some(out) => {
                     if send(&mut tx, &ServerFrame::from(out)).await.is_err() {
                         break;

@@ -33,11 +33,25 @@ type FeedbackResult = Result<FeedbackReply, EpisodeError>;
 const SEQ_BLOCK: u64 = 1024;
 
 pub(super) enum Control {
-    Feedback { text: String, channel: Channel, reply: Option<oneshot::Sender<FeedbackResult>> },
-    Attach { reply: oneshot::Sender<Attachment> },
-    Detach { conn: u64 },
-    Snapshot { reply: oneshot::Sender<Snapshot> },
-    Stop { reply: oneshot::Sender<()> },
+    Feedback {
+        text: String,
+        channel: Channel,
+        reply: Option<oneshot::Sender<FeedbackResult>>,
+    },
+    Attach {
+        reply: oneshot::Sender<Attachment>,
+    },
+    Detach {
+        conn: u64,
+    },
+    Snapshot {
+        reply: oneshot::Sender<Snapshot>,
+    },
+    /// `moved`: another replica took the episode over; the connection is told so before it closes.
+    Stop {
+        reply: oneshot::Sender<()>,
+        moved: bool,
+    },
 }
 
 /// A WebSocket's end of the episode: its outbound queue. A newer attachment replaces it, which
@@ -163,10 +177,11 @@ impl EpisodeHandle {
         wait.await.map_err(|_| self.ended())
     }
 
-    /// Stops the actor after the feedback in flight, and waits for it to end.
-    pub(super) async fn stop(&self) {
+    /// Stops the actor after the feedback in flight, and waits for it to end; `moved` when
+    /// another replica has taken the episode over (its robot is told to reconnect).
+    pub(super) async fn stop(&self, moved: bool) {
         let (reply, wait) = oneshot::channel();
-        if self.ctrl.send(Control::Stop { reply }).await.is_ok() {
+        if self.ctrl.send(Control::Stop { reply, moved }).await.is_ok() {
             let _ = wait.await;
         }
         let task = self.task.lock().unwrap_or_else(|e| e.into_inner()).take();
@@ -198,6 +213,8 @@ pub(super) struct ActorInit {
     pub parser: Arc<dyn GuidanceParser>,
     pub store: Store,
     pub writer: StepWriter,
+    /// The replica running the actor (its lease owner id).
+    pub replica: Arc<str>,
     pub next_seq: u64,
     pub outbox_capacity: usize,
     pub feedback_queue: usize,
@@ -264,6 +281,7 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
         parser: init.parser,
         store: init.store,
         steps: init.writer.trail(),
+        replica: init.replica,
         next_seq: init.next_seq,
         seq_reserved: init.next_seq,
         outbox_capacity: init.outbox_capacity,
@@ -302,6 +320,7 @@ struct Actor {
     store: Store,
     /// This episode's steps on their way to the database.
     steps: StepTrail,
+    replica: Arc<str>,
     counters: Arc<Counters>,
     slot: Arc<ObservationSlot>,
     next_seq: u64,
@@ -331,7 +350,7 @@ impl Actor {
                 biased;
                 msg = ctrl.recv() => match msg {
                     None => break None,
-                    Some(Control::Stop { reply }) => break Some(reply),
+                    Some(Control::Stop { reply, moved }) => break Some((reply, moved)),
                     Some(msg) => self.handle(msg),
                 },
                 done = async { in_flight.as_mut().expect("guarded").await }, if in_flight.is_some() => {
@@ -354,11 +373,24 @@ impl Actor {
                 let _ = reply.send(Err(EpisodeError::Ended(self.meta.id.to_string())));
             }
         }
-        // Everything issued is in the writer's hands now; the next numbers start right after.
-        if let Err(e) = self.store.release_seqs(&self.meta.id, self.next_seq).await {
-            tracing::warn!(episode = %self.meta.id, error = %e, "could not record the last step number");
+        let moved = stop_reply.as_ref().is_some_and(|(_, moved)| *moved);
+        if moved {
+            // A full outbox means a robot that stopped reading; it sees the close alone.
+            if let Some((_, tx)) = self.outbox.take() {
+                let _ = tx.try_send(Outbound::Moved);
+            }
+        } else {
+            // Everything issued is in the writer's hands now; the next numbers start right after,
+            // on whichever replica takes the episode next.
+            match self.store.release_seqs(&self.meta.id, self.next_seq, &self.replica).await {
+                Ok(true) => {}
+                Ok(false) => tracing::info!(episode = %self.meta.id, "another replica holds the episode now"),
+                Err(e) => {
+                    tracing::warn!(episode = %self.meta.id, error = %e, "could not record the last step number")
+                }
+            }
         }
-        if let Some(reply) = stop_reply {
+        if let Some((reply, _)) = stop_reply {
             let _ = reply.send(());
         }
     }

@@ -99,6 +99,7 @@ mod tests {
             llm: "offline",
             landmarks: &landmarks,
             created_at_ms: 0,
+            lease_owner: "r1",
         };
         store.create_episode(&ep, &g).await.unwrap();
         let history = [g.clone()];

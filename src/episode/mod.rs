@@ -9,6 +9,7 @@
 
 mod actor;
 mod feedback;
+mod lease;
 mod registry;
 mod slot;
 mod watch;
@@ -36,6 +37,7 @@ pub struct Rate {
     pub burst: u32,
 }
 pub use actor::{Attachment, Bucket, EpisodeHandle};
+pub use lease::{Heartbeat, Replica};
 pub use registry::{ClientLimits, Created, Lookup, Registry, RegistryConfig, token_digest};
 pub use watch::{Next, WATCH_BUFFER, Watched, WatchedFeedback, WatchedStep, Watcher};
 
@@ -124,6 +126,8 @@ pub enum Outbound {
     Command(Command),
     Guidance(GuidanceUpdate),
     Error(Notice),
+    /// The episode now runs on another replica: the connection closes, and the robot reconnects.
+    Moved,
 }
 
 /// Where a memory page starts: after these, in each of the three lists (`None`: from the start).
@@ -259,6 +263,10 @@ pub enum EpisodeError {
         "observation time t = {t} s is before the last one accepted ({last} s): a robot's clock only goes forward; start a new episode for a new clock"
     )]
     TimeWentBack { t: f64, last: f64 },
+    /// Another replica runs the episode (it holds the lease and is alive); `url` is where it can
+    /// be reached directly, when it said.
+    #[error("episode `{id}` runs on another replica{}", url.as_ref().map(|u| format!(" ({u})")).unwrap_or_default())]
+    Elsewhere { id: String, url: Option<String> },
     #[error("storage failed: {0}")]
     Store(#[from] MemoryError),
 }
@@ -278,6 +286,7 @@ impl EpisodeError {
             EpisodeError::RateLimited { .. } | EpisodeError::ClientLimit(_) => "rate_limited",
             EpisodeError::Forbidden => "forbidden",
             EpisodeError::TimeWentBack { .. } => "time_went_back",
+            EpisodeError::Elsewhere { .. } => "elsewhere",
             EpisodeError::Store(_) => "internal",
         }
     }

@@ -1,7 +1,8 @@
 //! The registry: which episodes are running, and the only place episodes are created, revived and
 //! ended. Its map is touched when a request or connection first finds its episode, never per
-//! observation. After a restart an active episode is revived from memory on first use, with its
-//! latest guidance and its step numbering continuing.
+//! observation. After a restart, or on another replica sharing the database, an active episode is
+//! revived from memory on first use, with its latest guidance and its step numbering continuing,
+//! once this replica holds its lease (`lease`).
 
 use std::collections::{BTreeMap, HashMap};
 use std::net::IpAddr;
@@ -14,6 +15,7 @@ use tokio::task::JoinHandle;
 
 use super::actor::{ActorInit, Bucket, EpisodeMeta, spawn};
 use super::feedback::{Sentence, interpret};
+use super::lease::{Heartbeat, Replica};
 use super::{CreateEpisode, EpisodeError, EpisodeHandle, EpisodeView, MemoryCursor, MemoryPage, Watcher};
 use crate::control::{Method, Mode, Navigator};
 use crate::guidance::GuidanceParser;
@@ -44,6 +46,8 @@ pub struct RegistryConfig {
     /// The language blocks of each backend an episode may choose (`llm`), for its navigator; a
     /// backend missing here uses `navigator.language`.
     pub language: BTreeMap<String, LanguageBlocks>,
+    /// This process among the replicas sharing the database.
+    pub replica: Arc<Replica>,
 }
 
 /// What one client address may do: hold `max_active` episodes and create `per_minute` (`0`: no
@@ -212,6 +216,7 @@ impl Registry {
                     llm: &llm,
                     landmarks: &landmarks,
                     created_at_ms,
+                    lease_owner: &self.cfg.replica.id,
                 },
                 &guidance,
             )
@@ -294,6 +299,18 @@ impl Registry {
                 "{} episodes are active; episode `{id}` cannot be resumed until one ends",
                 self.cfg.max_active
             )));
+        }
+        // Everything below is read once the lease is this replica's: the previous owner has
+        // stopped (or died), so what it stored is all there is.
+        match self.cfg.replica.take(&self.store, id).await {
+            Ok(()) => {}
+            // Ended while this replica waited for its lease.
+            Err(EpisodeError::Ended(_)) => {
+                let row =
+                    self.store.episode(id).await?.ok_or_else(|| EpisodeError::NotFound(id.to_string()))?;
+                return Ok(Lookup::Ended(row));
+            }
+            Err(e) => return Err(e),
         }
         let history: Vec<Guidance> =
             self.store.guidance_versions(id).await?.into_iter().map(|v| v.guidance).collect();
@@ -408,7 +425,7 @@ impl Registry {
         }
         self.write().remove(&id);
         metrics::gauge!("salm_episodes_active").set(self.active_count() as f64);
-        let stopping = tokio::spawn(async move { handle.stop().await });
+        let stopping = tokio::spawn(async move { handle.stop(false).await });
         self.stopping.lock().unwrap_or_else(|e| e.into_inner()).push(stopping);
         tracing::info!(episode = %id, "episode ended");
         let row = self.store.episode(&id).await?.ok_or_else(|| EpisodeError::NotFound(id.clone()))?;
@@ -458,12 +475,71 @@ impl Registry {
         });
     }
 
+    /// Renews this replica's lease every `Replica::renew_every` until aborted (the server aborts it
+    /// after `shutdown`, so episodes stay this replica's until their actors have stopped). After a
+    /// lapse it stops the episodes another replica took meanwhile.
+    pub fn spawn_heartbeat(self: &Arc<Self>) -> JoinHandle<()> {
+        let registry = self.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(registry.cfg.replica.renew_every());
+            tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+            loop {
+                tick.tick().await;
+                match registry.cfg.replica.heartbeat(&registry.store).await {
+                    Ok(Heartbeat::Kept) => {}
+                    Ok(Heartbeat::Lapsed) => drop(registry.give_up_taken().await),
+                    Err(e) => {
+                        metrics::counter!("salm_lease_renewals_failed_total").increment(1);
+                        tracing::warn!(error = %e, "renewing this replica's lease failed; retrying");
+                    }
+                }
+            }
+        })
+    }
+
+    /// Stops the episodes running here whose lease another replica holds now; their robots are
+    /// told to reconnect. Returns how many.
+    pub async fn give_up_taken(&self) -> usize {
+        let held: std::collections::HashSet<String> = match self.store.leased_by(&self.cfg.replica.id).await {
+            Ok(ids) => ids.into_iter().collect(),
+            Err(e) => {
+                tracing::warn!(error = %e, "could not read which episodes this replica holds");
+                return 0;
+            }
+        };
+        let candidates: Vec<String> = self.read().keys().filter(|id| !held.contains(*id)).cloned().collect();
+        let mut taken = Vec::new();
+        for id in candidates {
+            // Created or revived here after the list was read: still this replica's.
+            match self.store.lease_holder(&id).await {
+                Ok(Some(h)) if h.replica == self.cfg.replica.id => continue,
+                Ok(_) => {}
+                Err(e) => {
+                    tracing::warn!(episode = %id, error = %e, "could not read the episode's lease");
+                    continue;
+                }
+            }
+            if let Some(handle) = self.write().remove(&id) {
+                taken.push(handle);
+            }
+        }
+        for handle in &taken {
+            tracing::warn!(episode = %handle.meta.id, "another replica took the episode over; stopping it here");
+            metrics::counter!("salm_episodes_moved_total").increment(1);
+            let handle = handle.clone();
+            let stopping = tokio::spawn(async move { handle.stop(true).await });
+            self.stopping.lock().unwrap_or_else(|e| e.into_inner()).push(stopping);
+        }
+        metrics::gauge!("salm_episodes_active").set(self.active_count() as f64);
+        taken.len()
+    }
+
     /// Stops every actor (graceful shutdown). Episodes stay active in memory, so a restarted server
     /// revives them.
     pub async fn shutdown(&self) {
         let handles: Vec<_> = self.write().drain().map(|(_, h)| h).collect();
         for h in &handles {
-            h.stop().await;
+            h.stop(false).await;
         }
         let stopping: Vec<_> = self.stopping.lock().unwrap_or_else(|e| e.into_inner()).drain(..).collect();
         for task in stopping {
@@ -527,6 +603,7 @@ impl Registry {
             parser,
             store: self.store.clone(),
             writer: self.writer.clone(),
+            replica: Arc::from(self.cfg.replica.id.as_str()),
             next_seq,
             outbox_capacity: self.cfg.outbox_capacity,
             feedback_queue: self.cfg.feedback_queue,

@@ -76,6 +76,14 @@ pub fn now_ms() -> i64 {
         .unwrap_or(0)
 }
 
+/// The replica holding an episode's lease, as its replica row says.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LeaseHolder {
+    pub replica: String,
+    pub url: Option<String>,
+    pub expires_at_ms: i64,
+}
+
 /// A new episode as it is first stored, with its guidance version 1.
 #[derive(Debug, Clone)]
 pub struct NewEpisode<'a> {
@@ -87,6 +95,8 @@ pub struct NewEpisode<'a> {
     pub llm: &'a str,
     pub landmarks: &'a BTreeMap<String, Point>,
     pub created_at_ms: i64,
+    /// The replica that runs it, holding its lease from the start.
+    pub lease_owner: &'a str,
 }
 
 /// Creates an empty database file readable and writable by its owner only (0600), unless it exists:
@@ -187,8 +197,9 @@ impl Store {
         on_pool!(self, pool => {
             let mut tx = pool.begin().await?;
             sqlx::query(
-                "INSERT INTO episodes (id, token_sha256, task, method, mode, llm, landmarks, status, created_at_ms)
-                 VALUES ($1, $2, $3, $4, $5, $6, $7, 'active', $8)",
+                "INSERT INTO episodes (id, token_sha256, task, method, mode, llm, landmarks, status, created_at_ms,
+                                       lease_owner)
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, 'active', $8, $9)",
             )
             .bind(ep.id)
             .bind(ep.token_sha256)
@@ -198,6 +209,7 @@ impl Store {
             .bind(ep.llm)
             .bind(&landmarks)
             .bind(ep.created_at_ms)
+            .bind(ep.lease_owner)
             .execute(&mut *tx)
             .await?;
             insert_guidance(ep.id, guidance, None, ep.created_at_ms).execute(&mut *tx).await?;
@@ -362,15 +374,94 @@ impl Store {
         Ok(())
     }
 
-    /// At a clean stop: exactly the numbers below `next` were issued.
-    pub async fn release_seqs(&self, id: &str, next: u64) -> Result<(), MemoryError> {
-        on_pool!(self, pool => sqlx::query("UPDATE episodes SET seq_reserved = $1 WHERE id = $2")
-            .bind(next as i64)
+    /// At a clean stop of replica `owner`: exactly the numbers below `next` were issued, and the
+    /// episode's lease is given up, so any replica may take it over at once. Does nothing (returns
+    /// false) when `owner` no longer holds the lease: the replica that took the episode over may
+    /// have issued numbers past `next` already.
+    pub async fn release_seqs(&self, id: &str, next: u64, owner: &str) -> Result<bool, MemoryError> {
+        let done = on_pool!(self, pool => sqlx::query(
+            "UPDATE episodes SET seq_reserved = $1, lease_owner = NULL WHERE id = $2 AND lease_owner = $3",
+        )
+        .bind(next as i64)
+        .bind(id)
+        .bind(owner)
+        .execute(pool)
+        .await?
+        .rows_affected());
+        Ok(done == 1)
+    }
+
+    /// Replica `id` is alive until `expires_at_ms`; `url` is where it can be reached directly.
+    pub async fn renew_replica(
+        &self,
+        id: &str,
+        url: Option<&str>,
+        expires_at_ms: i64,
+    ) -> Result<(), MemoryError> {
+        on_pool!(self, pool => sqlx::query(
+            "INSERT INTO replicas (id, url, expires_at_ms) VALUES ($1, $2, $3)
+             ON CONFLICT (id) DO UPDATE SET url = excluded.url, expires_at_ms = excluded.expires_at_ms",
+        )
+        .bind(id)
+        .bind(url)
+        .bind(expires_at_ms)
+        .execute(pool)
+        .await
+        .map(drop)?);
+        Ok(())
+    }
+
+    /// Replica `id` stopped cleanly; rows of replicas expired before `cutoff_ms` go with it.
+    pub async fn retire_replica(&self, id: &str, cutoff_ms: i64) -> Result<(), MemoryError> {
+        on_pool!(self, pool => sqlx::query("DELETE FROM replicas WHERE id = $1 OR expires_at_ms < $2")
             .bind(id)
+            .bind(cutoff_ms)
             .execute(pool)
             .await
             .map(drop)?);
         Ok(())
+    }
+
+    /// Gives replica `owner` the lease of active episode `id` when nobody else holds it: no owner,
+    /// `owner` itself, or an owner whose replica row has expired by `now_ms` (or is gone). One
+    /// statement, so of two replicas racing for an episode exactly one wins.
+    pub async fn acquire_lease(&self, id: &str, owner: &str, now_ms: i64) -> Result<bool, MemoryError> {
+        let done = on_pool!(self, pool => sqlx::query(
+            "UPDATE episodes SET lease_owner = $1
+             WHERE id = $2 AND status = 'active'
+               AND (lease_owner IS NULL OR lease_owner = $1
+                    OR NOT EXISTS (SELECT 1 FROM replicas r
+                                   WHERE r.id = episodes.lease_owner AND r.expires_at_ms > $3))",
+        )
+        .bind(owner)
+        .bind(id)
+        .bind(now_ms)
+        .execute(pool)
+        .await?
+        .rows_affected());
+        Ok(done == 1)
+    }
+
+    /// Who holds episode `id`'s lease, when anyone does and their replica row is still there.
+    pub async fn lease_holder(&self, id: &str) -> Result<Option<LeaseHolder>, MemoryError> {
+        let row = on_pool!(self, pool => sqlx::query_as::<_, (String, Option<String>, i64)>(
+            "SELECT r.id, r.url, r.expires_at_ms FROM episodes e JOIN replicas r ON r.id = e.lease_owner
+             WHERE e.id = $1",
+        )
+        .bind(id)
+        .fetch_optional(pool)
+        .await?);
+        Ok(row.map(|(replica, url, expires_at_ms)| LeaseHolder { replica, url, expires_at_ms }))
+    }
+
+    /// The active episodes whose lease replica `owner` holds.
+    pub async fn leased_by(&self, owner: &str) -> Result<Vec<String>, MemoryError> {
+        Ok(on_pool!(self, pool => sqlx::query_scalar(
+            "SELECT id FROM episodes WHERE lease_owner = $1 AND status = 'active'",
+        )
+        .bind(owner)
+        .fetch_all(pool)
+        .await?))
     }
 
     /// The highest stored step number of an episode.

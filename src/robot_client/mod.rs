@@ -422,8 +422,42 @@ impl Stream {
     }
 }
 
-/// Opens the WebSocket at `url` with the bearer `token`, within `timeout`.
+/// Opens the WebSocket at `url` with the bearer `token`, within `timeout`. A redirect (another
+/// replica runs the episode: 307 with its address) is followed once; the next connection starts
+/// from `url` again, so a robot behind a load balancer stays behind it.
 pub(super) async fn open_ws(
+    url: &str,
+    token: &str,
+    timeout: Duration,
+    what: &str,
+) -> Result<WsStream, ClientError> {
+    match open_ws_once(url, token, timeout, what).await {
+        Err(ClientError::WebSocket { source, .. })
+            if let tungstenite::Error::Http(resp) = source.as_ref()
+                && resp.status().is_redirection()
+                && let Some(target) =
+                    resp.headers().get("location").and_then(|v| v.to_str().ok()).and_then(ws_location) =>
+        {
+            open_ws_once(&target, token, timeout, what).await
+        }
+        other => other,
+    }
+}
+
+/// A redirect's `Location` (`http(s)://…`) as the WebSocket URL to open (`ws(s)://…`).
+fn ws_location(location: &str) -> Option<String> {
+    if let Some(rest) = location.strip_prefix("http://") {
+        Some(format!("ws://{rest}"))
+    } else if let Some(rest) = location.strip_prefix("https://") {
+        Some(format!("wss://{rest}"))
+    } else if location.starts_with("ws://") || location.starts_with("wss://") {
+        Some(location.to_string())
+    } else {
+        None
+    }
+}
+
+async fn open_ws_once(
     url: &str,
     token: &str,
     timeout: Duration,

@@ -1,0 +1,97 @@
+//! Leases: which replica runs each episode when several `salm serve` processes share one database.
+//! A replica is one process, with a fresh id each start; it keeps its row in `replicas` alive
+//! (`Replica::heartbeat`, every quarter of `lease`), and an episode's actor runs only on the replica
+//! its `lease_owner` names. Another replica takes an episode over (`take`) only when that owner gave
+//! it up at a clean stop or its row expired: it died, or has not reached the database for a whole
+//! `lease`. A replica that was cut off that long learns on its next renewal which of its episodes
+//! were taken and stops them (`Heartbeat::lapsed`). With one replica (the SQLite default) nothing
+//! here ever waits: every lease is its own.
+//!
+//! Replicas compare their own clocks with the expiry another wrote, so their clocks must agree to
+//! well within `lease` (NTP does).
+
+use std::sync::atomic::{AtomicI64, Ordering};
+use std::time::Duration;
+
+use super::EpisodeError;
+use crate::memory::{Store, now_ms};
+
+/// How often a replica waiting for another's lease asks again.
+const POLL: Duration = Duration::from_millis(100);
+
+/// This process as a replica.
+#[derive(Debug)]
+pub struct Replica {
+    /// Unique per process start.
+    pub id: String,
+    /// Where clients can reach this replica directly (redirects name it); `None` if unsaid.
+    pub url: Option<String>,
+    /// How long a renewal keeps this replica's episodes its own.
+    pub lease: Duration,
+    /// Until when (ms since the epoch) the last committed renewal holds; 0 before the first.
+    expires_at_ms: AtomicI64,
+}
+
+/// What one renewal found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Heartbeat {
+    /// Renewed before the previous renewal ran out: no episode can have been taken.
+    Kept,
+    /// Renewed after the previous one ran out (or the first time): another replica may have taken
+    /// episodes meanwhile, so the caller checks which are still this replica's.
+    Lapsed,
+}
+
+impl Replica {
+    pub fn new(url: Option<String>, lease: Duration) -> Replica {
+        Replica { id: uuid::Uuid::new_v4().to_string(), url, lease, expires_at_ms: AtomicI64::new(0) }
+    }
+
+    /// How often the heartbeat renews: four renewals per lease, so one slow write costs nothing.
+    pub fn renew_every(&self) -> Duration {
+        (self.lease / 4).max(Duration::from_millis(10))
+    }
+
+    /// Renews this replica's row for another `lease`.
+    pub async fn heartbeat(&self, store: &Store) -> Result<Heartbeat, EpisodeError> {
+        let expires = now_ms() + self.lease.as_millis() as i64;
+        store.renew_replica(&self.id, self.url.as_deref(), expires).await?;
+        // Judged when the write has committed: had the previous renewal run out by then, another
+        // replica could have seen this one as dead.
+        let previous = self.expires_at_ms.swap(expires, Ordering::Relaxed);
+        Ok(if now_ms() < previous { Heartbeat::Kept } else { Heartbeat::Lapsed })
+    }
+
+    /// Takes the lease of active episode `id` for this replica. Free, this replica's own, or its
+    /// owner's row expired: at once. Held by another replica: waits while that owner might be dead
+    /// (its row not yet expired and not renewed since), asking every `POLL`; an owner that renews
+    /// meanwhile is alive, and the answer is `Elsewhere` with its address. Waits at most one
+    /// `lease` and a poll.
+    pub async fn take(&self, store: &Store, id: &str) -> Result<(), EpisodeError> {
+        let deadline = tokio::time::Instant::now() + self.lease + POLL;
+        let mut first_seen: Option<i64> = None;
+        loop {
+            if store.acquire_lease(id, &self.id, now_ms()).await? {
+                return Ok(());
+            }
+            let holder = store.lease_holder(id).await?;
+            let renewed = match (&holder, first_seen) {
+                (Some(h), Some(seen)) => h.expires_at_ms > seen,
+                (Some(h), None) => {
+                    first_seen = Some(h.expires_at_ms);
+                    false
+                }
+                // Given up or ended between the two reads: the next try settles it.
+                (None, _) => false,
+            };
+            if renewed || tokio::time::Instant::now() >= deadline {
+                return Err(match holder {
+                    Some(h) => EpisodeError::Elsewhere { id: id.to_string(), url: h.url },
+                    // No holder yet no lease: the episode ended meanwhile.
+                    None => EpisodeError::Ended(id.to_string()),
+                });
+            }
+            tokio::time::sleep(POLL).await;
+        }
+    }
+}
