@@ -15,6 +15,8 @@ use crate::episode::token_digest;
 pub struct Caller {
     digest: String,
     admin: bool,
+    /// Forwarded only to another replica of this server, asking it to hand an episode over.
+    token: String,
 }
 
 impl Caller {
@@ -28,7 +30,7 @@ impl Caller {
             .ok_or(ApiError::Unauthorized("missing token: send `Authorization: Bearer <token>`"))?;
         let digest = token_digest(token);
         let admin = state.admin_token_sha256.as_ref().is_some_and(|a| same(&digest, a));
-        Ok(Self { digest, admin })
+        Ok(Self { digest, admin, token: token.to_string() })
     }
 
     /// Whether this caller may use the episode whose token digest is `episode_token_sha256`.
@@ -39,6 +41,11 @@ impl Caller {
     /// Whether this caller may create an episode on a server that requires `create_token`.
     pub fn may_create(&self, state: &AppState) -> bool {
         self.admin || state.create_token_sha256.as_ref().is_some_and(|c| same(&self.digest, c))
+    }
+
+    /// The token presented, for a handover request to another replica (never logged).
+    pub fn token(&self) -> &str {
+        &self.token
     }
 
     /// Admin-only routes.

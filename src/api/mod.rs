@@ -58,6 +58,7 @@ fn api_routes() -> OpenApiRouter<AppState> {
         .routes(routes!(rest::create_episode, rest::list_episodes))
         .routes(routes!(rest::get_episode, rest::delete_episode))
         .routes(routes!(rest::post_feedback))
+        .routes(routes!(rest::release_episode))
         .routes(routes!(rest::get_memory))
         .routes(routes!(rest::open_stream))
         .routes(routes!(rest::watch_episode))

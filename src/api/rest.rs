@@ -71,6 +71,13 @@ pub struct TokenQuery {
     pub token: Option<String>,
 }
 
+/// What `POST /v1/episodes/{id}/release` did.
+#[derive(Debug, Serialize, utoipa::ToSchema)]
+pub struct ReleaseReply {
+    /// Whether the episode was running on this replica and has stopped there.
+    pub released: bool,
+}
+
 #[derive(Debug, Serialize, utoipa::ToSchema)]
 pub struct Health {
     pub status: String,
@@ -145,6 +152,8 @@ pub async fn list_episodes(
     params(("id" = String, Path, description = "Episode id")),
     responses(
         (status = 200, description = "The episode, active or ended", body = EpisodeView),
+        (status = 307, description = "Another live replica runs the episode: the same request there \
+            (`Location`; code `elsewhere`)", body = ErrorBody, headers(("Location" = String))),
         (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
             headers(("WWW-Authenticate" = String))),
         (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
@@ -154,14 +163,15 @@ pub async fn list_episodes(
         (status = 422, description = "A stored episode this server cannot resume (its method or language \
             backend is not configured here)", body = ErrorBody),
         (status = 500, description = "Storage failed", body = ErrorBody),
-        (status = 503, description = "The episode is busy, or too many are active to resume it", body = ErrorBody)))]
+        (status = 503, description = "The episode is busy, or too many are active to resume it; \
+            or another live replica runs it and gave no address (`elsewhere`)", body = ErrorBody)))]
 pub async fn get_episode(
     State(state): State<AppState>,
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Result<axum::Json<EpisodeView>, ApiError> {
     let caller = Caller::from_request(&state, &headers, None)?;
-    let found = state.registry.lookup(&id, |digest| caller.may(digest)).await?;
+    let found = state.registry.lookup(&id, |digest| caller.may(digest), caller.token()).await?;
     Ok(axum::Json(state.registry.view(&found).await?))
 }
 
@@ -170,6 +180,8 @@ pub async fn get_episode(
     params(("id" = String, Path, description = "Episode id")),
     responses(
         (status = 202, description = "Stored as ended; the actor stops in the background", body = EpisodeView),
+        (status = 307, description = "Another live replica runs the episode: the same request there \
+            (`Location`; code `elsewhere`)", body = ErrorBody, headers(("Location" = String))),
         (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
             headers(("WWW-Authenticate" = String))),
         (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
@@ -179,14 +191,15 @@ pub async fn get_episode(
         (status = 422, description = "A stored episode this server cannot resume (its method or language \
             backend is not configured here)", body = ErrorBody),
         (status = 500, description = "Storage failed", body = ErrorBody),
-        (status = 503, description = "Too many episodes are active to resume this one", body = ErrorBody)))]
+        (status = 503, description = "Too many episodes are active to resume this one; \
+            or another live replica runs it and gave no address (`elsewhere`)", body = ErrorBody)))]
 pub async fn delete_episode(
     State(state): State<AppState>,
     Path(id): Path<String>,
     headers: HeaderMap,
 ) -> Result<(StatusCode, axum::Json<EpisodeView>), ApiError> {
     let caller = Caller::from_request(&state, &headers, None)?;
-    let found = state.registry.lookup(&id, |digest| caller.may(digest)).await?;
+    let found = state.registry.lookup(&id, |digest| caller.may(digest), caller.token()).await?;
     Ok((StatusCode::ACCEPTED, axum::Json(state.registry.end(found).await?)))
 }
 
@@ -197,6 +210,8 @@ pub async fn delete_episode(
     responses(
         (status = 200, description = "Stored and in force", body = FeedbackReply),
         (status = 400, description = "Malformed JSON", body = ErrorBody),
+        (status = 307, description = "Another live replica runs the episode: the same request there \
+            (`Location`; code `elsewhere`)", body = ErrorBody, headers(("Location" = String))),
         (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
             headers(("WWW-Authenticate" = String))),
         (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
@@ -210,7 +225,8 @@ pub async fn delete_episode(
         (status = 429, description = "More feedback than the episode's rate allows", body = ErrorBody,
             headers(("Retry-After" = u64, description = "Seconds until the next sentence is accepted"))),
         (status = 500, description = "Storage failed", body = ErrorBody),
-        (status = 503, description = "Too much feedback waiting, or too many episodes active to resume this one",
+        (status = 503, description = "Too much feedback waiting, or too many episodes active to resume this one; \
+            or another live replica runs it and gave no address (`elsewhere`)",
             body = ErrorBody)))]
 pub async fn post_feedback(
     State(state): State<AppState>,
@@ -219,12 +235,37 @@ pub async fn post_feedback(
     Json(req): Json<FeedbackRequest>,
 ) -> Result<axum::Json<FeedbackReply>, ApiError> {
     let caller = Caller::from_request(&state, &headers, None)?;
-    let found = state.registry.lookup(&id, |digest| caller.may(digest)).await?;
+    let found = state.registry.lookup(&id, |digest| caller.may(digest), caller.token()).await?;
     let Lookup::Active(episode) = found else {
         return Err(ApiError::Conflict(format!("episode `{id}` has ended")));
     };
     state.registry.check_text(&req.text)?;
     Ok(axum::Json(episode.feedback(req.text, Channel::Rest).await?))
+}
+
+#[utoipa::path(post, path = "/v1/episodes/{id}/release", tag = "episodes",
+    security(("bearer" = [])),
+    params(("id" = String, Path, description = "Episode id")),
+    responses(
+        (status = 200, description = "The episode is not running on this replica any more: it was stopped \
+            here, with everything it acknowledged stored and its lease given up (a robot connected here \
+            gets an `error` frame `moved` and close code 1012, and reconnects), or it was not running here. \
+            Replicas sharing a database ask this of each other when a call for an episode reaches one that \
+            does not run it; the episode stays active.", body = ReleaseReply),
+        (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
+            headers(("WWW-Authenticate" = String))),
+        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
+        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 408, description = "The episode took longer than the request timeout to stop", body = ErrorBody),
+        (status = 500, description = "Storage failed", body = ErrorBody)))]
+pub async fn release_episode(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<axum::Json<ReleaseReply>, ApiError> {
+    let caller = Caller::from_request(&state, &headers, None)?;
+    let released = state.registry.release(&id, |digest| caller.may(digest)).await?;
+    Ok(axum::Json(ReleaseReply { released }))
 }
 
 #[utoipa::path(get, path = "/v1/episodes/{id}/memory", tag = "episodes",
@@ -269,6 +310,8 @@ pub async fn get_memory(
             sends `ServerFrame`s (command, guidance, error). Both are JSON text tagged by `type`; schemas in \
             components."),
         (status = 400, description = "Not a WebSocket request, or a query string that does not parse", body = ErrorBody),
+        (status = 307, description = "Another live replica runs the episode: the same request there \
+            (`Location`; code `elsewhere`)", body = ErrorBody, headers(("Location" = String))),
         (status = 401, description = "No token (header or `?token=`), or a malformed `Authorization`",
             body = ErrorBody, headers(("WWW-Authenticate" = String))),
         (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
@@ -278,7 +321,8 @@ pub async fn get_memory(
         (status = 422, description = "A stored episode this server cannot resume (its method or language \
             backend is not configured here)", body = ErrorBody),
         (status = 500, description = "Storage failed", body = ErrorBody),
-        (status = 503, description = "Too many episodes are active to resume this one", body = ErrorBody)))]
+        (status = 503, description = "Too many episodes are active to resume this one; \
+            or another live replica runs it and gave no address (`elsewhere`)", body = ErrorBody)))]
 pub async fn open_stream(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -287,7 +331,7 @@ pub async fn open_stream(
     upgrade: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
     let caller = Caller::from_request(&state, &headers, q.token.as_deref())?;
-    let found = state.registry.lookup(&id, |digest| caller.may(digest)).await?;
+    let found = state.registry.lookup(&id, |digest| caller.may(digest), caller.token()).await?;
     let Lookup::Active(episode) = found else {
         return Err(ApiError::Conflict(format!("episode `{id}` has ended")));
     };
@@ -313,6 +357,8 @@ pub async fn open_stream(
             events; a frame the viewer sends is answered by an `error` (`read_only`). JSON text tagged by \
             `type`; schemas in components."),
         (status = 400, description = "Not a WebSocket request, or a query string that does not parse", body = ErrorBody),
+        (status = 307, description = "Another live replica runs the episode: the same request there \
+            (`Location`; code `elsewhere`)", body = ErrorBody, headers(("Location" = String))),
         (status = 401, description = "No token (header or `?token=`), or a malformed `Authorization`",
             body = ErrorBody, headers(("WWW-Authenticate" = String))),
         (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
@@ -323,7 +369,8 @@ pub async fn open_stream(
             backend is not configured here)", body = ErrorBody),
         (status = 500, description = "Storage failed", body = ErrorBody),
         (status = 503, description = "The episode has `max_watchers_per_episode` viewers already, or too many \
-            episodes are active to resume this one", body = ErrorBody)))]
+            episodes are active to resume this one; \
+            or another live replica runs it and gave no address (`elsewhere`)", body = ErrorBody)))]
 pub async fn watch_episode(
     State(state): State<AppState>,
     Path(id): Path<String>,
@@ -332,7 +379,7 @@ pub async fn watch_episode(
     upgrade: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
     let caller = Caller::from_request(&state, &headers, q.token.as_deref())?;
-    let found = state.registry.lookup(&id, |digest| caller.may(digest)).await?;
+    let found = state.registry.lookup(&id, |digest| caller.may(digest), caller.token()).await?;
     if let Lookup::Ended(_) = found {
         return Err(ApiError::Conflict(format!("episode `{id}` has ended")));
     }

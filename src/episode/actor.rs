@@ -47,7 +47,7 @@ pub(super) enum Control {
     Snapshot {
         reply: oneshot::Sender<Snapshot>,
     },
-    /// `moved`: another replica took the episode over; the connection is told so before it closes.
+    /// `moved`: the episode goes on on another replica; the connection is told so as it closes.
     Stop {
         reply: oneshot::Sender<()>,
         moved: bool,
@@ -177,8 +177,8 @@ impl EpisodeHandle {
         wait.await.map_err(|_| self.ended())
     }
 
-    /// Stops the actor after the feedback in flight, and waits for it to end; `moved` when
-    /// another replica has taken the episode over (its robot is told to reconnect).
+    /// Stops the actor after the feedback in flight, gives its lease up, and waits for it to end;
+    /// `moved` when the episode goes on on another replica (its robot is told to reconnect).
     pub(super) async fn stop(&self, moved: bool) {
         let (reply, wait) = oneshot::channel();
         if self.ctrl.send(Control::Stop { reply, moved }).await.is_ok() {
@@ -373,22 +373,21 @@ impl Actor {
                 let _ = reply.send(Err(EpisodeError::Ended(self.meta.id.to_string())));
             }
         }
-        let moved = stop_reply.as_ref().is_some_and(|(_, moved)| *moved);
-        if moved {
-            // A full outbox means a robot that stopped reading; it sees the close alone.
-            if let Some((_, tx)) = self.outbox.take() {
-                let _ = tx.try_send(Outbound::Moved);
+        // Everything issued is in the writer's hands now; the next numbers start right after, on
+        // whichever replica takes the episode next (a no-op if one already has).
+        match self.store.release_seqs(&self.meta.id, self.next_seq, &self.replica).await {
+            Ok(true) => {}
+            Ok(false) => tracing::info!(episode = %self.meta.id, "another replica holds the episode now"),
+            Err(e) => {
+                tracing::warn!(episode = %self.meta.id, error = %e, "could not record the last step number")
             }
-        } else {
-            // Everything issued is in the writer's hands now; the next numbers start right after,
-            // on whichever replica takes the episode next.
-            match self.store.release_seqs(&self.meta.id, self.next_seq, &self.replica).await {
-                Ok(true) => {}
-                Ok(false) => tracing::info!(episode = %self.meta.id, "another replica holds the episode now"),
-                Err(e) => {
-                    tracing::warn!(episode = %self.meta.id, error = %e, "could not record the last step number")
-                }
-            }
+        }
+        if stop_reply.as_ref().is_some_and(|(_, moved)| *moved)
+            && let Some((_, tx)) = self.outbox.take()
+        {
+            // Told once the lease is free, so the robot's reconnect finds it free. A full outbox
+            // means a robot that stopped reading; it sees the close alone.
+            let _ = tx.try_send(Outbound::Moved);
         }
         if let Some((reply, _)) = stop_reply {
             let _ = reply.send(());

@@ -18,6 +18,8 @@ use crate::memory::{Store, now_ms};
 
 /// How often a replica waiting for another's lease asks again.
 const POLL: Duration = Duration::from_millis(100);
+/// How long a replica waits for another to answer a handover request.
+const HANDOVER_TIMEOUT: Duration = Duration::from_secs(2);
 
 /// This process as a replica.
 #[derive(Debug)]
@@ -28,6 +30,8 @@ pub struct Replica {
     pub url: Option<String>,
     /// How long a renewal keeps this replica's episodes its own.
     pub lease: Duration,
+    /// For handover requests to other replicas.
+    http: reqwest::Client,
     /// Until when (ms since the epoch) the last committed renewal holds; 0 before the first.
     expires_at_ms: AtomicI64,
 }
@@ -44,7 +48,8 @@ pub enum Heartbeat {
 
 impl Replica {
     pub fn new(url: Option<String>, lease: Duration) -> Replica {
-        Replica { id: uuid::Uuid::new_v4().to_string(), url, lease, expires_at_ms: AtomicI64::new(0) }
+        let http = reqwest::Client::builder().timeout(HANDOVER_TIMEOUT).build().unwrap_or_default();
+        Replica { id: uuid::Uuid::new_v4().to_string(), url, lease, http, expires_at_ms: AtomicI64::new(0) }
     }
 
     /// How often the heartbeat renews: four renewals per lease, so one slow write costs nothing.
@@ -62,12 +67,25 @@ impl Replica {
         Ok(if now_ms() < previous { Heartbeat::Kept } else { Heartbeat::Lapsed })
     }
 
-    /// Takes the lease of active episode `id` for this replica. Free, this replica's own, or its
-    /// owner's row expired: at once. Held by another replica: waits while that owner might be dead
-    /// (its row not yet expired and not renewed since), asking every `POLL`; an owner that renews
-    /// meanwhile is alive, and the answer is `Elsewhere` with its address. Waits at most one
-    /// `lease` and a poll.
-    pub async fn take(&self, store: &Store, id: &str) -> Result<(), EpisodeError> {
+    /// Takes the lease of active episode `id` for this replica, for a caller holding `token`. Free,
+    /// this replica's own, or its owner's row expired: at once. Held by another live replica: asks
+    /// it, with the caller's token, to hand the episode over (`POST /v1/episodes/{id}/release`:
+    /// the episode runs where its calls arrive, as a load balancer hashing the id sends them).
+    /// Otherwise waits while that owner might be dead (its row not yet expired and not renewed
+    /// since), asking every `POLL`; an owner that renews meanwhile is alive, and the answer is
+    /// `Elsewhere` with its address. Waits at most one `lease` and a poll.
+    pub async fn take(&self, store: &Store, id: &str, token: &str) -> Result<(), EpisodeError> {
+        if store.acquire_lease(id, &self.id, now_ms()).await? {
+            return Ok(());
+        }
+        if let Some(holder) = store.lease_holder(id).await?
+            && let Some(url) = &holder.url
+            && self.hand_over(url, id, token).await
+            && store.acquire_lease(id, &self.id, now_ms()).await?
+        {
+            metrics::counter!("salm_episodes_handed_over_total").increment(1);
+            return Ok(());
+        }
         let deadline = tokio::time::Instant::now() + self.lease + POLL;
         let mut first_seen: Option<i64> = None;
         loop {
@@ -92,6 +110,22 @@ impl Replica {
                 });
             }
             tokio::time::sleep(POLL).await;
+        }
+    }
+
+    /// Asks the replica at `url` to stop episode `id` and give its lease up; whether it did.
+    async fn hand_over(&self, url: &str, id: &str, token: &str) -> bool {
+        let target = format!("{}/v1/episodes/{id}/release", url.trim_end_matches('/'));
+        match self.http.post(&target).bearer_auth(token).send().await {
+            Ok(resp) if resp.status().is_success() => true,
+            Ok(resp) => {
+                tracing::info!(episode = %id, owner = %url, status = %resp.status(), "the owner kept the episode");
+                false
+            }
+            Err(e) => {
+                tracing::info!(episode = %id, owner = %url, error = %e, "the owner did not answer a handover");
+                false
+            }
         }
     }
 }

@@ -278,7 +278,13 @@ impl Registry {
     /// The episode `id`, when `may` accepts its token digest (the caller's authorisation). An
     /// active episode that is not in memory (after a restart) is revived, but only for a caller
     /// who may use it and only within `max_active` like a new one.
-    pub async fn lookup(&self, id: &str, may: impl Fn(&str) -> bool) -> Result<Lookup, EpisodeError> {
+    /// `token` is the caller's, for asking another replica to hand the episode over.
+    pub async fn lookup(
+        &self,
+        id: &str,
+        may: impl Fn(&str) -> bool,
+        token: &str,
+    ) -> Result<Lookup, EpisodeError> {
         let active = self.read().get(id).cloned();
         if let Some(h) = active {
             if !may(&h.meta.token_sha256) {
@@ -302,7 +308,7 @@ impl Registry {
         }
         // Everything below is read once the lease is this replica's: the previous owner has
         // stopped (or died), so what it stored is all there is.
-        match self.cfg.replica.take(&self.store, id).await {
+        match self.cfg.replica.take(&self.store, id, token).await {
             Ok(()) => {}
             // Ended while this replica waited for its lease.
             Err(EpisodeError::Ended(_)) => {
@@ -473,6 +479,30 @@ impl Registry {
                 }
             }
         });
+    }
+
+    /// Stops episode `id` here and gives its lease up, for another replica that got a call for it
+    /// (a robot connected here is told to reconnect). Returns whether it was running here.
+    pub async fn release(&self, id: &str, may: impl Fn(&str) -> bool) -> Result<bool, EpisodeError> {
+        let running = self.read().get(id).cloned();
+        let Some(handle) = running else {
+            self.check_access(id, may).await?;
+            return Ok(false);
+        };
+        if !may(&handle.meta.token_sha256) {
+            return Err(EpisodeError::Forbidden);
+        }
+        let removed = self.write().remove(id);
+        metrics::gauge!("salm_episodes_active").set(self.active_count() as f64);
+        match removed {
+            Some(handle) => {
+                handle.stop(true).await;
+                tracing::info!(episode = %id, "episode handed over to another replica");
+                Ok(true)
+            }
+            // Ended or handed over meanwhile by another call.
+            None => Ok(false),
+        }
     }
 
     /// Renews this replica's lease every `Replica::renew_every` until aborted (the server aborts it
