@@ -88,6 +88,38 @@ fn render_writes_one_svg_per_episode() {
 }
 
 #[test]
+fn render_animate_writes_one_parseable_replay_per_episode() {
+    let dir = tempfile::tempdir().unwrap();
+    let render = dir.path().join("replays");
+    let status = salm()
+        .args(["eval", "--method", "orca", "--task", "hf", "--episodes", "2", "--render"])
+        .arg(&render)
+        .arg("--animate")
+        .output()
+        .unwrap();
+    assert!(status.status.success(), "{}", String::from_utf8_lossy(&status.stderr));
+    let mut files: Vec<_> = std::fs::read_dir(&render).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    let names: Vec<_> = files.iter().map(|f| f.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    assert_eq!(names, ["orca_hf_seed0.svg", "orca_hf_seed1.svg"]);
+    for file in files {
+        let svg = std::fs::read_to_string(&file).unwrap();
+        let doc = roxmltree::Document::parse(&svg).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        assert_eq!(doc.root_element().tag_name().name(), "svg");
+        let moving = doc.descendants().filter(|n| n.has_tag_name("animateTransform")).count();
+        assert!(moving >= 2, "{}: the robot and the user move ({moving} animated agents)", file.display());
+    }
+}
+
+#[test]
+fn animate_without_render_is_refused_naming_the_flag() {
+    let out = salm().args(["eval", "--episodes", "1", "--animate"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("--render"), "{err}");
+}
+
+#[test]
 fn a_bad_scenario_key_is_named_with_its_file() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("bad.toml");

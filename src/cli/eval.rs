@@ -1,5 +1,6 @@
 //! `salm eval`: score one method on one task over N seeded episodes, print the metrics table, and
-//! optionally write the JSON report and one SVG per episode.
+//! optionally write the JSON report and one SVG per episode (a still picture, or with `--animate` a
+//! replay that plays the episode in real time).
 
 use std::path::PathBuf;
 
@@ -32,6 +33,10 @@ pub struct Args {
     /// Write one SVG per episode into this directory.
     #[arg(long)]
     pub render: Option<PathBuf>,
+    /// With --render: write animated replays (the episode in real time, looping, with the feedback
+    /// and the guidance change shown when they happen) instead of still pictures.
+    #[arg(long, requires = "render")]
+    pub animate: bool,
     #[command(flatten)]
     pub harness: super::HarnessArgs,
 }
@@ -60,7 +65,12 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         |env| {
             if let Some(dir) = &args.render {
                 let path = dir.join(format!("{}_{}_seed{}.svg", args.method, args.task, env.seed()));
-                if let Err(e) = std::fs::write(&path, crowdsim::render::svg(env)) {
+                let svg = if args.animate {
+                    crowdsim::render::animated_svg(env)
+                } else {
+                    crowdsim::render::svg(env)
+                };
+                if let Err(e) = std::fs::write(&path, svg) {
                     render_error.get_or_insert(format!("{}: {e}", path.display()));
                 }
             }
