@@ -144,6 +144,7 @@ async fn every_status_a_bad_request_gets_is_documented_for_its_operation() {
     let memory = "/v1/episodes/{id}/memory";
     let stream = "/v1/episodes/{id}/ws";
     let watch = "/v1/episodes/{id}/watch";
+    let release = "/v1/episodes/{id}/release";
     let at = |template: &str, id: &str| t.url(&template.replace("{id}", id));
     let say = json!({"text": "keep at least 1.5 m from people"});
     for (method, template) in [
@@ -153,6 +154,7 @@ async fn every_status_a_bad_request_gets_is_documented_for_its_operation() {
         (Method::GET, memory),
         (Method::GET, stream),
         (Method::GET, watch),
+        (Method::POST, release),
     ] {
         let req = |id: &str| http.request(method.clone(), at(template, id)).json(&say);
         doc.expect(method.clone(), template, req(id), 401).await;
@@ -181,6 +183,11 @@ async fn every_status_a_bad_request_gets_is_documented_for_its_operation() {
     // A plain GET, not an upgrade.
     doc.expect(Method::GET, stream, http.get(at(stream, id)).bearer_auth(token), 400).await;
     doc.expect(Method::GET, watch, http.get(at(watch, id)).bearer_auth(token), 400).await;
+
+    // Stopped here (one replica: the next call revives it), and then not running here.
+    let hand_over = || http.post(at(release, id)).bearer_auth(token);
+    assert_eq!(doc.expect(Method::POST, release, hand_over(), 200).await["released"], true);
+    assert_eq!(doc.expect(Method::POST, release, hand_over(), 200).await["released"], false);
 
     doc.expect(Method::DELETE, episode, http.delete(at(episode, id)).bearer_auth(token), 202).await;
     doc.expect(Method::DELETE, episode, http.delete(at(episode, id)).bearer_auth(token), 409).await;
