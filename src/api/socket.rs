@@ -1,8 +1,9 @@
 //! One WebSocket connection: reads text frames, has `ws::decode` check them, hands observations and
 //! feedback to the episode, and writes what the episode sends back. A refused frame is answered by
 //! an `error` frame and the connection carries on. It ends when the client closes, when a newer
-//! connection to the same episode takes over, when the episode ends, at server shutdown, or when a
-//! frame is over the size limit (close code 1009: the protocol layer stops reading it, so nothing
+//! connection to the same episode takes over, when the episode ends, when it moves to another
+//! replica (an `error` frame `moved`, then close code 1012), at server shutdown, or when a frame is
+//! over the size limit (close code 1009: the protocol layer stops reading it, so nothing
 //! over the limit is ever buffered).
 //!
 //! One connection cannot hold up the others: it is read at most `frames_per_s` frames a second
