@@ -104,6 +104,10 @@ async fn an_episode_runs_where_its_calls_arrive_and_the_replica_that_ran_it_hand
     }
     assert_eq!(feedback(&http, &a_url, &id, &token).await["guidance"]["version"], 2);
 
+    let watch = format!("ws://{}/v1/episodes/{id}/watch?token={token}", a.addr);
+    let (mut viewer, _) = tokio_tungstenite::connect_async(watch).await.expect("the watch stream opens");
+    assert_eq!(next_frame(&mut viewer).await["type"], "hello");
+
     // The robot's next connection reaches the other replica: it asks the first to hand over.
     let mut on_b = connect(&b_url, &id, &token).await.expect("the other replica takes the episode over");
     let hello = next_frame(&mut on_b).await;
@@ -114,6 +118,18 @@ async fn an_episode_runs_where_its_calls_arrive_and_the_replica_that_ran_it_hand
         Some(Ok(Message::Close(Some(frame)))) => assert_eq!(u16::from(frame.code), 1012),
         other => panic!("the first replica's socket should close with 1012, got {other:?}"),
     }
+    let closed = loop {
+        match viewer.next().await {
+            Some(Ok(Message::Close(frame))) => break frame,
+            Some(Ok(_)) => continue,
+            other => panic!("the viewer should be closed, got {other:?}"),
+        }
+    };
+    assert_eq!(
+        closed.map(|f| u16::from(f.code)),
+        Some(1012),
+        "a viewer is told the episode moved, not ended"
+    );
     for i in 5..10 {
         let cmd = step(&mut on_b, i as f64 * 0.25).await;
         assert_eq!(cmd["guidance_version"], 2);

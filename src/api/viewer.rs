@@ -2,8 +2,8 @@
 //! broadcasts, as it comes. Read-only: whatever the viewer sends is answered by an `error` frame
 //! (`read_only`) and the connection carries on. A viewer that reads slower than the episode runs
 //! is told how many events it skipped (`skipped`); it never holds up the robot, whose socket and
-//! actor never wait on a viewer. It ends when the viewer closes, when the episode ends (4000), at
-//! server shutdown (1001; also while a send waits on a viewer that stopped reading, so such a
+//! actor never wait on a viewer. It ends when the viewer closes, when the episode ends (4000), when
+//! it moves to another replica (1012: open it again), at server shutdown (1001; also while a send waits on a viewer that stopped reading, so such a
 //! viewer cannot hold up the shutdown), or on a frame over the size limit (1009).
 
 use axum::extract::ws::{Message, WebSocket};
@@ -11,7 +11,9 @@ use futures_util::{SinkExt, StreamExt};
 use tokio::sync::watch;
 
 use super::frames::{ErrorFrame, SkippedFrame, WatchFrame, WatchHello};
-use super::socket::{GOING_AWAY, MESSAGE_TOO_BIG, TAKEN_OVER, close, next_pause, send, sleep_until, too_big};
+use super::socket::{
+    GOING_AWAY, MESSAGE_TOO_BIG, SERVICE_RESTART, TAKEN_OVER, close, next_pause, send, sleep_until, too_big,
+};
 use super::ws::FrameLimits;
 use crate::episode::{Bucket, EpisodeView, Next, Rate, WATCH_BUFFER, Watcher};
 
@@ -39,6 +41,10 @@ pub async fn serve(
                     let frame = match event {
                         Some(Next::Event(e)) => WatchFrame::from(e.as_ref()),
                         Some(Next::Skipped(skipped)) => WatchFrame::Skipped(SkippedFrame { skipped }),
+                        None if watcher.moved() => {
+                            let _ = tx.send(close(SERVICE_RESTART, "the episode moved to another replica")).await;
+                            break;
+                        }
                         None => {
                             let _ = tx.send(close(TAKEN_OVER, "the episode ended")).await;
                             break;

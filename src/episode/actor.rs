@@ -382,12 +382,14 @@ impl Actor {
                 tracing::warn!(episode = %self.meta.id, error = %e, "could not record the last step number")
             }
         }
-        if stop_reply.as_ref().is_some_and(|(_, moved)| *moved)
-            && let Some((_, tx)) = self.outbox.take()
-        {
-            // Told once the lease is free, so the robot's reconnect finds it free. A full outbox
-            // means a robot that stopped reading; it sees the close alone.
-            let _ = tx.try_send(Outbound::Moved);
+        if stop_reply.as_ref().is_some_and(|(_, moved)| *moved) {
+            // Read by the viewers once the broadcast closes, when this actor is gone.
+            self.counters.moved.store(true, std::sync::atomic::Ordering::Relaxed);
+            if let Some((_, tx)) = self.outbox.take() {
+                // Told once the lease is free, so the robot's reconnect finds it free. A full
+                // outbox means a robot that stopped reading; it sees the close alone.
+                let _ = tx.try_send(Outbound::Moved);
+            }
         }
         if let Some((reply, _)) = stop_reply {
             let _ = reply.send(());

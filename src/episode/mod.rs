@@ -176,6 +176,9 @@ pub struct Counters {
     pub rejected_frames: AtomicU64,
     pub feedback: AtomicU64,
     pub watch_skipped: AtomicU64,
+    /// Set when the actor stopped because the episode goes on on another replica (its viewers are
+    /// told so rather than that it ended).
+    pub moved: std::sync::atomic::AtomicBool,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]

@@ -93,6 +93,12 @@ impl Watcher {
     }
 
     /// The next event, or `None` once the episode's actor has ended.
+    /// After `next` returned `None`: whether the episode moved to another replica rather than
+    /// ended.
+    pub fn moved(&self) -> bool {
+        self.counters.moved.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
     pub async fn next(&mut self) -> Option<Next> {
         match self.rx.recv().await {
             Ok(event) => Some(Next::Event(event)),
