@@ -1,5 +1,6 @@
 //! Several replicas on one database. In-process: an episode runs on the replica its calls reach,
-//! and the one that ran it hands it over (its robot told to reconnect) with nothing lost. As
+//! and the one that ran it hands it over (its robot told to reconnect) with nothing lost; a replica
+//! that finds an episode's lease taken behind its back stops it there. As
 //! processes, the way a site runs it: two `salm serve` replicas on one PostgreSQL database behind
 //! HAProxy with the committed deploy/haproxy.cfg, a robot streaming through HAProxy, and `kill -9`
 //! of the replica that runs the episode mid-episode. The robot must get commands again within 3 s
@@ -159,6 +160,40 @@ async fn an_episode_runs_where_its_calls_arrive_and_the_replica_that_ran_it_hand
     let versions: Vec<u32> = store.guidance_versions(&id).await.unwrap().iter().map(|v| v.version).collect();
     assert_eq!(versions, [1, 2]);
     store.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_replica_that_finds_its_episode_taken_stops_it_and_the_robot_carries_on_elsewhere() {
+    let dir = tempfile::tempdir().unwrap();
+    let settings = common::settings(&dir.path().join("salm.db"));
+    let a = Server::start(&settings, default_parsers()).await.unwrap();
+    let b = Server::start(&settings, default_parsers()).await.unwrap();
+    let (a_url, b_url) = (format!("http://{}", a.addr), format!("http://{}", b.addr));
+    let http = reqwest::Client::new();
+    let (id, token) = create(&http, &a_url).await;
+    let mut on_a = connect(&a_url, &id, &token).await.unwrap();
+    assert_eq!(next_frame(&mut on_a).await["type"], "guidance");
+    let last = step(&mut on_a, 0.0).await["seq"].as_u64().unwrap();
+
+    // As another replica would that saw this one's row expired (it was cut off from the database,
+    // or its clock ran behind): the lease is taken behind its back.
+    let store = Store::connect(&settings.db).await.unwrap();
+    let holder = store.lease_holder(&id).await.unwrap().unwrap();
+    store.renew_replica(&holder.replica, holder.url.as_deref(), 0).await.unwrap();
+    assert!(store.acquire_lease(&id, "a-replica-that-died-since", salm::memory::now_ms()).await.unwrap());
+
+    // Its next renewal finds out and stops the episode there; the robot reconnects to the other.
+    let started = Instant::now();
+    let moved =
+        tokio::time::timeout(Duration::from_secs(3), next_error(&mut on_a)).await.expect("told within 3 s");
+    assert_eq!(moved["code"], "moved");
+    println!("stopped on the replica that lost it {:.0} ms after", started.elapsed().as_secs_f64() * 1000.0);
+    let mut on_b = connect(&b_url, &id, &token).await.unwrap();
+    assert_eq!(next_frame(&mut on_b).await["type"], "guidance");
+    assert!(step(&mut on_b, 1.0).await["seq"].as_u64().unwrap() > last);
+    store.close().await;
+    a.shutdown().await;
+    b.shutdown().await;
 }
 
 /// A process killed when dropped.

@@ -3,14 +3,14 @@
 //! (`Replica::heartbeat`, every quarter of `lease`), and an episode's actor runs only on the replica
 //! its `lease_owner` names. Another replica takes an episode over (`take`) only when that owner gave
 //! it up at a clean stop or its row expired: it died, or has not reached the database for a whole
-//! `lease`. A replica that was cut off that long learns on its next renewal which of its episodes
-//! were taken and stops them (`Heartbeat::lapsed`). With one replica (the SQLite default) nothing
-//! here ever waits: every lease is its own.
+//! `lease`. After each renewal the registry compares what it runs with what the database says it
+//! holds, and stops what another replica took (`Registry::give_up_taken`): a replica that was cut
+//! off, or whose clock ran behind, learns it within a quarter lease. With one replica (the SQLite
+//! default) nothing here ever waits: every lease is its own.
 //!
 //! Replicas compare their own clocks with the expiry another wrote, so their clocks must agree to
 //! well within `lease` (NTP does).
 
-use std::sync::atomic::{AtomicI64, Ordering};
 use std::time::Duration;
 
 use super::EpisodeError;
@@ -32,24 +32,12 @@ pub struct Replica {
     pub lease: Duration,
     /// For handover requests to other replicas.
     http: reqwest::Client,
-    /// Until when (ms since the epoch) the last committed renewal holds; 0 before the first.
-    expires_at_ms: AtomicI64,
-}
-
-/// What one renewal found.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Heartbeat {
-    /// Renewed before the previous renewal ran out: no episode can have been taken.
-    Kept,
-    /// Renewed after the previous one ran out (or the first time): another replica may have taken
-    /// episodes meanwhile, so the caller checks which are still this replica's.
-    Lapsed,
 }
 
 impl Replica {
     pub fn new(url: Option<String>, lease: Duration) -> Replica {
         let http = reqwest::Client::builder().timeout(HANDOVER_TIMEOUT).build().unwrap_or_default();
-        Replica { id: uuid::Uuid::new_v4().to_string(), url, lease, http, expires_at_ms: AtomicI64::new(0) }
+        Replica { id: uuid::Uuid::new_v4().to_string(), url, lease, http }
     }
 
     /// How often the heartbeat renews: four renewals per lease, so one slow write costs nothing.
@@ -58,13 +46,9 @@ impl Replica {
     }
 
     /// Renews this replica's row for another `lease`.
-    pub async fn heartbeat(&self, store: &Store) -> Result<Heartbeat, EpisodeError> {
+    pub async fn heartbeat(&self, store: &Store) -> Result<(), EpisodeError> {
         let expires = now_ms() + self.lease.as_millis() as i64;
-        store.renew_replica(&self.id, self.url.as_deref(), expires).await?;
-        // Judged when the write has committed: had the previous renewal run out by then, another
-        // replica could have seen this one as dead.
-        let previous = self.expires_at_ms.swap(expires, Ordering::Relaxed);
-        Ok(if now_ms() < previous { Heartbeat::Kept } else { Heartbeat::Lapsed })
+        Ok(store.renew_replica(&self.id, self.url.as_deref(), expires).await?)
     }
 
     /// Takes the lease of active episode `id` for this replica, for a caller holding `token`. Free,

@@ -15,7 +15,7 @@ use tokio::task::JoinHandle;
 
 use super::actor::{ActorInit, Bucket, EpisodeMeta, spawn};
 use super::feedback::{Sentence, interpret};
-use super::lease::{Heartbeat, Replica};
+use super::lease::Replica;
 use super::{CreateEpisode, EpisodeError, EpisodeHandle, EpisodeView, MemoryCursor, MemoryPage, Watcher};
 use crate::control::{Method, Mode, Navigator};
 use crate::guidance::GuidanceParser;
@@ -506,8 +506,8 @@ impl Registry {
     }
 
     /// Renews this replica's lease every `Replica::renew_every` until aborted (the server aborts it
-    /// after `shutdown`, so episodes stay this replica's until their actors have stopped). After a
-    /// lapse it stops the episodes another replica took meanwhile.
+    /// after `shutdown`, so episodes stay this replica's until their actors have stopped), and
+    /// after each renewal stops the episodes another replica took meanwhile.
     pub fn spawn_heartbeat(self: &Arc<Self>) -> JoinHandle<()> {
         let registry = self.clone();
         tokio::spawn(async move {
@@ -516,8 +516,7 @@ impl Registry {
             loop {
                 tick.tick().await;
                 match registry.cfg.replica.heartbeat(&registry.store).await {
-                    Ok(Heartbeat::Kept) => {}
-                    Ok(Heartbeat::Lapsed) => drop(registry.give_up_taken().await),
+                    Ok(()) => drop(registry.give_up_taken().await),
                     Err(e) => {
                         metrics::counter!("salm_lease_renewals_failed_total").increment(1);
                         tracing::warn!(error = %e, "renewing this replica's lease failed; retrying");
@@ -527,8 +526,9 @@ impl Registry {
         })
     }
 
-    /// Stops the episodes running here whose lease another replica holds now; their robots are
-    /// told to reconnect. Returns how many.
+    /// Stops the episodes running here whose lease another replica holds now (it found this
+    /// replica's row expired: cut off, or a clock behind); their robots are told to reconnect.
+    /// Returns how many. One read of the held list when nothing was taken.
     pub async fn give_up_taken(&self) -> usize {
         let held: std::collections::HashSet<String> = match self.store.leased_by(&self.cfg.replica.id).await {
             Ok(ids) => ids.into_iter().collect(),
