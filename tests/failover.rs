@@ -17,9 +17,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use common::{Ws, next_frame, observation, send};
+use common::{TestServer, Ws, next_frame, observation, send};
 use futures_util::StreamExt;
-use salm::app::{Server, default_parsers};
 use salm::memory::{DbLocation, Store};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
@@ -87,27 +86,29 @@ async fn next_error(ws: &mut Ws) -> Value {
     }
 }
 
+/// Two replicas on one SQLite file, in this process.
+async fn two_replicas() -> (TestServer, TestServer, DbLocation) {
+    let a = common::start().await;
+    let db = DbLocation::Sqlite(a.dir.path().join("salm.db"));
+    let b = common::start_in(tempfile::tempdir().unwrap(), common::settings_on(db.clone())).await;
+    (a, b, db)
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn an_episode_runs_where_its_calls_arrive_and_the_replica_that_ran_it_hands_it_over() {
-    let dir = tempfile::tempdir().unwrap();
-    let settings = common::settings(&dir.path().join("salm.db"));
-    let a = Server::start(&settings, default_parsers()).await.unwrap();
-    let b = Server::start(&settings, default_parsers()).await.unwrap();
-    let (a_url, b_url) = (format!("http://{}", a.addr), format!("http://{}", b.addr));
+    let (a, b, db) = two_replicas().await;
+    let (a_url, b_url) = (a.base.clone(), b.base.clone());
     let http = reqwest::Client::new();
 
-    let (id, token) = create(&http, &a_url).await;
-    let mut on_a = connect(&a_url, &id, &token).await.unwrap();
-    assert_eq!(next_frame(&mut on_a).await["type"], "guidance");
+    let (id, token) = a.create_p2p().await;
+    let mut on_a = a.ws(&id, &token).await;
     let mut seqs = Vec::new();
     for i in 0..5 {
         seqs.push(step(&mut on_a, i as f64 * 0.25).await["seq"].as_u64().unwrap());
     }
     assert_eq!(feedback(&http, &a_url, &id, &token).await["guidance"]["version"], 2);
 
-    let watch = format!("ws://{}/v1/episodes/{id}/watch?token={token}", a.addr);
-    let (mut viewer, _) = tokio_tungstenite::connect_async(watch).await.expect("the watch stream opens");
-    assert_eq!(next_frame(&mut viewer).await["type"], "hello");
+    let (mut viewer, _) = a.watch(&id, &token).await;
 
     // The robot's next connection reaches the other replica: it asks the first to hand over.
     let mut on_b = connect(&b_url, &id, &token).await.expect("the other replica takes the episode over");
@@ -152,9 +153,9 @@ async fn an_episode_runs_where_its_calls_arrive_and_the_replica_that_ran_it_hand
     assert_eq!(next_error(&mut on_b).await["code"], "moved");
 
     // Nothing acknowledged was lost on the way: both replicas stopped cleanly.
-    a.shutdown().await;
-    b.shutdown().await;
-    let store = Store::connect(&settings.db).await.unwrap();
+    a.server.shutdown().await;
+    b.server.shutdown().await;
+    let store = Store::connect(&db).await.unwrap();
     let stored: Vec<u64> = store.steps(&id, None, 100).await.unwrap().iter().map(|s| s.seq).collect();
     assert_eq!(stored, seqs);
     let versions: Vec<u32> = store.guidance_versions(&id).await.unwrap().iter().map(|v| v.version).collect();
@@ -164,20 +165,14 @@ async fn an_episode_runs_where_its_calls_arrive_and_the_replica_that_ran_it_hand
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_replica_that_finds_its_episode_taken_stops_it_and_the_robot_carries_on_elsewhere() {
-    let dir = tempfile::tempdir().unwrap();
-    let settings = common::settings(&dir.path().join("salm.db"));
-    let a = Server::start(&settings, default_parsers()).await.unwrap();
-    let b = Server::start(&settings, default_parsers()).await.unwrap();
-    let (a_url, b_url) = (format!("http://{}", a.addr), format!("http://{}", b.addr));
-    let http = reqwest::Client::new();
-    let (id, token) = create(&http, &a_url).await;
-    let mut on_a = connect(&a_url, &id, &token).await.unwrap();
-    assert_eq!(next_frame(&mut on_a).await["type"], "guidance");
+    let (a, b, db) = two_replicas().await;
+    let (id, token) = a.create_p2p().await;
+    let mut on_a = a.ws(&id, &token).await;
     let last = step(&mut on_a, 0.0).await["seq"].as_u64().unwrap();
 
     // As another replica would that saw this one's row expired (it was cut off from the database,
     // or its clock ran behind): the lease is taken behind its back.
-    let store = Store::connect(&settings.db).await.unwrap();
+    let store = Store::connect(&db).await.unwrap();
     let holder = store.lease_holder(&id).await.unwrap().unwrap();
     store.renew_replica(&holder.replica, holder.url.as_deref(), 0).await.unwrap();
     assert!(store.acquire_lease(&id, "a-replica-that-died-since", salm::memory::now_ms()).await.unwrap());
@@ -188,12 +183,11 @@ async fn a_replica_that_finds_its_episode_taken_stops_it_and_the_robot_carries_o
         tokio::time::timeout(Duration::from_secs(3), next_error(&mut on_a)).await.expect("told within 3 s");
     assert_eq!(moved["code"], "moved");
     println!("stopped on the replica that lost it {:.0} ms after", started.elapsed().as_secs_f64() * 1000.0);
-    let mut on_b = connect(&b_url, &id, &token).await.unwrap();
-    assert_eq!(next_frame(&mut on_b).await["type"], "guidance");
+    let mut on_b = b.ws(&id, &token).await;
     assert!(step(&mut on_b, 1.0).await["seq"].as_u64().unwrap() > last);
     store.close().await;
-    a.shutdown().await;
-    b.shutdown().await;
+    a.server.shutdown().await;
+    b.server.shutdown().await;
 }
 
 /// A process killed when dropped.
