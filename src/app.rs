@@ -84,7 +84,11 @@ fn describe_metrics() {
     describe_counter!("salm_episodes_deleted_total", "Ended episodes deleted by retention");
     describe_counter!(
         "salm_episodes_moved_total",
-        "Episodes stopped here because another replica took them over while this one was cut off"
+        "Episodes stopped here because another replica took them over, having seen this one's lease expired"
+    );
+    describe_counter!(
+        "salm_episodes_handed_over_total",
+        "Episodes another replica ran that it handed over to this one on request"
     );
     describe_counter!("salm_lease_renewals_failed_total", "Failed renewals of this replica's lease");
     describe_counter!(

@@ -62,13 +62,12 @@ impl Replica {
         if store.acquire_lease(id, &self.id, now_ms()).await? {
             return Ok(());
         }
+        // A handover frees the lease before it is answered: the loop's first try then takes it.
         if let Some(holder) = store.lease_holder(id).await?
             && let Some(url) = &holder.url
             && self.hand_over(url, id, token).await
-            && store.acquire_lease(id, &self.id, now_ms()).await?
         {
             metrics::counter!("salm_episodes_handed_over_total").increment(1);
-            return Ok(());
         }
         let deadline = tokio::time::Instant::now() + self.lease + POLL;
         let mut first_seen: Option<i64> = None;
