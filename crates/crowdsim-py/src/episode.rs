@@ -11,11 +11,12 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crowdsim::env::Env;
+use crowdsim::env::EnvError;
 use crowdsim::features::{
     Conditioning, FeatureConfig, FeatureError, FeatureHistory, FeatureSlices, TargetFrame,
 };
 use crowdsim::metrics::Outcome;
-use crowdsim::scenario::Scenario;
+use crowdsim::scenario::{Scenario, ScenarioMix};
 use crowdsim::task::{self, FOLLOW_BAND_HALF_WIDTH};
 use crowdsim::{Field, Guidance, Norm, Observation, Policy, Task, Vec2};
 
@@ -58,7 +59,14 @@ pub struct EpisodeConfig {
     /// Probability that an episode's initial social distance, speed limit and norm are re-drawn.
     pub randomize_guidance: f64,
     pub reward: RewardConfig,
+    /// Each episode's crowd size, radius and user drawn around `scenario` (absent: the scenario as
+    /// it is).
+    pub mix: Option<ScenarioMix>,
 }
+
+/// Draws of a mixed scene per episode before giving up: a draw whose pedestrians do not fit on its
+/// circle is drawn again (from the same seeded generator).
+const MIX_DRAWS: usize = 64;
 
 /// Social distances (m) and speed limits (m/s) the re-draw picks from: the useful part of each range
 /// on a 0.1 grid (speeds above the robot's 1 m/s v_pref would change nothing).
@@ -105,10 +113,30 @@ pub struct TrainingEpisode {
     pub intrusions: usize,
 }
 
+/// The env of one mixed episode: a scene drawn from `mix` around `base` with the episode's seed,
+/// drawn again while its pedestrians cannot be placed.
+fn mixed_env(base: &Scenario, mix: &ScenarioMix, task: Task, seed: u64) -> Result<Env, String> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(8);
+    let mut last = String::new();
+    for _ in 0..MIX_DRAWS {
+        let scenario = mix.draw(base, task == Task::Hf, &mut rng);
+        match Env::new(&scenario, task, seed) {
+            Ok(env) => return Ok(env),
+            Err(EnvError::Placement(e)) => last = e.to_string(),
+            Err(e) => return Err(e.to_string()),
+        }
+    }
+    Err(format!("no scene of the mix could be placed in {MIX_DRAWS} draws: {last}"))
+}
+
 impl TrainingEpisode {
     pub fn start(cfg: &EpisodeConfig, seed: u64) -> Result<Self, String> {
         let task = cfg.task.for_seed(seed);
-        let mut env = Env::new(&cfg.scenario, task, seed).map_err(|e| e.to_string())?;
+        let mut env = match &cfg.mix {
+            None => Env::new(&cfg.scenario, task, seed).map_err(|e| e.to_string())?,
+            Some(mix) => mixed_env(&cfg.scenario, mix, task, seed)?,
+        };
         env.set_recording(false);
         env.take_utterances();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -148,6 +176,11 @@ impl TrainingEpisode {
             steps: 0,
             intrusions: 0,
         })
+    }
+
+    /// The scene this episode runs in (the drawn one under a mix).
+    pub fn env(&self) -> &Env {
+        &self.env
     }
 
     pub fn seed(&self) -> u64 {
@@ -297,6 +330,7 @@ mod tests {
             conditioning: Conditioning::Guided,
             randomize_guidance: randomize,
             reward: RewardConfig::default(),
+            mix: None,
         }
     }
 
@@ -309,6 +343,43 @@ mod tests {
         h.extend(r);
         h.extend(g);
         h
+    }
+
+    #[test]
+    fn a_mix_gives_empty_scenes_crowds_of_twenty_long_and_short_trips_with_and_without_the_user() {
+        let mut c = cfg(TaskChoice::Mixed, 0.0);
+        c.scenario = Scenario::navistar();
+        c.mix = Some(ScenarioMix { humans: (0, 20), radius: (2.0, 9.0), user_probability: 0.5 });
+        let (mut counts, mut trips, mut p2p_users) = (Vec::new(), Vec::new(), Vec::new());
+        for seed in 0..300u64 {
+            let mut ep = TrainingEpisode::start(&c, seed).unwrap();
+            let pedestrians = ep.env().observation().humans.len() - usize::from(ep.env().user_id().is_some());
+            counts.push(pedestrians);
+            let trip = (ep.env().observation().robot.position() - ep.navigation_target().unwrap()).norm();
+            if ep.task() == Task::P2p {
+                trips.push(trip);
+                p2p_users.push(ep.env().user_id().is_some());
+            } else {
+                assert!(ep.env().user_id().is_some(), "HF always has its user");
+            }
+            // The empty scene is a real input: every mask entry 0, the features finite.
+            let obs = observe(&mut ep);
+            assert!(obs.iter().all(|v| v.is_finite()));
+            if pedestrians == 0 && ep.env().user_id().is_none() {
+                assert!(obs[H * N_MAX * F_H..H * N_MAX * F_H + H * N_MAX].iter().all(|m| *m == 0.0));
+            }
+            assert_eq!(
+                TrainingEpisode::start(&c, seed).unwrap().env().observation().humans.len(),
+                ep.env().observation().humans.len(),
+                "a seed gives the same scene"
+            );
+        }
+        assert!(counts.contains(&0) && counts.contains(&20), "{counts:?}");
+        assert!(counts.iter().filter(|&&n| n == 0).count() >= 3, "{counts:?}");
+        let (lo, hi) = trips.iter().fold((f64::MAX, f64::MIN), |(a, b), &t| (a.min(t), b.max(t)));
+        assert!(lo < 5.0 && hi > 17.0, "trips from {lo} to {hi} m");
+        let with_user = p2p_users.iter().filter(|u| **u).count();
+        assert!(with_user > p2p_users.len() / 4 && with_user < 3 * p2p_users.len() / 4, "{with_user}");
     }
 
     #[test]

@@ -17,7 +17,7 @@ use crowdsim::Vec2;
 use crowdsim::baselines;
 use crowdsim::features::{self, Conditioning, FeatureSlices};
 use crowdsim::metrics::Outcome;
-use crowdsim::scenario::Scenario;
+use crowdsim::scenario::{Scenario, ScenarioMix};
 
 use crate::episode::{EpisodeConfig, TaskChoice, TrainingEpisode};
 use crate::reward::RewardConfig;
@@ -61,6 +61,40 @@ fn reward_config(weights: Option<HashMap<String, f64>>) -> PyResult<RewardConfig
         *slot = value;
     }
     Ok(cfg)
+}
+
+fn pair<T: Copy>(key: &str, v: Vec<T>) -> PyResult<(T, T)> {
+    match v[..] {
+        [a, b] => Ok((a, b)),
+        _ => Err(PyValueError::new_err(format!("scenario_mix `{key}` is a pair [min, max]"))),
+    }
+}
+
+/// The `scenario_mix` dict as a `ScenarioMix` around `base` (a generated scenario).
+fn scenario_mix_of(d: &Bound<'_, PyDict>, base: &Scenario) -> PyResult<ScenarioMix> {
+    let Some(crowd) = &base.crowd else {
+        return Err(PyValueError::new_err("scenario_mix needs a generated scenario (a [crowd] table)"));
+    };
+    let mut mix = ScenarioMix {
+        humans: (crowd.humans, crowd.humans),
+        radius: (crowd.radius, crowd.radius),
+        user_probability: 1.0,
+    };
+    for (key, value) in d.iter() {
+        let key: String = key.extract()?;
+        match key.as_str() {
+            "humans" => mix.humans = pair(&key, value.extract()?)?,
+            "radius" => mix.radius = pair(&key, value.extract()?)?,
+            "user_probability" => mix.user_probability = value.extract()?,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "unknown scenario_mix key `{other}` (humans, radius, user_probability)"
+                )));
+            }
+        }
+    }
+    mix.validate().map_err(|e| PyValueError::new_err(format!("scenario_mix: {e}")))?;
+    Ok(mix)
 }
 
 /// Per-env results of one call, before they become numpy arrays.
@@ -213,10 +247,13 @@ impl NativeVecEnv {
     /// the one in `scenario_toml`. `guidance_conditioned=False` is the NaviSTAR variant (fixed
     /// social distance 0.4 and speed 1.0 in features and reward). `randomize_guidance` is the chance
     /// that an episode's initial social distance, speed limit and norm are re-drawn. `reward` maps
-    /// weight names (see `RewardConfig`) to values.
+    /// weight names (see `RewardConfig`) to values. `scenario_mix` draws each episode's scene around
+    /// the scenario (`ScenarioMix`): a dict with `humans` (`[min, max]` pedestrians), `radius`
+    /// (`[min, max]` metres) and `user_probability` (chance a P2P episode has the user), each
+    /// defaulting to the scenario's own value (user: always).
     #[new]
     #[pyo3(signature = (n, task = "mixed", guidance_conditioned = true, randomize_guidance = 0.0,
-        autoreset = true, scenario_toml = None, reward = None))]
+        autoreset = true, scenario_toml = None, reward = None, scenario_mix = None))]
     fn new(
         n: usize,
         task: &str,
@@ -225,6 +262,7 @@ impl NativeVecEnv {
         autoreset: bool,
         scenario_toml: Option<&str>,
         reward: Option<HashMap<String, f64>>,
+        scenario_mix: Option<Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
         if n == 0 {
             return Err(PyValueError::new_err("n must be at least 1"));
@@ -238,9 +276,10 @@ impl NativeVecEnv {
             None => Scenario::default_circle(),
         };
         let config = EpisodeConfig {
-            scenario,
             task: TaskChoice::parse(task).map_err(PyValueError::new_err)?,
             conditioning: if guidance_conditioned { Conditioning::Guided } else { Conditioning::Fixed },
+            mix: scenario_mix.map(|d| scenario_mix_of(&d, &scenario)).transpose()?,
+            scenario,
             randomize_guidance,
             reward: reward_config(reward)?,
         };

@@ -350,6 +350,31 @@ impl Scenario {
         self
     }
 
+    /// A generated scenario whose crowd spans `radius` (circle radius or half the square's width)
+    /// instead of the file's. Named places and a fixed robot start or goal are scaled with it, so
+    /// that a sentence naming a landmark still points inside the arena; the explicit form is
+    /// returned unchanged.
+    pub fn with_radius(mut self, radius: f64) -> Self {
+        let Some(c) = self.crowd.as_mut() else { return self };
+        let scale = radius / c.radius;
+        c.radius = radius;
+        let scaled = |p: [f64; 2]| [p[0] * scale, p[1] * scale];
+        self.robot.start = self.robot.start.map(scaled);
+        self.robot.goal = self.robot.goal.map(scaled);
+        for p in self.landmarks.values_mut() {
+            *p = scaled(*p);
+        }
+        self
+    }
+
+    /// The scenario with or without its user (`user.present`); explicit scenes keep theirs.
+    pub fn with_user(mut self, present: bool) -> Self {
+        if self.crowd.is_some() {
+            self.user.present = present;
+        }
+        self
+    }
+
     pub fn is_generated(&self) -> bool {
         self.crowd.is_some()
     }
@@ -537,9 +562,118 @@ impl Scenario {
     }
 }
 
+/// A family of generated scenes around one scenario, for training across crowds and trips: each
+/// episode draws its number of pedestrians, the radius of its circle (with `robot.placement =
+/// "circle"` the robot's trip is the diameter, so radii of 2 to 9 m give trips of 4 to 18 m) and,
+/// where the task does not need one, whether the user is in the scene. Every draw comes from the
+/// generator it is given, so a seed gives the same scene. A count that cannot be placed on the
+/// drawn circle (too many people for its circumference) is the caller's to redraw
+/// (`Env::new` reports it as a placement error).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScenarioMix {
+    /// Pedestrians, not counting the user, uniform over `min..=max`.
+    pub humans: (usize, usize),
+    /// Crowd radius, metres, uniform over `[min, max]`.
+    pub radius: (f64, f64),
+    /// Chance that an episode whose task does not need a user (P2P) has one.
+    pub user_probability: f64,
+}
+
+impl ScenarioMix {
+    /// Refuses empty or reversed ranges, radii under the 2 m a generated scene needs, more than 256
+    /// pedestrians and a probability outside [0, 1].
+    pub fn validate(&self) -> Result<(), String> {
+        let (h0, h1) = self.humans;
+        let (r0, r1) = self.radius;
+        if h0 > h1 || h1 > 256 {
+            return Err(format!("humans range {h0}..={h1} must be ordered and at most 256"));
+        }
+        if !(r0.is_finite() && r1.is_finite() && (2.0..=r1).contains(&r0)) {
+            return Err(format!("radius range [{r0}, {r1}] must be finite, ordered and at least 2 m"));
+        }
+        if !(0.0..=1.0).contains(&self.user_probability) {
+            return Err(format!("user probability {} is not in [0, 1]", self.user_probability));
+        }
+        Ok(())
+    }
+
+    /// One episode's scenario: `base` (a generated scenario) with a drawn pedestrian count and
+    /// radius, and the user kept where `needs_user` (HF) or drawn with `user_probability` (a scene
+    /// without a user in the base stays without one). The explicit form is returned unchanged.
+    pub fn draw<R: rand::Rng>(&self, base: &Scenario, needs_user: bool, rng: &mut R) -> Scenario {
+        if base.crowd.is_none() {
+            return base.clone();
+        }
+        let humans = rng.random_range(self.humans.0..=self.humans.1);
+        let radius = if self.radius.1 > self.radius.0 {
+            rng.random_range(self.radius.0..=self.radius.1)
+        } else {
+            self.radius.0
+        };
+        let user = base.user.present && (needs_user || rng.random_bool(self.user_probability));
+        base.clone().with_humans(humans).with_radius(radius).with_user(user)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::SeedableRng;
+
+    fn mix() -> ScenarioMix {
+        ScenarioMix { humans: (0, 20), radius: (2.0, 9.0), user_probability: 0.5 }
+    }
+
+    #[test]
+    fn a_mix_draws_counts_radii_and_users_across_its_ranges() {
+        let base = Scenario::navistar();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let (mut counts, mut radii, mut users) = (Vec::new(), Vec::new(), 0);
+        for _ in 0..2000 {
+            let s = mix().draw(&base, false, &mut rng);
+            let c = s.crowd.as_ref().unwrap();
+            counts.push(c.humans);
+            radii.push(c.radius);
+            users += usize::from(s.user.present);
+            // Landmarks scale with the radius: the door sits at 8/9 of it.
+            assert!((s.landmarks["door"][1] - c.radius * 8.0 / 9.0).abs() < 1e-9);
+            assert_eq!(s.robot.placement, RobotPlacement::Circle);
+        }
+        assert_eq!(counts.iter().min(), Some(&0));
+        assert_eq!(counts.iter().max(), Some(&20));
+        assert!((0..=20).all(|n| counts.contains(&n)));
+        let (lo, hi) = radii.iter().fold((f64::MAX, f64::MIN), |(a, b), &r| (a.min(r), b.max(r)));
+        assert!((2.0..2.1).contains(&lo) && (8.9..=9.0).contains(&hi), "{lo} {hi}");
+        assert!((800..1200).contains(&users), "{users}");
+        // HF keeps the user; a base without one never gains one.
+        assert!((0..50).all(|_| mix().draw(&base, true, &mut rng).user.present));
+        let crowdnav = Scenario::crowdnav();
+        assert!((0..50).all(|_| !mix().draw(&crowdnav, false, &mut rng).user.present));
+    }
+
+    #[test]
+    fn a_mix_is_reproducible_and_checked() {
+        let base = Scenario::default_circle();
+        let draw = |seed| {
+            let s = mix().draw(&base, false, &mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
+            let c = s.crowd.as_ref().unwrap();
+            (c.humans, c.radius.to_bits(), s.user.present)
+        };
+        assert_eq!(draw(7), draw(7));
+        assert!(mix().validate().is_ok());
+        for bad in [
+            ScenarioMix { humans: (5, 2), ..mix() },
+            ScenarioMix { radius: (1.0, 9.0), ..mix() },
+            ScenarioMix { radius: (9.0, 2.0), ..mix() },
+            ScenarioMix { radius: (2.0, f64::NAN), ..mix() },
+            ScenarioMix { user_probability: 1.5, ..mix() },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+        }
+        let fixed = ScenarioMix { humans: (3, 3), radius: (4.0, 4.0), user_probability: 1.0 };
+        let s = fixed.draw(&base, false, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0));
+        assert_eq!((s.crowd.as_ref().unwrap().humans, s.crowd.as_ref().unwrap().radius), (3, 4.0));
+    }
 
     #[test]
     fn committed_scenarios_parse() {
