@@ -27,7 +27,7 @@ from torch import nn
 
 import crowdsim_py
 from crowdsim_py import F_G, F_H, F_R, H, N_MAX, CrowdEnv
-from model import RLNM, Agent
+from model import RLNM, Agent, load_agent_weights
 
 INPUTS = ("human", "mask", "robot", "guidance")
 OUTPUTS = ("action", "value")
@@ -47,7 +47,7 @@ def load_agent(path: Path):
     ckpt = torch.load(path, weights_only=False)
     cfg = ckpt["args"]
     agent = Agent(RLNM(H, N_MAX, F_H, F_R, F_G, cfg["d_model"], cfg["heads"]))
-    agent.load_state_dict(ckpt["agent"])
+    load_agent_weights(agent, ckpt["agent"])
     agent.eval()
     return agent, cfg, ckpt
 

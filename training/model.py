@@ -6,11 +6,18 @@
       spatial attention, across humans at the latest step (masked)                      -> X_S [B, N, d]
       cross-modal attention (CMAtten): X_S attends to X_T and X_T to X_S                 -> X_S', X_T'
     robot [B, F_R] -> robot token; guidance [B, F_G] -> guidance embedding (token)
-      fusion: the robot and guidance tokens cross-attend over [X_S'; X_T'] (masked)
+      fusion: the robot and guidance tokens cross-attend over [X_S'; X_T'; nobody] (masked)
       head: MLP over [fused robot, fused guidance, robot, guidance] -> action mean (tanh), value
 
-Attention masks use a large finite negative instead of -inf so a row with no human at all (an empty
-scene, a padded column) gives a finite average of zero vectors, never NaN, and exports to ONNX as is.
+The empty scene is defined in the network: the fusion's keys end with a learned "nobody" token
+(`nobody`, with its own learned score offset `nobody_logit`) that is never masked. With no human in
+view (every mask entry 0) the robot and guidance tokens attend to it alone, so the human stream
+contributes that token, not a softmax over padding; with humans in view it is one more key, which
+starts out nearly ignored (`NOBODY_LOGIT_INIT`) so that weights trained without it keep their
+function (`load_agent_weights` fills it in for such checkpoints). Attention masks use a large finite
+negative instead of -inf: a masked key's weight is exactly 0 in float32 (so padded rows change
+nothing), a row whose keys are all masked (a padded column's own temporal or spatial row, which
+nothing downstream attends to) stays finite, and the graph exports to ONNX as is.
 Kept separate from ppo.py so export.py and the parity fixtures build exactly the same module.
 
 `RLNM.forward` / `RLNM.features` are the network as exported. `RLNM.train_features` is the same
@@ -35,6 +42,11 @@ from torch.nn import functional as F
 
 NEG = -1e9
 HALF_LOG_2PI = 0.5 * math.log(2 * math.pi)
+# Score offset the "nobody" key starts with: against the scores of real humans (a few units) its
+# weight starts near e^-10, so a checkpoint trained without it behaves as before wherever someone is
+# in view; with no one in view it takes all the weight whatever the offset.
+NOBODY_LOGIT_INIT = -10.0
+NOBODY_KEYS = ("net.nobody", "net.nobody_logit")
 
 
 class Attention(nn.Module):
@@ -81,8 +93,8 @@ def mask_bias(mask: torch.Tensor) -> torch.Tensor:
 def columns_in_use(mask: torch.Tensor) -> int:
     """Human columns any scene in the batch holds at the latest step (at least one). Columns are the
     latest step's humans nearest first, so the rest are padding at every step: all zero, all masked,
-    all alike, and attention to them adds nothing (or, for an empty scene, the mean of identical
-    vectors, which one of them gives as well)."""
+    and attention to them adds nothing (their weight is exactly 0; an empty scene's fusion attends
+    to the "nobody" token alone)."""
     return max(1, int(mask[:, -1].sum(-1).max()))
 
 
@@ -155,6 +167,10 @@ class RLNM(nn.Module):
         nn.init.zeros_(self.mean.bias)
         nn.init.orthogonal_(self.value.weight, 1.0)
         nn.init.zeros_(self.value.bias)
+        # The fusion's always-present key: what the human stream says when no one is in view (made
+        # last, so that the other parameters draw their initial values as before it existed).
+        self.nobody = nn.Parameter(torch.zeros(1, 1, d_model))
+        self.nobody_logit = nn.Parameter(torch.full((1, 1, 1), NOBODY_LOGIT_INIT))
 
     def features(self, human, mask, robot, guidance):
         b, h, n, _ = human.shape
@@ -171,8 +187,8 @@ class RLNM(nn.Module):
         # Cross-modal fusion of the two views.
         x_s2 = self.cross_s(x_s, x_t, s_bias)
         x_t2 = self.cross_t(x_t, x_s, s_bias)
-        humans = torch.cat([x_s2, x_t2], dim=1)
-        h_bias = torch.cat([s_bias, s_bias], dim=-1)
+        humans = torch.cat([x_s2, x_t2, self.nobody.expand(b, 1, d)], dim=1)
+        h_bias = torch.cat([s_bias, s_bias, self.nobody_logit.expand(b, 1, 1)], dim=-1)
         r = self.robot_embed(robot)
         g = self.guidance_embed(guidance)
         queries = torch.stack([r, g], dim=1)  # [B, 2, d]
@@ -231,8 +247,10 @@ class RLNM(nn.Module):
         rt = self.robot_embed(robot)
         g = self.guidance_embed(guidance)
         queries = torch.stack([rt, g], dim=1)  # [B, 2, d]
-        humans = torch.cat([x_s2, x_t2], dim=1)
-        fused = _attend(self.fusion, f["fusion"], queries, humans, torch.cat([bias, bias], dim=1))
+        b = human.shape[0]
+        humans = torch.cat([x_s2, x_t2, self.nobody.expand(b, 1, d)], dim=1)
+        h_bias = torch.cat([bias, bias, self.nobody_logit.expand(b, 1, 1)], dim=1)
+        fused = _attend(self.fusion, f["fusion"], queries, humans, h_bias)
         return self.trunk(torch.cat([fused[:, 0], fused[:, 1], rt, g], dim=-1))
 
     def forward(self, human, mask, robot, guidance):
@@ -270,3 +288,14 @@ class Agent(nn.Module):
     def entropy(self) -> torch.Tensor:
         """Entropy of the policy (state independent), summed over the action axes."""
         return (0.5 + HALF_LOG_2PI + self.log_std.exp().log()).sum()
+
+
+def load_agent_weights(agent: Agent, state: dict) -> list[str]:
+    """Loads an `Agent` state dict; one written before the "nobody" token existed loads with the
+    token at its initial value (zeros, score offset `NOBODY_LOGIT_INIT`), which leaves the function
+    where anyone is in view as it was (to about e^-10) and defines it where no one is. Returns the
+    keys filled in that way; any other mismatch is an error."""
+    missing, unexpected = agent.load_state_dict(state, strict=False)
+    if unexpected or set(missing) - set(NOBODY_KEYS):
+        raise RuntimeError(f"checkpoint does not fit the network: missing {missing}, unexpected {unexpected}")
+    return list(missing)

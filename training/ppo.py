@@ -4,12 +4,17 @@ The environment is `crowdsim_py.VecCrowdEnv` (crowdsim stepped in Rust, features
 `crowdsim::features`, reward in the CrowdNav/DSRNN family, guidance from the episode's ground truth).
 The network is `model.RLNM`, computed through `RLNM.train_features` (the same function and gradients
 in fewer operations; `test_model.py`). A run writes into --run-dir: `checkpoint.pt` every --save-every updates
-(and at the end), `curve.csv` (one row per update), `curve.png`, `eval.json` (deterministic policy on
+(and at the end; with --keep-every also `checkpoint-<update>.pt` snapshots to choose from), `curve.csv` (one row per update), `curve.png`, `eval.json` (deterministic policy on
 held-out seeds) and `config.json`. `--resume` continues a run from its checkpoint, so a long training
 survives a killed shell. Export with `export.py`.
 
     python training/ppo.py --run-dir runs/rlnm --total-timesteps 3000000
     python training/ppo.py --run-dir runs/navistar --no-guidance-conditioned --total-timesteps 3000000
+
+`--humans MIN:MAX`, `--radius MIN:MAX` and `--user-probability P` train across crowds and trips: each
+episode draws its pedestrian count, its crowd radius (the robot's trip, with the robot on the circle)
+and, in P2P, whether the user is there (`crowdsim::scenario::ScenarioMix`); the held-out evaluation
+draws the same way.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from torch import nn
 
 import crowdsim_py
 from crowdsim_py import F_G, F_H, F_R, H, N_MAX, VecCrowdEnv
-from model import RLNM, Agent, columns_in_use
+from model import RLNM, Agent, columns_in_use, load_agent_weights
 
 KEYS = ("human", "mask", "robot", "guidance")
 
@@ -46,6 +51,13 @@ def parse_args(argv=None):
     a("--task", default="mixed", choices=["p2p", "hf", "mixed"], help="task of the training episodes")
     a("--scenario", default=None,
       help="scenario TOML file of the training (and evaluation) episodes; default: the simulator's circle crossing")
+    a("--humans", type=int_range, default=None, metavar="MIN:MAX",
+      help="draw each episode's pedestrians (not counting the user) from MIN..MAX (default: the scenario's count)")
+    a("--radius", type=float_range, default=None, metavar="MIN:MAX",
+      help="draw each episode's crowd radius in metres from [MIN, MAX]; with the robot on the circle its trip "
+           "is the diameter (default: the scenario's radius)")
+    a("--user-probability", type=float, default=None,
+      help="chance a P2P episode has the user in the scene (HF always has them; default: always)")
     a("--guidance-conditioned", action=argparse.BooleanOptionalAction, default=True,
       help="feed the guidance (SA-RLNM); --no-guidance-conditioned is NaviSTAR: fixed 0.4 m / 1.0 m/s")
     a("--randomize-guidance", type=float, default=0.7,
@@ -65,6 +77,8 @@ def parse_args(argv=None):
     a("--d-model", type=int, default=32, help="transformer width")
     a("--heads", type=int, default=1, help="attention heads (1 keeps the exported graph small: no reshapes)")
     a("--save-every", type=int, default=10, help="checkpoint every this many updates")
+    a("--keep-every", type=int, default=0,
+      help="also keep a copy of the checkpoint every this many updates, as checkpoint-<update>.pt (0: none)")
     a("--eval-episodes", type=int, default=50, help="held-out episodes per task evaluated at the end")
     a("--resume", action="store_true", help="continue from --run-dir/checkpoint.pt")
     a("--init-from", default=None,
@@ -72,6 +86,25 @@ def parse_args(argv=None):
     a("--reward", type=json.loads, default=None,
       help='reward weight overrides as JSON, e.g. \'{"collision": -20}\' (names: crowdsim-py RewardConfig)')
     return p.parse_args(argv)
+
+
+def int_range(text: str) -> list[int]:
+    """`MIN:MAX` (or one number) as [min, max]."""
+    lo, _, hi = text.partition(":")
+    return [int(lo), int(hi or lo)]
+
+
+def float_range(text: str) -> list[float]:
+    lo, _, hi = text.partition(":")
+    return [float(lo), float(hi or lo)]
+
+
+def scenario_mix(args) -> dict | None:
+    """The env's `scenario_mix` from --humans, --radius and --user-probability (None: no mix)."""
+    mix = {"humans": getattr(args, "humans", None), "radius": getattr(args, "radius", None),
+           "user_probability": getattr(args, "user_probability", None)}
+    mix = {k: v for k, v in mix.items() if v is not None}
+    return mix or None
 
 
 def git_commit() -> str:
@@ -96,7 +129,7 @@ def make_env(args, n, autoreset=True, task=None):
     return VecCrowdEnv(n, autoreset=autoreset, task=task or args.task,
                        guidance_conditioned=args.guidance_conditioned,
                        randomize_guidance=args.randomize_guidance, reward=args.reward,
-                       scenario_toml=scenario)
+                       scenario_toml=scenario, scenario_mix=scenario_mix(args))
 
 
 def main(argv=None):
@@ -125,8 +158,8 @@ def main(argv=None):
         np.random.set_state(ckpt["numpy_rng"])
         print(f"resumed {ckpt_path} at update {ckpt['update']}, step {global_step}")
     elif args.init_from:
-        agent.load_state_dict(torch.load(args.init_from, weights_only=False)["agent"])
-        print(f"initialised from the weights in {args.init_from}")
+        filled = load_agent_weights(agent, torch.load(args.init_from, weights_only=False)["agent"])
+        print(f"initialised from the weights in {args.init_from}" + (f" ({', '.join(filled)} new)" if filled else ""))
     (run / "config.json").write_text(json.dumps({**vars(args), "feature_spec": crowdsim_py.FEATURE_SPEC}, indent=2))
 
     env = make_env(args, args.num_envs)
@@ -237,6 +270,8 @@ def main(argv=None):
         if update % args.save_every == 0 or update == num_updates:
             save(ckpt_path, agent, optimizer, update, global_step, wall, args)
             plot(curve, run / "curve.png")
+        if args.keep_every and update % args.keep_every == 0:
+            save(run / f"checkpoint-{update:05d}.pt", agent, optimizer, update, global_step, wall, args)
 
     if args.eval_episodes > 0:
         result = evaluate_episodes(agent, args, args.eval_episodes)
@@ -254,7 +289,7 @@ def evaluate_episodes(agent: Agent, args, episodes: int, seed0: int = 1_000_000)
         scenario = Path(args.scenario).read_text() if getattr(args, "scenario", None) else None
         envs = [CrowdEnv(task=task, guidance_conditioned=args.guidance_conditioned,
                          randomize_guidance=args.randomize_guidance, reward=args.reward,
-                         scenario_toml=scenario) for _ in range(episodes)]
+                         scenario_toml=scenario, scenario_mix=scenario_mix(args)) for _ in range(episodes)]
         obs = [e.reset(seed=seed0 + i)[0] for i, e in enumerate(envs)]
         live = list(range(episodes))
         outcome, intr = {}, {}
