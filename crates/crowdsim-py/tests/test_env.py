@@ -1,6 +1,6 @@
 """The binding's contract, numpy + gymnasium only: shapes and dtypes of the policy input, determinism
-for a seed, the vector env replaying the single env's episodes, gymnasium's env checker, and refusals
-of bad input."""
+for a seed, the vector env replaying the single env's episodes, gymnasium's env checker, the scenario
+mix, and refusals of bad input."""
 
 import json
 
@@ -157,3 +157,22 @@ def test_stepping_a_finished_episode_is_an_error():
     assert done
     with pytest.raises(RuntimeError):
         env.step(np.zeros(2, np.float32))
+
+
+def test_a_scenario_mix_draws_each_episode_and_is_checked():
+    mix = {"humans": [0, 20], "radius": [2, 9], "user_probability": 0.0}
+    vec = VecCrowdEnv(256, task="p2p", scenario_mix=mix)
+    obs, _ = vec.reset(seed=3)
+    in_view = obs["mask"][:, -1].sum(-1)
+    assert (in_view == 0).any() and (in_view == N_MAX).any()
+    empty = np.flatnonzero(in_view == 0)[0]
+    assert (obs["human"][empty] == 0).all() and np.isfinite(obs["robot"][empty]).all()
+    # No user in these P2P scenes; the goal distance is the drawn diameter, 4 to 18 m.
+    trips = [np.linalg.norm(vec.raw_state(i)["robot"][[0, 1]] - vec.raw_state(i)["robot"][[5, 6]]) for i in range(256)]
+    assert min(trips) < 5.0 and max(trips) > 17.0
+    assert all(vec.raw_state(i)["humans"].shape[0] <= 20 for i in range(256))
+    again, _ = VecCrowdEnv(256, task="p2p", scenario_mix=mix).reset(seed=3)
+    np.testing.assert_array_equal(again["mask"], obs["mask"])
+    for bad in ({"humans": [5, 2]}, {"radius": [1, 9]}, {"user_probability": 2.0}, {"crowd": 3}, {"humans": [1]}):
+        with pytest.raises(ValueError):
+            VecCrowdEnv(2, scenario_mix=bad)

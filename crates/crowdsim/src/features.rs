@@ -387,6 +387,38 @@ mod tests {
     }
 
     #[test]
+    fn an_empty_scene_is_all_padding_and_people_who_left_view_leave_no_trace() {
+        // Nobody in view: every mask entry 0, every human entry 0, the robot's features as usual.
+        let mut hist = FeatureHistory::new(FeatureConfig::default());
+        hist.push(&obs(0.0, (0.0, 0.0), vec![])).unwrap();
+        let mut f = hist.encode(&p2p_goal(4.0, 0.0)).unwrap();
+        assert!(f.mask.iter().all(|m| *m == 0.0) && f.human.iter().all(|v| *v == 0.0));
+        assert!((f.robot[0] - 4.0).abs() < 1e-6 && f.robot.iter().chain(&f.guidance).all(|v| v.is_finite()));
+        assert_eq!(f.frame.axis, Vec2::new(1.0, 0.0));
+        // Written into a buffer that held someone before: overwritten to padding as well.
+        let mut crowded = FeatureHistory::new(FeatureConfig::default());
+        crowded.push(&obs(0.0, (0.0, 0.0), vec![human(1, 2.0, 0.0, 0.0, 0.0)])).unwrap();
+        let before = crowded.encode(&p2p_goal(4.0, 0.0)).unwrap();
+        assert_eq!(before.mask[(H - 1) * N_MAX], 1.0);
+        let (mut human_buf, mut mask_buf) = (before.human.clone(), before.mask.clone());
+        hist.encode_into(
+            &p2p_goal(4.0, 0.0),
+            FeatureSlices {
+                human: &mut human_buf,
+                mask: &mut mask_buf,
+                robot: &mut f.robot,
+                guidance: &mut f.guidance,
+            },
+        )
+        .unwrap();
+        assert_eq!((human_buf, mask_buf), (f.human.clone(), f.mask.clone()));
+        // Someone seen earlier who is out of view now is not in the columns at all.
+        crowded.push(&obs(0.25, (0.25, 0.0), vec![])).unwrap();
+        let after = crowded.encode(&p2p_goal(4.0, 0.0)).unwrap();
+        assert!(after.mask.iter().all(|m| *m == 0.0) && after.human.iter().all(|v| *v == 0.0));
+    }
+
+    #[test]
     fn only_the_nearest_n_max_humans_are_kept() {
         let mut hist = FeatureHistory::new(FeatureConfig::default());
         let humans: Vec<_> = (0..20).map(|i| human(i, 1.0 + i as f64, 0.0, 0.0, 0.0)).collect();

@@ -129,7 +129,10 @@ class VecCrowdEnv:
     Args: n; task ("p2p", "hf", "mixed": P2P on even seeds, HF on odd); guidance_conditioned (False:
     the NaviSTAR variant, fixed social distance 0.4 and speed 1.0 in features and reward);
     randomize_guidance (chance an episode's initial social distance, speed, norm are re-drawn);
-    scenario_toml (a scenario file's text; default circle crossing); reward (dict of weights).
+    scenario_toml (a scenario file's text; default circle crossing); reward (dict of weights);
+    scenario_mix (each episode's scene drawn around the scenario: a dict with `humans` [min, max]
+    pedestrians, `radius` [min, max] metres, `user_probability`, the chance a P2P episode has the user;
+    `crowdsim::scenario::ScenarioMix`).
     Env `i`'s `k`-th episode after `reset(seed)` runs seed `seed + i + k * n`.
     """
 
