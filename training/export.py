@@ -9,8 +9,8 @@ commit and the training config as JSON.
     python training/export.py --checkpoint runs/rlnm/checkpoint.pt --out models/rlnm.onnx
     python training/export.py --checkpoint ... --out ... --fixtures tests/fixtures/rlnm_parity.json
 
-The fixture file holds policy inputs taken from real env states (crowdsim_py, i.e. crowdsim::features)
-and the PyTorch outputs for them; the Rust parity test runs the same inputs through ONNX Runtime.
+The fixture file holds policy inputs taken from real env states (crowdsim_py, i.e. crowdsim::features),
+an empty scene (nobody in view) and a crowd of twenty among them, and the PyTorch outputs for them; the Rust parity test runs the same inputs through ONNX Runtime.
 """
 
 from __future__ import annotations
@@ -59,13 +59,20 @@ def git_commit() -> str:
         return "unknown"
 
 
-def sample_inputs(cfg, seeds=(0, 1, 2, 3), at_steps=(0, 2, 6), agent: Agent | None = None):
+# Scenes the fixtures add to the default ones (seed, task, scenario_mix): nobody in view at all,
+# and twenty pedestrians (every column in use).
+EXTRA_SCENES = ((10, "p2p", {"humans": [0, 0], "user_probability": 0.0}), (11, "hf", {"humans": [20, 20]}))
+
+
+def sample_inputs(cfg, seeds=(0, 1, 2, 3), at_steps=(0, 2, 6), agent: Agent | None = None, extra=()):
     """Policy inputs from real episodes: for each seed, the observations at `at_steps` while the
-    (deterministic) policy drives, so the states look like those the server will see."""
+    (deterministic) policy drives, so the states look like those the server will see; `extra` adds
+    `EXTRA_SCENES`-like (seed, task, scenario_mix) episodes."""
     batch = {k: [] for k in INPUTS}
-    for seed in seeds:
-        env = CrowdEnv(task="p2p" if seed % 2 == 0 else "hf", guidance_conditioned=cfg["guidance_conditioned"],
-                       randomize_guidance=1.0)
+    scenes = [(seed, "p2p" if seed % 2 == 0 else "hf", None) for seed in seeds] + list(extra)
+    for seed, task, mix in scenes:
+        env = CrowdEnv(task=task, guidance_conditioned=cfg["guidance_conditioned"], randomize_guidance=1.0,
+                       scenario_mix=mix)
         obs, _ = env.reset(seed=seed)
         for t in range(max(at_steps) + 1):
             if t in at_steps:
@@ -139,7 +146,7 @@ def main():
     agent, cfg, ckpt = load_agent(Path(args.checkpoint))
     cfg = {**cfg, "global_step": ckpt["global_step"], "updates": ckpt["update"], "wall_s": round(ckpt["wall_s"], 1)}
     meta = export(agent, cfg, Path(args.out))
-    inputs = sample_inputs(cfg, agent=agent)
+    inputs = sample_inputs(cfg, agent=agent, extra=EXTRA_SCENES)
     err = check_with_onnxruntime(Path(args.out), agent, inputs)
     print(f"wrote {args.out} ({Path(args.out).stat().st_size} bytes), onnxruntime vs torch max |diff| = {err:.2e}")
     print({k: v for k, v in meta.items() if k != "config"})

@@ -297,7 +297,13 @@ def test_the_exported_graph_gives_the_empty_and_the_crowded_scene(tmp_path):
     assert nodes <= 160, nodes  # sized for batch-1 inference: the graph stays small
     sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
     obs = with_garbage_in_padding(empty_and_crowded())
-    for rows in (slice(0, 1), slice(0, 4), slice(0, 16)):
+    fixture = export.sample_inputs(cfg, seeds=(0,), at_steps=(0, 2), agent=agent, extra=export.EXTRA_SCENES)
+    masks = fixture["mask"][:, -1].sum(-1)
+    assert (masks == 0).any() and (masks == N_MAX).any(), masks  # the parity fixture's empty and full scenes
+    fixture = {k: torch.from_numpy(v) for k, v in fixture.items()}
+    for rows in (slice(0, 1), slice(0, 4), slice(0, 16), "fixture"):
+        if rows == "fixture":
+            obs, rows = fixture, slice(None)
         feed = {k: obs[k][rows].numpy() for k in export.INPUTS}
         got = sess.run(list(export.OUTPUTS), feed)
         with torch.no_grad():
