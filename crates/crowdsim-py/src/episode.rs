@@ -349,7 +349,12 @@ mod tests {
     fn a_mix_gives_empty_scenes_crowds_of_twenty_long_and_short_trips_with_and_without_the_user() {
         let mut c = cfg(TaskChoice::Mixed, 0.0);
         c.scenario = Scenario::navistar();
-        c.mix = Some(ScenarioMix { humans: (0, 20), radius: (2.0, 9.0), user_probability: 0.5 });
+        c.mix = Some(ScenarioMix {
+            humans: (0, 20),
+            radius: (2.0, 9.0),
+            user_probability: 0.5,
+            humans_per_metre: Some(20.0 / 9.0),
+        });
         let (mut counts, mut trips, mut p2p_users) = (Vec::new(), Vec::new(), Vec::new());
         for seed in 0..300u64 {
             let mut ep = TrainingEpisode::start(&c, seed).unwrap();

@@ -79,6 +79,7 @@ fn scenario_mix_of(d: &Bound<'_, PyDict>, base: &Scenario) -> PyResult<ScenarioM
         humans: (crowd.humans, crowd.humans),
         radius: (crowd.radius, crowd.radius),
         user_probability: 1.0,
+        humans_per_metre: None,
     };
     for (key, value) in d.iter() {
         let key: String = key.extract()?;
@@ -86,9 +87,10 @@ fn scenario_mix_of(d: &Bound<'_, PyDict>, base: &Scenario) -> PyResult<ScenarioM
             "humans" => mix.humans = pair(&key, value.extract()?)?,
             "radius" => mix.radius = pair(&key, value.extract()?)?,
             "user_probability" => mix.user_probability = value.extract()?,
+            "humans_per_metre" => mix.humans_per_metre = value.extract()?,
             other => {
                 return Err(PyValueError::new_err(format!(
-                    "unknown scenario_mix key `{other}` (humans, radius, user_probability)"
+                    "unknown scenario_mix key `{other}` (humans, radius, user_probability, humans_per_metre)"
                 )));
             }
         }
@@ -249,8 +251,9 @@ impl NativeVecEnv {
     /// that an episode's initial social distance, speed limit and norm are re-drawn. `reward` maps
     /// weight names (see `RewardConfig`) to values. `scenario_mix` draws each episode's scene around
     /// the scenario (`ScenarioMix`): a dict with `humans` (`[min, max]` pedestrians), `radius`
-    /// (`[min, max]` metres) and `user_probability` (chance a P2P episode has the user), each
-    /// defaulting to the scenario's own value (user: always).
+    /// (`[min, max]` metres), `user_probability` (chance a P2P episode has the user) and
+    /// `humans_per_metre` (a cap on the count by the drawn radius), each defaulting to the
+    /// scenario's own value (user: always; no cap).
     #[new]
     #[pyo3(signature = (n, task = "mixed", guidance_conditioned = true, randomize_guidance = 0.0,
         autoreset = true, scenario_toml = None, reward = None, scenario_mix = None))]

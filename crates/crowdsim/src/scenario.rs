@@ -566,9 +566,11 @@ impl Scenario {
 /// episode draws its number of pedestrians, the radius of its circle (with `robot.placement =
 /// "circle"` the robot's trip is the diameter, so radii of 2 to 9 m give trips of 4 to 18 m) and,
 /// where the task does not need one, whether the user is in the scene. Every draw comes from the
-/// generator it is given, so a seed gives the same scene. A count that cannot be placed on the
-/// drawn circle (too many people for its circumference) is the caller's to redraw
-/// (`Env::new` reports it as a placement error).
+/// generator it is given, so a seed gives the same scene. The count is drawn first; with
+/// `humans_per_metre` the radius is then drawn from those that hold it at that density or less
+/// (20 people on a 2 m circle is a crush no policy can cross, and teaches it to hang back). A count
+/// that still cannot be placed on the drawn circle is the caller's to redraw (`Env::new` reports it
+/// as a placement error).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScenarioMix {
     /// Pedestrians, not counting the user, uniform over `min..=max`.
@@ -577,6 +579,10 @@ pub struct ScenarioMix {
     pub radius: (f64, f64),
     /// Chance that an episode whose task does not need a user (P2P) has one.
     pub user_probability: f64,
+    /// At most this many pedestrians per metre of radius: the radius is drawn from
+    /// `[max(radius.0, humans / humans_per_metre), radius.1]`; absent: from the whole range. The
+    /// paper's setting has 10 / 9 m = 1.1.
+    pub humans_per_metre: Option<f64>,
 }
 
 impl ScenarioMix {
@@ -594,6 +600,11 @@ impl ScenarioMix {
         if !(0.0..=1.0).contains(&self.user_probability) {
             return Err(format!("user probability {} is not in [0, 1]", self.user_probability));
         }
+        if let Some(c) = self.humans_per_metre
+            && !(c.is_finite() && c > 0.0)
+        {
+            return Err(format!("humans per metre {c} must be a positive finite number"));
+        }
         Ok(())
     }
 
@@ -605,11 +616,11 @@ impl ScenarioMix {
             return base.clone();
         }
         let humans = rng.random_range(self.humans.0..=self.humans.1);
-        let radius = if self.radius.1 > self.radius.0 {
-            rng.random_range(self.radius.0..=self.radius.1)
-        } else {
-            self.radius.0
+        let least = match self.humans_per_metre {
+            Some(c) => (humans as f64 / c).clamp(self.radius.0, self.radius.1),
+            None => self.radius.0,
         };
+        let radius = if self.radius.1 > least { rng.random_range(least..=self.radius.1) } else { least };
         let user = base.user.present && (needs_user || rng.random_bool(self.user_probability));
         base.clone().with_humans(humans).with_radius(radius).with_user(user)
     }
@@ -621,7 +632,29 @@ mod tests {
     use rand::SeedableRng;
 
     fn mix() -> ScenarioMix {
-        ScenarioMix { humans: (0, 20), radius: (2.0, 9.0), user_probability: 0.5 }
+        ScenarioMix { humans: (0, 20), radius: (2.0, 9.0), user_probability: 0.5, humans_per_metre: None }
+    }
+
+    #[test]
+    fn a_density_cap_keeps_big_crowds_on_big_circles() {
+        let base = Scenario::navistar();
+        let capped = ScenarioMix { humans_per_metre: Some(20.0 / 9.0), ..mix() };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let mut most = 0;
+        for _ in 0..2000 {
+            let s = capped.draw(&base, false, &mut rng);
+            let c = s.crowd.as_ref().unwrap();
+            assert!(c.humans as f64 <= 20.0 / 9.0 * c.radius + 1e-9, "{} on {}", c.humans, c.radius);
+            if c.humans == 20 {
+                assert_eq!(c.radius, 9.0);
+            }
+            most = most.max(c.humans);
+        }
+        assert_eq!(most, 20, "the count stays uniform: twenty people come, on the 9 m circle");
+        // A density the range cannot meet takes its largest radius.
+        let sparse = ScenarioMix { humans: (5, 20), humans_per_metre: Some(0.1), ..mix() };
+        assert!((0..50).all(|_| sparse.draw(&base, false, &mut rng).crowd.unwrap().radius == 9.0));
+        assert!(ScenarioMix { humans_per_metre: Some(0.0), ..mix() }.validate().is_err());
     }
 
     #[test]
@@ -670,7 +703,8 @@ mod tests {
         ] {
             assert!(bad.validate().is_err(), "{bad:?}");
         }
-        let fixed = ScenarioMix { humans: (3, 3), radius: (4.0, 4.0), user_probability: 1.0 };
+        let fixed =
+            ScenarioMix { humans: (3, 3), radius: (4.0, 4.0), user_probability: 1.0, humans_per_metre: None };
         let s = fixed.draw(&base, false, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0));
         assert_eq!((s.crowd.as_ref().unwrap().humans, s.crowd.as_ref().unwrap().radius), (3, 4.0));
     }
