@@ -11,9 +11,9 @@ survives a killed shell. Export with `export.py`.
     python training/ppo.py --run-dir runs/rlnm --total-timesteps 3000000
     python training/ppo.py --run-dir runs/navistar --no-guidance-conditioned --total-timesteps 3000000
 
-`--humans MIN:MAX`, `--radius MIN:MAX` and `--user-probability P` train across crowds and trips: each
-episode draws its pedestrian count, its crowd radius (the robot's trip, with the robot on the circle)
-and, in P2P, whether the user is there (`crowdsim::scenario::ScenarioMix`); the held-out evaluation
+`--humans MIN:MAX`, `--radius MIN:MAX`, `--user-probability P` and `--humans-per-metre C` train across
+crowds and trips: each episode draws its crowd radius (the robot's trip, with the robot on the circle),
+its pedestrian count (at most C per metre of that radius) and, in P2P, whether the user is there (`crowdsim::scenario::ScenarioMix`); the held-out evaluation
 draws the same way.
 """
 
@@ -58,6 +58,8 @@ def parse_args(argv=None):
            "is the diameter (default: the scenario's radius)")
     a("--user-probability", type=float, default=None,
       help="chance a P2P episode has the user in the scene (HF always has them; default: always)")
+    a("--humans-per-metre", type=float, default=None,
+      help="cap each episode's pedestrians at this many per metre of its drawn radius (default: no cap)")
     a("--guidance-conditioned", action=argparse.BooleanOptionalAction, default=True,
       help="feed the guidance (SA-RLNM); --no-guidance-conditioned is NaviSTAR: fixed 0.4 m / 1.0 m/s")
     a("--randomize-guidance", type=float, default=0.7,
@@ -102,7 +104,8 @@ def float_range(text: str) -> list[float]:
 def scenario_mix(args) -> dict | None:
     """The env's `scenario_mix` from --humans, --radius and --user-probability (None: no mix)."""
     mix = {"humans": getattr(args, "humans", None), "radius": getattr(args, "radius", None),
-           "user_probability": getattr(args, "user_probability", None)}
+           "user_probability": getattr(args, "user_probability", None),
+           "humans_per_metre": getattr(args, "humans_per_metre", None)}
     mix = {k: v for k, v in mix.items() if v is not None}
     return mix or None
 

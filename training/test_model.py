@@ -315,8 +315,9 @@ def test_the_exported_graph_gives_the_empty_and_the_crowded_scene(tmp_path):
 
 def test_the_scenario_mix_reaches_the_trainers_envs():
     args = ppo.parse_args(["--scenario", str(HERE.parent / "scenarios" / "navistar.toml"), "--humans", "0:20",
-                           "--radius", "2:9", "--user-probability", "0.5"])
-    assert ppo.scenario_mix(args) == {"humans": [0, 20], "radius": [2.0, 9.0], "user_probability": 0.5}
+                           "--radius", "2:9", "--user-probability", "0.5", "--humans-per-metre", "2.25"])
+    assert ppo.scenario_mix(args) == {"humans": [0, 20], "radius": [2.0, 9.0], "user_probability": 0.5,
+                                      "humans_per_metre": 2.25}
     assert ppo.scenario_mix(ppo.parse_args([])) is None
     env = ppo.make_env(args, 512)  # an empty scene is P2P (half), no user (half), no pedestrian (1/21)
     obs, _ = env.reset(seed=5)
