@@ -255,6 +255,7 @@ impl NativeVecEnv {
     /// `humans_per_metre` (a cap on the count by the drawn radius), each defaulting to the
     /// scenario's own value (user: always; no cap).
     #[new]
+    #[allow(clippy::too_many_arguments)] // Python's keyword arguments, one each
     #[pyo3(signature = (n, task = "mixed", guidance_conditioned = true, randomize_guidance = 0.0,
         autoreset = true, scenario_toml = None, reward = None, scenario_mix = None))]
     fn new(
