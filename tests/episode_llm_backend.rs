@@ -1,7 +1,9 @@
 //! An episode chooses its language backend at creation: on a server whose default is an
 //! OpenAI-compatible model (a scripted one on 127.0.0.1 here), an episode created with
 //! `"llm": "offline"` gets the offline parser, planner and scorer, and one created without it talks
-//! to the model for its parser and its LNM; every call is stored.
+//! to the model for its parser and its LNM; every call is stored. The parser there is grammar
+//! first, so the sentences here are ones the grammar cannot read whole (with the numbers the
+//! scripted model answers written in them, so its answer is grounded in the words).
 
 mod common;
 #[path = "support/scripted_llm.rs"]
@@ -52,7 +54,7 @@ async fn each_episode_gets_the_language_backend_it_asked_for() {
     let srv = server_on(&llm, |_| {}).await;
     let episode = |llm: Option<&str>| {
         let mut body = json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "sa-lnm",
-                              "mode": "lockstep", "request": "keep a bit more distance"});
+                              "mode": "lockstep", "request": "the kids here are small, 1.2 would be kind"});
         if let Some(l) = llm {
             body["llm"] = json!(l);
         }
@@ -82,7 +84,7 @@ async fn each_episode_gets_the_language_backend_it_asked_for() {
     store.close().await;
 }
 
-/// A parser that takes 150 ms per sentence, alternating 1.2 m and 0.9 m.
+/// A parser that takes 150 ms per sentence, alternating 1.2 m and 0.9 m (sentences naming both).
 fn slow_parser(body: &Value, n: usize) -> Reply {
     assert_eq!(body["response_format"]["json_schema"]["name"], "guidance_patch");
     let metres = if n.is_multiple_of(2) { 1.2 } else { 0.9 };
@@ -100,13 +102,14 @@ async fn an_observation_after_a_socket_feedback_waits_for_the_slow_parser() {
     // The opening request is the model's first sentence (1.2 m).
     let (id, token, created) = srv
         .create(json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca",
-                       "request": "keep some distance"}))
+                       "request": "the kids want 1.2 or 0.9 between us"}))
         .await;
     assert_eq!(created["guidance"]["social_distance_m"], 1.2);
     let opened = created["guidance"]["version"].as_u64().unwrap();
     let mut ws = srv.ws(&id, &token).await;
     for round in 0..4u64 {
-        common::send(&mut ws, &json!({"type": "feedback", "text": "keep a different distance"})).await;
+        common::send(&mut ws, &json!({"type": "feedback", "text": "the kids want 1.2 or 0.9 between us"}))
+            .await;
         common::send(&mut ws, &common::observation(round as f64 * 0.25, 2)).await;
         let first = common::next_frame(&mut ws).await;
         assert_eq!(first["type"], "guidance", "round {round}: the command waited for the sentence: {first}");
@@ -127,7 +130,8 @@ async fn socket_sentences_refused_as_busy_are_counted_as_rejected_frames() {
     let mut ws = srv.ws(&id, &token).await;
     // One sentence is interpreted (150 ms), one waits, the rest are refused.
     for _ in 0..5 {
-        common::send(&mut ws, &json!({"type": "feedback", "text": "keep a different distance"})).await;
+        common::send(&mut ws, &json!({"type": "feedback", "text": "the kids want 1.2 or 0.9 between us"}))
+            .await;
     }
     let (mut busy, mut answered) = (0, 0);
     while busy + answered < 5 {

@@ -17,7 +17,8 @@ start = [20.0, 20.0]
 goal = [20.0, 20.0]
 "#;
 
-/// A "model" that understands the one request and always walks north.
+/// A "model" that would understand the one request (the grammar reads it first) and always walks
+/// north.
 fn script(body: &Value, _: usize) -> Reply {
     let schema = body["response_format"]["json_schema"]["name"].as_str().unwrap_or_default();
     let content = match schema {
@@ -57,7 +58,8 @@ async fn sa_lnm_runs_on_an_openai_compatible_backend() {
         .iter()
         .map(|r| r.body["response_format"]["json_schema"]["name"].as_str().unwrap_or_default().to_string())
         .collect();
-    assert_eq!(schemas[0], "guidance_patch", "the request is parsed first");
+    // The grammar reads every sentence the simulator says, so the model is asked none of them.
+    assert!(!schemas.iter().any(|s| s == "guidance_patch"), "{schemas:?}");
     assert!(schemas.iter().filter(|s| *s == "lnm_velocity").count() >= 5, "{schemas:?}");
     assert!(received.iter().all(|r| r.body["model"] == "scripted"));
 }

@@ -7,8 +7,15 @@
 #[path = "support/parse_context.rs"]
 mod parse_context;
 
+use std::sync::Arc;
+use std::time::Duration;
+
 use crowdsim::{Guidance, GuidancePatch};
 use parse_context::{USER, hf, landmarks, observation, p2p, parse_with, with};
+use salm::guidance::grammar_first::GrammarFirst;
+use salm::guidance::openai::OpenAiParser;
+use salm::guidance::{GuidanceParser, ParseContext, ParseOutcome};
+use salm::llm::{BackendPreset, LlmClient, LlmConfig, NoopSink, Prompts};
 use serde::Deserialize;
 
 /// The share of the set that must be read right: the measured score, 154 of 155. The one sentence
@@ -70,6 +77,11 @@ impl Sentence {
     fn misread(&self) -> Option<String> {
         let obs = observation(USER);
         let out = parse_with(&self.text, &self.current(), &landmarks(), &[], self.sees_user.then_some(&obs));
+        self.judge(&out)
+    }
+
+    /// `misread` for what any parser answered.
+    fn judge(&self, out: &ParseOutcome) -> Option<String> {
         let not_understood = out.understood.starts_with("Not understood");
         if same(&out.patch, &self.expect) && self.understood.is_none_or(|u| u != not_understood) {
             return None;
@@ -79,6 +91,23 @@ impl Sentence {
             "`{}`\n   expected {:?}\n   got      {:?} ({}){note}",
             self.text, self.expect, out.patch, out.understood
         ))
+    }
+
+    /// What `parser` makes of the sentence, in the same episode.
+    async fn read_by(&self, parser: &dyn GuidanceParser) -> ParseOutcome {
+        let obs = observation(USER);
+        let marks = landmarks();
+        let ctx =
+            ParseContext { landmarks: &marks, history: &[], observation: self.sees_user.then_some(&obs) };
+        match parser.parse(&self.text, &self.current(), ctx).await {
+            Ok(out) => out,
+            Err(e) => ParseOutcome {
+                patch: GuidancePatch::default(),
+                understood: format!("Not understood: {e}"),
+                clamped: vec![],
+                answered_by: "none",
+            },
+        }
     }
 }
 
@@ -122,4 +151,57 @@ fn every_expected_patch_is_a_valid_change_of_its_start() {
         let (next, _) = s.current().apply(&s.expect).unwrap_or_else(|e| panic!("`{}`: {e}", s.text));
         next.validate().unwrap_or_else(|e| panic!("`{}`: {e}", s.text));
     }
+}
+
+/// The same set read by SmolLM2-135M under llama.cpp (`SALM_TEST_LLM`, see tests/real_llm.rs):
+/// grammar first, then the model for what the grammar leaves unread, must score at least what the
+/// grammar alone scores. With `SALM_SENTENCES_MODEL_ALONE=1` the model alone reads every sentence
+/// too (about ten minutes on two cores), for docs/results.md. Without `SALM_TEST_LLM` it says so and
+/// passes, unless `SALM_REQUIRE_LLM=1`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_a_real_model_the_set_is_read_at_least_as_well_as_by_the_grammar() {
+    let url = match std::env::var("SALM_TEST_LLM") {
+        Ok(url) if !url.is_empty() => url,
+        _ if std::env::var("SALM_REQUIRE_LLM").as_deref() == Ok("1") => {
+            panic!("SALM_REQUIRE_LLM=1 but SALM_TEST_LLM names no model server")
+        }
+        _ => {
+            eprintln!("sentence set with a real model: not run (set SALM_TEST_LLM to a llama.cpp /v1 URL)");
+            return;
+        }
+    };
+    let mut cfg = LlmConfig::for_preset(BackendPreset::Llamacpp, "smollm2");
+    cfg.base_url = url;
+    let client = Arc::new(LlmClient::new(cfg.clone(), Arc::new(NoopSink)).unwrap());
+    let model: Arc<dyn GuidanceParser> = Arc::new(OpenAiParser::new(client, Arc::new(Prompts::embedded())));
+    let both = GrammarFirst::new(model.clone(), cfg.deadline);
+    let set = sentences();
+    let grammar_right = set.iter().filter(|s| s.misread().is_none()).count();
+    let mut both_wrong = Vec::new();
+    let mut asked = 0;
+    for s in &set {
+        let out = s.read_by(&both).await;
+        if !out.understood.ends_with("[grammar]") {
+            asked += 1;
+        }
+        both_wrong.extend(s.judge(&out));
+    }
+    let both_right = set.len() - both_wrong.len();
+    println!(
+        "sentence set: grammar {grammar_right}/{n}, grammar then model {both_right}/{n} (the model asked about {asked})",
+        n = set.len()
+    );
+    if std::env::var("SALM_SENTENCES_MODEL_ALONE").as_deref() == Ok("1") {
+        let mut right = 0;
+        for s in &set {
+            let out = tokio::time::timeout(Duration::from_secs(30), s.read_by(model.as_ref())).await;
+            right += usize::from(out.is_ok_and(|out| s.judge(&out).is_none()));
+        }
+        println!("sentence set: model alone {right}/{}", set.len());
+    }
+    assert!(
+        both_right >= grammar_right,
+        "grammar then model read {both_right}, the grammar alone {grammar_right}; misread:\n{}",
+        both_wrong.join("\n")
+    );
 }

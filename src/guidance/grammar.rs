@@ -76,17 +76,87 @@ enum Tok {
     Goal(usize),
 }
 
-/// The commands in `text`, in the order they appear.
-pub fn read(text: &str, landmarks: &BTreeMap<String, Point>) -> Vec<Intent> {
+/// What the grammar made of a sentence: its commands, and the clauses it could not read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Reading {
+    pub intents: Vec<Intent>,
+    /// Clauses that hold words the grammar has no rule for and gave no command: not a question,
+    /// not a negation, not only courtesy or filler words ("thanks", "ok robot"). Each is its words
+    /// as the grammar saw them (lower case, numbers with their units). Empty when the sentence was
+    /// read completely.
+    pub unread: Vec<String>,
+    /// Every number written in the sentence, lengths in metres and speeds in m/s once a unit was
+    /// read ("150 cm" is 1.5), for checking what another reader claims the sentence says.
+    pub numbers: Vec<f64>,
+}
+
+/// The commands in `text`, in the order they appear, and which clauses were left unread.
+pub fn read_all(text: &str, landmarks: &BTreeMap<String, Point>) -> Reading {
     let toks = corrections(number_words(lex(text)));
     let mut goals = Vec::new();
     let toks = places(toks, landmarks, &mut goals);
     let toks = coordinates(units(toks), &mut goals);
-    sentences(&toks)
-        .into_iter()
-        .flat_map(|(s, asks)| clauses(s).into_iter().map(move |c| (c, asks)))
-        .flat_map(|(c, asks)| clause(c, &goals, asks))
-        .collect()
+    let numbers = toks
+        .iter()
+        .filter_map(|t| match t {
+            Tok::Num(x) | Tok::Qty(x, _) => Some(*x),
+            Tok::Goal(i) => match &goals[*i] {
+                GoalRef::Coords(p) => Some(p.x),
+                GoalRef::Place { .. } => None,
+            },
+            _ => None,
+        })
+        .chain(goals.iter().filter_map(|g| if let GoalRef::Coords(p) = g { Some(p.y) } else { None }))
+        .collect();
+    let mut reading = Reading { intents: Vec::new(), unread: Vec::new(), numbers };
+    for (s, asks) in sentences(&toks) {
+        for c in clauses(s) {
+            let intents = clause(c, &goals, asks);
+            if intents.is_empty() && !asks && !c.iter().all(courtesy) && !negated(c) {
+                reading.unread.push(clause_text(c, &goals));
+            }
+            reading.intents.extend(intents);
+        }
+    }
+    reading
+}
+
+/// Words that carry no command on their own: greetings, courtesy, fillers, the robot addressed.
+const COURTESY: &[&str] = &[
+    "please", "pls", "plz", "thanks", "thank", "thx", "ty", "you", "ok", "okay", "hey", "hi", "hello",
+    "robot", "buddy", "now", "so", "well", "um", "uh", "er", "oh", "great", "good", "cool", "sure", "yes",
+    "yeah", "alright", "right", "just", "sorry", "kindly", "again", "a", "the", "lot", "much", "very",
+];
+
+fn courtesy(t: &Tok) -> bool {
+    match t {
+        Tok::Word(w) => COURTESY.contains(&w.as_str()),
+        Tok::Punct(_) => true,
+        _ => false,
+    }
+}
+
+fn negated(c: &[Tok]) -> bool {
+    c.iter().any(|t| matches!(t, Tok::Word(w) if NEGATIONS.contains(&w.as_str()) || w == "no"))
+}
+
+/// A clause's tokens as words again, for asking about it.
+fn clause_text(c: &[Tok], goals: &[GoalRef]) -> String {
+    let words: Vec<String> = c
+        .iter()
+        .filter_map(|t| match t {
+            Tok::Word(w) => Some(w.clone()),
+            Tok::Num(x) => Some(format!("{x}")),
+            Tok::Qty(x, Unit::Length) => Some(format!("{x} m")),
+            Tok::Qty(x, Unit::Speed) => Some(format!("{x} m/s")),
+            Tok::Goal(i) => Some(match &goals[*i] {
+                GoalRef::Coords(p) => format!("({}, {})", p.x, p.y),
+                GoalRef::Place { name, .. } => name.clone(),
+            }),
+            Tok::Punct(_) => None,
+        })
+        .collect();
+    words.join(" ")
 }
 
 fn lex(text: &str) -> Vec<Tok> {
@@ -755,7 +825,7 @@ mod tests {
     use super::*;
 
     fn read_plain(text: &str) -> Vec<Intent> {
-        read(text, &BTreeMap::new())
+        read_all(text, &BTreeMap::new()).intents
     }
 
     #[test]

@@ -7,8 +7,11 @@
 //! `crowdsim::guidance`, and every clamp is reported in `ParseOutcome::clamped`.
 
 mod grammar;
+pub mod grammar_first;
 pub mod offline;
 pub mod openai;
+
+pub use grammar::Reading;
 
 use std::collections::BTreeMap;
 
@@ -40,6 +43,8 @@ pub struct Applied {
     pub clamped: Vec<Clamp>,
     /// Why nothing changed, when the parser failed or proposed a value the guidance refuses.
     pub error: Option<String>,
+    /// Which reader answered (`ParseOutcome::answered_by`); the parser's name when it failed.
+    pub answered_by: &'static str,
 }
 
 /// Parse, apply, and refuse: the one way a sentence changes guidance, in the server and in the
@@ -62,12 +67,13 @@ pub async fn apply_sentence(
         tracing::error!(parser = parser.name(), panic = %why, "the guidance parser panicked");
         Err(ParseError::Backend(format!("the parser stopped unexpectedly ({why})")))
     });
-    let unchanged = |understood: String, clamped, error: String| Applied {
+    let unchanged = |understood: String, clamped, error: String, answered_by| Applied {
         next: current.clone(),
         changed: vec![],
         understood,
         clamped,
         error: Some(error),
+        answered_by,
     };
     match parsed {
         Ok(outcome) => match current.apply(&outcome.patch) {
@@ -77,12 +83,14 @@ pub async fn apply_sentence(
                 understood: outcome.understood,
                 clamped: outcome.clamped,
                 error: None,
+                answered_by: outcome.answered_by,
             },
             // The parser promised in-range values; if one slips through it is refused whole.
             Err(e) => unchanged(
                 format!("Not understood: the parser proposed an invalid value ({e}); nothing changed."),
                 outcome.clamped,
                 e.to_string(),
+                outcome.answered_by,
             ),
         },
         Err(e) => {
@@ -91,6 +99,7 @@ pub async fn apply_sentence(
                 "Not understood: the guidance parser failed; nothing changed.".into(),
                 vec![],
                 e.to_string(),
+                parser.name(),
             )
         }
     }
@@ -172,6 +181,9 @@ pub struct ParseOutcome {
     /// A short sentence for the user: what was understood, or that nothing was.
     pub understood: String,
     pub clamped: Vec<Clamp>,
+    /// Which reader's answer this is, as stored with the feedback: `grammar`, `model` or
+    /// `grammar+model` (`grammar_first`).
+    pub answered_by: &'static str,
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -119,7 +119,7 @@ use crowdsim::guidance::{
 use crowdsim::language::{CLOSER_M, FOLLOW_STEP_M, MORE_ROOM_M, effective_patch, scaled, shifted};
 use crowdsim::{Guidance, GuidancePatch, Point, Task, guidance::Field};
 
-use super::grammar::{Change, GoalRef, Intent, Whom, read};
+use super::grammar::{Change, GoalRef, Intent, Reading, Whom, read_all};
 use super::{Clamp, GuidanceParser, ParseContext, ParseError, ParseOutcome};
 
 /// The grammar above, behind the `GuidanceParser` trait.
@@ -133,7 +133,18 @@ impl OfflineParser {
 
     /// The same as `GuidanceParser::parse`, synchronously: it never waits on anything.
     pub fn parse_now(&self, text: &str, current: &Guidance, ctx: ParseContext<'_>) -> ParseOutcome {
-        let intents = read(text, ctx.landmarks);
+        self.parse_reading(text, current, ctx).0
+    }
+
+    /// `parse_now`, with what the grammar read: the clauses it left unread and the numbers written.
+    pub fn parse_reading(
+        &self,
+        text: &str,
+        current: &Guidance,
+        ctx: ParseContext<'_>,
+    ) -> (ParseOutcome, Reading) {
+        let reading = read_all(text, ctx.landmarks);
+        let intents = &reading.intents;
         let mut b = Builder {
             current,
             ctx,
@@ -150,7 +161,7 @@ impl OfflineParser {
                 && !intents
                     .iter()
                     .any(|i| matches!(i, Intent::Unfollow | Intent::ComeToMe | Intent::Goal(_))));
-        for intent in &intents {
+        for intent in intents {
             b.apply(intent, follows, following);
         }
         let patch = effective_patch(current, &b.patch);
@@ -161,7 +172,7 @@ impl OfflineParser {
         } else {
             format!("Understood: {}.", b.said.join("; "))
         };
-        ParseOutcome { patch, understood, clamped: b.clamped }
+        (ParseOutcome { patch, understood, clamped: b.clamped, answered_by: "grammar" }, reading)
     }
 }
 

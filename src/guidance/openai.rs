@@ -248,7 +248,7 @@ fn resolve(answer: Answer, current: &Guidance, ctx: ParseContext<'_>) -> ParseOu
         understood.push(' ');
         understood.push_str(&n);
     }
-    ParseOutcome { patch, understood, clamped }
+    ParseOutcome { patch, understood, clamped, answered_by: "model" }
 }
 
 /// Printable text only, one line, at most `max` characters.
