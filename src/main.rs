@@ -28,6 +28,8 @@ enum Command {
     Loadtest(salm::cli::loadtest::Args),
     /// Serve the API and a simulated robot, to watch and talk to in the browser console (/console).
     Demo(Box<salm::cli::demo::Args>),
+    /// Summarise the stored LLM calls per role: outcomes, latency p50 / p95, tokens.
+    Calls(salm::cli::calls::Args),
 }
 
 #[tokio::main]
@@ -42,6 +44,7 @@ async fn main() -> anyhow::Result<()> {
         Command::Robot(args) => salm::cli::robot::run(args).await,
         Command::Loadtest(args) => salm::cli::loadtest::run(args).await,
         Command::Demo(args) => salm::cli::demo::run(*args).await,
+        Command::Calls(args) => salm::cli::calls::run(args).await,
     }
 }
 

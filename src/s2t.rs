@@ -19,11 +19,23 @@ pub struct S2tConfig {
     pub history_steps: usize,
     /// Decimals of every number.
     pub decimals: usize,
+    /// Executed actions shown in T_H (the LNM's memory), newest last.
+    pub actions_shown: usize,
 }
 
 impl Default for S2tConfig {
     fn default() -> Self {
-        Self { max_pedestrians: 6, history_steps: 3, decimals: 2 }
+        Self { max_pedestrians: 6, history_steps: 3, decimals: 2, actions_shown: 5 }
+    }
+}
+
+impl S2tConfig {
+    /// For a small model on a local server (`BackendPreset::is_local`), which reads about a hundred
+    /// prompt tokens a second (a digit is a token): the nearest two pedestrians, no past robot
+    /// states (the current velocity is on the robot's line), the last two executed actions, one
+    /// decimal.
+    pub fn compact() -> Self {
+        Self { max_pedestrians: 2, history_steps: 0, decimals: 1, actions_shown: 2 }
     }
 }
 

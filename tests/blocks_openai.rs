@@ -214,7 +214,7 @@ fn lfm_script(
 ) -> impl Fn(&Value, usize) -> Reply + Send + Sync {
     move |body, _| {
         let user = body["messages"][1]["content"].as_str().unwrap_or("");
-        if user.contains("Refine the weights") {
+        if user.contains("s1 + s2 = 1") {
             Reply::content(&refine.to_string())
         } else if user.contains("Score a_RL") {
             Reply::content(&score_rl.to_string())

@@ -81,5 +81,10 @@ async fn t_h_starts_from_demonstrations_and_is_replaced_by_own_history() {
     assert!(!seen[0].contains("executed"), "no own history yet");
     assert!(seen[2].contains("demo (orca)") && seen[2].contains("executed"));
     assert!(!seen[7].contains("demo ("), "demonstrations replaced: {}", seen[7]);
-    assert_eq!(seen[7].lines().count(), 5, "the last five executed actions");
+    assert!(
+        seen[7].starts_with("executed in the last 5 ticks"),
+        "the last five executed actions: {}",
+        seen[7]
+    );
+    assert_eq!(seen[7].matches(") (").count(), 4, "{}", seen[7]);
 }

@@ -37,12 +37,17 @@ pub struct Args {
     /// and the guidance change shown when they happen) instead of still pictures.
     #[arg(long, requires = "render")]
     pub animate: bool,
+    /// Run the way a robot meets the server: every step takes one control tick of wall-clock time,
+    /// sentences are read while the robot goes on, and (with --mode realtime) language results
+    /// apply when they arrive. For a real language model; slow by design.
+    #[arg(long)]
+    pub paced: bool,
     #[command(flatten)]
     pub harness: super::HarnessArgs,
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let super::Harness { scenario, navigator: mut cfg, parser, .. } = args.harness.setup().await?;
+    let super::Harness { scenario, navigator: mut cfg, parser, calls, .. } = args.harness.setup().await?;
     args.harness.models.load_into(&[args.method], &mut cfg)?;
     let mut nav = navigator::build(args.method, &cfg)?;
     if let Some(dir) = &args.render {
@@ -55,9 +60,11 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     bar.set_message(format!("{} {}", args.method, args.task));
-    let plan = EvalPlan { scenario: &scenario, task: args.task, episodes: args.episodes, seed: args.seed };
+    let pace = args.paced.then(|| std::time::Duration::from_secs_f64(scenario.time_step));
+    let plan =
+        EvalPlan { scenario: &scenario, task: args.task, episodes: args.episodes, seed: args.seed, pace };
     let mut render_error = None;
-    let report = evaluate(
+    let mut report = evaluate(
         &plan,
         nav.as_mut(),
         parser.as_ref(),
@@ -78,10 +85,23 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     )
     .await?;
     bar.finish_and_clear();
+    let records = calls.records();
+    report.llm_calls = crate::llm::record::summarise(records.iter().map(Into::into));
     if let Some(e) = render_error {
         anyhow::bail!("writing SVG {e}");
     }
     print!("{}", table(&[&report]));
+    for r in &report.llm_calls {
+        let outcomes: Vec<String> = r.outcomes.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        println!(
+            "llm {:<10} {:>5} calls  p50 {:>5} ms  p95 {:>5} ms  {}",
+            r.role,
+            r.calls,
+            r.p50_ms,
+            r.p95_ms,
+            outcomes.join(", ")
+        );
+    }
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&report)? + "\n")
             .with_context(|| format!("writing --json {}", path.display()))?;

@@ -1,6 +1,7 @@
 //! Command-line front ends. Each subcommand has its own module with `Args` (clap) and `run`; the
 //! work itself lives in the library modules they call.
 
+pub mod calls;
 pub mod demo;
 pub mod demos;
 pub mod eval;
@@ -131,6 +132,8 @@ pub struct Harness {
     pub navigator: crate::navigator::NavigatorConfig,
     pub parser: std::sync::Arc<dyn crate::guidance::GuidanceParser>,
     pub llm: &'static str,
+    /// Every LLM call the run's blocks make (none offline).
+    pub calls: std::sync::Arc<crate::llm::MemorySink>,
 }
 
 impl HarnessArgs {
@@ -142,14 +145,15 @@ impl HarnessArgs {
 
     /// `setup` with `default` as the scenario when `--scenario` names none.
     pub async fn setup_in(&self, default: Scenario) -> anyhow::Result<Harness> {
-        use crate::llm::{NoopSink, Prompts};
+        use crate::llm::{MemorySink, Prompts};
         use crate::navigator::LanguageBlocks;
         let scenario = load_scenario(self.scenario.as_deref(), self.humans, default)?;
         let backend = self.llm.to_backend().context("language backend")?;
+        let calls = std::sync::Arc::new(MemorySink::new());
         let blocks = LanguageBlocks::new(
             &backend,
             std::sync::Arc::new(Prompts::embedded()),
-            std::sync::Arc::new(NoopSink),
+            calls.clone(),
             scenario.time_step,
         )?;
         let parser = blocks.parser.clone();
@@ -160,7 +164,7 @@ impl HarnessArgs {
             demos: load_demos(self.demos.as_deref()).await?,
             ..crate::navigator::NavigatorConfig::default()
         };
-        Ok(Harness { scenario, navigator, parser, llm: backend.name() })
+        Ok(Harness { scenario, navigator, parser, llm: backend.name(), calls })
     }
 }
 

@@ -133,6 +133,9 @@ fn summary(run: &RobotRun, scenario: &str, wall_s: f64) -> String {
         aggregate: crowdsim::metrics::aggregate(std::slice::from_ref(&run.metrics)),
         steps_per_s: if wall_s > 0.0 { run.metrics.steps as f64 / wall_s } else { 0.0 },
         wall_s,
+        // A robot on a live server meets every tick in wall-clock time.
+        paced: true,
+        llm_calls: Vec::new(),
         per_episode: vec![run.metrics.clone()],
     };
     out.push_str(&super::eval::table(&[&report]));

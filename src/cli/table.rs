@@ -39,7 +39,7 @@ pub struct Args {
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let super::Harness { scenario, navigator: mut cfg, parser, llm } =
+    let super::Harness { scenario, navigator: mut cfg, parser, llm, .. } =
         args.harness.setup_in(crowdsim::scenario::Scenario::navistar()).await?;
     let methods: Vec<Method> = match &args.methods {
         Some(m) => m.clone(),
@@ -66,7 +66,8 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         for task in [Task::P2p, Task::Hf] {
             bar.set_message(format!("{method} {task}"));
             let mut nav = navigator::build(*method, &cfg)?;
-            let plan = EvalPlan { scenario: &scenario, task, episodes: args.episodes, seed: args.seed };
+            let plan =
+                EvalPlan { scenario: &scenario, task, episodes: args.episodes, seed: args.seed, pace: None };
             reports.push(evaluate(&plan, nav.as_mut(), parser.as_ref(), |_| bar.inc(1), |_| {}).await?);
         }
         rows.push(Row::new(&reports[0], &reports[1]));

@@ -4,7 +4,9 @@
 //! ground truth. The server's episode actor drives navigators the same way, so what is measured
 //! here is what is served.
 
-use std::time::Instant;
+use std::collections::VecDeque;
+use std::pin::Pin;
+use std::time::{Duration, Instant};
 
 use crowdsim::env::{Env, EnvError};
 use crowdsim::metrics::{self, Aggregate, EpisodeMetrics};
@@ -14,7 +16,7 @@ use serde::Serialize;
 
 use crate::control::Navigator;
 use crate::fusion::safety::SafetyRule;
-use crate::guidance::{GuidanceParser, ParseContext};
+use crate::guidance::{Applied, GuidanceParser, ParseContext};
 
 pub mod table;
 
@@ -34,6 +36,12 @@ pub struct EvalReport {
     pub steps_per_s: f64,
     /// Wall-clock seconds for the whole run (timing).
     pub wall_s: f64,
+    /// Whether every step took one control tick of wall-clock time (`EvalPlan::pace`).
+    pub paced: bool,
+    /// The language model's calls per role (empty offline), filled in by the caller that owns the
+    /// calls' sink.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub llm_calls: Vec<crate::llm::record::RoleSummary>,
     pub per_episode: Vec<EpisodeMetrics>,
 }
 
@@ -44,30 +52,51 @@ pub async fn run_episode(
     navigator: &mut dyn Navigator,
     parser: &dyn GuidanceParser,
 ) -> EpisodeMetrics {
-    run_episode_observed(env, navigator, parser, &mut |_, _, _| {}).await
+    run_episode_observed(env, navigator, parser, None, &mut |_, _, _| {}).await
 }
+
+/// A sentence being read while the robot goes on (paced runs).
+type Reading<'p> = Pin<Box<dyn Future<Output = Applied> + Send + 'p>>;
 
 /// `run_episode`, calling `on_step(observation, the method's guidance, executed velocity)` at every
 /// tick (demonstration recording).
+///
+/// `pace`: `None` steps as fast as the method answers, each sentence read before the next step.
+/// `Some(tick)` runs the way a robot meets the server: every step takes `tick` of wall-clock time
+/// (the method's own time included), a sentence is read while the robot goes on under the guidance
+/// in force, and its result applies from the first step after it arrives; sentences are read one
+/// at a time, in order. With a realtime navigator, language results likewise apply when they come.
 pub async fn run_episode_observed(
     env: &mut Env,
     navigator: &mut dyn Navigator,
     parser: &dyn GuidanceParser,
+    pace: Option<Duration>,
     on_step: &mut (dyn FnMut(&Observation, &Guidance, Vec2) + Send),
 ) -> EpisodeMetrics {
     navigator.reset();
     let mut guidance = Guidance::default_for(env.task());
     guidance.user_id = env.user_id();
     let mut history: Vec<Guidance> = Vec::new();
+    let mut queued: VecDeque<String> = VecDeque::new();
+    let mut reading: Option<Reading<'_>> = None;
     loop {
+        let tick_started = tokio::time::Instant::now();
         let obs = env.observation();
-        for utterance in env.take_utterances() {
-            let ctx = ParseContext { landmarks: env.landmarks(), history: &history, observation: Some(&obs) };
-            // Exactly as in the service: a failure leaves the guidance as it was.
-            let applied = crate::guidance::apply_sentence(parser, &utterance.text, &guidance, ctx).await;
-            if !applied.changed.is_empty() {
-                history.push(std::mem::replace(&mut guidance, applied.next));
+        queued.extend(env.take_utterances().into_iter().map(|u| u.text));
+        if pace.is_none() {
+            for text in queued.drain(..) {
+                let ctx =
+                    ParseContext { landmarks: env.landmarks(), history: &history, observation: Some(&obs) };
+                // Exactly as in the service: a failure leaves the guidance as it was.
+                let applied = crate::guidance::apply_sentence(parser, &text, &guidance, ctx).await;
+                if !applied.changed.is_empty() {
+                    history.push(std::mem::replace(&mut guidance, applied.next));
+                }
             }
+        } else if reading.is_none()
+            && let Some(text) = queued.pop_front()
+        {
+            reading = Some(read_later(parser, text, &guidance, env, &history, &obs));
         }
         let decision = navigator.decide(&obs, &guidance).await;
         if decision.safety == SafetyRule::NonFinite {
@@ -78,8 +107,41 @@ pub async fn run_episode_observed(
         if env.step(decision.velocity).done.is_some() {
             break;
         }
+        if let Some(tick) = pace {
+            let next_tick = tick_started + tick;
+            // The sentence in reading makes progress while the robot waits for its next tick.
+            while let Some(r) = reading.as_mut() {
+                tokio::select! {
+                    applied = r => {
+                        reading = None;
+                        if !applied.changed.is_empty() {
+                            history.push(std::mem::replace(&mut guidance, applied.next));
+                        }
+                    }
+                    _ = tokio::time::sleep_until(next_tick) => break,
+                }
+            }
+            tokio::time::sleep_until(next_tick).await;
+        }
     }
     env.metrics()
+}
+
+/// A sentence read against a copy of what the parser may see, so the env can step meanwhile.
+fn read_later<'p>(
+    parser: &'p dyn GuidanceParser,
+    text: String,
+    guidance: &Guidance,
+    env: &Env,
+    history: &[Guidance],
+    obs: &Observation,
+) -> Reading<'p> {
+    let (guidance, landmarks, history, obs) =
+        (guidance.clone(), env.landmarks().clone(), history.to_vec(), obs.clone());
+    Box::pin(async move {
+        let ctx = ParseContext { landmarks: &landmarks, history: &history, observation: Some(&obs) };
+        crate::guidance::apply_sentence(parser, &text, &guidance, ctx).await
+    })
 }
 
 /// Everything a run needs.
@@ -89,6 +151,8 @@ pub struct EvalPlan<'a> {
     pub episodes: usize,
     /// Episode `i` uses seed `seed + i`.
     pub seed: u64,
+    /// Wall-clock time per step (`run_episode_observed`); `None`: as fast as the method answers.
+    pub pace: Option<Duration>,
 }
 
 /// Runs `plan` with a fresh env per episode, calling `on_episode` after each (progress bars) and
@@ -105,7 +169,7 @@ pub async fn evaluate(
     let mut steps = 0usize;
     for i in 0..plan.episodes {
         let mut env = Env::new(plan.scenario, plan.task, plan.seed + i as u64)?;
-        let m = run_episode(&mut env, navigator, parser).await;
+        let m = run_episode_observed(&mut env, navigator, parser, plan.pace, &mut |_, _, _| {}).await;
         steps += m.steps;
         on_episode(&m);
         on_env(&env);
@@ -122,6 +186,8 @@ pub async fn evaluate(
         aggregate: metrics::aggregate(&per_episode),
         steps_per_s: if wall_s > 0.0 { steps as f64 / wall_s } else { 0.0 },
         wall_s,
+        paced: plan.pace.is_some(),
+        llm_calls: Vec::new(),
         per_episode,
     })
 }

@@ -372,6 +372,37 @@ pub fn checklist(name: &str, ev: &ActionEvidence, guidance: &Guidance, horizon: 
     s
 }
 
+/// The same checklist on one line, for a small model that reads about a hundred tokens a second
+/// (`OpenAiLfm::compact`): only the facts, `ok` or `VIOLATED` per rule.
+pub fn checklist_line(name: &str, ev: &ActionEvidence, guidance: &Guidance) -> String {
+    let ok = |b: bool| if b { "ok" } else { "VIOLATED" };
+    let mut s = format!("{name} = ({:.2}, {:.2}):", ev.velocity[0], ev.velocity[1]);
+    if let (Some(now), Some(after)) = (ev.target_distance_now, ev.target_distance_after) {
+        let _ = write!(s, " progress {:+.2} m;", now - after);
+    }
+    if ev.min_separation_m.is_finite() {
+        let _ = write!(
+            s,
+            " min gap {:.2} m (need {:.2}) {};",
+            ev.min_separation_m,
+            guidance.social_distance_m,
+            ok(ev.distance_ok)
+        );
+    }
+    let _ = match ev.collision_at_s {
+        Some(t) => write!(s, " COLLISION at {t:.2} s;"),
+        None => write!(s, " no collision;"),
+    };
+    let _ = write!(s, " speed {}", ok(ev.speed_ok));
+    if guidance.norm == Norm::PedestrianFirst {
+        let _ = write!(s, "; yield {}", ok(ev.norm_blocker.is_none()));
+    }
+    if let Some(b) = ev.follow_ok {
+        let _ = write!(s, "; follow band {}", ok(b));
+    }
+    s
+}
+
 /// Evidence about the two proposals together.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PairEvidence {
@@ -404,6 +435,16 @@ pub fn pair_checklist(pair: &PairEvidence, guidance: &Guidance, horizon: Horizon
         pair.difference,
         pair.angle_deg,
         checklist("the even blend 0.5 a_RL + 0.5 a_LM", &pair.blend, guidance, horizon)
+    )
+}
+
+/// `pair_checklist` on two lines (`checklist_line`).
+pub fn pair_line(pair: &PairEvidence, guidance: &Guidance) -> String {
+    format!(
+        "|a_RL - a_LM| = {:.2} m/s, {:.0} deg apart; {}",
+        pair.difference,
+        pair.angle_deg,
+        checklist_line("even blend", &pair.blend, guidance)
     )
 }
 

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use serde_json::{Map, Value, json};
 
-use super::evidence::Horizon;
+use super::evidence::{self, Horizon};
 use super::got::{Thought, ThoughtOut};
 use super::graph::{self, Action, Judge, Refined, Scene};
 use super::{Lfm, LfmError, LfmInput, LfmOutput};
@@ -52,11 +52,20 @@ pub struct OpenAiLfm {
     pub horizon: Horizon,
     /// For the whole graph; the two Score calls run concurrently, Refine after them.
     pub deadline: Duration,
+    /// For a small local model: one-line checklists (`evidence::checklist_line`) in the prompts
+    /// instead of the full ones (the graph's thoughts keep the full text), and the graph's calls
+    /// one at a time (`LlmJudge::one_at_a_time`).
+    pub compact: bool,
 }
 
 impl OpenAiLfm {
     pub fn new(client: Arc<LlmClient>, prompts: Arc<Prompts>, deadline: Duration) -> Self {
-        Self { client, prompts, horizon: Horizon::default(), deadline }
+        Self { client, prompts, horizon: Horizon::default(), deadline, compact: false }
+    }
+
+    /// The same with one-line checklists in its prompts (`compact`).
+    pub fn compact(self, compact: bool) -> Self {
+        Self { compact, ..self }
     }
 
     /// The same, predicting over `horizon` (the control tick's).
@@ -72,8 +81,12 @@ impl Lfm for OpenAiLfm {
     }
 
     async fn weigh(&self, input: &LfmInput) -> Result<LfmOutput, LfmError> {
-        let judge =
-            Arc::new(LlmJudge { client: Arc::clone(&self.client), prompts: Arc::clone(&self.prompts) });
+        let judge = Arc::new(LlmJudge {
+            client: Arc::clone(&self.client),
+            prompts: Arc::clone(&self.prompts),
+            compact: self.compact,
+            one_at_a_time: tokio::sync::Mutex::new(()),
+        });
         graph::run(judge, input, self.horizon, self.deadline, &self.client.label()).await
     }
 }
@@ -81,6 +94,11 @@ impl Lfm for OpenAiLfm {
 struct LlmJudge {
     client: Arc<LlmClient>,
     prompts: Arc<Prompts>,
+    compact: bool,
+    /// With `compact` (a local model, which serves one prompt at a time and caches its prefix),
+    /// the graph's calls go one after the other: the second Score then reads only what differs
+    /// from the first, and each call's latency is its own, not a wait behind the other.
+    one_at_a_time: tokio::sync::Mutex<()>,
 }
 
 /// The number at `key`, finite and in [0, 1].
@@ -118,10 +136,12 @@ impl LlmJudge {
         schema: &JsonSchema,
         parse: impl FnOnce(&Map<String, Value>) -> Result<T, String>,
     ) -> Result<(T, String, String), String> {
-        let system = self.prompts.render(PromptId::LfmSystem, &[]).map_err(|e| e.to_string())?;
+        // The LNM's system message, so this prompt's prefix is the LNM call's (see `PromptId`).
+        let system = self.prompts.render(PromptId::LnmSystem, &[]).map_err(|e| e.to_string())?;
         let user = self.prompts.render(prompt, slots).map_err(|e| e.to_string())?;
         let request =
             ChatRequest { role, system: &system, user: &user, schema, deadline: Some(scene.deadline) };
+        let _turn = if self.compact { Some(self.one_at_a_time.lock().await) } else { None };
         let reply = self
             .client
             .call(request, |v| parse(v.as_object().ok_or("not an object")?))
@@ -140,11 +160,20 @@ impl Judge for LlmJudge {
         own: &Thought,
         pair: &Thought,
     ) -> Result<ThoughtOut, String> {
+        let g = &scene.input.guidance;
+        let (own_text, pair_text) = if self.compact {
+            (
+                evidence::checklist_line(action.label(), scene.evidence(action), g),
+                evidence::pair_line(&scene.pair, g),
+            )
+        } else {
+            (own.text.clone(), pair.text.clone())
+        };
         let slots = [
             ("lnm_prompt", scene.input.lnm_prompt.as_str()),
             ("action_name", action.description()),
-            ("checklist", own.text.as_str()),
-            ("pair", pair.text.as_str()),
+            ("checklist", own_text.as_str()),
+            ("pair", pair_text.as_str()),
         ];
         let ((score, why), user, raw) = self
             .ask(scene, CallRole::LfmScore, PromptId::LfmScore, &slots, &SCORE_SCHEMA, |obj| {
@@ -162,10 +191,26 @@ impl Judge for LlmJudge {
     }
 
     async fn refine(&self, scene: &Scene, aggregate: &Thought, pair: &Thought) -> Result<Refined, String> {
+        let (pair_text, aggregate_text) = if self.compact {
+            let v = &aggregate.value;
+            let n = |k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(0.0);
+            (
+                evidence::pair_line(&scene.pair, &scene.input.guidance),
+                format!(
+                    "scores a_RL {:.2}, a_LM {:.2}, so s1={:.2}, s2={:.2}",
+                    n("score_rl"),
+                    n("score_lm"),
+                    n("s1"),
+                    n("s2")
+                ),
+            )
+        } else {
+            (pair.text.clone(), aggregate.text.clone())
+        };
         let slots = [
             ("lnm_prompt", scene.input.lnm_prompt.as_str()),
-            ("aggregate", aggregate.text.as_str()),
-            ("pair", pair.text.as_str()),
+            ("aggregate", aggregate_text.as_str()),
+            ("pair", pair_text.as_str()),
         ];
         let ((weights, why), user, raw) = self
             .ask(scene, CallRole::LfmRefine, PromptId::LfmRefine, &slots, &REFINE_SCHEMA, |obj| {

@@ -14,7 +14,7 @@ use tokio::time::Instant;
 use super::LlmError;
 use super::config::{LlmConfig, LlmConfigError, StructuredOutput};
 use super::record::{CallOutcome, CallRole, CallSink, LlmCallRecord, prompt_hash};
-use super::retry;
+use super::{gbnf, retry};
 
 /// A JSON schema the answer must satisfy. For strict mode every object must list all its
 /// properties as required and set `additionalProperties: false`.
@@ -33,6 +33,26 @@ pub struct ChatRequest<'a> {
     pub schema: &'a JsonSchema,
     /// A deadline tighter than the config's, e.g. what is left of an LFM graph's deadline.
     pub deadline: Option<Instant>,
+}
+
+/// On a local preset a free-text field of an answer (a rationale, `understood`) holds at most this
+/// many characters, so the answer fits its token budget (`BackendPreset::token_budget`); the
+/// server's grammar enforces it (`maxLength`).
+pub const LOCAL_TEXT_CHARS: u64 = 40;
+
+/// `schema` with `maxLength: LOCAL_TEXT_CHARS` on every string property that has no `enum` and no
+/// `maxLength` of its own.
+fn bounded_text(schema: &Value) -> Value {
+    let mut out = schema.clone();
+    if let Some(props) = out.get_mut("properties").and_then(Value::as_object_mut) {
+        for prop in props.values_mut() {
+            let free_text = prop.get("type") == Some(&json!("string")) && prop.get("enum").is_none();
+            if free_text && prop.get("maxLength").is_none() {
+                prop["maxLength"] = json!(LOCAL_TEXT_CHARS);
+            }
+        }
+    }
+    out
 }
 
 /// A parsed answer and the facts about the call that produced it.
@@ -94,7 +114,7 @@ impl LlmClient {
         let own_deadline = started + self.config.deadline;
         let deadline = req.deadline.map_or(own_deadline, |d| d.min(own_deadline));
         let system = self.system_message(&req);
-        let body = self.request_body(&system, req.user, req.schema);
+        let body = self.request_body(&system, req.user, req.schema, req.role);
 
         let mut attempts = 0u32;
         let sent = tokio::time::timeout_at(deadline, self.send_with_retries(&body, deadline, &mut attempts))
@@ -150,7 +170,7 @@ impl LlmClient {
     /// In JSON-object mode the backend does not see the schema, so the system message carries it.
     fn system_message(&self, req: &ChatRequest<'_>) -> String {
         match self.config.capability {
-            StructuredOutput::JsonSchema => req.system.to_string(),
+            StructuredOutput::JsonSchema | StructuredOutput::Grammar => req.system.to_string(),
             StructuredOutput::JsonObject => format!(
                 "{}\n\nAnswer with exactly one JSON object that satisfies this JSON schema, and nothing else:\n{}",
                 req.system, req.schema.schema
@@ -158,11 +178,22 @@ impl LlmClient {
         }
     }
 
-    fn request_body(&self, system: &str, user: &str, schema: &JsonSchema) -> Value {
+    fn request_body(&self, system: &str, user: &str, schema: &JsonSchema, role: CallRole) -> Value {
+        let max_tokens = self
+            .config
+            .preset
+            .token_budget(role)
+            .map_or(self.config.max_tokens, |budget| budget.min(self.config.max_tokens));
+        let local = self.config.preset.is_local();
+        let shape = if local { bounded_text(&schema.schema) } else { schema.schema.clone() };
+        let grammar = match self.config.capability {
+            StructuredOutput::Grammar => gbnf::for_schema(&shape),
+            _ => None,
+        };
         let response_format = match self.config.capability {
-            StructuredOutput::JsonSchema => json!({
+            StructuredOutput::JsonSchema | StructuredOutput::Grammar => json!({
                 "type": "json_schema",
-                "json_schema": {"name": schema.name, "strict": true, "schema": schema.schema},
+                "json_schema": {"name": schema.name, "strict": true, "schema": shape},
             }),
             StructuredOutput::JsonObject => json!({"type": "json_object"}),
         };
@@ -173,12 +204,19 @@ impl LlmClient {
                 {"role": "user", "content": user},
             ],
             "temperature": self.config.temperature,
-            "max_tokens": self.config.max_tokens,
+            "max_tokens": max_tokens,
             "response_format": response_format,
             "stream": false,
         });
         if let Some(seed) = self.config.seed {
             body["seed"] = json!(seed);
+        }
+        if let Some(grammar) = grammar {
+            // llama.cpp takes the grammar in place of the response format.
+            if let Some(obj) = body.as_object_mut() {
+                obj.remove("response_format");
+            }
+            body["grammar"] = json!(grammar);
         }
         body
     }
@@ -350,5 +388,38 @@ mod tests {
         let cut = r#"{"choices":[{"message":{"content":"{\"vx\":"},"finish_reason":"length"}]}"#;
         assert_eq!(completion_from_body(cut).err(), Some(LlmError::Truncated));
         assert!(matches!(completion_from_body("{}"), Err(LlmError::Protocol(_))));
+    }
+
+    #[test]
+    fn a_local_preset_bounds_free_text_and_takes_the_role_budget() {
+        use crate::llm::config::BackendPreset;
+        let schema = JsonSchema {
+            name: "s",
+            schema: json!({"type": "object", "properties": {
+                "score": {"type": "number"},
+                "rationale": {"type": "string"},
+                "norm": {"type": "string", "enum": ["a", "b"]},
+            }, "required": ["score", "rationale", "norm"]}),
+        };
+        let body = |preset| {
+            let client =
+                LlmClient::new(LlmConfig::for_preset(preset, "m"), Arc::new(super::super::NoopSink)).unwrap();
+            client.request_body("sys", "user", &schema, CallRole::Lnm)
+        };
+        let local = body(BackendPreset::Llamacpp);
+        assert!(local.get("response_format").is_none(), "llama.cpp gets a grammar instead");
+        assert_eq!(local["max_tokens"], 40);
+        assert!(local["grammar"].as_str().is_some_and(|g| g.contains("char{0,40}")), "{local}");
+        let ollama = body(BackendPreset::Ollama);
+        let props = &ollama["response_format"]["json_schema"]["schema"]["properties"];
+        assert_eq!(props["rationale"]["maxLength"], LOCAL_TEXT_CHARS);
+        assert!(ollama.get("grammar").is_none());
+        let hosted = body(BackendPreset::Vllm);
+        assert!(
+            hosted["response_format"]["json_schema"]["schema"]["properties"]["rationale"]
+                .get("maxLength")
+                .is_none()
+        );
+        assert_eq!(hosted["max_tokens"], 512);
     }
 }

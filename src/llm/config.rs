@@ -8,6 +8,8 @@
 use std::fmt;
 use std::time::Duration;
 
+use super::record::CallRole;
+
 /// How a backend can be told to answer in JSON.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
@@ -18,6 +20,10 @@ pub enum StructuredOutput {
     /// `response_format: {type: json_object}`: any JSON object; the schema goes into the prompt and
     /// the answer is checked afterwards.
     JsonObject,
+    /// llama.cpp's `grammar` (GBNF) built from the schema (`llm::gbnf`): the same JSON with no
+    /// whitespace and at most two decimals per number, so a small model writes fewer tokens. A
+    /// schema outside the grammar's subset is sent as `json_schema`.
+    Grammar,
 }
 
 /// Known OpenAI-compatible servers, for their default URL and structured-output capability.
@@ -29,7 +35,7 @@ pub enum BackendPreset {
     Ollama,
     /// vLLM's OpenAI server (guided decoding accepts json_schema).
     Vllm,
-    /// llama.cpp `llama-server` (schema-constrained JSON through its grammar converter).
+    /// llama.cpp `llama-server`: compact-JSON grammars (`StructuredOutput::Grammar`).
     Llamacpp,
     /// LM Studio's server, which refuses `json_object` and accepts only `json_schema`.
     Lmstudio,
@@ -52,6 +58,7 @@ impl BackendPreset {
     pub fn capability(self) -> StructuredOutput {
         match self {
             BackendPreset::Generic => StructuredOutput::JsonObject,
+            BackendPreset::Llamacpp => StructuredOutput::Grammar,
             _ => StructuredOutput::JsonSchema,
         }
     }
@@ -71,6 +78,27 @@ impl BackendPreset {
             Some("8000") => BackendPreset::Vllm,
             _ => BackendPreset::Generic,
         }
+    }
+
+    /// Whether the preset is a server that usually runs a model on the same machine (llama.cpp,
+    /// Ollama, LM Studio), often a small one on a CPU: such a model reads a prompt at about a
+    /// hundred tokens a second and writes a few dozen, so its calls get tight token budgets.
+    pub fn is_local(self) -> bool {
+        matches!(self, BackendPreset::Llamacpp | BackendPreset::Ollama | BackendPreset::Lmstudio)
+    }
+
+    /// The completion token budget of a call by `role` on this preset, below `--llm-max-tokens`:
+    /// what each block's answer needs (a velocity is about 15 tokens, a score with its one-line
+    /// rationale about 40, a guidance patch about 90). `None`: `--llm-max-tokens` alone.
+    pub fn token_budget(self, role: CallRole) -> Option<u32> {
+        if !self.is_local() {
+            return None;
+        }
+        Some(match role {
+            CallRole::Guidance => 160,
+            CallRole::Lnm => 40,
+            CallRole::LfmScore | CallRole::LfmRefine => 64,
+        })
     }
 
     pub fn as_str(self) -> &'static str {
@@ -99,6 +127,8 @@ pub struct LlmConfig {
     /// Per-call deadline covering the queue for a slot, every attempt and every backoff.
     pub deadline: Duration,
     pub max_tokens: u32,
+    /// The server kind: its structured-output default and its per-role token budgets.
+    pub preset: BackendPreset,
     pub capability: StructuredOutput,
     /// Calls in flight to this backend at once, all blocks and episodes together.
     pub max_concurrency: usize,
@@ -116,6 +146,7 @@ impl fmt::Debug for LlmConfig {
             .field("seed", &self.seed)
             .field("deadline", &self.deadline)
             .field("max_tokens", &self.max_tokens)
+            .field("preset", &self.preset)
             .field("capability", &self.capability)
             .field("max_concurrency", &self.max_concurrency)
             .field("max_retries", &self.max_retries)
@@ -134,6 +165,7 @@ impl LlmConfig {
             seed: Some(0),
             deadline: Duration::from_millis(4000),
             max_tokens: 512,
+            preset,
             capability: preset.capability(),
             max_concurrency: 4,
             max_retries: 2,
@@ -272,6 +304,7 @@ impl LlmArgs {
             seed: Some(self.seed),
             deadline: Duration::from_millis(self.deadline_ms),
             max_tokens: self.max_tokens,
+            preset,
             capability: self.structured.unwrap_or(preset.capability()),
             max_concurrency: self.max_concurrency,
             max_retries: self.max_retries,

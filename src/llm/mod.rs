@@ -16,6 +16,7 @@
 
 pub mod client;
 pub mod config;
+pub mod gbnf;
 pub mod prompts;
 pub mod record;
 pub mod retry;

@@ -11,24 +11,25 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// Every template the blocks render.
+/// The LNM and the LFM share one system message (`lnm.system.md`), and the LFM's prompts open with
+/// the LNM's whole prompt, so a server that caches prompt prefixes reads the navigation prompt once
+/// per cycle for both blocks; each block's own question comes after it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum PromptId {
     GuidanceSystem,
     Guidance,
     LnmSystem,
     Lnm,
-    LfmSystem,
     LfmScore,
     LfmRefine,
 }
 
 impl PromptId {
-    pub const ALL: [PromptId; 7] = [
+    pub const ALL: [PromptId; 6] = [
         PromptId::GuidanceSystem,
         PromptId::Guidance,
         PromptId::LnmSystem,
         PromptId::Lnm,
-        PromptId::LfmSystem,
         PromptId::LfmScore,
         PromptId::LfmRefine,
     ];
@@ -39,7 +40,6 @@ impl PromptId {
             PromptId::Guidance => "guidance.md",
             PromptId::LnmSystem => "lnm.system.md",
             PromptId::Lnm => "lnm.md",
-            PromptId::LfmSystem => "lfm.system.md",
             PromptId::LfmScore => "lfm_score.md",
             PromptId::LfmRefine => "lfm_refine.md",
         }
@@ -52,10 +52,17 @@ impl PromptId {
                 &["social_distance_range", "max_speed_range", "follow_distance_range"]
             }
             PromptId::Guidance => &["guidance", "history", "landmarks", "robot", "text"],
-            PromptId::LnmSystem | PromptId::LfmSystem => &[],
-            PromptId::Lnm => {
-                &["time_step", "robot_radius", "max_speed", "guidance", "history", "additional", "state"]
-            }
+            PromptId::LnmSystem => &[],
+            PromptId::Lnm => &[
+                "time_step",
+                "robot_radius",
+                "max_speed",
+                "guidance",
+                "history",
+                "additional",
+                "state",
+                "straight",
+            ],
             PromptId::LfmScore => &["lnm_prompt", "action_name", "checklist", "pair"],
             PromptId::LfmRefine => &["lnm_prompt", "aggregate", "pair"],
         }
@@ -67,7 +74,6 @@ impl PromptId {
             PromptId::Guidance => include_str!("../../prompts/guidance.md"),
             PromptId::LnmSystem => include_str!("../../prompts/lnm.system.md"),
             PromptId::Lnm => include_str!("../../prompts/lnm.md"),
-            PromptId::LfmSystem => include_str!("../../prompts/lfm.system.md"),
             PromptId::LfmScore => include_str!("../../prompts/lfm_score.md"),
             PromptId::LfmRefine => include_str!("../../prompts/lfm_refine.md"),
         }
@@ -220,6 +226,7 @@ mod tests {
                     ("history", "H"),
                     ("additional", "A"),
                     ("state", "S"),
+                    ("straight", "{\"vx\": 0.90, \"vy\": 0.00}"),
                 ],
             )
             .unwrap();

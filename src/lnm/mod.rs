@@ -95,6 +95,7 @@ pub fn hri_prompt(prompts: &Prompts, input: &LnmInput, cfg: &S2tConfig) -> Resul
     let history = or_none(&input.memory);
     let additional = or_none(&input.additional);
     let state = s2t::encode(&input.history, &input.guidance, cfg);
+    let straight = straight_line(now, &input.guidance);
     Ok(prompts.render(
         PromptId::Lnm,
         &[
@@ -105,6 +106,28 @@ pub fn hri_prompt(prompts: &Prompts, input: &LnmInput, cfg: &S2tConfig) -> Resul
             ("history", &history),
             ("additional", &additional),
             ("state", &state),
+            ("straight", &straight),
         ],
     )?)
+}
+
+/// The speed of `straight_line`'s velocity as a share of the limit: a margin for a small model that
+/// copies it rounded ("-0.98" written back as "-1.0" is over a 1 m/s limit, and refused).
+const STRAIGHT_LINE_SHARE: f64 = 0.9;
+
+/// The velocity straight to the navigation target just under the speed limit, as the LNM's
+/// question states it, in the answer's own form (a small model copies an answer's form far more
+/// reliably than it does arithmetic): `{"vx": 0.36, "vy": 0.00}`. The model still chooses whether
+/// and how to deviate from it.
+pub fn straight_line(now: &Observation, guidance: &Guidance) -> String {
+    let p = now.robot.position();
+    match crowdsim::task::navigation_target(now, guidance) {
+        Some(target) if (target - p).norm() > 1e-9 => {
+            let v = (target - p) * (STRAIGHT_LINE_SHARE * guidance.max_speed / (target - p).norm());
+            let n = |x: f64| if x.abs() < 0.005 { 0.0 } else { x };
+            format!("{{\"vx\": {:.2}, \"vy\": {:.2}}}", n(v.x), n(v.y))
+        }
+        Some(_) => "{\"vx\": 0.00, \"vy\": 0.00} (the robot is at the target)".to_string(),
+        None => "{\"vx\": 0.00, \"vy\": 0.00} (there is no target now)".to_string(),
+    }
 }

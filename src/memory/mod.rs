@@ -34,7 +34,8 @@ use crate::llm::record::LlmCallRecord;
 
 pub use location::DbLocation;
 pub use records::{
-    Channel, EpisodeRow, EpisodeStatus, FeedbackRecord, FeedbackRow, GuidanceVersionRow, StepRecord, StepRow,
+    Channel, EpisodeRow, EpisodeStatus, FeedbackRecord, FeedbackRow, GuidanceVersionRow, LlmCallRow,
+    StepRecord, StepRow,
 };
 pub use writer::{StepTrail, StepWriter};
 
@@ -584,6 +585,18 @@ impl Store {
         .fetch_all(pool)
         .await?);
         rows.into_iter().map(demos::Demonstration::try_from).collect()
+    }
+
+    /// The stored LLM call records started at or after `since_ms`, oldest first (`salm calls`).
+    pub async fn llm_calls_since(&self, since_ms: i64) -> Result<Vec<LlmCallRow>, MemoryError> {
+        Ok(on_pool!(self, pool => sqlx::query_as::<_, LlmCallRow>(
+            "SELECT role, model, started_at_ms, latency_ms, attempts, prompt_tokens, completion_tokens,
+                outcome, error
+             FROM llm_calls WHERE started_at_ms >= $1 ORDER BY started_at_ms, id",
+        )
+        .bind(since_ms)
+        .fetch_all(pool)
+        .await?))
     }
 
     /// How many LLM calls are stored (for tests and `/readyz`-style checks).

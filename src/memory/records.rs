@@ -319,3 +319,17 @@ impl TryFrom<RawDemonstration> for Demonstration {
         })
     }
 }
+
+/// One stored LLM call, as `salm calls` reads it back.
+#[derive(Debug, Clone, PartialEq, Serialize, sqlx::FromRow)]
+pub struct LlmCallRow {
+    pub role: String,
+    pub model: String,
+    pub started_at_ms: i64,
+    pub latency_ms: i64,
+    pub attempts: i64,
+    pub prompt_tokens: Option<i64>,
+    pub completion_tokens: Option<i64>,
+    pub outcome: String,
+    pub error: Option<String>,
+}

@@ -6,6 +6,7 @@
 use std::sync::Arc;
 
 use crate::guidance::GuidanceParser;
+use crate::guidance::grammar_first::GrammarFirst;
 use crate::guidance::offline::OfflineParser;
 use crate::guidance::openai::OpenAiParser;
 use crate::lfm::evidence::Horizon;
@@ -64,7 +65,10 @@ impl LanguageBlocks {
         time_step: f64,
     ) -> Result<Self, LlmConfigError> {
         let horizon = Horizon::for_tick(time_step);
-        let s2t = S2tConfig::default();
+        let s2t = match backend {
+            LlmBackend::OpenAi(cfg) if cfg.preset.is_local() => S2tConfig::compact(),
+            _ => S2tConfig::default(),
+        };
         Ok(match backend {
             LlmBackend::Offline => Self { prompts, ..Self::offline(time_step) },
             LlmBackend::OpenAi(cfg) => {
@@ -72,10 +76,15 @@ impl LanguageBlocks {
                 let graph_deadline = cfg.deadline * 2;
                 Self {
                     backend: backend.clone(),
-                    parser: Arc::new(OpenAiParser::new(client.clone(), prompts.clone())),
+                    parser: Arc::new(GrammarFirst::new(
+                        Arc::new(OpenAiParser::new(client.clone(), prompts.clone())),
+                        cfg.deadline,
+                    )),
                     lnm: Arc::new(OpenAiLnm::new(client.clone(), prompts.clone()).with_s2t(s2t)),
                     lfm: Arc::new(
-                        OpenAiLfm::new(client.clone(), prompts.clone(), graph_deadline).with_horizon(horizon),
+                        OpenAiLfm::new(client.clone(), prompts.clone(), graph_deadline)
+                            .with_horizon(horizon)
+                            .compact(cfg.preset.is_local()),
                     ),
                     client: Some(client),
                     prompts,

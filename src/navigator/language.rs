@@ -143,13 +143,17 @@ impl LanguageNavigator {
             let situation = Situation::of(obs, guidance);
             lines.extend(bank.nearest(&situation, DEMONSTRATIONS_SHOWN).into_iter().map(|d| d.text()));
         }
-        let n = self.recent_actions.len();
-        lines.extend(
-            self.recent_actions
-                .iter()
-                .enumerate()
-                .map(|(i, a)| format!("step -{}: executed ({:.2}, {:.2})", n - i, a.x, a.y)),
-        );
+        if self.recent_actions.is_empty() {
+            return lines.join("\n");
+        }
+        let skip = self.recent_actions.len().saturating_sub(self.blocks.s2t.actions_shown);
+        let actions: Vec<String> =
+            self.recent_actions.iter().skip(skip).map(|a| format!("({:.2}, {:.2})", a.x, a.y)).collect();
+        lines.push(format!(
+            "executed in the last {} ticks, oldest first: {}",
+            actions.len(),
+            actions.join(" ")
+        ));
         lines.join("\n")
     }
 
