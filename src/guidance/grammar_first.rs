@@ -66,9 +66,7 @@ impl GuidanceParser for GrammarFirst {
         let model = match asked {
             Ok(Ok(model)) => model,
             Ok(Err(e)) => {
-                let why = match e {
-                    ParseError::Backend(why) => why,
-                };
+                let ParseError::Backend(why) = e;
                 tracing::info!(error = %why, "the language model did not read the sentence; the grammar's reading stands");
                 return Ok(fallback(grammar, "the language model failed"));
             }
