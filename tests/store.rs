@@ -202,6 +202,13 @@ async fn steps_from_the_writer_page_by_sequence_number_and_a_resent_step_is_kept
     assert_eq!(store.last_seq("ep1").await.unwrap(), Some(9));
     assert_eq!(store.last_seq("no-such-episode").await.unwrap(), None);
     assert_eq!(store.llm_call_count().await.unwrap(), 1);
+    // `salm calls` reads them back as written, from a start time on.
+    let calls = store.llm_calls_since(10).await.unwrap();
+    assert_eq!(calls.len(), 1);
+    let c = &calls[0];
+    assert_eq!((c.role.as_str(), c.outcome.as_str(), c.latency_ms, c.attempts), ("guidance", "ok", 20, 1));
+    assert_eq!((c.prompt_tokens, c.completion_tokens, c.error.as_deref()), (Some(3), None, None));
+    assert!(store.llm_calls_since(11).await.unwrap().is_empty());
 }
 
 async fn a_seq_reservation_only_grows_until_it_is_released(store: &Store, _: &DbLocation) {
