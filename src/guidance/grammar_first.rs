@@ -68,7 +68,13 @@ impl GuidanceParser for GrammarFirst {
             Ok(Err(e)) => {
                 let ParseError::Backend(why) = e;
                 tracing::info!(error = %why, "the language model did not read the sentence; the grammar's reading stands");
-                return Ok(fallback(grammar, "the language model failed"));
+                // The client's own deadline (the same length) may fire first.
+                let said = if why.contains("deadline") {
+                    "the language model timed out"
+                } else {
+                    "the language model failed"
+                };
+                return Ok(fallback(grammar, said));
             }
             Err(_) => return Ok(fallback(grammar, "the language model timed out")),
         };
