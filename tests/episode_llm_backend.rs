@@ -9,8 +9,7 @@ mod common;
 #[path = "support/scripted_llm.rs"]
 mod scripted;
 
-use salm::app::{Server, default_parsers};
-use salm::llm::{BackendPreset, LlmBackend, LlmConfig};
+use salm::llm::{BackendPreset, LlmConfig};
 use scripted::{Reply, ScriptedLlm};
 use serde_json::{Value, json};
 
@@ -40,12 +39,7 @@ async fn lnm_backend_after_one_step(srv: &common::TestServer, body: Value) -> (V
 async fn server_on(llm: &ScriptedLlm, tune: impl FnOnce(&mut salm::config::Settings)) -> common::TestServer {
     let mut cfg = LlmConfig::for_preset(BackendPreset::Vllm, "scripted");
     cfg.base_url = llm.base_url.clone();
-    let dir = tempfile::tempdir().unwrap();
-    let mut settings = common::settings(&dir.path().join("salm.db"));
-    tune(&mut settings);
-    let server =
-        Server::start_with_llm(&settings, default_parsers(), &LlmBackend::OpenAi(cfg)).await.unwrap();
-    common::TestServer { base: format!("http://{}", server.addr), server, http: reqwest::Client::new(), dir }
+    common::start_on_llm(cfg, tune).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -12,8 +12,7 @@ use std::collections::BTreeSet;
 use std::io::Write;
 use std::time::{Duration, Instant};
 
-use salm::app::{Server, default_parsers};
-use salm::llm::{BackendPreset, LlmBackend, LlmConfig};
+use salm::llm::{BackendPreset, LlmConfig};
 use serde_json::{Value, json};
 
 /// 30 s at 4 Hz: a language cycle (LNM, then the LFM's three calls) takes several seconds on a
@@ -46,12 +45,7 @@ async fn server_on(url: &str, max_tokens: u32) -> common::TestServer {
     let mut cfg = LlmConfig::for_preset(BackendPreset::Llamacpp, "smollm2");
     cfg.base_url = url.to_string();
     cfg.max_tokens = max_tokens;
-    let dir = tempfile::tempdir().unwrap();
-    let settings = common::settings(&dir.path().join("salm.db"));
-    let server = Server::start_with_llm(&settings, default_parsers(), &LlmBackend::OpenAi(cfg))
-        .await
-        .expect("the server starts on the model backend");
-    common::TestServer { base: format!("http://{}", server.addr), server, http: reqwest::Client::new(), dir }
+    common::start_on_llm(cfg, |_| {}).await
 }
 
 /// The robot at `x` along the corridor, two pedestrians crossing ahead.

@@ -44,6 +44,19 @@ pub async fn start_with(tune: impl FnOnce(&mut Settings)) -> TestServer {
     start_in(dir, s).await
 }
 
+/// A server whose default language backend is the OpenAI-compatible endpoint `llm`, with `tune`
+/// applied to its settings.
+pub async fn start_on_llm(llm: salm::llm::LlmConfig, tune: impl FnOnce(&mut Settings)) -> TestServer {
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = settings(&dir.path().join("salm.db"));
+    tune(&mut s);
+    let server = Server::start_with_llm(&s, default_parsers(), &salm::llm::LlmBackend::OpenAi(llm))
+        .await
+        .expect("the server starts on the model backend");
+    let base = format!("http://{}", server.addr);
+    TestServer { server, base, http: reqwest::Client::new(), dir }
+}
+
 pub async fn start_in(dir: tempfile::TempDir, settings: Settings) -> TestServer {
     let server = Server::start(&settings, default_parsers()).await.expect("server starts");
     let base = format!("http://{}", server.addr);
