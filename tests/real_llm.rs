@@ -6,6 +6,7 @@
 //! Unset, the test says it did not run and passes, unless `SALM_REQUIRE_LLM=1` (as `.ci/run` sets
 //! it once it has started the model server): then it fails.
 
+#[path = "it/common/mod.rs"]
 mod common;
 
 use std::collections::BTreeSet;

@@ -1,0 +1,100 @@
+//! Tokens: an episode is read and steered only with its own token (or the admin token), by header
+//! or, for WebSockets, `?token=`.
+
+use crate::common;
+
+use salm::config::Secret;
+use serde_json::{Value, json};
+use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+
+#[tokio::test]
+async fn missing_wrong_and_foreign_tokens_are_refused() {
+    let t = common::start_with(|s| s.admin_token = Some(Secret("admin-secret".into()))).await;
+    let (id, token) = t.create_p2p().await;
+    let (_, other_token) = t.create_p2p().await;
+    let get = |tok: Option<&str>| {
+        let mut req = t.http.get(t.url(&format!("/v1/episodes/{id}")));
+        if let Some(tok) = tok {
+            req = req.bearer_auth(tok);
+        }
+        req.send()
+    };
+    let missing = get(None).await.unwrap();
+    assert_eq!(missing.status(), 401);
+    assert_eq!(missing.headers()["www-authenticate"], "Bearer");
+    let body: Value = missing.json().await.unwrap();
+    assert_eq!(body["error"]["code"], "unauthorized");
+    assert_eq!(get(Some("not-the-token")).await.unwrap().status(), 403);
+    assert_eq!(get(Some(&other_token)).await.unwrap().status(), 403);
+    assert_eq!(get(Some(&token)).await.unwrap().status(), 200);
+    assert_eq!(get(Some("admin-secret")).await.unwrap().status(), 200);
+    let basic = t
+        .http
+        .get(t.url(&format!("/v1/episodes/{id}")))
+        .header("authorization", "Basic abc")
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(basic.status(), 401);
+
+    let feedback = t
+        .http
+        .post(t.url(&format!("/v1/episodes/{id}/feedback")))
+        .bearer_auth(&other_token)
+        .json(&json!({"text": "stop"}))
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(feedback.status(), 403, "another episode's token cannot steer this one");
+
+    let list = t.http.get(t.url("/v1/episodes")).bearer_auth(&token).send().await.unwrap();
+    assert_eq!(list.status(), 403, "listing needs the admin token");
+    let list: Value = t.get_json("/v1/episodes", "admin-secret").await;
+    assert_eq!(list["episodes"].as_array().unwrap().len(), 2);
+    assert!(list["episodes"][0].get("token_sha256").is_none(), "token digests are never served");
+    t.server.shutdown().await;
+}
+
+#[tokio::test]
+async fn the_websocket_takes_the_token_as_a_query_parameter_and_refuses_without_one() {
+    let t = common::start().await;
+    let (id, token) = t.create_p2p().await;
+    let url = format!("ws://{}/v1/episodes/{id}/ws", t.server.addr);
+    let refused = tokio_tungstenite::connect_async(url.clone().into_client_request().unwrap()).await;
+    match refused {
+        Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => assert_eq!(resp.status(), 401),
+        other => panic!("expected 401, got {other:?}"),
+    }
+    let wrong = tokio_tungstenite::connect_async(format!("{url}?token=nope")).await;
+    assert!(matches!(wrong, Err(tokio_tungstenite::tungstenite::Error::Http(r)) if r.status() == 403));
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("{url}?token={token}")).await.unwrap();
+    assert_eq!(common::next_frame(&mut ws).await["type"], "guidance");
+    t.server.shutdown().await;
+}
+
+#[tokio::test]
+async fn with_a_create_token_only_its_holder_and_the_admin_start_episodes() {
+    let t = common::start_with(|s| {
+        s.admin_token = Some(Secret("admin-secret".into()));
+        s.create_token = Some(Secret("fleet-key".into()));
+    })
+    .await;
+    let body = json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca"});
+    let create = |tok: Option<&str>| {
+        let mut req = t.http.post(t.url("/v1/episodes")).json(&body);
+        if let Some(tok) = tok {
+            req = req.bearer_auth(tok);
+        }
+        req.send()
+    };
+    assert_eq!(create(None).await.unwrap().status(), 401);
+    assert_eq!(create(Some("guess")).await.unwrap().status(), 403);
+    let created = create(Some("fleet-key")).await.unwrap();
+    assert_eq!(created.status(), 201);
+    // The episode is then steered with its own token, as always.
+    let created: Value = created.json().await.unwrap();
+    let id = created["id"].as_str().unwrap();
+    let view = t.get_json(&format!("/v1/episodes/{id}"), created["token"].as_str().unwrap()).await;
+    assert_eq!(view["status"], "active");
+    assert_eq!(create(Some("admin-secret")).await.unwrap().status(), 201);
+}
