@@ -8,6 +8,7 @@ pub mod auth;
 pub mod console;
 pub mod error;
 pub mod frames;
+pub mod handover;
 pub mod listener;
 pub mod openapi;
 pub mod rest;

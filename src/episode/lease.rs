@@ -9,8 +9,10 @@
 //! default) nothing here ever waits: every lease is its own.
 //!
 //! Replicas compare their own clocks with the expiry another wrote, so their clocks must agree to
-//! well within `lease` (NTP does).
+//! well within `lease` (NTP does). How one replica asks another to hand an episode over is the
+//! API's business: this layer sees it only as a `Handover`, which the server provides.
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use super::EpisodeError;
@@ -18,8 +20,13 @@ use crate::memory::{Store, now_ms};
 
 /// How often a replica waiting for another's lease asks again.
 const POLL: Duration = Duration::from_millis(100);
-/// How long a replica waits for another to answer a handover request.
-const HANDOVER_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// How this replica asks another, at `url`, to stop episode `id` and give its lease up, for a
+/// caller holding `token`; whether it did. Provided by the server assembly (over the API).
+#[async_trait::async_trait]
+pub trait Handover: Send + Sync + std::fmt::Debug {
+    async fn ask(&self, url: &str, id: &str, token: &str) -> bool;
+}
 
 /// This process as a replica.
 #[derive(Debug)]
@@ -30,14 +37,13 @@ pub struct Replica {
     pub url: Option<String>,
     /// How long a renewal keeps this replica's episodes its own.
     pub lease: Duration,
-    /// For handover requests to other replicas.
-    http: reqwest::Client,
+    /// How handover requests reach other replicas.
+    handover: Arc<dyn Handover>,
 }
 
 impl Replica {
-    pub fn new(url: Option<String>, lease: Duration) -> Replica {
-        let http = reqwest::Client::builder().timeout(HANDOVER_TIMEOUT).build().unwrap_or_default();
-        Replica { id: uuid::Uuid::new_v4().to_string(), url, lease, http }
+    pub fn new(url: Option<String>, lease: Duration, handover: Arc<dyn Handover>) -> Replica {
+        Replica { id: uuid::Uuid::new_v4().to_string(), url, lease, handover }
     }
 
     /// How often the heartbeat renews: four renewals per lease, so one slow write costs nothing.
@@ -53,8 +59,8 @@ impl Replica {
 
     /// Takes the lease of active episode `id` for this replica, for a caller holding `token`. Free,
     /// this replica's own, or its owner's row expired: at once. Held by another live replica: asks
-    /// it, with the caller's token, to hand the episode over (`POST /v1/episodes/{id}/release`:
-    /// the episode runs where its calls arrive, as a load balancer hashing the id sends them).
+    /// it, with the caller's token, to hand the episode over (`Handover`: the episode runs where its
+    /// calls arrive, as a load balancer hashing the id sends them).
     /// Otherwise waits while that owner might be dead (its row not yet expired and not renewed
     /// since), asking every `POLL`; an owner that renews meanwhile is alive, and the answer is
     /// `Elsewhere` with its address. Waits at most one `lease` and a poll.
@@ -65,7 +71,7 @@ impl Replica {
         // A handover frees the lease before it is answered: the loop's first try then takes it.
         if let Some(holder) = store.lease_holder(id).await?
             && let Some(url) = &holder.url
-            && self.hand_over(url, id, token).await
+            && self.handover.ask(url, id, token).await
         {
             metrics::counter!("salm_episodes_handed_over_total").increment(1);
         }
@@ -93,22 +99,6 @@ impl Replica {
                 });
             }
             tokio::time::sleep(POLL).await;
-        }
-    }
-
-    /// Asks the replica at `url` to stop episode `id` and give its lease up; whether it did.
-    async fn hand_over(&self, url: &str, id: &str, token: &str) -> bool {
-        let target = format!("{}/v1/episodes/{id}/release", url.trim_end_matches('/'));
-        match self.http.post(&target).bearer_auth(token).send().await {
-            Ok(resp) if resp.status().is_success() => true,
-            Ok(resp) => {
-                tracing::info!(episode = %id, owner = %url, status = %resp.status(), "the owner kept the episode");
-                false
-            }
-            Err(e) => {
-                tracing::info!(episode = %id, owner = %url, error = %e, "the owner did not answer a handover");
-                false
-            }
         }
     }
 }

@@ -37,7 +37,7 @@ pub struct Rate {
     pub burst: u32,
 }
 pub use actor::{Attachment, Bucket, EpisodeHandle};
-pub use lease::Replica;
+pub use lease::{Handover, Replica};
 pub use registry::{ClientLimits, Created, Lookup, Registry, RegistryConfig, token_digest};
 pub use watch::{Next, WATCH_BUFFER, Watched, WatchedFeedback, WatchedStep, Watcher};
 
