@@ -152,177 +152,51 @@ impl Server {
             .map_err(|source| AppError::Db { db: settings.db.clone(), source })?;
         let (writer, writer_task) =
             StepWriter::spawn(store.clone(), settings.step_queue, settings.step_batch, settings.step_flush());
-        let prompts = Arc::new(Prompts::embedded());
-        let blocks =
-            LanguageBlocks::new(backend, prompts.clone(), Arc::new(writer.clone()), settings.time_step_s)?;
+        let (blocks, language) = language_blocks(settings, backend, &writer)?;
         parsers.entry(backend.name().to_string()).or_insert_with(|| blocks.parser.clone());
-        // An episode may ask for the offline blocks whatever the server's default backend is.
-        let mut language = BTreeMap::from([(backend.name().to_string(), blocks.clone())]);
-        if backend.name() != "offline" {
-            let offline = LanguageBlocks::new(
-                &LlmBackend::Offline,
-                prompts,
-                Arc::new(writer.clone()),
-                settings.time_step_s,
-            )?;
-            language.insert("offline".to_string(), offline);
-        }
-        let mut nav_cfg = NavigatorConfig {
-            time_step: settings.time_step_s,
-            mode: settings.default_mode,
-            language: Some(blocks),
-            demos: Some(Arc::new(DemoBank::new(store.demonstrations(MAX_DEMONSTRATIONS).await?))),
-            ..NavigatorConfig::default()
-        };
-        let paths = navigator::ModelPaths {
-            rlnm: &settings.rlnm_model,
-            navistar: &settings.navistar_model,
-            cadrl: &settings.cadrl_model,
-            srnn: &settings.srnn_model,
-            library: settings.ort_library.as_deref(),
-        };
-        let problems = navigator::load_models(&Method::ALL, paths, &mut nav_cfg);
-        for problem in &problems {
-            tracing::warn!("{problem}; the methods that need this model are unavailable");
-        }
-        // SALM itself when its model loaded; otherwise the best method that needs no model and still
-        // honours the preferences (the paper's `orca` takes only the goal).
-        let default_method = match &settings.default_method {
-            Some(m) => *m,
-            None if nav_cfg.rlnm.is_some() => Method::Salm,
-            None => {
-                tracing::warn!("no RLNM model: episodes default to `orca-social` instead of `salm`");
-                Method::OrcaSocial
-            }
-        };
-        navigator::build(default_method, &nav_cfg).map_err(|e| AppError::Method(e.to_string()))?;
         let default_llm = backend.name().to_string();
         if !parsers.contains_key(&default_llm) {
             return Err(AppError::Llm(default_llm));
         }
+        let (navigator, default_method) = navigation(settings, &store, blocks).await?;
         let listener = tokio::net::TcpListener::bind(settings.bind)
             .await
             .map_err(|source| AppError::Bind { addr: settings.bind, source })?;
         let addr = listener.local_addr().map_err(|source| AppError::Bind { addr: settings.bind, source })?;
-        let replica_url = settings
-            .replica_url
-            .clone()
-            .or_else(|| (!addr.ip().is_unspecified()).then(|| format!("http://{addr}")));
-        let replica =
-            Arc::new(Replica::new(replica_url, std::time::Duration::from_millis(settings.lease_ms)));
+        let replica = Arc::new(replica(settings, addr));
         // Registered before the first episode names it as its lease owner.
         replica.heartbeat(&store).await.map_err(|e| AppError::Lease(e.to_string()))?;
-        let registry = Arc::new(Registry::new(
-            store.clone(),
-            writer.clone(),
-            parsers,
-            RegistryConfig {
-                default_method,
-                default_mode: settings.default_mode,
-                default_llm,
-                max_active: settings.max_active_episodes,
-                max_text_chars: settings.max_feedback_chars,
-                outbox_capacity: settings.ws_outbox,
-                feedback_queue: settings.feedback_queue,
-                max_watchers: settings.max_watchers_per_episode,
-                feedback_rate: crate::episode::Rate {
-                    per_minute: settings.feedback_per_minute,
-                    burst: settings.feedback_burst,
-                },
-                client_limits: crate::episode::ClientLimits {
-                    max_active: settings.max_episodes_per_client,
-                    per_minute: settings.creations_per_minute_per_client,
-                },
-                idle_after: (settings.episode_idle_s > 0)
-                    .then(|| std::time::Duration::from_secs(settings.episode_idle_s)),
-                navigator: nav_cfg,
-                language,
-                replica: replica.clone(),
-            },
-        ));
+        let config =
+            registry_config(settings, default_method, default_llm, navigator, language, replica.clone());
+        let registry = Arc::new(Registry::new(store.clone(), writer.clone(), parsers, config));
         let heartbeat = registry.spawn_heartbeat();
         let (trigger, shutdown) = watch::channel(false);
         registry.spawn_idle_expiry(shutdown.clone());
         let ready = Arc::new(AtomicBool::new(true));
-        let drain = std::time::Duration::from_millis(settings.shutdown_drain_ms);
         let metrics = metrics_handle();
-        let state = AppState {
-            registry: registry.clone(),
-            metrics: metrics.clone(),
-            frame_limits: FrameLimits {
-                max_bytes: settings.ws_max_frame_bytes,
-                max_humans: settings.max_humans,
-                max_text_chars: settings.max_feedback_chars,
-                frames_per_s: settings.ws_frames_per_s,
+        let router =
+            api::router(app_state(settings, registry.clone(), metrics.clone(), &shutdown, &ready), settings);
+        let running = Running {
+            listener,
+            router,
+            connection_limits: api::listener::ConnectionLimits {
+                header_timeout: std::time::Duration::from_millis(settings.header_timeout_ms),
+                max_connections: settings.max_connections,
             },
-            public_url: settings.public_url.clone(),
-            admin_token_sha256: settings.admin_token.as_ref().map(|t| token_digest(&t.0)),
-            create_token_sha256: settings.create_token.as_ref().map(|t| token_digest(&t.0)),
-            shutdown: shutdown.clone(),
+            registry,
+            heartbeat,
+            retention: spawn_retention(settings, &store),
+            replica: replica.clone(),
+            store,
+            writer,
+            writer_task,
+            metrics,
             ready: ready.clone(),
         };
-        let readiness = ready.clone();
-        let router = api::router(state, settings);
-        let connection_limits = api::listener::ConnectionLimits {
-            header_timeout: std::time::Duration::from_millis(settings.header_timeout_ms),
-            max_connections: settings.max_connections,
-        };
-        let retention = (settings.retention_days > 0).then(|| {
-            let store = store.clone();
-            let keep_ms = i64::from(settings.retention_days) * 86_400_000;
-            tokio::spawn(async move {
-                let mut tick = tokio::time::interval(RETENTION_EVERY);
-                loop {
-                    tick.tick().await;
-                    match store.delete_ended_before(crate::memory::now_ms() - keep_ms).await {
-                        Ok(0) => {}
-                        Ok(n) => {
-                            metrics::counter!("salm_episodes_deleted_total").increment(n);
-                            tracing::info!(episodes = n, "retention: deleted ended episodes");
-                        }
-                        Err(e) => tracing::warn!(error = %e, "retention pass failed; the next one retries"),
-                    }
-                }
-            })
-        });
-        let replica_id = replica.id.clone();
-        let mut stop = shutdown.clone();
-        let task = tokio::spawn(async move {
-            // Histograms and summaries age out only when upkeep runs; without an HTTP listener
-            // nothing else runs it.
-            let upkeep_handle = metrics.clone();
-            let upkeep = tokio::spawn(async move {
-                let mut tick = tokio::time::interval(std::time::Duration::from_secs(5));
-                loop {
-                    tick.tick().await;
-                    upkeep_handle.run_upkeep();
-                }
-            });
-            let signal = async move {
-                let _ = stop.wait_for(|s| *s).await;
-                ready.store(false, Ordering::Relaxed);
-            };
-            api::listener::serve(listener, router, connection_limits, signal).await;
-            if let Some(job) = retention {
-                job.abort();
-            }
-            registry.shutdown().await;
-            // Every actor has given its lease up; the row goes, with any long-dead replica's.
-            heartbeat.abort();
-            let day_ago = crate::memory::now_ms() - 86_400_000;
-            if let Err(e) = store.retire_replica(&replica.id, day_ago).await {
-                tracing::warn!(error = %e, "could not remove this replica's row; it expires by itself");
-            }
-            if let Err(e) = writer.close().await {
-                tracing::warn!(error = %e, "step writer was already closed");
-            }
-            let _ = writer_task.await;
-            store.close().await;
-            upkeep.abort();
-            tracing::info!("shut down cleanly");
-        });
-        tracing::info!(%addr, replica = %replica_id, "listening");
-        Ok(Server { addr, trigger, task, ready: readiness, drain })
+        let task = tokio::spawn(running.serve(shutdown));
+        tracing::info!(%addr, replica = %replica.id, "listening");
+        let drain = std::time::Duration::from_millis(settings.shutdown_drain_ms);
+        Ok(Server { addr, trigger, task, ready, drain })
     }
 
     /// Begins graceful shutdown and waits until storage is flushed and closed.
@@ -345,6 +219,215 @@ impl Server {
         wait_for_signal().await;
         tracing::info!("signal received; shutting down");
         self.drain_then_shutdown().await;
+    }
+}
+
+/// The language blocks of `backend` (the default), and every backend's an episode may ask for: the
+/// offline blocks are always there, whatever the default.
+fn language_blocks(
+    settings: &Settings,
+    backend: &LlmBackend,
+    writer: &StepWriter,
+) -> Result<(LanguageBlocks, BTreeMap<String, LanguageBlocks>), AppError> {
+    let prompts = Arc::new(Prompts::embedded());
+    let blocks =
+        LanguageBlocks::new(backend, prompts.clone(), Arc::new(writer.clone()), settings.time_step_s)?;
+    let mut language = BTreeMap::from([(backend.name().to_string(), blocks.clone())]);
+    if backend.name() != "offline" {
+        let offline = LanguageBlocks::new(
+            &LlmBackend::Offline,
+            prompts,
+            Arc::new(writer.clone()),
+            settings.time_step_s,
+        )?;
+        language.insert("offline".to_string(), offline);
+    }
+    Ok((blocks, language))
+}
+
+/// The navigators' configuration (models loaded, demonstrations read) and the default method: SALM
+/// itself when its model loaded; otherwise the best method that needs no model and still honours
+/// the preferences (the paper's `orca` takes only the goal).
+async fn navigation(
+    settings: &Settings,
+    store: &Store,
+    blocks: LanguageBlocks,
+) -> Result<(NavigatorConfig, Method), AppError> {
+    let mut nav_cfg = NavigatorConfig {
+        time_step: settings.time_step_s,
+        mode: settings.default_mode,
+        language: Some(blocks),
+        demos: Some(Arc::new(DemoBank::new(store.demonstrations(MAX_DEMONSTRATIONS).await?))),
+        ..NavigatorConfig::default()
+    };
+    let paths = navigator::ModelPaths {
+        rlnm: &settings.rlnm_model,
+        navistar: &settings.navistar_model,
+        cadrl: &settings.cadrl_model,
+        srnn: &settings.srnn_model,
+        library: settings.ort_library.as_deref(),
+    };
+    for problem in navigator::load_models(&Method::ALL, paths, &mut nav_cfg) {
+        tracing::warn!("{problem}; the methods that need this model are unavailable");
+    }
+    let default_method = match &settings.default_method {
+        Some(m) => *m,
+        None if nav_cfg.rlnm.is_some() => Method::Salm,
+        None => {
+            tracing::warn!("no RLNM model: episodes default to `orca-social` instead of `salm`");
+            Method::OrcaSocial
+        }
+    };
+    navigator::build(default_method, &nav_cfg).map_err(|e| AppError::Method(e.to_string()))?;
+    Ok((nav_cfg, default_method))
+}
+
+/// This process as a replica, reachable at `replica_url` or, unsaid, at the address it listens on
+/// (unless that is unspecified); handovers go over the API.
+fn replica(settings: &Settings, addr: SocketAddr) -> Replica {
+    let url = settings
+        .replica_url
+        .clone()
+        .or_else(|| (!addr.ip().is_unspecified()).then(|| format!("http://{addr}")));
+    let lease = std::time::Duration::from_millis(settings.lease_ms);
+    Replica::new(url, lease, Arc::new(api::handover::HttpHandover::new()))
+}
+
+/// The registry's limits and defaults from the settings, with what was built at start.
+fn registry_config(
+    settings: &Settings,
+    default_method: Method,
+    default_llm: String,
+    navigator: NavigatorConfig,
+    language: BTreeMap<String, LanguageBlocks>,
+    replica: Arc<Replica>,
+) -> RegistryConfig {
+    RegistryConfig {
+        default_method,
+        default_mode: settings.default_mode,
+        default_llm,
+        max_active: settings.max_active_episodes,
+        max_text_chars: settings.max_feedback_chars,
+        outbox_capacity: settings.ws_outbox,
+        feedback_queue: settings.feedback_queue,
+        max_watchers: settings.max_watchers_per_episode,
+        feedback_rate: crate::episode::Rate {
+            per_minute: settings.feedback_per_minute,
+            burst: settings.feedback_burst,
+        },
+        client_limits: crate::episode::ClientLimits {
+            max_active: settings.max_episodes_per_client,
+            per_minute: settings.creations_per_minute_per_client,
+        },
+        idle_after: (settings.episode_idle_s > 0)
+            .then(|| std::time::Duration::from_secs(settings.episode_idle_s)),
+        navigator,
+        language,
+        replica,
+    }
+}
+
+/// What the API's handlers share.
+fn app_state(
+    settings: &Settings,
+    registry: Arc<Registry>,
+    metrics: PrometheusHandle,
+    shutdown: &watch::Receiver<bool>,
+    ready: &Arc<AtomicBool>,
+) -> AppState {
+    AppState {
+        registry,
+        metrics,
+        frame_limits: FrameLimits {
+            max_bytes: settings.ws_max_frame_bytes,
+            max_humans: settings.max_humans,
+            max_text_chars: settings.max_feedback_chars,
+            frames_per_s: settings.ws_frames_per_s,
+        },
+        public_url: settings.public_url.clone(),
+        admin_token_sha256: settings.admin_token.as_ref().map(|t| token_digest(&t.0)),
+        create_token_sha256: settings.create_token.as_ref().map(|t| token_digest(&t.0)),
+        shutdown: shutdown.clone(),
+        ready: ready.clone(),
+    }
+}
+
+/// The retention job, when `retention_days` is set: every `RETENTION_EVERY` it deletes the episodes
+/// that ended longer ago.
+fn spawn_retention(settings: &Settings, store: &Store) -> Option<JoinHandle<()>> {
+    (settings.retention_days > 0).then(|| {
+        let store = store.clone();
+        let keep_ms = i64::from(settings.retention_days) * 86_400_000;
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(RETENTION_EVERY);
+            loop {
+                tick.tick().await;
+                match store.delete_ended_before(crate::memory::now_ms() - keep_ms).await {
+                    Ok(0) => {}
+                    Ok(n) => {
+                        metrics::counter!("salm_episodes_deleted_total").increment(n);
+                        tracing::info!(episodes = n, "retention: deleted ended episodes");
+                    }
+                    Err(e) => tracing::warn!(error = %e, "retention pass failed; the next one retries"),
+                }
+            }
+        })
+    })
+}
+
+/// A started server's parts, served until the shutdown signal and then taken apart in order.
+struct Running {
+    listener: tokio::net::TcpListener,
+    router: axum::Router,
+    connection_limits: api::listener::ConnectionLimits,
+    registry: Arc<Registry>,
+    heartbeat: JoinHandle<()>,
+    retention: Option<JoinHandle<()>>,
+    replica: Arc<Replica>,
+    store: Store,
+    writer: StepWriter,
+    writer_task: JoinHandle<()>,
+    metrics: PrometheusHandle,
+    ready: Arc<AtomicBool>,
+}
+
+impl Running {
+    /// Serves until `stop` turns true; then stops accepting, stops every episode (each gives its
+    /// lease up), retires this replica's row, flushes the step writer and closes the store.
+    async fn serve(self, mut stop: watch::Receiver<bool>) {
+        // Histograms and summaries age out only when upkeep runs; without an HTTP listener
+        // nothing else runs it.
+        let upkeep_handle = self.metrics.clone();
+        let upkeep = tokio::spawn(async move {
+            let mut tick = tokio::time::interval(std::time::Duration::from_secs(5));
+            loop {
+                tick.tick().await;
+                upkeep_handle.run_upkeep();
+            }
+        });
+        let ready = self.ready.clone();
+        let signal = async move {
+            let _ = stop.wait_for(|s| *s).await;
+            ready.store(false, Ordering::Relaxed);
+        };
+        api::listener::serve(self.listener, self.router, self.connection_limits, signal).await;
+        if let Some(job) = self.retention {
+            job.abort();
+        }
+        self.registry.shutdown().await;
+        // Every actor has given its lease up; the row goes, with any long-dead replica's.
+        self.heartbeat.abort();
+        let day_ago = crate::memory::now_ms() - 86_400_000;
+        if let Err(e) = self.store.retire_replica(&self.replica.id, day_ago).await {
+            tracing::warn!(error = %e, "could not remove this replica's row; it expires by itself");
+        }
+        if let Err(e) = self.writer.close().await {
+            tracing::warn!(error = %e, "step writer was already closed");
+        }
+        let _ = self.writer_task.await;
+        self.store.close().await;
+        upkeep.abort();
+        tracing::info!("shut down cleanly");
     }
 }
 
