@@ -137,3 +137,32 @@ def test_scores_have_one_entry_per_action(n):
     scores, rewards, vmin = pol.scores(robot, humans)
     assert scores.shape == rewards.shape == vmin.shape == (81,)
     np.testing.assert_allclose(scores, rewards + 0.9 ** 0.25 * vmin)
+
+
+def test_the_binding_builds_the_same_joint_states_as_the_numpy_code():
+    # The simulator's joint states (crowdsim::cadrl through the binding) equal this file's numpy ones
+    # bit for bit, in the states of an episode and in every lookahead row of every decision.
+    from crowdsim_py import cadrl_joint_states, cadrl_lookahead_rows
+
+    env = cadrl.CrowdEnv(task="p2p", scenario_toml=SCENE)
+    acts = cadrl.action_set(1.0)
+    rng = np.random.default_rng(0)
+    checked = 0
+    for seed in (1000, 1001, 1002, 1003, 3):
+        env.reset(seed=seed)
+        while True:
+            s = env.raw_state()
+            np.testing.assert_array_equal(cadrl_joint_states(s["robot"], s["humans"]),
+                                          cadrl.joint_states(s["robot"], s["humans"]).astype(np.float32))
+            nr = np.repeat(s["robot"][None], 81, 0)
+            nr[:, 0:2] += acts * 0.25
+            nr[:, 2:4] = acts
+            nh = s["humans"].copy()
+            nh[:, 0:2] += nh[:, 2:4] * 0.25
+            old = cadrl.joint_states(nr[:, None], nh[None]).reshape(-1, 13).astype(np.float32)
+            np.testing.assert_array_equal(cadrl_lookahead_rows(s["robot"], s["humans"], acts, 0.25), old)
+            checked += 1
+            _, _, term, trunc, _ = env.step_velocity(env.baseline_velocity("orca") + rng.normal(0, 0.2, 2))
+            if term or trunc:
+                break
+    assert checked > 100

@@ -516,5 +516,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("F_G", features::F_G)?;
     m.add("ACTION_DIM", features::ACTION_DIM)?;
     m.add("SRNN_INPUT_SPEC", crowdsim::srnn::INPUT_SPEC)?;
+    crate::cadrl::register(m)?;
     Ok(())
 }

@@ -11,7 +11,9 @@ For policies that work on raw agent states (CADRL, training/cadrl.py) both envs 
 velocities in `step_velocity()`, and give a baseline's command for the current observation in
 `baseline_velocity()` (the `orca` demonstrator of imitation learning). For the SRNN baseline
 (training/srnn.py) `VecCrowdEnv.srnn_input()` gives DS-RNN's robot node and edges as
-`crowdsim::srnn` builds them for the server.
+`crowdsim::srnn` builds them for the server. CADRL's network input is `cadrl_joint_states()` and
+`cadrl_lookahead_rows()`, the joint states `crowdsim::cadrl` builds for the server, of robot and human
+states in `raw_state()`'s layout.
 """
 
 from __future__ import annotations
@@ -21,7 +23,21 @@ from typing import Any, Optional
 import gymnasium as gym
 import numpy as np
 
-from ._native import ACTION_DIM, F_G, F_H, F_R, FEATURE_SPEC, H, N_MAX, SRNN_INPUT_SPEC, NativeVecEnv
+from ._native import (
+    ACTION_DIM,
+    CADRL_JOINT_STATE_DIM,
+    CADRL_JOINT_STATE_SPEC,
+    F_G,
+    F_H,
+    F_R,
+    FEATURE_SPEC,
+    H,
+    N_MAX,
+    SRNN_INPUT_SPEC,
+    NativeVecEnv,
+    cadrl_joint_states,
+    cadrl_lookahead_rows,
+)
 
 __all__ = [
     "CrowdEnv",
@@ -34,6 +50,10 @@ __all__ = [
     "F_G",
     "ACTION_DIM",
     "SRNN_INPUT_SPEC",
+    "CADRL_JOINT_STATE_SPEC",
+    "CADRL_JOINT_STATE_DIM",
+    "cadrl_joint_states",
+    "cadrl_lookahead_rows",
     "OUTCOMES",
     "observation_space",
 ]
