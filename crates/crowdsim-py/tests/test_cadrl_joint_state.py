@@ -23,16 +23,6 @@ CROWDNAV = (ROOT / "scenarios" / "crowdnav.toml").read_text()
 FIXTURE = json.loads((ROOT / "tests" / "fixtures" / "cadrl_parity.json").read_text())
 
 
-def ulps(a: np.ndarray, b: np.ndarray) -> int:
-    """The largest distance, in float32 steps, between two float32 arrays of one shape."""
-    a, b = np.asarray(a, np.float32), np.asarray(b, np.float32)
-    assert a.shape == b.shape, (a.shape, b.shape)
-    ia, ib = a.view(np.int32).astype(np.int64), b.view(np.int32).astype(np.int64)
-    ia = np.where(ia < 0, np.int64(-(2**31)) - ia, ia)  # sign-magnitude to a monotone integer line
-    ib = np.where(ib < 0, np.int64(-(2**31)) - ib, ib)
-    return int(np.abs(ia - ib).max(initial=0))
-
-
 def formulas(robot, human):
     """The 13 numbers of `CADRL_JOINT_STATE_SPEC`, as training/cadrl.py's docstring writes them."""
     px, py, vx, vy, r, gx, gy, v_pref = robot
@@ -87,7 +77,7 @@ def test_lookahead_rows_equal_the_trainers_in_the_parity_fixture():
         rows = cadrl_lookahead_rows(np.array(d["robot"]), np.array(d["humans"]), actions, d["time_step"])
         want = np.array(d["joint_states"], np.float32)
         assert want.shape == (81 * len(d["humans"]), 13)
-        assert ulps(rows, want) <= 1
+        np.testing.assert_array_max_ulp(rows, want, maxulp=1)
 
 
 def test_joint_states_of_the_envs_raw_states_follow_the_formulas():
@@ -101,7 +91,7 @@ def test_joint_states_of_the_envs_raw_states_follow_the_formulas():
             js = cadrl_joint_states(s["robot"], s["humans"])
             assert js.shape == (len(s["humans"]), 13)
             want = np.array([formulas(s["robot"], h) for h in s["humans"]], np.float32)
-            assert ulps(js, want) <= 1
+            np.testing.assert_array_max_ulp(js, want, maxulp=1)
             checked += len(js)
             _, _, term, trunc, _ = env.step_velocity(env.baseline_velocity("orca") + rng.normal(0, 0.2, 2))
             if term or trunc:
