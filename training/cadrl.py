@@ -41,7 +41,9 @@ rot = atan2(gy - py, gx - px); c = cos(rot), s = sin(rot). The 13 numbers, in th
   10 r1     = hr
   11 da     = |(px - hx, py - hy)|                  centre distance
   12 r_sum  = r + hr
-The network reads them as float32 (computed here in float64, then cast), batch [N, 13] -> [N, 1].
+crowdsim builds them (`crowdsim::cadrl`, the server's code, through the binding's `cadrl_joint_states`
+and `cadrl_lookahead_rows`) in float64 and hands them as float32, the network's input: batch
+[N, 13] -> [N, 1].
 
 # The 81 actions (`action_set`)
 
@@ -114,10 +116,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from crowdsim_py import CrowdEnv
+from crowdsim_py import CADRL_JOINT_STATE_DIM as JOINT_STATE_DIM
+from crowdsim_py import CADRL_JOINT_STATE_SPEC as JOINT_STATE_SPEC
+from crowdsim_py import CrowdEnv, cadrl_joint_states, cadrl_lookahead_rows
 
-JOINT_STATE_SPEC = "salm-cadrl-joint-state/1"
-JOINT_STATE_DIM = 13
 ROOT = Path(__file__).resolve().parents[1]
 OUTCOME_NAMES = {1: "success", 2: "collision", 3: "timeout", 4: "lost_user", 5: "error"}
 
@@ -152,33 +154,6 @@ def action_set(v_pref: float, speed_samples: int = 5, rotation_samples: int = 16
         for s in speeds:
             out.append((s * math.cos(theta), s * math.sin(theta)))
     return np.array(out, dtype=np.float64)
-
-
-def joint_states(robot: np.ndarray, humans: np.ndarray) -> np.ndarray:
-    """The 13-number joint states (module docstring) of robots `[..., 8]` and humans `[..., 5]`,
-    broadcast against each other; float64 `[..., 13]`."""
-    px, py, vx, vy, r, gx, gy, v_pref = (robot[..., k] for k in range(8))
-    hx, hy, hvx, hvy, hr = (humans[..., k] for k in range(5))
-    rot = np.arctan2(gy - py, gx - px)
-    c, s = np.cos(rot), np.sin(rot)
-    dxh, dyh = hx - px, hy - py
-    parts = [
-        np.hypot(gx - px, gy - py),
-        v_pref,
-        np.zeros_like(v_pref),
-        r,
-        vx * c + vy * s,
-        vy * c - vx * s,
-        dxh * c + dyh * s,
-        dyh * c - dxh * s,
-        hvx * c + hvy * s,
-        hvy * c - hvx * s,
-        hr,
-        np.hypot(px - hx, py - hy),
-        r + hr,
-    ]
-    shape = np.broadcast_shapes(*(np.shape(p) for p in parts))
-    return np.stack([np.broadcast_to(p, shape) for p in parts], axis=-1)
 
 
 def closest_gap(robot: np.ndarray, humans: np.ndarray, velocities: np.ndarray, dt: float) -> np.ndarray:
@@ -232,11 +207,9 @@ class Lookahead:
         next_robot[:, 2:4] = A
         reached = np.hypot(robot[5] - next_robot[:, 0], robot[6] - next_robot[:, 1]) < robot[4]
         reward = step_reward(dmin, reached, p)
-        next_humans = humans.copy()
-        next_humans[:, 0:2] += humans[:, 2:4] * dt
-        js = joint_states(next_robot[:, None, :], next_humans[None, :, :]).reshape(-1, JOINT_STATE_DIM)
+        js = cadrl_lookahead_rows(robot, humans, A, dt)
         with torch.no_grad():
-            v = self.model(torch.from_numpy(js.astype(np.float32))).numpy().reshape(len(A), n)
+            v = self.model(torch.from_numpy(js)).numpy().reshape(len(A), n)
         vmin = v.min(axis=1).astype(np.float64)
         gamma_bar = p.gamma ** (dt * robot[7])
         return reward + gamma_bar * vmin, reward, vmin
@@ -293,7 +266,7 @@ def run_episode(env: CrowdEnv, seed: int, choose, p, record: bool):
         s = env.raw_state()
         v = clamp(np.asarray(choose(s), dtype=np.float64), float(s["robot"][7]))
         if record:
-            states.append(joint_states(s["robot"], s["humans"][0]))
+            states.append(cadrl_joint_states(s["robot"], s["humans"][:1])[0])
         _, _, term, trunc, info = env.step_velocity(v)
         outcome = info["outcome"]
         if record:
@@ -301,7 +274,7 @@ def run_episode(env: CrowdEnv, seed: int, choose, p, record: bool):
         if term or trunc:
             end = env.raw_state()
             if record:
-                states.append(joint_states(end["robot"], end["humans"][0]))
+                states.append(cadrl_joint_states(end["robot"], end["humans"][:1])[0])
             return outcome, end["t"], states, rewards
 
 

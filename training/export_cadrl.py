@@ -26,9 +26,10 @@ from pathlib import Path
 import numpy as np
 import onnx
 import torch
+from crowdsim_py import cadrl_joint_states, cadrl_lookahead_rows
 
 import cadrl
-from cadrl import JOINT_STATE_DIM, JOINT_STATE_SPEC, CrowdEnv, Lookahead, Params, action_set, joint_states
+from cadrl import JOINT_STATE_SPEC, CrowdEnv, Lookahead, Params, action_set
 
 OPSET = 17
 FIELDS = "dg,v_pref,theta,radius,vx,vy,px1,py1,vx1,vy1,radius1,da,radius_sum"
@@ -119,9 +120,7 @@ def main():
     states = sample_states(model, params, text)
     policy = Lookahead(model, params)
     policy.ensure_actions(float(states[0]["robot"][7]))
-    all_js = np.concatenate([
-        joint_states(s["robot"], s["humans"]).reshape(-1, JOINT_STATE_DIM) for s in states
-    ])
+    all_js = np.concatenate([cadrl_joint_states(s["robot"], s["humans"]) for s in states])
     meta = export(model, cfg, Path(args.out), all_js[:8])
 
     import onnxruntime as ort
@@ -133,12 +132,7 @@ def main():
     for size in (1, 2, 5, 81, 405):
         if size == 405:  # one whole decision: 81 actions x 5 humans
             s = states[1]
-            nr = np.repeat(s["robot"][None], 81, 0)
-            nr[:, 0:2] += policy.actions * params.dt
-            nr[:, 2:4] = policy.actions
-            nh = s["humans"].copy()
-            nh[:, 0:2] += nh[:, 2:4] * params.dt
-            js = joint_states(nr[:, None], nh[None]).reshape(-1, JOINT_STATE_DIM).astype(np.float32)
+            js = cadrl_lookahead_rows(s["robot"], s["humans"], policy.actions, params.dt)
         else:
             js = all_js[rng.choice(len(all_js), size, replace=len(all_js) < size)].astype(np.float32)
         with torch.no_grad():
@@ -153,12 +147,7 @@ def main():
         decisions = []
         for s in states[:4]:
             scores, rewards, vmin = policy.scores(s["robot"], s["humans"])
-            nr = np.repeat(s["robot"][None], 81, 0)
-            nr[:, 0:2] += policy.actions * params.dt
-            nr[:, 2:4] = policy.actions
-            nh = s["humans"].copy()
-            nh[:, 0:2] += nh[:, 2:4] * params.dt
-            js = joint_states(nr[:, None], nh[None]).reshape(-1, JOINT_STATE_DIM)
+            js = cadrl_lookahead_rows(s["robot"], s["humans"], policy.actions, params.dt)
             decisions.append({
                 "robot": s["robot"].tolist(),
                 "humans": s["humans"].tolist(),

@@ -1,7 +1,9 @@
 """Tests of training/cadrl.py (need torch; `python -m pytest -q training/test_cadrl.py`): the joint state
 and action set the server must rebuild, the lookahead's reward against the simulator's collision
-judge, the value targets, and that a resumed run equals an uninterrupted one."""
+judge, its decisions against the parity fixture, the value targets, and that a resumed run equals an
+uninterrupted one."""
 
+import json
 import math
 from pathlib import Path
 
@@ -35,8 +37,8 @@ def test_joint_state_of_a_hand_made_case():
     # a human 1 m to the world +x of it (the robot's right: goal-frame y = -1) walking (0, 1) = goal-frame (1, 0).
     robot = np.array([0.0, -4.0, 0.5, 0.0, 0.3, 0.0, 4.0, 1.0])
     human = np.array([1.0, -4.0, 0.0, 1.0, 0.25])
-    js = cadrl.joint_states(robot, human)
-    np.testing.assert_allclose(js, [8.0, 1.0, 0.0, 0.3, 0.0, -0.5, 0.0, -1.0, 1.0, 0.0, 0.25, 1.0, 0.55], atol=1e-12)
+    js = cadrl.cadrl_joint_states(robot, human[None])[0]
+    np.testing.assert_allclose(js, [8.0, 1.0, 0.0, 0.3, 0.0, -0.5, 0.0, -1.0, 1.0, 0.0, 0.25, 1.0, 0.55], atol=1e-7)
 
 
 def test_joint_state_is_invariant_to_rotating_and_shifting_the_world():
@@ -49,7 +51,7 @@ def test_joint_state_is_invariant_to_rotating_and_shifting_the_world():
     r2[0:2], r2[2:4], r2[5:7] = R @ robot[0:2] + sh, R @ robot[2:4], R @ robot[5:7] + sh
     h2 = humans.copy()
     h2[:, 0:2], h2[:, 2:4] = humans[:, 0:2] @ R.T + sh, humans[:, 2:4] @ R.T
-    np.testing.assert_allclose(cadrl.joint_states(robot, humans), cadrl.joint_states(r2, h2), atol=1e-12)
+    np.testing.assert_allclose(cadrl.cadrl_joint_states(robot, humans), cadrl.cadrl_joint_states(r2, h2), atol=1e-6)
 
 
 def test_lookahead_reward_prices_collision_goal_and_discomfort():
@@ -139,30 +141,27 @@ def test_scores_have_one_entry_per_action(n):
     np.testing.assert_allclose(scores, rewards + 0.9 ** 0.25 * vmin)
 
 
-def test_the_binding_builds_the_same_joint_states_as_the_numpy_code():
-    # The simulator's joint states (crowdsim::cadrl through the binding) equal this file's numpy ones
-    # bit for bit, in the states of an episode and in every lookahead row of every decision.
-    from crowdsim_py import cadrl_joint_states, cadrl_lookahead_rows
+def test_the_lookahead_rebuilds_the_fixtures_decisions():
+    # tests/fixtures/cadrl_parity.json holds whole decisions of the committed model (checkpoints/cadrl.pt)
+    # in the CrowdNav test scene: the joint states fed to the network, each action's reward, min value and
+    # score, and the chosen action.
+    fixture = json.loads((cadrl.ROOT / "tests" / "fixtures" / "cadrl_parity.json").read_text())
+    model, _ = cadrl.load_model(str(Path(cadrl.__file__).parent / "checkpoints" / "cadrl.pt"))
+    fed = []
 
-    env = cadrl.CrowdEnv(task="p2p", scenario_toml=SCENE)
-    acts = cadrl.action_set(1.0)
-    rng = np.random.default_rng(0)
-    checked = 0
-    for seed in (1000, 1001, 1002, 1003, 3):
-        env.reset(seed=seed)
-        while True:
-            s = env.raw_state()
-            np.testing.assert_array_equal(cadrl_joint_states(s["robot"], s["humans"]),
-                                          cadrl.joint_states(s["robot"], s["humans"]).astype(np.float32))
-            nr = np.repeat(s["robot"][None], 81, 0)
-            nr[:, 0:2] += acts * 0.25
-            nr[:, 2:4] = acts
-            nh = s["humans"].copy()
-            nh[:, 0:2] += nh[:, 2:4] * 0.25
-            old = cadrl.joint_states(nr[:, None], nh[None]).reshape(-1, 13).astype(np.float32)
-            np.testing.assert_array_equal(cadrl_lookahead_rows(s["robot"], s["humans"], acts, 0.25), old)
-            checked += 1
-            _, _, term, trunc, _ = env.step_velocity(env.baseline_velocity("orca") + rng.normal(0, 0.2, 2))
-            if term or trunc:
-                break
-    assert checked > 100
+    def network(x):
+        fed.append(x.numpy().copy())
+        return model(x)
+
+    pol = cadrl.Lookahead(network, params())
+    for d in fixture["decisions"]:
+        robot, humans = np.array(d["robot"]), np.array(d["humans"])
+        pol.ensure_actions(float(robot[7]))
+        np.testing.assert_allclose(pol.actions, fixture["actions"], atol=1e-15)
+        scores, rewards, vmin = pol.scores(robot, humans)
+        np.testing.assert_array_max_ulp(fed[-1], np.array(d["joint_states"], np.float32), maxulp=1)
+        np.testing.assert_allclose(rewards, d["rewards"], atol=1e-12)
+        np.testing.assert_allclose(vmin, d["min_values"], atol=1e-5)
+        np.testing.assert_allclose(scores, d["scores"], atol=1e-5)
+        assert pol.act(robot, humans) == d["action"]
+    assert len(fed) >= 8
