@@ -1,7 +1,9 @@
 //! The layers hold: every `crate::` path in `src/` names a module that ARCHITECTURE.md's code map
-//! lets its module depend on. The "may depend on" column is read from the document itself, so the
-//! document is true by construction: an import the map forbids fails here, and so does a module the
-//! map does not list.
+//! lets its module depend on, and every external crate a module uses is one its row names (or one
+//! of the foundation crates the map lets every module use). The "may depend on" column is read from
+//! the document itself, so the document is true by construction: an import the map forbids fails
+//! here, and so does a module the map does not list, or a crate a row names that its module never
+//! uses.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -38,6 +40,78 @@ fn allowed(known: &BTreeSet<String>) -> BTreeMap<String, BTreeSet<String>> {
         }
     }
     map
+}
+
+/// The external crates a `src/` row names in its "may depend on" cell, and the foundation crates
+/// every module may use (the line of the document that starts with `FOUNDATION`).
+fn allowed_crates(deps: &BTreeSet<String>) -> (BTreeMap<String, BTreeSet<String>>, BTreeSet<String>) {
+    let doc = std::fs::read_to_string(Path::new(ROOT).join("ARCHITECTURE.md")).unwrap();
+    let foundation_line =
+        doc.lines().find(|l| l.starts_with(FOUNDATION)).expect("the foundation crates line");
+    let foundation = crate_words(&foundation_line[FOUNDATION.len()..], deps);
+    let mut map = BTreeMap::new();
+    for line in doc.lines().filter(|l| l.starts_with("| `src/")) {
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        let crates = crate_words(cells[cells.len() - 2], deps);
+        for path in backticked(cells[1]) {
+            let module = path.trim_start_matches("src/").trim_end_matches('/').trim_end_matches(".rs");
+            map.insert(module.to_string(), crates.clone());
+        }
+    }
+    (map, foundation)
+}
+
+const FOUNDATION: &str = "Foundation crates, which every module may use:";
+
+/// The crate names in a list like "crowdsim::features, ort (why), `onnx`": words outside backticks
+/// and parentheses that name a dependency (`-` read as `_`), each cut at its first `::`.
+fn crate_words(cell: &str, deps: &BTreeSet<String>) -> BTreeSet<String> {
+    let mut plain = String::new();
+    let (mut depth, mut ticked) = (0, false);
+    for c in cell.chars() {
+        match c {
+            '(' => depth += 1,
+            ')' => depth -= 1,
+            '`' => ticked = !ticked,
+            c if depth == 0 && !ticked => plain.push(c),
+            _ => {}
+        }
+    }
+    plain
+        .split([',', ';', ' ', '.'])
+        .map(|w| w.split("::").next().unwrap().replace('-', "_"))
+        .filter(|w| deps.contains(w))
+        .collect()
+}
+
+/// The library's dependencies, from Cargo.toml's `[dependencies]` (names with `_` for `-`).
+fn dependencies() -> BTreeSet<String> {
+    let manifest = std::fs::read_to_string(Path::new(ROOT).join("Cargo.toml")).unwrap();
+    let table = manifest.split("\n[dependencies]\n").nth(1).unwrap();
+    let table = table.split("\n[").next().unwrap();
+    table
+        .lines()
+        .filter_map(|l| l.split_once('=').map(|(name, _)| name.trim()))
+        .filter(|name| !name.is_empty() && !name.starts_with('#'))
+        .map(|name| name.trim_end_matches(".workspace").replace('-', "_"))
+        .collect()
+}
+
+/// The external crates `code` uses: `name::` paths and `use name` items for each of `deps`.
+fn crates_used(code: &str, deps: &BTreeSet<String>) -> BTreeSet<String> {
+    let word = |c: char| c.is_alphanumeric() || c == '_';
+    deps.iter()
+        .filter(|dep| {
+            code.match_indices(dep.as_str()).any(|(i, _)| {
+                let before = code[..i].chars().last();
+                let after = &code[i + dep.len()..];
+                !before.is_some_and(|c| word(c) || c == ':')
+                    && (after.starts_with("::")
+                        || (code[..i].trim_end().ends_with("use") && !after.starts_with(|c: char| word(c))))
+            })
+        })
+        .cloned()
+        .collect()
 }
 
 /// The words between backticks, each cut at its first `::` (`crowdsim::cadrl` -> `crowdsim`).
@@ -125,6 +199,49 @@ fn every_import_is_one_the_code_map_allows() {
         }
     }
     assert!(wrong.is_empty(), "imports against ARCHITECTURE.md's code map:\n{}", wrong.join("\n"));
+}
+
+#[test]
+fn every_external_crate_is_one_the_code_map_names() {
+    let deps = dependencies();
+    let (rows, foundation) = allowed_crates(&deps);
+    let src = Path::new(ROOT).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    let mut used: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let mut wrong = Vec::new();
+    for file in files {
+        let rel = file.strip_prefix(&src).unwrap().to_string_lossy().into_owned();
+        let module = rel.split('/').next().unwrap().trim_end_matches(".rs");
+        if matches!(module, "lib" | "main") {
+            continue;
+        }
+        let named = rows.get(module).unwrap_or_else(|| panic!("`{module}` has no row in the code map"));
+        for dep in crates_used(&code(&std::fs::read_to_string(&file).unwrap()), &deps) {
+            if !named.contains(&dep) && !foundation.contains(&dep) {
+                wrong.push(format!("src/{rel} uses the crate {dep}, which `{module}`'s row does not name"));
+            }
+            used.entry(module.to_string()).or_default().insert(dep);
+        }
+    }
+    for (module, named) in &rows {
+        for dep in named.iter().filter(|d| !used.get(module).is_some_and(|u| u.contains(*d))) {
+            wrong.push(format!("`{module}`'s row names the crate {dep}, which it never uses"));
+        }
+    }
+    assert!(wrong.is_empty(), "external crates against ARCHITECTURE.md's code map:\n{}", wrong.join("\n"));
+}
+
+#[test]
+fn the_crate_reader_sees_paths_and_uses_and_skips_backticks() {
+    let deps: BTreeSet<String> = ["ort", "sqlx", "serde", "crowdsim", "tokio"].map(String::from).into();
+    let found = crates_used(
+        &code("use ort::session;\nlet x = sqlx::query(q);\nuse serde;\nmy_tokio::x; // tokio::y"),
+        &deps,
+    );
+    assert_eq!(found, ["ort", "serde", "sqlx"].map(String::from).into());
+    let cell = "crowdsim::features, ort (not sqlx), `onnx`";
+    assert_eq!(crate_words(cell, &deps), ["crowdsim", "ort"].map(String::from).into());
 }
 
 #[test]
