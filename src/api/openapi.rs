@@ -2,8 +2,8 @@
 //! WebSocket frame schemas, the watch stream's included (which no REST handler mentions, so they
 //! are listed here). Paths are
 //! added by utoipa-axum from the handlers. The committed copy is `openapi/openapi.json`;
-//! `tests/openapi_drift.rs` fails when it differs (regenerate with
-//! `SALM_UPDATE_OPENAPI=1 cargo test --test openapi_drift`).
+//! `tests/it/openapi_drift.rs` fails when it differs (regenerate with
+//! `SALM_UPDATE_OPENAPI=1 cargo test --test it openapi_drift`).
 
 use utoipa::Modify;
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};

@@ -714,7 +714,7 @@ impl FromStr for EpisodeStatus {
 mod tests {
     use super::*;
 
-    // The store's behaviour on both backends is pinned by tests/store.rs; what is SQLite's alone
+    // The store's behaviour on both backends is pinned by tests/it/store.rs; what is SQLite's alone
     // (the file on disk) is pinned here.
     #[cfg(unix)]
     #[tokio::test]

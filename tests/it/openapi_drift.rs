@@ -1,6 +1,6 @@
 //! The committed `openapi/openapi.json` is exactly what the server serves at `/openapi.json`.
 //! After an intended API change, regenerate it with
-//! `SALM_UPDATE_OPENAPI=1 cargo test --test openapi_drift` and commit the file.
+//! `SALM_UPDATE_OPENAPI=1 cargo test --test it openapi_drift` and commit the file.
 
 use crate::common;
 
@@ -41,7 +41,7 @@ async fn the_committed_openapi_document_matches_the_served_one() {
     .unwrap();
     assert!(
         committed == served,
-        "openapi/openapi.json is stale: run `SALM_UPDATE_OPENAPI=1 cargo test --test openapi_drift`"
+        "openapi/openapi.json is stale: run `SALM_UPDATE_OPENAPI=1 cargo test --test it openapi_drift`"
     );
     assert_eq!(served, serde_json::to_value(salm::api::openapi()).unwrap(), "served = generated");
     t.server.shutdown().await;
