@@ -13,6 +13,7 @@
 
 pub mod demos;
 mod location;
+mod migrations;
 mod records;
 pub mod writer;
 
@@ -22,7 +23,6 @@ use std::str::FromStr;
 use std::time::Duration;
 
 use crowdsim::{Guidance, Point, Task};
-use sqlx::migrate::Migrator;
 use sqlx::postgres::{PgConnectOptions, PgPool, PgPoolOptions};
 use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
@@ -38,9 +38,6 @@ pub use records::{
     StepRecord, StepRow,
 };
 pub use writer::{StepTrail, StepWriter};
-
-static SQLITE_MIGRATIONS: Migrator = sqlx::migrate!("./migrations/sqlite");
-static POSTGRES_MIGRATIONS: Migrator = sqlx::migrate!("./migrations/postgres");
 
 /// Connections one server keeps to a PostgreSQL server: the step writer's transaction, the
 /// acknowledged writes and the reads of a busy replica at once, while three replicas stay far below
@@ -161,7 +158,7 @@ impl Store {
             .foreign_keys(true)
             .busy_timeout(Duration::from_secs(5));
         let pool = SqlitePoolOptions::new().max_connections(4).connect_with(options).await?;
-        SQLITE_MIGRATIONS.run(&pool).await?;
+        migrations::SQLITE.migrator().await?.run(&pool).await?;
         Ok(Store { pool: Pool::Sqlite(pool) })
     }
 
@@ -180,7 +177,7 @@ impl Store {
             .acquire_timeout(POSTGRES_CONNECT_TIMEOUT)
             .connect_with(options)
             .await?;
-        POSTGRES_MIGRATIONS.run(&pool).await?;
+        migrations::POSTGRES.migrator().await?.run(&pool).await?;
         Ok(Store { pool: Pool::Postgres(pool) })
     }
 

@@ -12,6 +12,26 @@ use super::demos::{Demonstration, Situation};
 use crate::control::{Mode, Sources};
 use crate::guidance::Clamp;
 
+/// A struct whose fields are read from the columns of the same names, and its `sqlx::FromRow` for
+/// every backend (what sqlx's derive writes; its procedural macros would compile a second copy of
+/// both database drivers into every build).
+macro_rules! row_struct {
+    ($(#[$meta:meta])* $vis:vis struct $name:ident { $($(#[$fmeta:meta])* $fvis:vis $field:ident: $ty:ty,)* }) => {
+        $(#[$meta])*
+        $vis struct $name { $($(#[$fmeta])* $fvis $field: $ty,)* }
+
+        impl<'r, R: sqlx::Row> sqlx::FromRow<'r, R> for $name
+        where
+            &'r str: sqlx::ColumnIndex<R>,
+            $($ty: sqlx::Decode<'r, R::Database> + sqlx::Type<R::Database>,)*
+        {
+            fn from_row(row: &'r R) -> Result<Self, sqlx::Error> {
+                Ok($name { $($field: row.try_get(stringify!($field))?,)* })
+            }
+        }
+    };
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum EpisodeStatus {
@@ -136,76 +156,81 @@ pub struct StepRow {
     pub created_at_ms: i64,
 }
 
-#[derive(sqlx::FromRow)]
-pub(super) struct RawEpisode {
-    id: String,
-    token_sha256: String,
-    task: String,
-    method: String,
-    mode: String,
-    llm: String,
-    landmarks: String,
-    status: String,
-    created_at_ms: i64,
-    ended_at_ms: Option<i64>,
+row_struct! {
+    pub(super) struct RawEpisode {
+        id: String,
+        token_sha256: String,
+        task: String,
+        method: String,
+        mode: String,
+        llm: String,
+        landmarks: String,
+        status: String,
+        created_at_ms: i64,
+        ended_at_ms: Option<i64>,
+    }
 }
 
-#[derive(sqlx::FromRow)]
-pub(super) struct RawGuidanceVersion {
-    version: i64,
-    guidance: String,
-    feedback_id: Option<i64>,
-    created_at_ms: i64,
+row_struct! {
+    pub(super) struct RawGuidanceVersion {
+        version: i64,
+        guidance: String,
+        feedback_id: Option<i64>,
+        created_at_ms: i64,
+    }
 }
 
-#[derive(sqlx::FromRow)]
-pub(super) struct RawFeedback {
-    id: i64,
-    channel: String,
-    text: String,
-    parser: String,
-    understood: String,
-    changed: String,
-    clamped: String,
-    guidance_version: i64,
-    error: Option<String>,
-    received_at_ms: i64,
+row_struct! {
+    pub(super) struct RawFeedback {
+        id: i64,
+        channel: String,
+        text: String,
+        parser: String,
+        understood: String,
+        changed: String,
+        clamped: String,
+        guidance_version: i64,
+        error: Option<String>,
+        received_at_ms: i64,
+    }
 }
 
-#[derive(sqlx::FromRow)]
-pub(super) struct RawStep {
-    seq: i64,
-    t: f64,
-    observation: String,
-    guidance_version: i64,
-    rl_vx: Option<f64>,
-    rl_vy: Option<f64>,
-    lm_vx: Option<f64>,
-    lm_vy: Option<f64>,
-    w_rl: Option<f64>,
-    w_lm: Option<f64>,
-    lm_age_s: Option<f64>,
-    vx: f64,
-    vy: f64,
-    safety: String,
-    latency_us: i64,
-    created_at_ms: i64,
+row_struct! {
+    pub(super) struct RawStep {
+        seq: i64,
+        t: f64,
+        observation: String,
+        guidance_version: i64,
+        rl_vx: Option<f64>,
+        rl_vy: Option<f64>,
+        lm_vx: Option<f64>,
+        lm_vy: Option<f64>,
+        w_rl: Option<f64>,
+        w_lm: Option<f64>,
+        lm_age_s: Option<f64>,
+        vx: f64,
+        vy: f64,
+        safety: String,
+        latency_us: i64,
+        created_at_ms: i64,
+    }
 }
 
-#[derive(sqlx::FromRow)]
-pub(super) struct RawDemonstration {
-    method: String,
-    task: String,
-    seed: i64,
-    step: i64,
-    target_distance: f64,
-    nearest_gap: f64,
-    nearest_bearing: f64,
-    social_distance: f64,
-    max_speed: f64,
-    norm: String,
-    forward: f64,
-    lateral: f64,
+row_struct! {
+    pub(super) struct RawDemonstration {
+        method: String,
+        task: String,
+        seed: i64,
+        step: i64,
+        target_distance: f64,
+        nearest_gap: f64,
+        nearest_bearing: f64,
+        social_distance: f64,
+        max_speed: f64,
+        norm: String,
+        forward: f64,
+        lateral: f64,
+    }
 }
 
 fn corrupt(table: &'static str, reason: impl Into<String>) -> MemoryError {
@@ -320,8 +345,9 @@ impl TryFrom<RawDemonstration> for Demonstration {
     }
 }
 
+row_struct! {
 /// One stored LLM call, as `salm calls` reads it back.
-#[derive(Debug, Clone, PartialEq, Serialize, sqlx::FromRow)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct LlmCallRow {
     pub role: String,
     pub model: String,
@@ -332,4 +358,5 @@ pub struct LlmCallRow {
     pub completion_tokens: Option<i64>,
     pub outcome: String,
     pub error: Option<String>,
+}
 }
