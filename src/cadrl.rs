@@ -1,12 +1,11 @@
 //! CADRL, the paper's value-network baseline (Chen et al., ICRA 2017, as CrowdNav trains it;
 //! `training/cadrl.py`), served from ONNX: the value network of one robot and one human. Each
 //! decision builds the 81 x N joint states of `crowdsim::cadrl`'s one-step lookahead, makes one
-//! batched call on a blocking thread (ONNX Runtime never runs on the async workers), and picks the
-//! best action. Like the paper's baseline it takes only the task target from the guidance (the goal,
+//! batched call on the model's thread (`onnx::ModelThread`), and picks the best action. Like the paper's baseline it takes only the task target from the guidance (the goal,
 //! or the follow point in HF); the safety filter's speed limit bounds it like every method.
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use crowdsim::cadrl::{self, Human, JOINT_STATE_DIM, JOINT_STATE_SPEC, Reward, Robot};
 use crowdsim::task::navigation_target;
@@ -16,7 +15,7 @@ use ort::value::Tensor;
 use serde::Deserialize;
 
 use crate::control::{Decision, Method, Navigator};
-use crate::onnx::RuntimeError;
+use crate::onnx::{Metadata, ModelThread, OpenError, Opened, RuntimeError, Serve};
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CadrlError {
@@ -30,6 +29,16 @@ pub enum CadrlError {
     Model { path: PathBuf, reason: String },
     #[error("CADRL inference failed: {0}")]
     Inference(String),
+}
+
+impl OpenError for CadrlError {
+    fn missing(path: &Path) -> Self {
+        CadrlError::MissingModel { path: path.to_path_buf() }
+    }
+
+    fn unusable(path: &Path, reason: String) -> Self {
+        CadrlError::Model { path: path.to_path_buf(), reason }
+    }
 }
 
 /// What the lookahead needs from the model file's metadata.
@@ -60,23 +69,14 @@ pub struct CadrlModel {
 impl CadrlModel {
     /// Loads ONNX Runtime from `library` (first call in the process) and the model at `path`.
     pub fn load(path: &Path, library: &Path) -> Result<Self, CadrlError> {
-        let env = crate::onnx::runtime(library)?;
-        if !path.is_file() {
-            return Err(CadrlError::MissingModel { path: path.to_path_buf() });
-        }
-        let bad = |reason: String| CadrlError::Model { path: path.to_path_buf(), reason };
-        let session = Session::builder(env)
-            .and_then(|b| b.with_intra_threads(1).map_err(Into::into))
-            .and_then(|mut b| b.commit_from_file(path))
-            .map_err(|e| bad(e.to_string()))?;
-        let info = Self::read_info(path, &session)?;
+        let Opened { session, metadata } = crate::onnx::open::<CadrlError>(path, library, 1)?;
+        let info = Self::read_info(path, &metadata)?;
         Ok(Self { session, info })
     }
 
-    fn read_info(path: &Path, session: &Session) -> Result<CadrlInfo, CadrlError> {
+    fn read_info(path: &Path, meta: &Metadata) -> Result<CadrlInfo, CadrlError> {
         let bad = |reason: String| CadrlError::Model { path: path.to_path_buf(), reason };
-        let meta = session.metadata().map_err(|e| bad(e.to_string()))?;
-        let get = |key: &str| meta.custom(key);
+        let get = |key: &str| meta.get(key);
         match get("joint_state_spec") {
             Some(spec) if spec == JOINT_STATE_SPEC => {}
             found => {
@@ -86,14 +86,14 @@ impl CadrlModel {
             }
         }
         let actions: Vec<[f64; 2]> = get("actions")
-            .and_then(|a| serde_json::from_str(&a).ok())
+            .and_then(|a| serde_json::from_str(a).ok())
             .ok_or_else(|| bad("metadata `actions` is missing or not a list of [vx, vy]".into()))?;
         let gamma: f64 = get("gamma")
             .and_then(|g| g.parse().ok())
             .filter(|g: &f64| (0.0..=1.0).contains(g))
             .ok_or_else(|| bad("metadata `gamma` is missing or not in [0, 1]".into()))?;
         let reward: RewardMeta = get("reward")
-            .and_then(|r| serde_json::from_str(&r).ok())
+            .and_then(|r| serde_json::from_str(r).ok())
             .ok_or_else(|| bad("metadata `reward` is missing or malformed".into()))?;
         if actions.is_empty() || actions.iter().flatten().any(|v| !v.is_finite()) {
             return Err(bad("metadata `actions` is empty or not finite".into()));
@@ -108,7 +108,7 @@ impl CadrlModel {
                 discomfort_dist: reward.discomfort_dist,
                 discomfort_penalty_factor: reward.discomfort_penalty_factor,
             },
-            training_commit: get("training_commit"),
+            training_commit: get("training_commit").map(str::to_string),
         })
     }
 
@@ -139,34 +139,44 @@ impl CadrlModel {
     }
 }
 
-/// A loaded model, shared by every episode that runs `cadrl`.
+/// One decision's rows at a time: the lookahead is already one batch.
+impl Serve for CadrlModel {
+    type Call = Vec<f32>;
+    type Answer = Result<Vec<f32>, CadrlError>;
+
+    fn serve(&mut self, calls: Vec<Vec<f32>>) -> Vec<Self::Answer> {
+        calls.into_iter().map(|rows| self.values(rows)).collect()
+    }
+}
+
+/// A loaded model on its thread, shared by every episode that runs `cadrl`.
 #[derive(Clone)]
 pub struct CadrlEngine {
-    model: Arc<Mutex<CadrlModel>>,
+    thread: ModelThread<CadrlModel>,
     info: Arc<CadrlInfo>,
 }
 
 impl CadrlEngine {
-    pub fn new(model: CadrlModel) -> Self {
+    /// Takes ownership of a loaded model and starts its thread.
+    pub fn new(model: CadrlModel) -> Result<Self, CadrlError> {
         let info = Arc::new(model.info().clone());
-        Self { model: Arc::new(Mutex::new(model)), info }
+        let thread = ModelThread::start("cadrl", &info.path, model, 1)
+            .map_err(|e| CadrlError::Inference(format!("cannot start the model's thread: {e}")))?;
+        Ok(Self { thread, info })
     }
 
     pub fn load(path: &Path, library: Option<&Path>) -> Result<Self, CadrlError> {
         let library = crate::onnx::library_path(library)?;
-        Ok(Self::new(CadrlModel::load(path, &library)?))
+        Self::new(CadrlModel::load(path, &library)?)
     }
 
     pub fn info(&self) -> &CadrlInfo {
         &self.info
     }
 
-    /// The values of `rows`, computed on a blocking thread.
+    /// The values of `rows`, computed on the model's thread.
     pub async fn values(&self, rows: Vec<f32>) -> Result<Vec<f32>, CadrlError> {
-        let model = self.model.clone();
-        tokio::task::spawn_blocking(move || model.lock().unwrap_or_else(|p| p.into_inner()).values(rows))
-            .await
-            .map_err(|e| CadrlError::Inference(e.to_string()))?
+        self.thread.call(rows).await.map_err(|e| CadrlError::Inference(e.to_string()))?
     }
 }
 

@@ -1,13 +1,21 @@
-//! ONNX Runtime, loaded once per process and shared by every model the server runs (the RLNM, the
-//! NaviSTAR model, CADRL, SRNN), and where the files it needs are found. `ort` is built with
-//! `load-dynamic`: the library is found at run time, from a setting, `ORT_DYLIB_PATH`, or where
-//! `scripts/ort-lib` installs it, and a missing or wrong library is an error that names the fix,
-//! never a panic. Relative model paths (the defaults are `models/...`) are found from the working
-//! directory, else from the checkout `salm` was built in or the folders above the binary, so `salm`
-//! works when run from anywhere.
+//! ONNX Runtime in this process, for every model the server runs (the RLNM, the NaviSTAR model,
+//! CADRL, SRNN): the runtime, loaded once; `open`, the one way a model file becomes a session (its
+//! builder, threads, error mapping and metadata); and `ModelThread`, the one way async code calls a
+//! model: each loaded model is owned by a thread of its own that answers calls from a queue, taking
+//! what has arrived together as one batch, so ONNX Runtime never runs on the async workers or the
+//! blocking pool. `ort` is built with `load-dynamic`: the library is found at run time, from a
+//! setting, `ORT_DYLIB_PATH`, or where `scripts/ort-lib` installs it, and a missing or wrong library
+//! is an error that names the fix, never a panic. Relative model paths (the defaults are
+//! `models/...`) are found from the working directory, else from the checkout `salm` was built in or
+//! the folders above the binary, so `salm` works when run from anywhere.
 
+use std::collections::BTreeMap;
+use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::sync::{Mutex, mpsc};
+
+use ort::session::Session;
+use tokio::sync::oneshot;
 
 /// The environment variable naming the ONNX Runtime shared library.
 pub const ORT_DYLIB_ENV: &str = "ORT_DYLIB_PATH";
@@ -89,7 +97,7 @@ pub fn locate(path: &Path) -> PathBuf {
 }
 
 /// The process's runtime, loading `library` on the first successful call.
-pub(crate) fn runtime(library: &Path) -> Result<&'static ort::environment::Environment, RuntimeError> {
+fn runtime(library: &Path) -> Result<&'static ort::environment::Environment, RuntimeError> {
     let fail = |reason: String| RuntimeError::Library { path: library.to_path_buf(), reason };
     if !library.is_file() {
         return Err(fail("no such file".into()));
@@ -105,9 +113,188 @@ pub(crate) fn runtime(library: &Path) -> Result<&'static ort::environment::Envir
     Ok(env)
 }
 
+/// How a model's own error says that its file could not be opened; `open` maps into it.
+pub trait OpenError: From<RuntimeError> {
+    /// There is no file at `path`.
+    fn missing(path: &Path) -> Self;
+    /// The file at `path` is not a model ONNX Runtime can run, or its metadata cannot be read.
+    fn unusable(path: &Path, reason: String) -> Self;
+}
+
+/// A model file's metadata (`metadata_props`), as its exporter in `training/` wrote it.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Metadata(BTreeMap<String, String>);
+
+impl Metadata {
+    pub fn get(&self, key: &str) -> Option<&str> {
+        self.0.get(key).map(String::as_str)
+    }
+}
+
+/// A model file in ONNX Runtime: its session and its metadata.
+pub struct Opened {
+    pub session: Session,
+    pub metadata: Metadata,
+}
+
+/// Opens the model at `path` with `threads` intra-op threads (at least one), loading the runtime
+/// from `library` on the first call in the process.
+pub fn open<E: OpenError>(path: &Path, library: &Path, threads: usize) -> Result<Opened, E> {
+    let env = runtime(library)?;
+    if !path.is_file() {
+        return Err(E::missing(path));
+    }
+    let unusable = |e: ort::Error| E::unusable(path, e.to_string());
+    let session = Session::builder(env)
+        .and_then(|b| b.with_intra_threads(threads.max(1)).map_err(Into::into))
+        .and_then(|mut b| b.commit_from_file(path))
+        .map_err(unusable)?;
+    let meta = session.metadata().map_err(unusable)?;
+    let keys = meta.custom_keys().map_err(unusable)?;
+    let metadata = Metadata(keys.into_iter().filter_map(|k| meta.custom(&k).map(|v| (k, v))).collect());
+    drop(meta);
+    Ok(Opened { session, metadata })
+}
+
+/// A model that answers calls on its `ModelThread`.
+pub trait Serve: Send + 'static {
+    type Call: Send + 'static;
+    type Answer: Send + 'static;
+    /// The answers to `calls`, which arrived together (at most the thread's batch size), one per
+    /// call and in their order.
+    fn serve(&mut self, calls: Vec<Self::Call>) -> Vec<Self::Answer>;
+}
+
+/// Why a call to a `ModelThread` has no answer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum CallError {
+    #[error("the model's thread has stopped")]
+    Stopped,
+    #[error("the model panicked on this call")]
+    Panicked,
+}
+
+type Reply<M> = oneshot::Sender<Result<<M as Serve>::Answer, CallError>>;
+
+/// A handle to the thread that owns a loaded model; cheap to clone, shared by every episode that
+/// runs it. Dropping the last handle closes the queue, and the thread ends after its current batch.
+pub struct ModelThread<M: Serve> {
+    tx: mpsc::Sender<(M::Call, Reply<M>)>,
+}
+
+impl<M: Serve> Clone for ModelThread<M> {
+    fn clone(&self) -> Self {
+        Self { tx: self.tx.clone() }
+    }
+}
+
+impl<M: Serve> ModelThread<M> {
+    /// Starts the thread `{kind}-{file stem of path}` that owns `model` and answers its calls, at
+    /// most `max_batch` (at least one) at a time: whatever has arrived, without waiting for more.
+    pub fn start(kind: &str, path: &Path, model: M, max_batch: usize) -> std::io::Result<Self> {
+        let name = format!("{kind}-{}", path.file_stem().and_then(|s| s.to_str()).unwrap_or("model"));
+        let (tx, rx) = mpsc::channel();
+        std::thread::Builder::new().name(name).spawn(move || serve(model, rx, max_batch.max(1)))?;
+        Ok(Self { tx })
+    }
+
+    /// The model's answer to `call`, computed on its thread.
+    pub async fn call(&self, call: M::Call) -> Result<M::Answer, CallError> {
+        let (reply, rx) = oneshot::channel();
+        self.tx.send((call, reply)).map_err(|_| CallError::Stopped)?;
+        rx.await.map_err(|_| CallError::Stopped)?
+    }
+}
+
+fn serve<M: Serve>(mut model: M, rx: mpsc::Receiver<(M::Call, Reply<M>)>, max_batch: usize) {
+    let mut calls = Vec::with_capacity(max_batch);
+    let mut replies: Vec<Reply<M>> = Vec::with_capacity(max_batch);
+    while let Ok((call, reply)) = rx.recv() {
+        calls.push(call);
+        replies.push(reply);
+        while calls.len() < max_batch {
+            match rx.try_recv() {
+                Ok((call, reply)) => {
+                    calls.push(call);
+                    replies.push(reply);
+                }
+                Err(_) => break,
+            }
+        }
+        let batch = std::mem::take(&mut calls);
+        // A caller that gave up (dropped its receiver) needs no answer.
+        match std::panic::catch_unwind(AssertUnwindSafe(|| model.serve(batch))) {
+            Ok(answers) => {
+                // A reply left without an answer is dropped with the drain: its caller hears `Stopped`.
+                for (reply, answer) in replies.drain(..).zip(answers) {
+                    drop(reply.send(Ok(answer)));
+                }
+            }
+            // A panicking call fails its batch, never the model's later calls.
+            Err(_) => {
+                for reply in replies.drain(..) {
+                    drop(reply.send(Err(CallError::Panicked)));
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Doubles numbers; reports each batch's size and waits for a go before answering it; panics on 0.
+    struct Doubler {
+        started: mpsc::Sender<usize>,
+        go: mpsc::Receiver<()>,
+    }
+
+    impl Serve for Doubler {
+        type Call = u32;
+        type Answer = u32;
+        fn serve(&mut self, calls: Vec<u32>) -> Vec<u32> {
+            self.started.send(calls.len()).unwrap();
+            self.go.recv().unwrap();
+            assert!(!calls.contains(&0), "zero");
+            calls.iter().map(|c| 2 * c).collect()
+        }
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn calls_that_arrive_together_are_one_batch_and_a_panic_fails_only_its_own() {
+        let (started, batches) = mpsc::channel();
+        let (go, wait) = mpsc::channel();
+        let model = Doubler { started, go: wait };
+        let thread = ModelThread::start("test", Path::new("x/doubler.onnx"), model, 8).unwrap();
+        let first = tokio::spawn({
+            let t = thread.clone();
+            async move { t.call(1).await }
+        });
+        assert_eq!(batches.recv().unwrap(), 1, "the first call runs alone, without waiting");
+        let rest: Vec<_> = (2..5)
+            .map(|k| {
+                let t = thread.clone();
+                tokio::spawn(async move { t.call(k).await })
+            })
+            .collect();
+        tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        thread.tx.send((0, oneshot::channel().0)).unwrap();
+        go.send(()).unwrap();
+        assert_eq!(first.await.unwrap(), Ok(2));
+        assert_eq!(batches.recv().unwrap(), 4, "the three calls and the zero queued meanwhile");
+        go.send(()).unwrap();
+        for t in rest {
+            assert_eq!(t.await.unwrap(), Err(CallError::Panicked), "the zero's batch-mates fail with it");
+        }
+        let next = tokio::spawn({
+            let t = thread.clone();
+            async move { t.call(21).await }
+        });
+        assert_eq!(batches.recv().unwrap(), 1);
+        go.send(()).unwrap();
+        assert_eq!(next.await.unwrap(), Ok(42), "the model answers after a panic");
+    }
 
     #[test]
     fn the_wheel_scripts_ort_lib_installs_is_found_under_a_root() {

@@ -8,7 +8,7 @@
 //! the follow point in HF); the safety filter's speed limit bounds it like every method.
 
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use crowdsim::srnn::{self, EDGE_DIM, INPUT_SPEC, Input, ROBOT_NODE_DIM, SpatialSlots};
 use crowdsim::task::navigation_target;
@@ -17,7 +17,7 @@ use ort::session::Session;
 use ort::value::Tensor;
 
 use crate::control::{Decision, Method, Navigator};
-use crate::onnx::RuntimeError;
+use crate::onnx::{ModelThread, OpenError, Opened, RuntimeError, Serve};
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SrnnError {
@@ -31,6 +31,16 @@ pub enum SrnnError {
     Model { path: PathBuf, reason: String },
     #[error("SRNN inference failed: {0}")]
     Inference(String),
+}
+
+impl OpenError for SrnnError {
+    fn missing(path: &Path) -> Self {
+        SrnnError::MissingModel { path: path.to_path_buf() }
+    }
+
+    fn unusable(path: &Path, reason: String) -> Self {
+        SrnnError::Model { path: path.to_path_buf(), reason }
+    }
 }
 
 /// What the model file's metadata says about its recurrent states.
@@ -79,17 +89,9 @@ pub struct SrnnModel {
 impl SrnnModel {
     /// Loads ONNX Runtime from `library` (first call in the process) and the model at `path`.
     pub fn load(path: &Path, library: &Path) -> Result<Self, SrnnError> {
-        let env = crate::onnx::runtime(library)?;
-        if !path.is_file() {
-            return Err(SrnnError::MissingModel { path: path.to_path_buf() });
-        }
+        let Opened { session, metadata: meta } = crate::onnx::open::<SrnnError>(path, library, 1)?;
         let bad = |reason: String| SrnnError::Model { path: path.to_path_buf(), reason };
-        let session = Session::builder(env)
-            .and_then(|b| b.with_intra_threads(1).map_err(Into::into))
-            .and_then(|mut b| b.commit_from_file(path))
-            .map_err(|e| bad(e.to_string()))?;
-        let meta = session.metadata().map_err(|e| bad(e.to_string()))?;
-        match meta.custom("input_spec") {
+        match meta.get("input_spec") {
             Some(spec) if spec == INPUT_SPEC => {}
             found => {
                 return Err(bad(format!(
@@ -98,7 +100,7 @@ impl SrnnModel {
             }
         }
         let size = |key: &str| -> Result<usize, SrnnError> {
-            meta.custom(key)
+            meta.get(key)
                 .and_then(|v| v.parse().ok())
                 .filter(|v: &usize| *v > 0)
                 .ok_or_else(|| bad(format!("metadata `{key}` is missing or not a positive size")))
@@ -107,9 +109,8 @@ impl SrnnModel {
             path: path.to_path_buf(),
             node_rnn: size("node_rnn")?,
             edge_rnn: size("edge_rnn")?,
-            training_commit: meta.custom("training_commit"),
+            training_commit: meta.get("training_commit").map(str::to_string),
         };
-        drop(meta);
         Ok(Self { session, info })
     }
 
@@ -175,38 +176,51 @@ impl SrnnModel {
     }
 }
 
-/// A loaded model, shared by every episode that runs `srnn`.
+/// One episode's step at a time (batch 1): each carries its own states.
+impl Serve for SrnnModel {
+    type Call = (Input, SrnnState);
+    type Answer = (Result<Vec2, SrnnError>, SrnnState);
+
+    fn serve(&mut self, calls: Vec<Self::Call>) -> Vec<Self::Answer> {
+        calls
+            .into_iter()
+            .map(|(input, mut state)| {
+                let v = self.advance(&input, &mut state);
+                (v, state)
+            })
+            .collect()
+    }
+}
+
+/// A loaded model on its thread, shared by every episode that runs `srnn`.
 #[derive(Clone)]
 pub struct SrnnEngine {
-    model: Arc<Mutex<SrnnModel>>,
+    thread: ModelThread<SrnnModel>,
     info: Arc<SrnnInfo>,
 }
 
 impl SrnnEngine {
-    pub fn new(model: SrnnModel) -> Self {
+    /// Takes ownership of a loaded model and starts its thread.
+    pub fn new(model: SrnnModel) -> Result<Self, SrnnError> {
         let info = Arc::new(model.info().clone());
-        Self { model: Arc::new(Mutex::new(model)), info }
+        let thread = ModelThread::start("srnn", &info.path, model, 1)
+            .map_err(|e| SrnnError::Inference(format!("cannot start the model's thread: {e}")))?;
+        Ok(Self { thread, info })
     }
 
     pub fn load(path: &Path, library: Option<&Path>) -> Result<Self, SrnnError> {
         let library = crate::onnx::library_path(library)?;
-        Ok(Self::new(SrnnModel::load(path, &library)?))
+        Self::new(SrnnModel::load(path, &library)?)
     }
 
     pub fn info(&self) -> &SrnnInfo {
         &self.info
     }
 
-    /// `SrnnModel::advance` on a blocking thread (ONNX Runtime never runs on the async workers).
-    /// If that thread panics the states are lost, and the episode goes on from zeros.
-    pub async fn advance(&self, input: Input, mut state: SrnnState) -> (Result<Vec2, SrnnError>, SrnnState) {
-        let model = self.model.clone();
-        match tokio::task::spawn_blocking(move || {
-            let v = model.lock().unwrap_or_else(|p| p.into_inner()).advance(&input, &mut state);
-            (v, state)
-        })
-        .await
-        {
+    /// `SrnnModel::advance` on the model's thread. If the step panics the states are lost, and the
+    /// episode goes on from zeros.
+    pub async fn advance(&self, input: Input, state: SrnnState) -> (Result<Vec2, SrnnError>, SrnnState) {
+        match self.thread.call((input, state)).await {
             Ok(done) => done,
             Err(e) => (Err(SrnnError::Inference(e.to_string())), SrnnState::zeros(&self.info)),
         }

@@ -1,34 +1,36 @@
-//! The inference thread: one `RlnmModel` per loaded model, owned by a dedicated OS thread so ONNX
-//! Runtime never runs on the async runtime's workers. Requests from every episode queue on one
-//! channel; the thread takes whatever has arrived (up to `max_batch`) and runs it as one batch, so
-//! decisions of episodes that tick together are micro-batched without waiting for stragglers.
-//! Dropping the last `RlnmEngine` closes the channel and the thread ends after its current batch.
-
-use std::sync::mpsc;
-use std::thread;
+//! The RLNM's inference thread: each loaded model is owned by its `onnx::ModelThread`, and requests
+//! from every episode queue there; the thread takes whatever has arrived (up to `max_batch`) and runs
+//! it as one batch, so decisions of episodes that tick together are micro-batched without waiting
+//! for stragglers. One bad input does not fail its batch-mates: a batch that fails is retried one by
+//! one. Dropping the last `RlnmEngine` ends the thread after its current batch.
 
 use crowdsim::features::Features;
-use tokio::sync::oneshot;
 
 use super::RlnmError;
 use super::model::{ModelInfo, PolicyOutput, RlnmModel};
+use crate::onnx::{CallError, ModelThread, Serve};
 
-struct Request {
-    features: Features,
-    reply: oneshot::Sender<Result<PolicyOutput, RlnmError>>,
-}
+impl Serve for RlnmModel {
+    type Call = Features;
+    type Answer = Result<PolicyOutput, RlnmError>;
 
-impl Request {
-    fn answer(self, result: Result<PolicyOutput, RlnmError>) {
-        // A caller that gave up (dropped its receiver) needs no answer.
-        drop(self.reply.send(result));
+    fn serve(&mut self, calls: Vec<Features>) -> Vec<Self::Answer> {
+        let refs: Vec<&Features> = calls.iter().collect();
+        match self.run(&refs) {
+            Ok(outputs) => outputs.into_iter().map(Ok).collect(),
+            // One bad input must not fail its batch-mates: retry each alone.
+            Err(_) if calls.len() > 1 => {
+                calls.iter().map(|f| self.run(&[f]).map(|mut o| o.remove(0))).collect()
+            }
+            Err(e) => vec![Err(e)],
+        }
     }
 }
 
 /// A handle to a model's inference thread; cheap to clone, shared by every episode using it.
 #[derive(Clone)]
 pub struct RlnmEngine {
-    tx: mpsc::Sender<Request>,
+    thread: ModelThread<RlnmModel>,
     info: ModelInfo,
 }
 
@@ -36,13 +38,9 @@ impl RlnmEngine {
     /// Takes ownership of a loaded model and starts its thread.
     pub fn start(model: RlnmModel, max_batch: usize) -> Result<Self, RlnmError> {
         let info = model.info().clone();
-        let (tx, rx) = mpsc::channel::<Request>();
-        let name = format!("rlnm-{}", info.path.file_stem().and_then(|s| s.to_str()).unwrap_or("model"));
-        thread::Builder::new()
-            .name(name)
-            .spawn(move || serve(model, rx, max_batch.max(1)))
+        let thread = ModelThread::start("rlnm", &info.path, model, max_batch)
             .map_err(|e| RlnmError::Inference(format!("cannot start the inference thread: {e}")))?;
-        Ok(Self { tx, info })
+        Ok(Self { thread, info })
     }
 
     pub fn info(&self) -> &ModelInfo {
@@ -51,41 +49,10 @@ impl RlnmEngine {
 
     /// The policy's output for `features`, computed on the inference thread.
     pub async fn infer(&self, features: Features) -> Result<PolicyOutput, RlnmError> {
-        let (reply, rx) = oneshot::channel();
-        self.tx.send(Request { features, reply }).map_err(|_| RlnmError::Closed)?;
-        rx.await.map_err(|_| RlnmError::Closed)?
-    }
-}
-
-fn serve(mut model: RlnmModel, rx: mpsc::Receiver<Request>, max_batch: usize) {
-    let mut pending: Vec<Request> = Vec::with_capacity(max_batch);
-    while let Ok(first) = rx.recv() {
-        pending.push(first);
-        while pending.len() < max_batch {
-            match rx.try_recv() {
-                Ok(next) => pending.push(next),
-                Err(_) => break,
-            }
-        }
-        let refs: Vec<&Features> = pending.iter().map(|r| &r.features).collect();
-        match model.run(&refs) {
-            Ok(outputs) => {
-                for (req, out) in pending.drain(..).zip(outputs) {
-                    req.answer(Ok(out));
-                }
-            }
-            Err(_) if pending.len() > 1 => {
-                // One bad input must not fail its batch-mates: retry each alone.
-                for req in pending.drain(..) {
-                    let result = model.run(&[&req.features]).map(|mut o| o.remove(0));
-                    req.answer(result);
-                }
-            }
-            Err(e) => {
-                for req in pending.drain(..) {
-                    req.answer(Err(e.clone()));
-                }
-            }
+        match self.thread.call(features).await {
+            Ok(answer) => answer,
+            Err(CallError::Stopped) => Err(RlnmError::Closed),
+            Err(e @ CallError::Panicked) => Err(RlnmError::Inference(e.to_string())),
         }
     }
 }

@@ -3,9 +3,9 @@
 //! `crowdsim::features` only, from the last `H` observations and the guidance; the model file's
 //! metadata must name the same feature spec, or it is refused at load.
 //!
-//! * `model`: loading the ONNX Runtime library (`ort` with `load-dynamic`, path from the settings or
-//!   `ORT_DYLIB_PATH`) and a model, the metadata check, one batched run;
-//! * `engine`: the dedicated inference thread per model that micro-batches decisions of all episodes;
+//! * `model`: a model opened by `onnx::open` (the runtime library from the settings or
+//!   `ORT_DYLIB_PATH`), the metadata check, one batched run;
+//! * `engine`: the model on its `onnx::ModelThread`, which micro-batches decisions of all episodes;
 //! * `policy`: one episode's view: feature history -> engine -> world velocity (a_RL for SALM; the
 //!   `sa-rlnm` and `navistar` methods through `navigator::RlnmNavigator`).
 //!

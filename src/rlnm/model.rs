@@ -1,7 +1,6 @@
-//! One RLNM ONNX model in ONNX Runtime: loading the library once per process, building the session
-//! once, checking the model's metadata against the compiled feature layout, and running a batch.
-//! Synchronous on purpose: `engine.rs` owns a `RlnmModel` on its own thread; the benchmark and the
-//! parity test call it directly.
+//! One RLNM ONNX model in ONNX Runtime: opened by `onnx::open`, its metadata checked against the
+//! compiled feature layout, and a batch run. Synchronous on purpose: `engine.rs` hands a `RlnmModel`
+//! to its own `onnx::ModelThread`; the benchmark and the parity test call it directly.
 
 use std::path::{Path, PathBuf};
 
@@ -10,6 +9,7 @@ use ort::session::Session;
 use ort::value::Tensor;
 
 use super::RlnmError;
+use crate::onnx::{Metadata, OpenError, Opened};
 
 /// The input and output names `training/export.py` writes.
 pub const INPUTS: [&str; 4] = ["human", "mask", "robot", "guidance"];
@@ -49,19 +49,22 @@ fn model_error(path: &Path, reason: impl std::fmt::Display) -> RlnmError {
     RlnmError::Model { path: path.to_path_buf(), reason: reason.to_string() }
 }
 
+impl OpenError for RlnmError {
+    fn missing(path: &Path) -> Self {
+        RlnmError::MissingModel { path: path.to_path_buf() }
+    }
+
+    fn unusable(path: &Path, reason: String) -> Self {
+        model_error(path, reason)
+    }
+}
+
 impl RlnmModel {
     /// Loads ONNX Runtime from `library` (first call in the process) and the model at `path`, and
     /// checks the model against the compiled feature layout.
     pub fn load(path: &Path, library: &Path, threads: usize) -> Result<Self, RlnmError> {
-        let env = crate::onnx::runtime(library)?;
-        if !path.is_file() {
-            return Err(RlnmError::MissingModel { path: path.to_path_buf() });
-        }
-        let session = Session::builder(env)
-            .and_then(|b| b.with_intra_threads(threads.max(1)).map_err(Into::into))
-            .and_then(|mut b| b.commit_from_file(path))
-            .map_err(|e| model_error(path, e))?;
-        let info = check_metadata(path, &session)?;
+        let Opened { session, metadata } = crate::onnx::open::<RlnmError>(path, library, threads)?;
+        let info = check_metadata(path, &metadata)?;
         for name in INPUTS {
             if !session.inputs().iter().any(|i| i.name() == name) {
                 return Err(model_error(path, format!("the graph has no input `{name}`")));
@@ -151,9 +154,8 @@ fn check_input(f: &Features) -> Result<(), RlnmError> {
     Ok(())
 }
 
-fn check_metadata(path: &Path, session: &Session) -> Result<ModelInfo, RlnmError> {
-    let meta = session.metadata().map_err(|e| model_error(path, e))?;
-    let get = |key: &'static str| meta.custom(key);
+fn check_metadata(path: &Path, meta: &Metadata) -> Result<ModelInfo, RlnmError> {
+    let get = |key: &'static str| meta.get(key).map(str::to_string);
     let require = |key: &'static str, expected: String| -> Result<String, RlnmError> {
         match get(key) {
             Some(found) if found == expected => Ok(found),
@@ -166,7 +168,7 @@ fn check_metadata(path: &Path, session: &Session) -> Result<ModelInfo, RlnmError
     require("F_H", F_H.to_string())?;
     require("F_R", F_R.to_string())?;
     require("F_G", F_G.to_string())?;
-    let guidance_conditioned = match get("guidance_conditioned").as_deref() {
+    let guidance_conditioned = match meta.get("guidance_conditioned") {
         Some("true") => true,
         Some("false") => false,
         found => {
