@@ -3,7 +3,9 @@
 //! variable `SALM_<NAME>` and a flag `--<name>`; later sources win: default < file < environment <
 //! flag. Secrets have no flag (a command line is visible to every user of the machine in `ps`):
 //! they come from the file, the environment, or a `<name>_file` setting naming a file that holds
-//! them. The language backend's own settings (`--llm`, `SALM_LLM_*`) live with it in `llm::config`.
+//! them. The model settings are also the flags of the commands that run models without a server
+//! (`ModelArgs`, for `salm eval`, `table`, `sim`, `demos`). The language backend's own settings
+//! (`--llm`, `SALM_LLM_*`) live with it in `llm::config`.
 //!
 //! This module only reads and checks settings; it opens no sockets and no files besides the TOML.
 
@@ -51,12 +53,16 @@ pub enum ConfigError {
     Invalid { name: &'static str, reason: String },
 }
 
-/// Declares `Settings` (resolved values) and `SettingsLayer` (one source: file, or env + flags)
-/// from a single list, so a setting's doc, default, env var and flag cannot drift apart.
-/// `required` settings always have a value; `optional` ones default to unset.
+/// Declares `Settings` (resolved values), `SettingsLayer` (one source: file, or env + flags) and
+/// `ModelArgs` (the model settings as the commands without a server take them) from a single list,
+/// so a setting's doc, default, env var and flag cannot drift apart. `required` settings always have
+/// a value; `optional` ones default to unset; `models` are the model paths (required) and `library`
+/// the ONNX Runtime library (optional).
 macro_rules! settings {
     (
         required { $( $(#[doc = $doc:literal])* $name:ident : $ty:ty = $default:expr, $env:literal; )* }
+        models { $( $(#[doc = $mdoc:literal])* $mname:ident = $mdefault:expr, $menv:literal; )* }
+        library { $(#[doc = $ldoc:literal])* $lname:ident, $lenv:literal; }
         optional { $( $(#[doc = $odoc:literal])* $oname:ident : $oty:ty, $oenv:literal; )* }
         secret { $( $(#[doc = $sdoc:literal])* $sname:ident : $sty:ty, $senv:literal; )* }
     ) => {
@@ -65,13 +71,21 @@ macro_rules! settings {
         #[derive(Debug, Clone)]
         pub struct Settings {
             $( $(#[doc = $doc])* pub $name: $ty, )*
+            $( $(#[doc = $mdoc])* pub $mname: PathBuf, )*
             $( $(#[doc = $odoc])* pub $oname: Option<$oty>, )*
+            $(#[doc = $ldoc])* pub $lname: Option<PathBuf>,
             $( $(#[doc = $sdoc])* pub $sname: Option<$sty>, )*
         }
 
         impl Default for Settings {
             fn default() -> Self {
-                Self { $( $name: $default, )* $( $oname: None, )* $( $sname: None, )* }
+                Self {
+                    $( $name: $default, )*
+                    $( $mname: PathBuf::from($mdefault), )*
+                    $( $oname: None, )*
+                    $lname: None,
+                    $( $sname: None, )*
+                }
             }
         }
 
@@ -80,8 +94,19 @@ macro_rules! settings {
         #[serde(deny_unknown_fields)]
         pub struct SettingsLayer {
             $( $(#[doc = $doc])* #[arg(long, env = $env)] pub $name: Option<$ty>, )*
+            $( $(#[doc = $mdoc])* #[arg(long, env = $menv)] pub $mname: Option<PathBuf>, )*
             $( $(#[doc = $odoc])* #[arg(long, env = $oenv)] pub $oname: Option<$oty>, )*
+            $(#[doc = $ldoc])* #[arg(long, env = $lenv)] pub $lname: Option<PathBuf>,
             $( $(#[doc = $sdoc])* #[arg(skip)] pub $sname: Option<$sty>, )*
+        }
+
+        /// Where the models and the ONNX Runtime library are, for the commands that run models
+        /// without a server (`salm eval`, `table`, `sim`, `demos`): the server's model settings,
+        /// with the same flags, environment variables and defaults, and no file.
+        #[derive(Debug, Clone, clap::Args)]
+        pub struct ModelArgs {
+            $( $(#[doc = $mdoc])* #[arg(long, env = $menv, default_value = $mdefault)] pub $mname: PathBuf, )*
+            $(#[doc = $ldoc])* #[arg(long, env = $lenv)] pub $lname: Option<PathBuf>,
         }
 
         impl SettingsLayer {
@@ -89,7 +114,9 @@ macro_rules! settings {
             pub fn overlay(self, over: SettingsLayer) -> SettingsLayer {
                 SettingsLayer {
                     $( $name: over.$name.or(self.$name), )*
+                    $( $mname: over.$mname.or(self.$mname), )*
                     $( $oname: over.$oname.or(self.$oname), )*
+                    $lname: over.$lname.or(self.$lname),
                     $( $sname: over.$sname.or(self.$sname), )*
                 }
             }
@@ -105,7 +132,9 @@ macro_rules! settings {
             fn apply(self, base: Settings) -> Settings {
                 Settings {
                     $( $name: self.$name.unwrap_or(base.$name), )*
+                    $( $mname: self.$mname.unwrap_or(base.$mname), )*
                     $( $oname: self.$oname.or(base.$oname), )*
+                    $lname: self.$lname.or(base.$lname),
                     $( $sname: self.$sname.or(base.$sname), )*
                 }
             }
@@ -190,15 +219,22 @@ settings! {
         /// Episodes one client address may create per minute, on average, in bursts of up to a
         /// minute's worth (429 with `Retry-After` above it; `0` no limit).
         creations_per_minute_per_client: u32 = 600, "SALM_CREATIONS_PER_MINUTE_PER_CLIENT";
+    }
+    models {
         /// The guidance-conditioned RLNM (methods `sa-rlnm`, `sa-lfm`, `salm`); relative paths are
         /// relative to the working directory. A missing file makes those methods unavailable.
-        rlnm_model: PathBuf = PathBuf::from(DEFAULT_RLNM_MODEL), "SALM_RLNM_MODEL";
+        rlnm_model = DEFAULT_RLNM_MODEL, "SALM_RLNM_MODEL";
         /// The NaviSTAR model (method `navistar`).
-        navistar_model: PathBuf = PathBuf::from(DEFAULT_NAVISTAR_MODEL), "SALM_NAVISTAR_MODEL";
+        navistar_model = DEFAULT_NAVISTAR_MODEL, "SALM_NAVISTAR_MODEL";
         /// The CADRL value network (method `cadrl`).
-        cadrl_model: PathBuf = PathBuf::from(DEFAULT_CADRL_MODEL), "SALM_CADRL_MODEL";
+        cadrl_model = DEFAULT_CADRL_MODEL, "SALM_CADRL_MODEL";
         /// The SRNN policy (method `srnn`).
-        srnn_model: PathBuf = PathBuf::from(DEFAULT_SRNN_MODEL), "SALM_SRNN_MODEL";
+        srnn_model = DEFAULT_SRNN_MODEL, "SALM_SRNN_MODEL";
+    }
+    library {
+        /// The ONNX Runtime shared library (`libonnxruntime.so.*` from the `onnxruntime` wheel).
+        /// Unset: `ORT_DYLIB_PATH`.
+        ort_library, "SALM_ORT_LIBRARY";
     }
     optional {
         /// Method of an episode that does not name one. Unset: `salm`, or `orca-social` when the RLNM model
@@ -217,9 +253,6 @@ settings! {
         admin_token_file: PathBuf, "SALM_ADMIN_TOKEN_FILE";
         /// Origin allowed by CORS (`*` for any). Unset: CORS off.
         cors_allow_origin: String, "SALM_CORS_ALLOW_ORIGIN";
-        /// The ONNX Runtime shared library (`libonnxruntime.so.*` from the `onnxruntime` wheel).
-        /// Unset: `ORT_DYLIB_PATH`.
-        ort_library: PathBuf, "SALM_ORT_LIBRARY";
     }
     secret {
         /// Token for `GET /v1/episodes` (listing) and reading or ending any episode; from the file
@@ -373,6 +406,38 @@ mod tests {
         let cli = Cli::try_parse_from(["salm", "--admin-token-file", path.to_str().unwrap()]).unwrap();
         let err = Settings::load(None, cli.settings).unwrap_err().to_string();
         assert!(err.contains("admin_token_file"), "{err}");
+    }
+
+    #[test]
+    fn the_commands_without_a_server_take_the_servers_model_flags_and_defaults() {
+        use clap::Parser;
+        #[derive(clap::Parser)]
+        struct Harness {
+            #[command(flatten)]
+            models: ModelArgs,
+        }
+        #[derive(clap::Parser)]
+        struct Serve {
+            #[command(flatten)]
+            settings: SettingsLayer,
+        }
+        let set = [
+            "--rlnm-model=a.onnx",
+            "--navistar-model=b.onnx",
+            "--cadrl-model=c.onnx",
+            "--srnn-model=d.onnx",
+            "--ort-library=libonnxruntime.so",
+        ];
+        for args in [&[][..], &set[..]] {
+            let argv = || std::iter::once("salm").chain(args.iter().copied());
+            let m = Harness::try_parse_from(argv()).unwrap().models;
+            let s = Settings::load(None, Serve::try_parse_from(argv()).unwrap().settings).unwrap();
+            assert_eq!(
+                (m.rlnm_model, m.navistar_model, m.cadrl_model, m.srnn_model, m.ort_library),
+                (s.rlnm_model, s.navistar_model, s.cadrl_model, s.srnn_model, s.ort_library),
+                "{args:?}"
+            );
+        }
     }
 
     #[test]

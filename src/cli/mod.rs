@@ -27,25 +27,9 @@ pub(crate) fn method_parser() -> impl clap::builder::TypedValueParser<Value = Me
         .map(|s| s.parse::<Method>().expect("a listed method"))
 }
 
-/// Where the RLNM models and the ONNX Runtime library are (`salm eval`, `table`, `sim`, `demos`).
-#[derive(Debug, Clone, clap::Args)]
-pub struct ModelArgs {
-    /// The guidance-conditioned RLNM (`sa-rlnm`, `sa-lfm`, `salm`).
-    #[arg(long, env = "SALM_RLNM_MODEL", default_value = crate::config::DEFAULT_RLNM_MODEL)]
-    pub rlnm_model: std::path::PathBuf,
-    /// The NaviSTAR model (`navistar`).
-    #[arg(long, env = "SALM_NAVISTAR_MODEL", default_value = crate::config::DEFAULT_NAVISTAR_MODEL)]
-    pub navistar_model: std::path::PathBuf,
-    /// The CADRL value network (`cadrl`).
-    #[arg(long, env = "SALM_CADRL_MODEL", default_value = crate::config::DEFAULT_CADRL_MODEL)]
-    pub cadrl_model: std::path::PathBuf,
-    /// The SRNN policy (`srnn`).
-    #[arg(long, env = "SALM_SRNN_MODEL", default_value = crate::config::DEFAULT_SRNN_MODEL)]
-    pub srnn_model: std::path::PathBuf,
-    /// ONNX Runtime shared library (default: `ORT_DYLIB_PATH`).
-    #[arg(long, env = "SALM_ORT_LIBRARY")]
-    pub ort_library: Option<std::path::PathBuf>,
-}
+/// Where the models and the ONNX Runtime library are (`salm eval`, `table`, `sim`, `demos`): the
+/// server's model settings, declared once in `config`.
+pub use crate::config::ModelArgs;
 
 impl ModelArgs {
     /// Loads what `methods` need into `cfg`; a model that is needed and cannot load is an error that
