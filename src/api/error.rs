@@ -1,5 +1,5 @@
-//! The one API error type: each case maps to an HTTP status and the JSON body
-//! `{"error": {"code", "message"}}`. Extractor rejections (bad JSON, wrong types, oversized bodies,
+//! The one API error type: each case names an `ErrorCode`, whose table gives its HTTP status, and
+//! answers with the JSON body `{"error": {"code", "message"}}`. Extractor rejections (bad JSON, wrong types, oversized bodies,
 //! bad query strings) are mapped here too, and `json_errors` gives the same shape to errors produced
 //! outside handlers (body limit, timeout, unknown route), so a client only ever parses one format.
 
@@ -8,8 +8,9 @@ use axum::extract::{FromRequest, FromRequestParts, Request};
 use axum::http::{StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
+use utoipa::openapi::schema::{Object, ObjectBuilder, Type};
 
-use crate::episode::EpisodeError;
+use crate::episode::{EpisodeError, ErrorCode};
 
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct ErrorBody {
@@ -18,9 +19,21 @@ pub struct ErrorBody {
 
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct ErrorDetail {
-    /// Stable, machine-readable (`bad_json`, `invalid`, `unauthorized`, ...).
-    pub code: String,
+    /// One of `ErrorCode::rest()`; a string in the schema, its list in the description.
+    #[schema(schema_with = rest_code)]
+    pub code: ErrorCode,
     pub message: String,
+}
+
+/// `error.code` in the OpenAPI document: a string, the codes listed from the table.
+fn rest_code() -> Object {
+    ObjectBuilder::new()
+        .schema_type(Type::String)
+        .description(Some(format!(
+            "Stable, machine-readable: one of {}.",
+            ErrorCode::listed(ErrorCode::rest())
+        )))
+        .build()
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -31,8 +44,9 @@ pub enum ApiError {
     BadRequest(String),
     #[error("{0}")]
     Invalid(String),
+    /// An episode's refusal under its own code (each is a 422).
     #[error("{message}")]
-    Unprocessable { code: &'static str, message: String },
+    Unprocessable { code: ErrorCode, message: String },
     #[error("request body is larger than the limit")]
     TooLarge,
     #[error("expected Content-Type: application/json")]
@@ -65,47 +79,38 @@ pub enum ApiError {
 struct RedirectTo(String);
 
 impl ApiError {
+    /// The code's status from `ErrorCode`'s table; `elsewhere` without a known address is 503.
     pub fn status(&self) -> StatusCode {
-        match self {
-            ApiError::BadJson(_) | ApiError::BadRequest(_) => StatusCode::BAD_REQUEST,
-            ApiError::Invalid(_) | ApiError::Unprocessable { .. } => StatusCode::UNPROCESSABLE_ENTITY,
-            ApiError::TooLarge => StatusCode::PAYLOAD_TOO_LARGE,
-            ApiError::UnsupportedMediaType => StatusCode::UNSUPPORTED_MEDIA_TYPE,
-            ApiError::Unauthorized(_) => StatusCode::UNAUTHORIZED,
-            ApiError::Forbidden => StatusCode::FORBIDDEN,
-            ApiError::NotFound(_) => StatusCode::NOT_FOUND,
-            ApiError::Conflict(_) => StatusCode::CONFLICT,
-            ApiError::Unavailable(_) | ApiError::Busy(_) => StatusCode::SERVICE_UNAVAILABLE,
-            ApiError::TooManyRequests { .. } => StatusCode::TOO_MANY_REQUESTS,
-            ApiError::Elsewhere { url: Some(_), .. } => StatusCode::TEMPORARY_REDIRECT,
-            ApiError::Elsewhere { url: None, .. } => StatusCode::SERVICE_UNAVAILABLE,
-            ApiError::Internal(_) => StatusCode::INTERNAL_SERVER_ERROR,
+        if let ApiError::Elsewhere { url: None, .. } = self {
+            return StatusCode::SERVICE_UNAVAILABLE;
         }
+        let status = self.code().http_status().and_then(|s| StatusCode::from_u16(s).ok());
+        status.unwrap_or(StatusCode::INTERNAL_SERVER_ERROR)
     }
 
-    pub fn code(&self) -> &'static str {
+    pub fn code(&self) -> ErrorCode {
         match self {
-            ApiError::BadJson(_) => "bad_json",
-            ApiError::BadRequest(_) => "bad_request",
-            ApiError::Invalid(_) => "invalid",
-            ApiError::Unprocessable { code, .. } => code,
-            ApiError::TooLarge => "too_large",
-            ApiError::UnsupportedMediaType => "unsupported_media_type",
-            ApiError::Unauthorized(_) => "unauthorized",
-            ApiError::Forbidden => "forbidden",
-            ApiError::NotFound(_) => "not_found",
-            ApiError::Conflict(_) => "episode_ended",
-            ApiError::Unavailable(_) => "unavailable",
-            ApiError::Busy(_) => "busy",
-            ApiError::TooManyRequests { .. } => "rate_limited",
-            ApiError::Elsewhere { .. } => "elsewhere",
-            ApiError::Internal(_) => "internal",
+            ApiError::BadJson(_) => ErrorCode::BadJson,
+            ApiError::BadRequest(_) => ErrorCode::BadRequest,
+            ApiError::Invalid(_) => ErrorCode::Invalid,
+            ApiError::Unprocessable { code, .. } => *code,
+            ApiError::TooLarge => ErrorCode::TooLarge,
+            ApiError::UnsupportedMediaType => ErrorCode::UnsupportedMediaType,
+            ApiError::Unauthorized(_) => ErrorCode::Unauthorized,
+            ApiError::Forbidden => ErrorCode::Forbidden,
+            ApiError::NotFound(_) => ErrorCode::NotFound,
+            ApiError::Conflict(_) => ErrorCode::EpisodeEnded,
+            ApiError::Unavailable(_) => ErrorCode::Unavailable,
+            ApiError::Busy(_) => ErrorCode::Busy,
+            ApiError::TooManyRequests { .. } => ErrorCode::RateLimited,
+            ApiError::Elsewhere { .. } => ErrorCode::Elsewhere,
+            ApiError::Internal(_) => ErrorCode::Internal,
         }
     }
 }
 
-pub fn body(code: &str, message: impl Into<String>) -> ErrorBody {
-    ErrorBody { error: ErrorDetail { code: code.to_string(), message: message.into() } }
+pub fn body(code: ErrorCode, message: impl Into<String>) -> ErrorBody {
+    ErrorBody { error: ErrorDetail { code, message: message.into() } }
 }
 
 impl IntoResponse for ApiError {
@@ -117,7 +122,7 @@ impl IntoResponse for ApiError {
             }
             other => other.to_string(),
         };
-        metrics::counter!("salm_http_errors_total", "code" => self.code()).increment(1);
+        metrics::counter!("salm_http_errors_total", "code" => self.code().as_str()).increment(1);
         let status = self.status();
         let mut resp = (status, axum::Json(body(self.code(), message))).into_response();
         if let ApiError::TooManyRequests { retry_after_s, .. } = &self
@@ -138,7 +143,7 @@ impl IntoResponse for ApiError {
 /// What a client is told about an internal error; the detail goes to the log only.
 pub const INTERNAL_MESSAGE: &str = "internal error; the server's log has the details";
 
-/// Statuses here, codes from `EpisodeError::code`, so REST and WebSocket name an error alike.
+/// Codes from `EpisodeError::code`, so REST and WebSocket name an error alike.
 impl From<EpisodeError> for ApiError {
     fn from(e: EpisodeError) -> Self {
         match e {
@@ -236,12 +241,12 @@ pub async fn json_errors(resp: Response) -> Response {
         return resp;
     }
     let code = match status {
-        StatusCode::PAYLOAD_TOO_LARGE => "too_large",
-        StatusCode::REQUEST_TIMEOUT => "timeout",
-        StatusCode::NOT_FOUND => "not_found",
-        StatusCode::METHOD_NOT_ALLOWED => "method_not_allowed",
-        s if s.is_client_error() => "bad_request",
-        _ => "internal",
+        StatusCode::PAYLOAD_TOO_LARGE => ErrorCode::TooLarge,
+        StatusCode::REQUEST_TIMEOUT => ErrorCode::Timeout,
+        StatusCode::NOT_FOUND => ErrorCode::NotFound,
+        StatusCode::METHOD_NOT_ALLOWED => ErrorCode::MethodNotAllowed,
+        s if s.is_client_error() => ErrorCode::BadRequest,
+        _ => ErrorCode::Internal,
     };
     let message = status.canonical_reason().unwrap_or("error").to_string();
     let (mut parts, _) = resp.into_parts();

@@ -13,11 +13,13 @@ use std::borrow::Cow;
 
 use crowdsim::Observation;
 use serde::{Deserialize, Serialize};
-use utoipa::openapi::schema::{Discriminator, ObjectBuilder, OneOfBuilder, Schema, Type};
+use utoipa::openapi::schema::{Discriminator, Object, ObjectBuilder, OneOfBuilder, Schema, Type};
 use utoipa::openapi::{Ref, RefOr};
 use utoipa::{PartialSchema, ToSchema};
 
-use crate::episode::{Command, EpisodeView, GuidanceUpdate, Outbound, Watched, WatchedFeedback, WatchedStep};
+use crate::episode::{
+    Command, EpisodeView, ErrorCode, GuidanceUpdate, Outbound, Watched, WatchedFeedback, WatchedStep,
+};
 
 /// A frame from the robot.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -49,11 +51,22 @@ pub enum ServerFrame {
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct ErrorFrame {
-    /// `bad_json`, `bad_frame`, `not_finite`, `out_of_range`, `too_many_humans`, `time_went_back`,
-    /// `binary_not_supported`, `text_too_long`, `hidden_character`, `busy`, `episode_ended`. (A
-    /// frame over the size limit closes the connection with 1009 instead.)
-    pub code: String,
+    /// One of `ErrorCode::websocket_codes()`; a string in the schema, its list in the description.
+    #[schema(schema_with = websocket_code)]
+    pub code: ErrorCode,
     pub message: String,
+}
+
+/// An `error` frame's `code` in the OpenAPI document: a string, the codes listed from the table.
+fn websocket_code() -> Object {
+    ObjectBuilder::new()
+        .schema_type(Type::String)
+        .description(Some(format!(
+            "One of {}. (`frame_too_large` only counts: a frame over the size limit closes the \
+             connection with 1009 instead.)",
+            ErrorCode::listed(ErrorCode::websocket_codes())
+        )))
+        .build()
 }
 
 /// A frame to a viewer of the watch stream (`GET /v1/episodes/{id}/watch`).
@@ -104,11 +117,9 @@ impl From<Outbound> for ServerFrame {
         match out {
             Outbound::Command(c) => ServerFrame::Command(c),
             Outbound::Guidance(g) => ServerFrame::Guidance(g),
-            Outbound::Error(n) => {
-                ServerFrame::Error(ErrorFrame { code: n.code.to_string(), message: n.message })
-            }
+            Outbound::Error(n) => ServerFrame::Error(ErrorFrame { code: n.code, message: n.message }),
             Outbound::Moved => ServerFrame::Error(ErrorFrame {
-                code: "moved".to_string(),
+                code: ErrorCode::Moved,
                 message: "the episode moved to another replica; reconnect to resume it".to_string(),
             }),
         }

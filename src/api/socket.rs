@@ -20,7 +20,7 @@ use tokio::sync::watch;
 use super::error::INTERNAL_MESSAGE;
 use super::frames::{ClientFrame, ErrorFrame, ServerFrame};
 use super::ws::{FrameError, FrameLimits, decode};
-use crate::episode::{Bucket, Counters, EpisodeError, EpisodeHandle, Outbound, Rate};
+use crate::episode::{Bucket, Counters, EpisodeError, EpisodeHandle, ErrorCode, Outbound, Rate};
 
 /// Close codes: 1001 going away (shutdown), 1009 message too big, 1012 the episode moved to another
 /// replica (reconnect), 4000 replaced by a newer connection or episode ended.
@@ -57,7 +57,7 @@ pub async fn serve(
                     Some(Err(e)) => {
                         if too_big(e) {
                             Counters::bump(&episode.counters.rejected_frames);
-                            metrics::counter!("salm_frames_rejected_total", "code" => "frame_too_large").increment(1);
+                            metrics::counter!("salm_frames_rejected_total", "code" => ErrorCode::FrameTooLarge.as_str()).increment(1);
                             let reason = format!("a frame over {} bytes", limits.max_bytes);
                             let _ = tx.send(close(MESSAGE_TOO_BIG, &reason)).await;
                         }
@@ -75,7 +75,7 @@ pub async fn serve(
                 };
                 if let Err(frame) = reply {
                     Counters::bump(&episode.counters.rejected_frames);
-                    metrics::counter!("salm_frames_rejected_total", "code" => frame.code.clone()).increment(1);
+                    metrics::counter!("salm_frames_rejected_total", "code" => frame.code.as_str()).increment(1);
                     if send(&mut tx, &ServerFrame::Error(frame)).await.is_err() {
                         break;
                     }
@@ -143,9 +143,9 @@ fn on_text(episode: &EpisodeHandle, text: &str, limits: &FrameLimits) -> Result<
 fn error_frame(e: EpisodeError) -> ErrorFrame {
     if let EpisodeError::Store(inner) = &e {
         tracing::error!(error = %inner, "storage failed under a WebSocket frame");
-        return ErrorFrame { code: e.code().to_string(), message: INTERNAL_MESSAGE.to_string() };
+        return ErrorFrame { code: e.code(), message: INTERNAL_MESSAGE.to_string() };
     }
-    ErrorFrame { code: e.code().to_string(), message: e.to_string() }
+    ErrorFrame { code: e.code(), message: e.to_string() }
 }
 
 pub(super) async fn send<S>(tx: &mut S, frame: &impl serde::Serialize) -> Result<(), axum::Error>

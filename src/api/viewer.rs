@@ -15,7 +15,7 @@ use super::socket::{
     GOING_AWAY, MESSAGE_TOO_BIG, SERVICE_RESTART, TAKEN_OVER, close, next_pause, send, sleep_until, too_big,
 };
 use super::ws::FrameLimits;
-use crate::episode::{Bucket, EpisodeView, Next, Rate, WATCH_BUFFER, Watcher};
+use crate::episode::{Bucket, EpisodeView, ErrorCode, Next, Rate, WATCH_BUFFER, Watcher};
 
 pub async fn serve(
     socket: WebSocket,
@@ -60,7 +60,7 @@ pub async fn serve(
                     match incoming {
                         Some(Ok(Message::Text(_) | Message::Binary(_))) => {
                             let refused = WatchFrame::Error(ErrorFrame {
-                                code: "read_only".into(),
+                                code: ErrorCode::ReadOnly,
                                 message: "the watch stream is read-only: steer the episode with \
                                     POST /v1/episodes/{id}/feedback or its own WebSocket"
                                     .into(),

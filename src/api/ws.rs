@@ -7,6 +7,7 @@ use std::collections::HashSet;
 use crowdsim::Observation;
 
 use super::frames::{ClientFrame, ErrorFrame};
+use crate::episode::ErrorCode;
 
 /// Limits a frame must respect.
 #[derive(Debug, Clone, Copy)]
@@ -50,21 +51,21 @@ pub enum FrameError {
 }
 
 impl FrameError {
-    pub fn code(&self) -> &'static str {
+    pub fn code(&self) -> ErrorCode {
         match self {
-            FrameError::TooLarge { .. } => "frame_too_large",
-            FrameError::Binary => "binary_not_supported",
-            FrameError::BadJson(_) => "bad_json",
-            FrameError::BadFrame(_) | FrameError::DuplicateHuman(_) => "bad_frame",
-            FrameError::NotFinite(_) => "not_finite",
-            FrameError::OutOfRange { .. } => "out_of_range",
-            FrameError::TooManyHumans { .. } => "too_many_humans",
-            FrameError::Sentence(e) => e.code(),
+            FrameError::TooLarge { .. } => ErrorCode::FrameTooLarge,
+            FrameError::Binary => ErrorCode::BinaryNotSupported,
+            FrameError::BadJson(_) => ErrorCode::BadJson,
+            FrameError::BadFrame(_) | FrameError::DuplicateHuman(_) => ErrorCode::BadFrame,
+            FrameError::NotFinite(_) => ErrorCode::NotFinite,
+            FrameError::OutOfRange { .. } => ErrorCode::OutOfRange,
+            FrameError::TooManyHumans { .. } => ErrorCode::TooManyHumans,
+            FrameError::Sentence(e) => e.into(),
         }
     }
 
     pub fn to_frame(&self) -> ErrorFrame {
-        ErrorFrame { code: self.code().to_string(), message: self.to_string() }
+        ErrorFrame { code: self.code(), message: self.to_string() }
     }
 }
 

@@ -20,7 +20,7 @@ use tokio::task::JoinHandle;
 use super::feedback::{Interpreted, Sentence, interpret};
 use super::slot::ObservationSlot;
 use super::watch::{Broadcaster, Watched, WatchedFeedback, WatchedStep, Watcher};
-use super::{Command, Counters, EpisodeError, FeedbackReply, GuidanceUpdate, Notice, Outbound};
+use super::{Command, Counters, EpisodeError, ErrorCode, FeedbackReply, GuidanceUpdate, Notice, Outbound};
 use crate::control::Mode;
 use crate::control::{Navigator, NavigatorTrace};
 use crate::guidance::GuidanceParser;
@@ -412,8 +412,8 @@ impl Actor {
                         None => {
                             // A WebSocket frame refused after it was read: counted like any other.
                             Counters::bump(&self.counters.rejected_frames);
-                            metrics::counter!("salm_frames_rejected_total", "code" => "busy").increment(1);
-                            self.push(Outbound::Error(Notice { code: "busy", message: err }));
+                            metrics::counter!("salm_frames_rejected_total", "code" => ErrorCode::Busy.as_str()).increment(1);
+                            self.push(Outbound::Error(Notice { code: ErrorCode::Busy, message: err }));
                         }
                     }
                 } else {
@@ -607,7 +607,9 @@ impl Actor {
                 Some(reply) => {
                     let _ = reply.send(Err(e));
                 }
-                None => self.push(Outbound::Error(Notice { code: "internal", message: e.to_string() })),
+                None => {
+                    self.push(Outbound::Error(Notice { code: ErrorCode::Internal, message: e.to_string() }))
+                }
             },
         }
     }

@@ -5,9 +5,11 @@
 //!
 //! What the API acknowledges is committed first: an episode and its first guidance before
 //! `create` returns, every feedback sentence and the guidance version it produced before the
-//! reply. Steps go to the batching writer. This module knows nothing of HTTP or JSON frames.
+//! reply. Steps go to the batching writer. This module knows nothing of HTTP or JSON frames; its
+//! error codes (`ErrorCode`) carry the HTTP status each maps to, for the API to read.
 
 mod actor;
+mod error_code;
 mod feedback;
 mod lease;
 mod registry;
@@ -37,6 +39,7 @@ pub struct Rate {
     pub burst: u32,
 }
 pub use actor::{Attachment, Bucket, EpisodeHandle};
+pub use error_code::ErrorCode;
 pub use lease::Replica;
 pub use registry::{ClientLimits, Created, Lookup, Registry, RegistryConfig, token_digest};
 pub use watch::{Next, WATCH_BUFFER, Watched, WatchedFeedback, WatchedStep, Watcher};
@@ -116,7 +119,7 @@ pub struct GuidanceUpdate {
 /// An asynchronous failure reported to the connection (e.g. a feedback queue that was full).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Notice {
-    pub code: &'static str,
+    pub code: ErrorCode,
     pub message: String,
 }
 
@@ -277,20 +280,20 @@ pub enum EpisodeError {
 impl EpisodeError {
     /// The stable code clients see for this error, over REST (`error.code`) and WebSocket (an
     /// `error` frame's `code`) alike.
-    pub fn code(&self) -> &'static str {
+    pub fn code(&self) -> ErrorCode {
         match self {
-            EpisodeError::NotFound(_) => "not_found",
-            EpisodeError::Ended(_) => "episode_ended",
-            EpisodeError::Invalid(_) => "invalid",
-            EpisodeError::UnknownMethod(_) => "unknown_method",
-            EpisodeError::UnknownLlm { .. } => "unknown_llm",
-            EpisodeError::Sentence(e) => e.code(),
-            EpisodeError::Busy(_) => "busy",
-            EpisodeError::RateLimited { .. } | EpisodeError::ClientLimit(_) => "rate_limited",
-            EpisodeError::Forbidden => "forbidden",
-            EpisodeError::TimeWentBack { .. } => "time_went_back",
-            EpisodeError::Elsewhere { .. } => "elsewhere",
-            EpisodeError::Store(_) => "internal",
+            EpisodeError::NotFound(_) => ErrorCode::NotFound,
+            EpisodeError::Ended(_) => ErrorCode::EpisodeEnded,
+            EpisodeError::Invalid(_) => ErrorCode::Invalid,
+            EpisodeError::UnknownMethod(_) => ErrorCode::UnknownMethod,
+            EpisodeError::UnknownLlm { .. } => ErrorCode::UnknownLlm,
+            EpisodeError::Sentence(e) => e.into(),
+            EpisodeError::Busy(_) => ErrorCode::Busy,
+            EpisodeError::RateLimited { .. } | EpisodeError::ClientLimit(_) => ErrorCode::RateLimited,
+            EpisodeError::Forbidden => ErrorCode::Forbidden,
+            EpisodeError::TimeWentBack { .. } => ErrorCode::TimeWentBack,
+            EpisodeError::Elsewhere { .. } => ErrorCode::Elsewhere,
+            EpisodeError::Store(_) => ErrorCode::Internal,
         }
     }
 }

@@ -116,17 +116,6 @@ pub enum SentenceError {
     Hidden(#[from] HiddenCharacter),
 }
 
-impl SentenceError {
-    /// The code clients see, over REST and WebSocket alike.
-    pub fn code(&self) -> &'static str {
-        match self {
-            SentenceError::TooLong { .. } => "text_too_long",
-            SentenceError::Empty => "empty_text",
-            SentenceError::Hidden(_) => "hidden_character",
-        }
-    }
-}
-
 /// The one check every feedback sentence and opening request passes, whichever way it came: at
 /// most `max_chars` characters, not blank, and no hidden character.
 pub fn check_sentence(text: &str, max_chars: usize) -> Result<(), SentenceError> {
