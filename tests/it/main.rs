@@ -16,6 +16,7 @@ mod connection_limits;
 mod e2e_binaries;
 mod episode_llm_backend;
 mod episode_trace;
+mod error_codes;
 mod eval_cli;
 mod eval_openai;
 mod failover;
