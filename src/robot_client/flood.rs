@@ -154,7 +154,7 @@ impl FloodReport {
 
     pub fn error(&mut self, e: impl std::fmt::Display) {
         self.errors += 1;
-        if self.error_samples.len() < super::load::ERROR_SAMPLES {
+        if self.error_samples.len() < super::ERROR_SAMPLES {
             self.error_samples.push(e.to_string());
         }
     }

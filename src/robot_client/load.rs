@@ -26,15 +26,13 @@ use tokio::time::MissedTickBehavior;
 
 use super::flood::{self, FloodReport};
 use super::watch::{self, WatchReport};
-use super::{Api, ClientError, Created, NewEpisode, ServerCounters, ServerFrame, Stream};
+use super::{Api, ClientError, Created, ERROR_SAMPLES, NewEpisode, ServerCounters, ServerFrame, Stream};
 
 pub const MAX_SESSIONS: usize = 2000;
 pub const MAX_SECONDS: f64 = 600.0;
 pub const MAX_HZ: f64 = 50.0;
 /// Episodes created and connected at once while setting up.
 const SETUP_CONCURRENCY: usize = 16;
-/// Error messages kept for the report; the rest are only counted.
-pub(super) const ERROR_SAMPLES: usize = 10;
 
 #[derive(Debug, Clone)]
 pub struct LoadPlan {

@@ -28,6 +28,10 @@ use tokio_tungstenite::tungstenite::{self, Message, client::IntoClientRequest};
 
 type WsStream = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
+/// Error messages a report (the robots', the flooders', the viewers') keeps; the rest are only
+/// counted.
+const ERROR_SAMPLES: usize = 10;
+
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
     #[error("server URL `{url}`: {reason}")]

@@ -9,8 +9,7 @@ use futures_util::StreamExt;
 use serde::{Deserialize, Serialize};
 use tokio_tungstenite::tungstenite::Message;
 
-use super::load::ERROR_SAMPLES;
-use super::{ClientError, CommandFrame, ErrorFrame, WsStream, open_ws};
+use super::{ClientError, CommandFrame, ERROR_SAMPLES, ErrorFrame, WsStream, open_ws};
 
 /// Most viewers per episode the load tool opens.
 pub const MAX_WATCHERS: usize = 32;

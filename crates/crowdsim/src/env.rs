@@ -31,8 +31,6 @@ pub const LOST_TIME: f64 = 5.0;
 /// Humans plan with their radius plus this margin (metres), as CrowdNav does with RVO2, so ORCA's
 /// discrete-time overlap never makes two true discs touch.
 pub const ORCA_PLANNING_MARGIN: f64 = 0.01;
-/// Probability that the mid-task feedback fires unless the scenario says otherwise (the paper's 50 %).
-pub const FEEDBACK_PROBABILITY: f64 = 0.5;
 
 #[derive(Debug, thiserror::Error)]
 pub enum EnvError {

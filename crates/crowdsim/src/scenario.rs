@@ -27,6 +27,8 @@ pub const NAVISTAR_TOML: &str = include_str!("../../../scenarios/navistar.toml")
 pub const CROWDNAV_TOML: &str = include_str!("../../../scenarios/crowdnav.toml");
 /// DS-RNN's setting (5 humans with random attributes, 6 m circle, no user), where SRNN meets its paper.
 pub const DSRNN_TOML: &str = include_str!("../../../scenarios/dsrnn.toml");
+/// Probability that the mid-task feedback fires unless the scenario says otherwise (the paper's 50 %).
+pub const FEEDBACK_PROBABILITY: f64 = 0.5;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
@@ -107,7 +109,7 @@ fn yes() -> bool {
     true
 }
 fn default_feedback_probability() -> f64 {
-    crate::env::FEEDBACK_PROBABILITY
+    FEEDBACK_PROBABILITY
 }
 
 /// A generated crowd.
