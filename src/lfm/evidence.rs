@@ -11,7 +11,7 @@
 
 use std::fmt::Write;
 
-use crowdsim::geometry::{angle_between, closest_approach, det};
+use crowdsim::geometry::{closest_approach, det};
 use crowdsim::{Guidance, HumanState, Norm, Observation, Task, Vec2, task};
 use serde::Serialize;
 
@@ -54,17 +54,15 @@ impl Horizon {
     }
 }
 
-/// Under pedestrian-first the robot yields to a pedestrian whose gap is below the social distance
-/// plus this margin (the paper's d_s zone): the judge's `crowdsim::task::YIELD_MARGIN` (0.5 m) and
-/// 0.1 m of slack. A wider margin (1.0 m) made the robot stop for pedestrians the judge ignores and
-/// lose a walking user.
-pub const YIELD_MARGIN_M: f64 = 0.6;
-/// The planner's pedestrian-first test is the judge's (`crowdsim::task::violates_pedestrian_first`)
-/// with this much wider a cone (radians) ...
-const YIELD_CONE_SLACK: f64 = 10.0 * std::f64::consts::PI / 180.0;
-/// ... and this much lower an approach speed (m/s), so a plan the planner calls yielding is one the
-/// judge does too.
-const YIELD_APPROACH_SLACK: f64 = 0.05;
+/// Under pedestrian-first the offline blocks yield in the judge's zone (`crowdsim::task::YIELD_ZONE`,
+/// the paper's d_s zone) widened by this slack: 0.1 m more margin, a 10 degree wider cone and a
+/// 0.05 m/s lower approach speed, so a plan they call yielding is one the judge does too. The slack
+/// stays small: a robot that yields far beyond the judge's zone stops for pedestrians the judge
+/// ignores and loses a walking user.
+pub const YIELD_SLACK: task::YieldZone =
+    task::YieldZone { margin: 0.1, cone: 10.0 * std::f64::consts::PI / 180.0, approach_speed: 0.05 };
+/// The zone the offline blocks yield in.
+pub const PLANNER_YIELD_ZONE: task::YieldZone = task::YIELD_ZONE.widened(YIELD_SLACK);
 /// The shortest way (metres) to losing the user that `lag` is measured over. Where the follow band
 /// reaches closer than this to the lost distance (follow distances above 2 m), lag starts inside
 /// the band, this far short of losing the user; measured from the far edge whatever the distance,
@@ -228,26 +226,19 @@ pub fn evaluate(
     }
 }
 
-/// Pedestrian-first: the pedestrian that moving at `v` would approach while they are near (gap below
-/// the social distance plus `YIELD_MARGIN_M`) and ahead (inside the yield cone of the motion), now
-/// or one tick later. Yielding is not giving up the target: passing a pedestrian who is not in the
-/// robot's path, or sidestepping one who is, is allowed.
+/// Pedestrian-first: the pedestrian that moving at `v` would approach inside `PLANNER_YIELD_ZONE`
+/// (near, and ahead of the motion), now or one tick later. Yielding is not giving up the target:
+/// passing a pedestrian who is not in the robot's path, or sidestepping one who is, is allowed.
 fn yield_blocker(obs: &Observation, guidance: &Guidance, v: Vec2, dt: f64) -> Option<u32> {
     let speed = v.norm();
     if speed < 1e-9 {
         return None;
     }
     let (p, r) = (obs.robot.position(), obs.robot.radius);
-    let cone = task::YIELD_CONE + YIELD_CONE_SLACK;
-    let approach = task::YIELD_APPROACH_SPEED - YIELD_APPROACH_SLACK;
     obs.pedestrians(guidance.user_id).find_map(|h| {
         let blocks = [0.0, dt].into_iter().any(|t| {
             let rel = (h.position() + h.velocity() * t) - (p + v * t);
-            let dist = rel.norm();
-            dist > 1e-9
-                && dist - r - h.radius < guidance.social_distance_m + YIELD_MARGIN_M
-                && angle_between(v, rel) < cone
-                && v.dot(&rel) / dist > approach
+            PLANNER_YIELD_ZONE.advances_on(rel, h.radius, r, v, guidance.social_distance_m)
         });
         blocks.then_some(h.id)
     })
@@ -460,6 +451,7 @@ mod tests {
         assert!((h.seconds_for(Task::P2p) - P2P_HORIZON_S).abs() < 1e-9);
         assert_eq!(Horizon::for_tick(5.0).steps, 1, "at least one sub-step");
     }
+    use crowdsim::geometry::angle_between;
     use crowdsim::{HumanState, Point, RobotState, Task};
 
     fn obs_with(humans: Vec<HumanState>) -> Observation {
@@ -501,6 +493,31 @@ mod tests {
         assert!(back.norm_ok);
         g.norm = Norm::RobotFirst;
         assert!(evaluate(&obs, &g, Vec2::new(0.5, 0.0), &[], Horizon::default()).norm_ok);
+    }
+
+    #[test]
+    fn the_planner_yields_wherever_the_judge_asks_it_to() {
+        // Pedestrians on a grid around the robot, standing or walking, and velocities in every
+        // direction: whatever the judge flags, the planner flags too.
+        let mut g = p2p_to(5.0, 0.0);
+        g.norm = Norm::PedestrianFirst;
+        let mut flagged = 0;
+        for (i, j, walking) in
+            (-6..=6).flat_map(|i| (-6..=6).flat_map(move |j| [(i, j, false), (i, j, true)]))
+        {
+            let (vx, vy) = if walking { (-0.5, 0.2) } else { (0.0, 0.0) };
+            let ped = HumanState { id: 3, px: 0.3 * i as f64, py: 0.3 * j as f64, vx, vy, radius: 0.3 };
+            let obs = obs_with(vec![ped]);
+            for (k, speed) in (0..16).flat_map(|k| [0.3, 0.6, 1.0].map(|s| (k, s))) {
+                let a = k as f64 * std::f64::consts::PI / 8.0;
+                let v = Vec2::new(a.cos(), a.sin()) * speed;
+                if task::violates_pedestrian_first(&obs, v, &g) {
+                    flagged += 1;
+                    assert_eq!(yield_blocker(&obs, &g, v, 0.25), Some(3), "{ped:?} at {v:?}");
+                }
+            }
+        }
+        assert!(flagged > 100, "{flagged}");
     }
 
     #[test]

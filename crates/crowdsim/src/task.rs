@@ -18,6 +18,9 @@ pub const YIELD_MARGIN: f64 = 0.5;
 pub const YIELD_CONE: f64 = std::f64::consts::FRAC_PI_4;
 /// ... must not be approached faster than this (m/s): the robot waits or steers away instead.
 pub const YIELD_APPROACH_SPEED: f64 = 0.25;
+/// The pedestrian-first rule as the judge applies it (`violates_pedestrian_first`).
+pub const YIELD_ZONE: YieldZone =
+    YieldZone { margin: YIELD_MARGIN, cone: YIELD_CONE, approach_speed: YIELD_APPROACH_SPEED };
 /// Speeds within this of the limit count as respecting it (floating-point slack).
 const SPEED_SLACK: f64 = 1e-6;
 /// The user counts as moving above this speed (m/s); below it the backward direction is undefined.
@@ -70,18 +73,58 @@ pub fn min_pedestrian_gap(obs: &Observation, guidance: &Guidance) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
+/// Where pedestrian-first asks the robot to yield: to a pedestrian whose surface gap is under the
+/// social distance plus `margin` (metres) and who is inside `cone` (half-angle, radians) of the
+/// robot's motion, the robot may not close in faster than `approach_speed` (m/s). `YIELD_ZONE` is
+/// the rule; a planner that yields in a wider zone (`widened`) yields wherever the judge asks it to.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct YieldZone {
+    pub margin: f64,
+    pub cone: f64,
+    pub approach_speed: f64,
+}
+
+impl YieldZone {
+    /// This zone grown by `slack`: its margin and cone wider, its approach speed lower.
+    pub const fn widened(self, slack: YieldZone) -> YieldZone {
+        YieldZone {
+            margin: self.margin + slack.margin,
+            cone: self.cone + slack.cone,
+            approach_speed: self.approach_speed - slack.approach_speed,
+        }
+    }
+
+    /// True when moving at `velocity` closes in on a pedestrian inside this zone: `to` is the
+    /// pedestrian's centre seen from the robot's, the radii are the two discs'.
+    pub fn advances_on(
+        &self,
+        to: Vec2,
+        pedestrian_radius: f64,
+        robot_radius: f64,
+        velocity: Vec2,
+        social_distance_m: f64,
+    ) -> bool {
+        let dist = to.norm();
+        let gap = dist - pedestrian_radius - robot_radius;
+        gap < social_distance_m + self.margin
+            && dist > 1e-9
+            && angle_between(velocity, to) < self.cone
+            && velocity.dot(&(to / dist)) > self.approach_speed
+    }
+}
+
 /// True when moving at `velocity` breaks pedestrian-first: it closes in on a pedestrian who is near
-/// and ahead.
+/// and ahead (`YIELD_ZONE`).
 pub fn violates_pedestrian_first(obs: &Observation, velocity: Vec2, guidance: &Guidance) -> bool {
     let p = obs.robot.position();
     obs.pedestrians(guidance.user_id).any(|h| {
-        let to = h.position() - p;
-        let dist = to.norm();
-        let gap = dist - h.radius - obs.robot.radius;
-        gap < guidance.social_distance_m + YIELD_MARGIN
-            && dist > 1e-9
-            && angle_between(velocity, to) < YIELD_CONE
-            && velocity.dot(&(to / dist)) > YIELD_APPROACH_SPEED
+        YIELD_ZONE.advances_on(
+            h.position() - p,
+            h.radius,
+            obs.robot.radius,
+            velocity,
+            guidance.social_distance_m,
+        )
     })
 }
 
@@ -161,6 +204,21 @@ mod judge_tests {
         g.norm = Norm::PedestrianFirst;
         assert!(!judge(&obs, v, &g, false).norm);
         assert!(judge(&obs, Vec2::new(0.0, 0.8), &g, false).norm, "stepping aside is fine");
+    }
+
+    #[test]
+    fn a_widened_zone_holds_the_judges_and_more() {
+        let slack = YieldZone { margin: 0.1, cone: 0.1, approach_speed: 0.05 };
+        let wide = YIELD_ZONE.widened(slack);
+        assert_eq!(wide.margin, YIELD_MARGIN + 0.1);
+        assert_eq!(wide.approach_speed, YIELD_APPROACH_SPEED - 0.05);
+        // Gap 0.85 m at social distance 0.3 m: beyond the judge's margin, inside the wider one.
+        let (to, v) = (Vec2::new(1.45, 0.0), Vec2::new(0.8, 0.0));
+        assert!(!YIELD_ZONE.advances_on(to, 0.3, 0.3, v, 0.3));
+        assert!(wide.advances_on(to, 0.3, 0.3, v, 0.3));
+        // Inside both: whatever the judge flags, the wider zone flags too.
+        assert!(YIELD_ZONE.advances_on(Vec2::new(1.2, 0.0), 0.3, 0.3, v, 0.3));
+        assert!(wide.advances_on(Vec2::new(1.2, 0.0), 0.3, 0.3, v, 0.3));
     }
 
     #[test]
