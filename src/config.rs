@@ -15,6 +15,7 @@ use std::str::FromStr;
 use serde::Deserialize;
 
 use crate::control::{Method, Mode};
+use crate::guidance::MAX_SENTENCE_CHARS;
 use crate::memory::DbLocation;
 
 /// The committed models, relative to the repository root (see models/README.md).
@@ -137,8 +138,9 @@ settings! {
         ws_max_frame_bytes: usize = 1024 * 1024, "SALM_WS_MAX_FRAME_BYTES";
         /// Most humans one observation may carry.
         max_humans: usize = 256, "SALM_MAX_HUMANS";
-        /// Longest feedback or opening request, in characters.
-        max_feedback_chars: usize = 2000, "SALM_MAX_FEEDBACK_CHARS";
+        /// Longest feedback or opening request, in characters; at most
+        /// `guidance::MAX_SENTENCE_CHARS`, the longest sentence the readers read whole.
+        max_feedback_chars: usize = MAX_SENTENCE_CHARS, "SALM_MAX_FEEDBACK_CHARS";
         /// Most episodes active at once (503 above it).
         max_active_episodes: usize = 10_000, "SALM_MAX_ACTIVE_EPISODES";
         /// Mode of an episode that does not name one.
@@ -316,6 +318,9 @@ impl Settings {
         if self.lease_ms < 100 {
             return invalid("lease_ms", "must be at least 100");
         }
+        if self.max_feedback_chars > MAX_SENTENCE_CHARS {
+            return invalid("max_feedback_chars", &format!("must be at most {MAX_SENTENCE_CHARS}"));
+        }
         Ok(())
     }
 }
@@ -328,6 +333,17 @@ mod tests {
     fn the_embedded_defaults_bind_to_loopback_and_pass_their_own_checks() {
         let s = Settings::default();
         assert!(s.bind.ip().is_loopback());
+        s.check().unwrap();
+    }
+
+    #[test]
+    fn a_feedback_limit_above_the_longest_sentence_the_readers_read_is_refused() {
+        let mut s = Settings::default();
+        assert_eq!(s.max_feedback_chars, MAX_SENTENCE_CHARS);
+        s.max_feedback_chars = MAX_SENTENCE_CHARS + 1;
+        let e = s.check().unwrap_err().to_string();
+        assert_eq!(e, format!("setting `max_feedback_chars`: must be at most {MAX_SENTENCE_CHARS}"));
+        s.max_feedback_chars = 500;
         s.check().unwrap();
     }
 

@@ -5,13 +5,13 @@
 //! then split into clauses at "and", "but", commas and the like and read each clause by keywords.
 //! This file knows nothing of the current guidance, ranges or clamping: it says what the words mean,
 //! `offline.rs` decides what that does to the guidance. The grammar is documented there.
+//!
+//! Every character it is given is read; nothing is cut. What bounds the work is the sentence check
+//! in front of every reader (`guidance::check_sentence`, never above `MAX_SENTENCE_CHARS`).
 
 use std::collections::BTreeMap;
 
 use crowdsim::{Norm, Point};
-
-/// Longer input is cut here: commands are short, and the cut bounds the work on hostile input.
-pub const MAX_TEXT_CHARS: usize = 1000;
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum GoalRef {
@@ -162,7 +162,6 @@ fn clause_text(c: &[Tok], goals: &[GoalRef]) -> String {
 fn lex(text: &str) -> Vec<Tok> {
     let chars: Vec<char> = text
         .chars()
-        .take(MAX_TEXT_CHARS)
         .flat_map(char::to_lowercase)
         .map(|c| match c {
             '\u{2019}' | '\u{2018}' => '\'',
@@ -854,8 +853,10 @@ mod tests {
     }
 
     #[test]
-    fn input_beyond_the_limit_is_ignored() {
-        let text = format!("{} slow down", "blah ".repeat(MAX_TEXT_CHARS));
-        assert!(read_plain(&text).is_empty());
+    fn a_sentence_of_the_longest_accepted_length_is_read_to_its_end() {
+        let (max, end) = (crate::guidance::MAX_SENTENCE_CHARS, " slow down");
+        let text = format!("{}{end}", &"blah ".repeat(max / 5)[..max - end.len()]);
+        assert_eq!(text.chars().count(), max);
+        assert!(matches!(read_plain(&text)[..], [Intent::Speed(_)]), "{:?}", read_plain(&text));
     }
 }

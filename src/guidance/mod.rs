@@ -127,17 +127,29 @@ impl SentenceError {
     }
 }
 
+/// The longest sentence, in characters, that any reader is given: the default of the server's
+/// `max_feedback_chars` setting and its ceiling (a larger setting is refused at start), so a
+/// sentence that passed `check_sentence` is within it, and every reader reads it whole.
+pub const MAX_SENTENCE_CHARS: usize = 2000;
+
 /// The one check every feedback sentence and opening request passes, whichever way it came: at
-/// most `max_chars` characters, not blank, and no hidden character.
+/// most `max_chars` characters (the setting, never above `MAX_SENTENCE_CHARS`), not blank, and no
+/// hidden character.
 pub fn check_sentence(text: &str, max_chars: usize) -> Result<(), SentenceError> {
-    let len = text.chars().count();
-    if len > max_chars {
-        return Err(SentenceError::TooLong { len, max: max_chars });
-    }
+    check_length(text, max_chars)?;
     if text.trim().is_empty() {
         return Err(SentenceError::Empty);
     }
     Ok(hidden_character(text)?)
+}
+
+/// The length rule of `check_sentence` alone: at most `max_chars` characters.
+pub fn check_length(text: &str, max_chars: usize) -> Result<(), SentenceError> {
+    let len = text.chars().count();
+    if len > max_chars {
+        return Err(SentenceError::TooLong { len, max: max_chars });
+    }
+    Ok(())
 }
 
 /// The first hidden character in `text` (see `HiddenCharacter`), if any.

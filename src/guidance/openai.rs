@@ -23,8 +23,6 @@ use super::{Clamp, GuidanceParser, ParseContext, ParseError, ParseOutcome};
 use crate::llm::prompts::{PromptId, Prompts};
 use crate::llm::{CallRole, ChatRequest, JsonSchema, LlmClient};
 
-/// Longer feedback is refused before it reaches the model (cost, and the prompt's budget).
-pub const MAX_TEXT_CHARS: usize = 2000;
 /// `understood` is one sentence for the user; longer answers are cut.
 const MAX_UNDERSTOOD_CHARS: usize = 240;
 /// Guidance versions shown to the model (for "resume", "as before").
@@ -156,9 +154,10 @@ impl GuidanceParser for OpenAiParser {
         current: &Guidance,
         ctx: ParseContext<'_>,
     ) -> Result<ParseOutcome, ParseError> {
-        if text.chars().count() > MAX_TEXT_CHARS {
-            return Err(ParseError::Backend(format!("feedback longer than {MAX_TEXT_CHARS} characters")));
-        }
+        // The prompt's budget: a sentence that passed `check_sentence` is always within it; a caller
+        // that skipped the check is refused here by the same rule, before the model is asked.
+        super::check_length(text, super::MAX_SENTENCE_CHARS)
+            .map_err(|e| ParseError::Backend(e.to_string()))?;
         let system = self.system_prompt()?;
         let user = self.user_prompt(text, current, ctx)?;
         let request = ChatRequest {
