@@ -174,6 +174,23 @@ fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     }
 }
 
+/// Every library file under `src/` but `lib.rs` and `main.rs`: its path there, its top-level
+/// module, and its code without comments.
+fn module_files() -> Vec<(String, String, String)> {
+    let src = Path::new(ROOT).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    files
+        .into_iter()
+        .filter_map(|file| {
+            let rel = file.strip_prefix(&src).unwrap().to_string_lossy().into_owned();
+            let module = rel.split('/').next().unwrap().trim_end_matches(".rs").to_string();
+            let text = std::fs::read_to_string(&file).unwrap();
+            (!matches!(module.as_str(), "lib" | "main")).then(|| (rel, module, code(&text)))
+        })
+        .collect()
+}
+
 #[test]
 fn every_import_is_one_the_code_map_allows() {
     let known = modules();
@@ -181,18 +198,10 @@ fn every_import_is_one_the_code_map_allows() {
     let unmapped: Vec<&String> = known.iter().filter(|m| !allowed.contains_key(*m)).collect();
     assert!(unmapped.is_empty(), "modules missing from ARCHITECTURE.md's code map: {unmapped:?}");
 
-    let src = Path::new(ROOT).join("src");
-    let mut files = Vec::new();
-    rust_files(&src, &mut files);
     let mut wrong = Vec::new();
-    for file in files {
-        let rel = file.strip_prefix(&src).unwrap().to_string_lossy().into_owned();
-        let module = rel.split('/').next().unwrap().trim_end_matches(".rs");
-        if matches!(module, "lib" | "main") {
-            continue;
-        }
-        let may = &allowed[module];
-        for dep in crate_paths(&code(&std::fs::read_to_string(&file).unwrap())) {
+    for (rel, module, code) in module_files() {
+        let may = &allowed[&module];
+        for dep in crate_paths(&code) {
             if dep != module && known.contains(&dep) && !may.contains(&dep) {
                 wrong.push(format!("src/{rel} uses crate::{dep}, which `{module}` may not depend on"));
             }
@@ -205,23 +214,15 @@ fn every_import_is_one_the_code_map_allows() {
 fn every_external_crate_is_one_the_code_map_names() {
     let deps = dependencies();
     let (rows, foundation) = allowed_crates(&deps);
-    let src = Path::new(ROOT).join("src");
-    let mut files = Vec::new();
-    rust_files(&src, &mut files);
     let mut used: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
     let mut wrong = Vec::new();
-    for file in files {
-        let rel = file.strip_prefix(&src).unwrap().to_string_lossy().into_owned();
-        let module = rel.split('/').next().unwrap().trim_end_matches(".rs");
-        if matches!(module, "lib" | "main") {
-            continue;
-        }
-        let named = rows.get(module).unwrap_or_else(|| panic!("`{module}` has no row in the code map"));
-        for dep in crates_used(&code(&std::fs::read_to_string(&file).unwrap()), &deps) {
+    for (rel, module, code) in module_files() {
+        let named = rows.get(&module).unwrap_or_else(|| panic!("`{module}` has no row in the code map"));
+        for dep in crates_used(&code, &deps) {
             if !named.contains(&dep) && !foundation.contains(&dep) {
                 wrong.push(format!("src/{rel} uses the crate {dep}, which `{module}`'s row does not name"));
             }
-            used.entry(module.to_string()).or_default().insert(dep);
+            used.entry(module.clone()).or_default().insert(dep);
         }
     }
     for (module, named) in &rows {
