@@ -21,6 +21,7 @@ use crate::llm::config::LlmBackend;
 use crate::llm::prompts::Prompts;
 use crate::memory::demos::DemoBank;
 use crate::memory::{DbLocation, MemoryError, StepWriter, Store};
+use crate::metric_names;
 use crate::navigator::LanguageBlocks;
 
 /// Demonstrations loaded into memory at start for T_H lookups.
@@ -71,50 +72,10 @@ pub fn metrics_handle() -> PrometheusHandle {
             if metrics::set_global_recorder(recorder).is_err() {
                 tracing::warn!("a metrics recorder was already installed; /metrics will be empty");
             }
-            describe_metrics();
+            metric_names::describe();
             handle
         })
         .clone()
-}
-
-fn describe_metrics() {
-    use metrics::{Unit, describe_counter, describe_gauge, describe_histogram};
-    describe_gauge!("salm_episodes_active", "Episodes with a running actor");
-    describe_gauge!("salm_ws_connections", "Open episode WebSockets");
-    describe_counter!("salm_episodes_deleted_total", "Ended episodes deleted by retention");
-    describe_counter!(
-        "salm_episodes_moved_total",
-        "Episodes stopped here because another replica took them over, having seen this one's lease expired"
-    );
-    describe_counter!(
-        "salm_episodes_handed_over_total",
-        "Episodes another replica ran that it handed over to this one on request"
-    );
-    describe_counter!("salm_lease_renewals_failed_total", "Failed renewals of this replica's lease");
-    describe_counter!(
-        "salm_connections_refused_total",
-        "TCP connections closed at once: max_connections were open"
-    );
-    describe_counter!("salm_observations_total", "Observations received");
-    describe_counter!("salm_observations_dropped_total", "Observations replaced by a newer one before use");
-    describe_counter!("salm_commands_dropped_total", "Commands not sent because the client was not reading");
-    describe_histogram!(
-        "salm_command_latency_seconds",
-        Unit::Seconds,
-        "Observation received to command ready"
-    );
-    describe_counter!("salm_frames_rejected_total", "WebSocket frames refused, by error code");
-    describe_counter!("salm_feedback_total", "Feedback sentences interpreted, by channel");
-    describe_counter!("salm_errors_total", "Block failures, by role");
-    describe_counter!("salm_http_errors_total", "REST error responses, by code");
-    describe_counter!("salm_steps_written_total", "Steps committed to memory");
-    describe_counter!("salm_steps_dropped_total", "Steps lost (writer queue full or write failed)");
-    describe_counter!(
-        "salm_step_flush_waits_total",
-        "Commands held because a step older than step_flush_ms was not yet committed"
-    );
-    describe_histogram!("salm_step_flush_wait_seconds", "How long a command was held for the step writer");
-    describe_counter!("salm_llm_records_dropped_total", "LLM call records lost");
 }
 
 /// How often the retention job looks for ended episodes past `retention_days`.
@@ -277,7 +238,7 @@ impl Server {
                     match store.delete_ended_before(crate::memory::now_ms() - keep_ms).await {
                         Ok(0) => {}
                         Ok(n) => {
-                            metrics::counter!("salm_episodes_deleted_total").increment(n);
+                            metrics::counter!(metric_names::EPISODES_DELETED).increment(n);
                             tracing::info!(episodes = n, "retention: deleted ended episodes");
                         }
                         Err(e) => tracing::warn!(error = %e, "retention pass failed; the next one retries"),

@@ -15,6 +15,7 @@ pub mod lfm;
 pub mod llm;
 pub mod lnm;
 pub mod memory;
+pub mod metric_names;
 pub mod navigator;
 pub mod onnx;
 pub mod rlnm;

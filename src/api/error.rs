@@ -11,6 +11,7 @@ use serde::Serialize;
 use utoipa::openapi::schema::{Object, ObjectBuilder, Type};
 
 use crate::episode::{EpisodeError, ErrorCode};
+use crate::metric_names;
 
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
 pub struct ErrorBody {
@@ -122,7 +123,7 @@ impl IntoResponse for ApiError {
             }
             other => other.to_string(),
         };
-        metrics::counter!("salm_http_errors_total", "code" => self.code().as_str()).increment(1);
+        metrics::counter!(metric_names::HTTP_ERRORS, "code" => self.code().as_str()).increment(1);
         let status = self.status();
         let mut resp = (status, axum::Json(body(self.code(), message))).into_response();
         if let ApiError::TooManyRequests { retry_after_s, .. } = &self

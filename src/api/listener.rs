@@ -10,6 +10,7 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
+use crate::metric_names;
 use axum::Router;
 use axum::extract::ConnectInfo;
 use axum::extract::Request;
@@ -53,7 +54,7 @@ pub async fn serve(
             () = &mut shutdown => break,
         };
         let Ok(permit) = permits.clone().try_acquire_owned() else {
-            metrics::counter!("salm_connections_refused_total").increment(1);
+            metrics::counter!(metric_names::CONNECTIONS_REFUSED).increment(1);
             drop(stream);
             continue;
         };

@@ -18,6 +18,7 @@ use crate::control::Mode;
 use crate::episode::{
     Channel, CreateEpisode, EpisodeRow, EpisodeView, FeedbackReply, Lookup, MemoryCursor, MemoryPage,
 };
+use crate::metric_names;
 
 /// Largest page of `GET /v1/episodes/{id}/memory`, and the default.
 const MAX_PAGE: u32 = 1000;
@@ -416,7 +417,7 @@ pub async fn readyz(State(state): State<AppState>) -> Result<axum::Json<Health>,
 #[utoipa::path(get, path = "/metrics", tag = "ops",
     responses((status = 200, description = "Prometheus text exposition", content_type = "text/plain", body = String)))]
 pub async fn metrics(State(state): State<AppState>) -> impl IntoResponse {
-    metrics::gauge!("salm_episodes_active").set(state.registry.active_count() as f64);
+    metrics::gauge!(metric_names::EPISODES_ACTIVE).set(state.registry.active_count() as f64);
     ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], state.metrics.render())
 }
 

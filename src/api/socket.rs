@@ -21,6 +21,7 @@ use super::error::INTERNAL_MESSAGE;
 use super::frames::{ClientFrame, ErrorFrame, ServerFrame};
 use super::ws::{FrameError, FrameLimits, decode};
 use crate::episode::{Bucket, Counters, EpisodeError, EpisodeHandle, ErrorCode, Outbound, Rate};
+use crate::metric_names;
 
 /// Close codes: 1001 going away (shutdown), 1009 message too big, 1012 the episode moved to another
 /// replica (reconnect), 4000 replaced by a newer connection or episode ended.
@@ -46,7 +47,7 @@ pub async fn serve(
     let mut allowance = Bucket::new(Rate { per_minute: per_s.saturating_mul(60), burst: per_s });
     // While set, the allowance is spent: nothing is read until then (commands still go out).
     let mut paused: Option<tokio::time::Instant> = None;
-    metrics::gauge!("salm_ws_connections").increment(1.0);
+    metrics::gauge!(metric_names::WS_CONNECTIONS).increment(1.0);
     loop {
         tokio::select! {
             _ = sleep_until(paused), if paused.is_some() => paused = next_pause(&mut allowance),
@@ -57,7 +58,7 @@ pub async fn serve(
                     Some(Err(e)) => {
                         if too_big(e) {
                             Counters::bump(&episode.counters.rejected_frames);
-                            metrics::counter!("salm_frames_rejected_total", "code" => ErrorCode::FrameTooLarge.as_str()).increment(1);
+                            metrics::counter!(metric_names::FRAMES_REJECTED, "code" => ErrorCode::FrameTooLarge.as_str()).increment(1);
                             let reason = format!("a frame over {} bytes", limits.max_bytes);
                             let _ = tx.send(close(MESSAGE_TOO_BIG, &reason)).await;
                         }
@@ -75,7 +76,7 @@ pub async fn serve(
                 };
                 if let Err(frame) = reply {
                     Counters::bump(&episode.counters.rejected_frames);
-                    metrics::counter!("salm_frames_rejected_total", "code" => frame.code.as_str()).increment(1);
+                    metrics::counter!(metric_names::FRAMES_REJECTED, "code" => frame.code.as_str()).increment(1);
                     if send(&mut tx, &ServerFrame::Error(frame)).await.is_err() {
                         break;
                     }
@@ -108,7 +109,7 @@ pub async fn serve(
         tokio::task::yield_now().await;
     }
     episode.detach(conn);
-    metrics::gauge!("salm_ws_connections").decrement(1.0);
+    metrics::gauge!(metric_names::WS_CONNECTIONS).decrement(1.0);
 }
 
 /// Takes the allowance for the next frame: `None` when it may be read now, else when to try again.
@@ -116,7 +117,7 @@ pub(super) fn next_pause(allowance: &mut Bucket) -> Option<tokio::time::Instant>
     match allowance.take() {
         Ok(()) => None,
         Err(EpisodeError::RateLimited { retry_after_s }) => {
-            metrics::counter!("salm_ws_reads_paused_total").increment(1);
+            metrics::counter!(metric_names::WS_READS_PAUSED).increment(1);
             let wait = std::time::Duration::from_secs_f64(retry_after_s.clamp(0.0, 1.0));
             Some(tokio::time::Instant::now() + wait)
         }

@@ -16,6 +16,7 @@ use super::socket::{
 };
 use super::ws::FrameLimits;
 use crate::episode::{Bucket, EpisodeView, ErrorCode, Next, Rate, WATCH_BUFFER, Watcher};
+use crate::metric_names;
 
 pub async fn serve(
     socket: WebSocket,
@@ -25,7 +26,7 @@ pub async fn serve(
     mut shutdown: watch::Receiver<bool>,
 ) {
     let (mut tx, mut rx) = socket.split();
-    metrics::gauge!("salm_watch_connections").increment(1.0);
+    metrics::gauge!(metric_names::WATCH_CONNECTIONS).increment(1.0);
     let hello = WatchFrame::Hello(Box::new(WatchHello {
         episode,
         follow_band_half_width_m: crowdsim::task::FOLLOW_BAND_HALF_WIDTH,
@@ -88,7 +89,7 @@ pub async fn serve(
             }
         }
     }
-    metrics::gauge!("salm_watch_connections").decrement(1.0);
+    metrics::gauge!(metric_names::WATCH_CONNECTIONS).decrement(1.0);
 }
 
 /// Whether `sending` went through before the server began shutting down.

@@ -25,6 +25,7 @@ use crate::control::Mode;
 use crate::control::{Navigator, NavigatorTrace};
 use crate::guidance::GuidanceParser;
 use crate::memory::{Channel, StepRecord, StepTrail, StepWriter, Store, now_ms};
+use crate::metric_names;
 
 type FeedbackResult = Result<FeedbackReply, EpisodeError>;
 
@@ -114,10 +115,10 @@ impl EpisodeHandle {
             *last = obs.t;
         }
         Counters::bump(&self.counters.observations);
-        metrics::counter!("salm_observations_total").increment(1);
+        metrics::counter!(metric_names::OBSERVATIONS).increment(1);
         if self.slot.put(obs, received) {
             Counters::bump(&self.counters.dropped_observations);
-            metrics::counter!("salm_observations_dropped_total").increment(1);
+            metrics::counter!(metric_names::OBSERVATIONS_DROPPED).increment(1);
         }
         Ok(())
     }
@@ -412,7 +413,7 @@ impl Actor {
                         None => {
                             // A WebSocket frame refused after it was read: counted like any other.
                             Counters::bump(&self.counters.rejected_frames);
-                            metrics::counter!("salm_frames_rejected_total", "code" => ErrorCode::Busy.as_str()).increment(1);
+                            metrics::counter!(metric_names::FRAMES_REJECTED, "code" => ErrorCode::Busy.as_str()).increment(1);
                             self.push(Outbound::Error(Notice { code: ErrorCode::Busy, message: err }));
                         }
                     }
@@ -487,7 +488,7 @@ impl Actor {
         };
         self.next_seq += 1;
         Counters::bump(&self.counters.commands);
-        metrics::histogram!("salm_command_latency_seconds").record(latency.as_secs_f64());
+        metrics::histogram!(metric_names::COMMAND_LATENCY).record(latency.as_secs_f64());
         self.steps.submit(StepRecord {
             episode_id: self.meta.id.clone(),
             seq: command.seq,
@@ -521,7 +522,7 @@ impl Actor {
             Ok(()) => {}
             Err(mpsc::error::TrySendError::Full(_)) => {
                 Counters::bump(&self.counters.dropped_commands);
-                metrics::counter!("salm_commands_dropped_total").increment(1);
+                metrics::counter!(metric_names::COMMANDS_DROPPED).increment(1);
             }
             Err(mpsc::error::TrySendError::Closed(_)) => self.outbox = None,
         }

@@ -10,6 +10,7 @@ use crowdsim::{Field, Guidance, Observation, Point};
 use super::EpisodeError;
 use crate::guidance::{Applied, Clamp, GuidanceParser, ParseContext, apply_sentence};
 use crate::memory::{Channel, FeedbackRecord, Store, now_ms};
+use crate::metric_names;
 
 /// The stored result of one sentence.
 #[derive(Debug, Clone)]
@@ -57,7 +58,7 @@ pub(super) async fn interpret(
     };
     let new_version = (!changed.is_empty()).then_some(&next);
     store.commit_feedback(&record, new_version).await?;
-    metrics::counter!("salm_feedback_total", "channel" => s.channel.as_str()).increment(1);
+    metrics::counter!(metric_names::FEEDBACK, "channel" => s.channel.as_str()).increment(1);
     Ok(Interpreted { guidance: next, understood, changed, clamped, channel: s.channel })
 }
 

@@ -15,6 +15,7 @@ use std::time::Duration;
 
 use super::EpisodeError;
 use crate::memory::{Store, now_ms};
+use crate::metric_names;
 
 /// How often a replica waiting for another's lease asks again.
 const POLL: Duration = Duration::from_millis(100);
@@ -67,7 +68,7 @@ impl Replica {
             && let Some(url) = &holder.url
             && self.hand_over(url, id, token).await
         {
-            metrics::counter!("salm_episodes_handed_over_total").increment(1);
+            metrics::counter!(metric_names::EPISODES_HANDED_OVER).increment(1);
         }
         let deadline = tokio::time::Instant::now() + self.lease + POLL;
         let mut first_seen: Option<i64> = None;

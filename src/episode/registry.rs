@@ -20,6 +20,7 @@ use super::{CreateEpisode, EpisodeError, EpisodeHandle, EpisodeView, MemoryCurso
 use crate::control::{Method, Mode, Navigator};
 use crate::guidance::GuidanceParser;
 use crate::memory::{Channel, EpisodeRow, EpisodeStatus, NewEpisode, StepWriter, Store, now_ms};
+use crate::metric_names;
 use crate::navigator::LanguageBlocks;
 use crate::navigator::{self, NavigatorConfig};
 
@@ -252,7 +253,7 @@ impl Registry {
         };
         let handle = spawn(self.actor_init(meta, history, navigator, parser, 0));
         self.write().insert(id.clone(), handle);
-        metrics::gauge!("salm_episodes_active").set(self.active_count() as f64);
+        metrics::gauge!(metric_names::EPISODES_ACTIVE).set(self.active_count() as f64);
         tracing::info!(episode = %id, method = %method, mode = mode.as_str(), "episode created");
         Ok(Created { id, token, guidance: current, method: method.name().to_string(), mode, llm, understood })
     }
@@ -348,7 +349,7 @@ impl Registry {
             // Another request may have revived it while this one read the database.
             map.entry(id.to_string()).or_insert_with(|| spawn(init)).clone()
         };
-        metrics::gauge!("salm_episodes_active").set(self.active_count() as f64);
+        metrics::gauge!(metric_names::EPISODES_ACTIVE).set(self.active_count() as f64);
         tracing::info!(episode = %id, next_seq, "episode revived from memory");
         Ok(Lookup::Active(handle))
     }
@@ -430,7 +431,7 @@ impl Registry {
             return Err(EpisodeError::Ended(id));
         }
         self.write().remove(&id);
-        metrics::gauge!("salm_episodes_active").set(self.active_count() as f64);
+        metrics::gauge!(metric_names::EPISODES_ACTIVE).set(self.active_count() as f64);
         let stopping = tokio::spawn(async move { handle.stop(false).await });
         self.stopping.lock().unwrap_or_else(|e| e.into_inner()).push(stopping);
         tracing::info!(episode = %id, "episode ended");
@@ -455,7 +456,7 @@ impl Registry {
             match self.end(Lookup::Active(h)).await {
                 Ok(_) => {
                     ended += 1;
-                    metrics::counter!("salm_episodes_expired_total").increment(1);
+                    metrics::counter!(metric_names::EPISODES_EXPIRED).increment(1);
                     tracing::info!(episode = %id, "idle episode ended");
                 }
                 Err(e) => tracing::warn!(episode = %id, error = %e, "could not end an idle episode"),
@@ -493,7 +494,7 @@ impl Registry {
             return Err(EpisodeError::Forbidden);
         }
         let removed = self.write().remove(id);
-        metrics::gauge!("salm_episodes_active").set(self.active_count() as f64);
+        metrics::gauge!(metric_names::EPISODES_ACTIVE).set(self.active_count() as f64);
         match removed {
             Some(handle) => {
                 handle.stop(true).await;
@@ -518,7 +519,7 @@ impl Registry {
                 match registry.cfg.replica.heartbeat(&registry.store).await {
                     Ok(()) => drop(registry.give_up_taken().await),
                     Err(e) => {
-                        metrics::counter!("salm_lease_renewals_failed_total").increment(1);
+                        metrics::counter!(metric_names::LEASE_RENEWALS_FAILED).increment(1);
                         tracing::warn!(error = %e, "renewing this replica's lease failed; retrying");
                     }
                 }
@@ -555,12 +556,12 @@ impl Registry {
         }
         for handle in &taken {
             tracing::warn!(episode = %handle.meta.id, "another replica took the episode over; stopping it here");
-            metrics::counter!("salm_episodes_moved_total").increment(1);
+            metrics::counter!(metric_names::EPISODES_MOVED).increment(1);
             let handle = handle.clone();
             let stopping = tokio::spawn(async move { handle.stop(true).await });
             self.stopping.lock().unwrap_or_else(|e| e.into_inner()).push(stopping);
         }
-        metrics::gauge!("salm_episodes_active").set(self.active_count() as f64);
+        metrics::gauge!(metric_names::EPISODES_ACTIVE).set(self.active_count() as f64);
         taken.len()
     }
 
@@ -575,7 +576,7 @@ impl Registry {
         for task in stopping {
             let _ = task.await;
         }
-        metrics::gauge!("salm_episodes_active").set(0.0);
+        metrics::gauge!(metric_names::EPISODES_ACTIVE).set(0.0);
     }
 
     /// A client's active episodes and creation rate, against `ClientLimits`.

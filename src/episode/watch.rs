@@ -16,6 +16,7 @@ use tokio::sync::broadcast;
 use super::{Command, Counters, GuidanceUpdate};
 use crate::guidance::Clamp;
 use crate::memory::Channel;
+use crate::metric_names;
 
 /// Events one viewer may be behind before it skips the oldest: 16 s of a robot at 4 Hz, so only a
 /// viewer that stopped reading (or a very slow link) ever skips.
@@ -104,7 +105,7 @@ impl Watcher {
             Ok(event) => Some(Next::Event(event)),
             Err(broadcast::error::RecvError::Lagged(n)) => {
                 self.counters.watch_skipped.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
-                metrics::counter!("salm_watch_skipped_total").increment(n);
+                metrics::counter!(metric_names::WATCH_SKIPPED).increment(n);
                 Some(Next::Skipped(n))
             }
             Err(broadcast::error::RecvError::Closed) => None,

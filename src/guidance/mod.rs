@@ -15,6 +15,7 @@ pub use grammar::Reading;
 
 use std::collections::BTreeMap;
 
+use crate::metric_names;
 use crowdsim::{Guidance, GuidancePatch, Observation, Point, guidance::Field};
 
 /// A character that may not appear in a sentence: a control character other than tab, newline and
@@ -94,7 +95,7 @@ pub async fn apply_sentence(
             ),
         },
         Err(e) => {
-            metrics::counter!("salm_errors_total", "role" => "guidance").increment(1);
+            metrics::counter!(metric_names::ERRORS, "role" => "guidance").increment(1);
             unchanged(
                 "Not understood: the guidance parser failed; nothing changed.".into(),
                 vec![],

@@ -21,6 +21,7 @@ use tokio::task::JoinHandle;
 
 use super::{MemoryError, StepRecord, Store};
 use crate::llm::record::{CallSink, LlmCallRecord};
+use crate::metric_names;
 
 enum Msg {
     Step(StepRecord, Option<Settle>),
@@ -65,7 +66,7 @@ impl StepWriter {
     fn send_step(&self, step: StepRecord, settle: Option<Settle>) -> bool {
         let ok = self.tx.try_send(Msg::Step(step, settle)).is_ok();
         if !ok {
-            metrics::counter!("salm_steps_dropped_total").increment(1);
+            metrics::counter!(metric_names::STEPS_DROPPED).increment(1);
         }
         ok
     }
@@ -100,7 +101,7 @@ impl StepWriter {
 impl CallSink for StepWriter {
     fn record(&self, record: LlmCallRecord) {
         if self.tx.try_send(Msg::LlmCall(record)).is_err() {
-            metrics::counter!("salm_llm_records_dropped_total").increment(1);
+            metrics::counter!(metric_names::LLM_RECORDS_DROPPED).increment(1);
         }
     }
 }
@@ -150,12 +151,12 @@ impl StepTrail {
         else {
             return;
         };
-        metrics::counter!("salm_step_flush_waits_total").increment(1);
+        metrics::counter!(metric_names::STEP_FLUSH_WAITS).increment(1);
         tokio::select! {
             _ = self.seen.wait_for(|settled| *settled > oldest_due) => {}
             _ = self.writer.tx.closed() => {}
         }
-        metrics::histogram!("salm_step_flush_wait_seconds").record(now.elapsed().as_secs_f64());
+        metrics::histogram!(metric_names::STEP_FLUSH_WAIT).record(now.elapsed().as_secs_f64());
         let settled = *self.seen.borrow();
         while self.unsettled.front().is_some_and(|(i, _)| *i < settled) {
             self.unsettled.pop_front();
@@ -306,10 +307,10 @@ async fn write(store: &Store, pending: &mut Pending) {
             result = store.insert_steps(&pending.steps).await;
         }
         match result {
-            Ok(()) => metrics::counter!("salm_steps_written_total").increment(n),
+            Ok(()) => metrics::counter!(metric_names::STEPS_WRITTEN).increment(n),
             Err(e) => {
                 tracing::error!(error = %e, steps = n, "step batch lost");
-                metrics::counter!("salm_steps_dropped_total").increment(n);
+                metrics::counter!(metric_names::STEPS_DROPPED).increment(n);
             }
         }
         pending.steps.clear();
@@ -327,7 +328,7 @@ async fn write(store: &Store, pending: &mut Pending) {
     if !pending.calls.is_empty() {
         if let Err(e) = store.insert_llm_calls(&pending.calls).await {
             tracing::error!(error = %e, calls = pending.calls.len(), "LLM call records lost");
-            metrics::counter!("salm_llm_records_dropped_total").increment(pending.calls.len() as u64);
+            metrics::counter!(metric_names::LLM_RECORDS_DROPPED).increment(pending.calls.len() as u64);
         }
         pending.calls.clear();
     }

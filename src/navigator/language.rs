@@ -21,6 +21,7 @@ use crate::lfm::{Lfm, LfmInput};
 use crate::llm::prompts::Prompts;
 use crate::lnm::{self, Lnm, LnmInput};
 use crate::memory::demos::Situation;
+use crate::metric_names;
 use crate::rlnm::RlnmPolicy;
 use crate::s2t::S2tConfig;
 
@@ -190,7 +191,7 @@ async fn run_cycle(
     let lm = match lm {
         Ok(out) => out,
         Err(e) => {
-            metrics::counter!("salm_llm_fallbacks_total", "role" => "lnm", "kind" => e.kind()).increment(1);
+            metrics::counter!(metric_names::LLM_FALLBACKS, "role" => "lnm", "kind" => e.kind()).increment(1);
             return (a_rl, None);
         }
     };
@@ -202,7 +203,7 @@ async fn run_cycle(
             // falls back like a failed LFM.
             Err(e) => {
                 tracing::warn!(error = %e, "the LNM's prompt cannot be rendered for the LFM; RLNM only this cycle");
-                metrics::counter!("salm_llm_fallbacks_total", "role" => "lfm", "kind" => "prompt")
+                metrics::counter!(metric_names::LLM_FALLBACKS, "role" => "lfm", "kind" => "prompt")
                     .increment(1);
                 ([1.0, 0.0], None)
             }
@@ -218,7 +219,7 @@ async fn run_cycle(
                 match blocks.lfm.weigh(&lfm_input).await {
                     Ok(out) => (out.weights, Some(out.graph)),
                     Err(e) => {
-                        metrics::counter!("salm_llm_fallbacks_total", "role" => "lfm", "kind" => e.kind())
+                        metrics::counter!(metric_names::LLM_FALLBACKS, "role" => "lfm", "kind" => e.kind())
                             .increment(1);
                         ([1.0, 0.0], e.graph().cloned())
                     }
