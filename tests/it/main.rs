@@ -26,6 +26,7 @@ mod layering;
 mod llm_openai;
 mod memory_mechanism;
 mod memory_paging;
+mod metric_names;
 mod openapi_conformance;
 mod openapi_drift;
 mod realtime_navigator;
