@@ -221,8 +221,9 @@ impl Method {
 }
 
 impl fmt::Display for Method {
+    /// The name, padded like a string (`{:<14}`).
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
+        f.pad(self.name())
     }
 }
 

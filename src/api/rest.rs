@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 use super::AppState;
 use super::auth::Caller;
 use super::error::{ApiError, ErrorBody, Json, Query};
-use crate::control::Mode;
+use crate::control::{Method, Mode};
 use crate::episode::{
     Channel, CreateEpisode, EpisodeRow, EpisodeView, FeedbackReply, Lookup, MemoryCursor, MemoryPage,
 };
@@ -31,7 +31,8 @@ pub struct CreatedEpisode {
     pub guidance: Guidance,
     /// Where to open the WebSocket (send the token as `Authorization: Bearer` or `?token=`).
     pub ws_url: String,
-    pub method: String,
+    #[schema(value_type = String)]
+    pub method: Method,
     pub mode: Mode,
     pub llm: String,
     /// What the opening `request` was understood as.

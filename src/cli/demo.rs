@@ -29,8 +29,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Method to ask the server for (default: the server's default method).
-    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(crate::control::Method::NAMES))]
-    pub method: Option<String>,
+    #[arg(long, value_parser = super::method_parser())]
+    pub method: Option<crate::control::Method>,
     /// Scenario TOML file (default: the committed circle crossing).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
@@ -50,7 +50,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let plan = DemoPlan {
         task: args.task,
         seed: args.seed,
-        method: args.method,
+        method: args.method.map(|m| m.name().to_string()),
         speed: args.speed,
         frame_timeout: Duration::from_secs(10),
     };

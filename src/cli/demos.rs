@@ -100,7 +100,7 @@ async fn record(args: RecordArgs) -> anyhow::Result<()> {
             let metrics =
                 run_episode_observed(&mut env, nav.as_mut(), &parser, None, &mut |obs, guidance, v| {
                     if step.is_multiple_of(args.every) {
-                        demos.push(Demonstration::new(args.method.name(), seed, step, obs, guidance, v));
+                        demos.push(Demonstration::new(args.method, seed, step, obs, guidance, v));
                     }
                     step += 1;
                 })

@@ -27,8 +27,8 @@ pub struct Args {
     #[arg(long, default_value_t = 10.0)]
     pub seconds: f64,
     /// Method to ask the server for (default: the server's default method).
-    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(crate::control::Method::NAMES))]
-    pub method: Option<String>,
+    #[arg(long, value_parser = super::method_parser())]
+    pub method: Option<crate::control::Method>,
     /// Task of every robot's episodes.
     #[arg(long, default_value = "p2p")]
     pub task: Task,
@@ -58,7 +58,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         sessions: args.sessions,
         hz: args.hz,
         seconds: args.seconds,
-        method: args.method.clone(),
+        method: args.method.map(|m| m.name().to_string()),
         task: args.task,
         seed: args.seed,
         flood: args.flood,
@@ -94,7 +94,7 @@ fn summary(args: &Args, r: &LoadReport) -> String {
         r.hz,
         r.seconds,
         args.url,
-        args.method.as_deref().unwrap_or("(server default)")
+        args.method.map_or("(server default)", |m| m.name())
     );
     out.push_str(&format!("observation -> command, at the client: {}\n", latency(&r.round_trip)));
     out.push_str(&format!("observation -> command, server side:   {}\n", latency(&r.server)));

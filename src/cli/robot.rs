@@ -25,8 +25,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Method to ask the server for (default: the server's default method).
-    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(crate::control::Method::NAMES))]
-    pub method: Option<String>,
+    #[arg(long, value_parser = super::method_parser())]
+    pub method: Option<crate::control::Method>,
     /// Scenario TOML file (default: the committed circle crossing).
     #[arg(long)]
     pub scenario: Option<PathBuf>,
@@ -58,7 +58,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let plan = RobotPlan {
         task: args.task,
         seed: args.seed,
-        method: args.method.clone(),
+        method: args.method.map(|m| m.name().to_string()),
         feedback_at: feedback_at(&args.feedback_at)?,
         frame_timeout: Duration::from_secs_f64(args.timeout_s),
         reconnect: Backoff {
@@ -70,7 +70,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let run = episode::run(&args.url, &scenario, &plan)
         .await
         .with_context(|| format!("running a {} episode against {}", args.task, args.url))?;
-    print!("{}", summary(&run, &scenario_name, started.elapsed().as_secs_f64()));
+    print!("{}", summary(&run, &scenario_name, started.elapsed().as_secs_f64())?);
     if let Some(path) = &args.json {
         std::fs::write(path, serde_json::to_string_pretty(&run)? + "\n")
             .with_context(|| format!("writing --json {}", path.display()))?;
@@ -93,7 +93,7 @@ fn feedback_at(flat: &[String]) -> anyhow::Result<Vec<(usize, String)>> {
         .collect()
 }
 
-fn summary(run: &RobotRun, scenario: &str, wall_s: f64) -> String {
+fn summary(run: &RobotRun, scenario: &str, wall_s: f64) -> anyhow::Result<String> {
     let mut out = format!(
         "episode {} ({} {}, seed {}): {:?} after {} steps; {} observations, {} commands; guidance version {}\n",
         run.episode_id,
@@ -124,7 +124,9 @@ fn summary(run: &RobotRun, scenario: &str, wall_s: f64) -> String {
         ));
     }
     let report = EvalReport {
-        method: run.method.clone(),
+        method: run.method.parse().with_context(|| {
+            format!("the server ran method `{}`, which this build does not know", run.method)
+        })?,
         scenario: scenario.to_string(),
         task: run.task,
         episodes: 1,
@@ -139,5 +141,5 @@ fn summary(run: &RobotRun, scenario: &str, wall_s: f64) -> String {
         per_episode: vec![run.metrics.clone()],
     };
     out.push_str(&super::eval::table(&[&report]));
-    out
+    Ok(out)
 }

@@ -73,8 +73,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         rows.push(Row::new(&reports[0], &reports[1]));
     }
     bar.finish_and_clear();
-    let not_run =
-        PAPER.iter().filter(|r| !methods.contains(&r.method)).map(|r| r.method.to_string()).collect();
+    let not_run = PAPER.iter().filter(|r| !methods.contains(&r.method)).map(|r| r.method).collect();
     let table = Table {
         scenario: scenario.name.clone().unwrap_or_else(|| "unnamed".into()),
         episodes: args.episodes,

@@ -21,7 +21,7 @@ use super::feedback::{Interpreted, Sentence, interpret};
 use super::slot::ObservationSlot;
 use super::watch::{Broadcaster, Watched, WatchedFeedback, WatchedStep, Watcher};
 use super::{Command, Counters, EpisodeError, FeedbackReply, GuidanceUpdate, Notice, Outbound};
-use crate::control::Mode;
+use crate::control::{Method, Mode};
 use crate::control::{Navigator, NavigatorTrace};
 use crate::guidance::GuidanceParser;
 use crate::memory::{Channel, StepRecord, StepTrail, StepWriter, Store, now_ms};
@@ -74,7 +74,7 @@ pub struct EpisodeMeta {
     pub id: Arc<str>,
     pub token_sha256: String,
     pub task: Task,
-    pub method: String,
+    pub method: Method,
     pub mode: Mode,
     pub llm: String,
     pub landmarks: Arc<BTreeMap<String, Point>>,
@@ -479,7 +479,7 @@ impl Actor {
             t: obs.t,
             vx: decision.velocity.x,
             vy: decision.velocity.y,
-            method: self.meta.method.clone(),
+            method: self.meta.method,
             guidance_version,
             sources: decision.sources,
             safety: decision.safety,
@@ -497,7 +497,7 @@ impl Actor {
             sources: command.sources.clone(),
             vx: command.vx,
             vy: command.vy,
-            safety: safety_name(&command),
+            safety: command.safety,
             latency_us: command.latency_us,
             created_at_ms: now_ms(),
         });
@@ -634,12 +634,5 @@ async fn decide_apart(
         Err(e) if e.is_panic() => std::panic::resume_unwind(e.into_panic()),
         // Cancelled: only at runtime shutdown, which drops this task next.
         Err(_) => std::future::pending().await,
-    }
-}
-
-fn safety_name(command: &Command) -> String {
-    match serde_json::to_value(command.safety) {
-        Ok(serde_json::Value::String(s)) => s,
-        other => format!("{other:?}"),
     }
 }

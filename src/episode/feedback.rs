@@ -95,7 +95,7 @@ mod tests {
             id: "e1",
             token_sha256: "t",
             task: crowdsim::Task::P2p,
-            method: "orca",
+            method: crate::control::Method::Orca,
             mode: Mode::Realtime,
             llm: "offline",
             landmarks: &landmarks,

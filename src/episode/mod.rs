@@ -20,7 +20,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use crowdsim::{Field, Guidance, Norm, Point, Task};
 use serde::{Deserialize, Serialize};
 
-use crate::control::{Mode, Sources};
+use crate::control::{Method, Mode, Sources};
 use crate::fusion::safety::SafetyRule;
 use crate::guidance::Clamp;
 /// The stored records an episode's memory shows; the API serves them as they are.
@@ -93,7 +93,8 @@ pub struct Command {
     /// m/s, world frame; finite and within the active `max_speed`.
     pub vx: f64,
     pub vy: f64,
-    pub method: String,
+    #[schema(value_type = String)]
+    pub method: Method,
     pub guidance_version: u32,
     pub sources: Sources,
     pub safety: SafetyRule,
@@ -220,7 +221,8 @@ pub struct EpisodeView {
     pub id: String,
     pub status: EpisodeStatus,
     pub task: Task,
-    pub method: String,
+    #[schema(value_type = String)]
+    pub method: Method,
     pub mode: Mode,
     pub llm: String,
     pub landmarks: BTreeMap<String, Point>,

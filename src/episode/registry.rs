@@ -79,7 +79,7 @@ pub struct Created {
     pub id: String,
     pub token: String,
     pub guidance: Guidance,
-    pub method: String,
+    pub method: Method,
     pub mode: Mode,
     pub llm: String,
     /// What the opening request was understood as, when there was one.
@@ -211,7 +211,7 @@ impl Registry {
                     id: &id,
                     token_sha256: &token_sha256,
                     task: req.task,
-                    method: method.name(),
+                    method,
                     mode,
                     llm: &llm,
                     landmarks: &landmarks,
@@ -243,7 +243,7 @@ impl Registry {
             id: Arc::from(id.as_str()),
             token_sha256,
             task: req.task,
-            method: method.name().to_string(),
+            method,
             mode,
             llm: llm.clone(),
             landmarks: Arc::new(landmarks),
@@ -254,7 +254,7 @@ impl Registry {
         self.write().insert(id.clone(), handle);
         metrics::gauge!("salm_episodes_active").set(self.active_count() as f64);
         tracing::info!(episode = %id, method = %method, mode = mode.as_str(), "episode created");
-        Ok(Created { id, token, guidance: current, method: method.name().to_string(), mode, llm, understood })
+        Ok(Created { id, token, guidance: current, method, mode, llm, understood })
     }
 
     /// The running episode `id`, reviving it from memory if the server restarted since.
@@ -327,8 +327,7 @@ impl Registry {
         // reserved before a crash.
         let stored = self.store.last_seq(id).await?.map_or(0, |s| s + 1);
         let next_seq = stored.max(self.store.seq_reserved(id).await?);
-        let method = row.method.parse::<Method>().map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
-        let navigator = navigator::build(method, &self.navigator_config(row.mode, &row.llm))
+        let navigator = navigator::build(row.method, &self.navigator_config(row.mode, &row.llm))
             .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let parser = self.parser(&row.llm)?;
         let meta = EpisodeMeta {
@@ -362,7 +361,7 @@ impl Registry {
                     id: m.id.to_string(),
                     status: EpisodeStatus::Active,
                     task: m.task,
-                    method: m.method.clone(),
+                    method: m.method,
                     mode: m.mode,
                     llm: m.llm.clone(),
                     landmarks: (*m.landmarks).clone(),
@@ -384,7 +383,7 @@ impl Registry {
                     id: row.id.clone(),
                     status: EpisodeStatus::Ended,
                     task: row.task,
-                    method: row.method.clone(),
+                    method: row.method,
                     mode: row.mode,
                     llm: row.llm.clone(),
                     landmarks: row.landmarks.clone(),

@@ -138,7 +138,7 @@ mod tests {
                 t: seq as f64,
                 vx: 0.0,
                 vy: 0.0,
-                method: "orca".into(),
+                method: crate::control::Method::Orca,
                 guidance_version: 1,
                 sources: Sources::default(),
                 safety: SafetyRule::None,

@@ -14,7 +14,7 @@ use crowdsim::scenario::Scenario;
 use crowdsim::{Guidance, Observation, Task, Vec2};
 use serde::Serialize;
 
-use crate::control::Navigator;
+use crate::control::{Method, Navigator};
 use crate::fusion::safety::SafetyRule;
 use crate::guidance::{Applied, GuidanceParser, ParseContext};
 
@@ -23,7 +23,7 @@ pub mod table;
 /// A run's report, as `salm eval --json` writes it.
 #[derive(Debug, Clone, Serialize)]
 pub struct EvalReport {
-    pub method: String,
+    pub method: Method,
     /// The scenario's name (its `name`, or its file name).
     pub scenario: String,
     pub task: Task,
@@ -177,7 +177,7 @@ pub async fn evaluate(
     }
     let wall_s = started.elapsed().as_secs_f64();
     Ok(EvalReport {
-        method: navigator.method().to_string(),
+        method: navigator.method(),
         scenario: plan.scenario.name.clone().unwrap_or_else(|| "unnamed".into()),
         task: plan.task,
         episodes: plan.episodes,

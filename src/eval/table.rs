@@ -52,7 +52,7 @@ pub struct Average {
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Row {
-    pub method: String,
+    pub method: Method,
     pub p2p: TaskCell,
     pub hf: TaskCell,
     pub avg: Average,
@@ -69,8 +69,8 @@ pub struct Table {
     pub llm: String,
     pub mode: String,
     pub rows: Vec<Row>,
-    /// Paper rows this build cannot run, by name.
-    pub not_run: Vec<String>,
+    /// Paper rows this build cannot run (by name on the wire).
+    pub not_run: Vec<Method>,
 }
 
 impl Row {
@@ -82,19 +82,19 @@ impl Row {
         let sr_ci = metrics::wilson_interval(successes(p2p) + successes(hf), a.episodes + b.episodes);
         let ss_ci = metrics::bootstrap_mean_interval(&[&scores(p2p), &scores(hf)]);
         Row {
-            method: p2p.method.clone(),
+            method: p2p.method,
             avg: Average { sr: (a.sr + b.sr) / 2.0, ss: (a.ss + b.ss) / 2.0, sr_ci, ss_ci },
             p2p: TaskCell { aggregate: a.clone() },
             hf: TaskCell { aggregate: b.clone() },
-            paper: PAPER.iter().find(|r| r.method.name() == p2p.method).copied(),
+            paper: PAPER.iter().find(|r| r.method == p2p.method).copied(),
         }
     }
 }
 
-fn label(method: &str) -> String {
+fn label(method: Method) -> String {
     PAPER
         .iter()
-        .find(|r| r.method.name() == method)
+        .find(|r| r.method == method)
         .map(|r| r.label.to_string())
         .unwrap_or_else(|| method.to_string())
 }
@@ -130,7 +130,7 @@ impl Table {
             let _ = writeln!(
                 s,
                 "| {} | {} | {} | {} | {} | {} | {} |",
-                label(&r.method),
+                label(r.method),
                 cell(r.p2p.aggregate.sr * 100.0, p.map(|p| p.sr[0])),
                 cell(r.hf.aggregate.sr * 100.0, p.map(|p| p.sr[1])),
                 cell(r.avg.sr * 100.0, p.map(|p| p.sr[2])),
@@ -139,8 +139,8 @@ impl Table {
                 cell(r.avg.ss, p.map(|p| p.ss[2])),
             );
         }
-        for name in &self.not_run {
-            if let Some(p) = PAPER.iter().find(|r| r.method.name() == name) {
+        for method in &self.not_run {
+            if let Some(p) = PAPER.iter().find(|r| r.method == *method) {
                 let _ = writeln!(
                     s,
                     "| {} (not run) | [{:.0}] | [{:.0}] | [{:.0}] | [{:.0}] | [{:.0}] | [{:.0}] |",
@@ -159,7 +159,7 @@ impl Table {
             let _ = writeln!(
                 s,
                 "| {} | {} | {} | {} | {} | {} | {} |",
-                label(&r.method),
+                label(r.method),
                 pct(a.sr_ci),
                 pct(b.sr_ci),
                 pct(r.avg.sr_ci),
@@ -175,7 +175,7 @@ impl Table {
             let _ = writeln!(
                 s,
                 "| {} | {:.2} / {:.2} | {:.2} / {:.2} | {:.2} / {:.2} | {} / {} | {} / {} | {:.3} / {:.3} | {:.2} / {:.2} | {:.3} / {:.3} | {} / {} | {:.2} / {:.2} |",
-                label(&r.method),
+                label(r.method),
                 a.collision_rate,
                 b.collision_rate,
                 a.timeout_rate,
@@ -253,7 +253,7 @@ impl Table {
                 r#"<text x="{:.1}" y="{:.1}" text-anchor="middle">{}</text>"#,
                 x0 + 2.0 * bar_w,
                 top + plot_h + 16.0,
-                label(&r.method)
+                label(r.method)
             );
         }
         let _ = writeln!(

@@ -34,6 +34,40 @@ pub enum SafetyRule {
     CollisionFallback,
 }
 
+impl SafetyRule {
+    pub const ALL: [SafetyRule; 5] = [
+        SafetyRule::None,
+        SafetyRule::SpeedLimit,
+        SafetyRule::NonFinite,
+        SafetyRule::PedestrianFirst,
+        SafetyRule::CollisionFallback,
+    ];
+
+    /// The rule's name on the wire and in storage.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SafetyRule::None => "none",
+            SafetyRule::SpeedLimit => "speed_limit",
+            SafetyRule::NonFinite => "non_finite",
+            SafetyRule::PedestrianFirst => "pedestrian_first",
+            SafetyRule::CollisionFallback => "collision_fallback",
+        }
+    }
+}
+
+impl std::fmt::Display for SafetyRule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.pad(self.as_str())
+    }
+}
+
+impl std::str::FromStr for SafetyRule {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::ALL.into_iter().find(|r| r.as_str() == s).ok_or_else(|| format!("unknown safety rule `{s}`"))
+    }
+}
+
 /// `proposal` made safe under `guidance`: finite, `|v| <= guidance.max_speed`.
 pub fn limit(proposal: Vec2, guidance: &Guidance) -> (Vec2, SafetyRule) {
     if !geometry::is_finite(proposal) {
@@ -152,6 +186,15 @@ fn escape(
 mod tests {
     use super::*;
     use crowdsim::{HumanState, RobotState, Task};
+
+    #[test]
+    fn each_rule_is_stored_and_read_back_by_its_wire_name() {
+        for rule in SafetyRule::ALL {
+            assert_eq!(serde_json::to_value(rule).unwrap(), rule.as_str(), "the wire name is the stored one");
+            assert_eq!(rule.as_str().parse::<SafetyRule>(), Ok(rule));
+        }
+        assert!("brake".parse::<SafetyRule>().unwrap_err().contains("brake"));
+    }
 
     fn scene(humans: Vec<HumanState>) -> Observation {
         Observation {

@@ -8,6 +8,8 @@
 use crowdsim::{Guidance, Norm, Observation, Task, Vec2, task};
 use serde::{Deserialize, Serialize};
 
+use crate::control::Method;
+
 /// A situation, in the frame whose x axis points from the robot to its navigation target.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Situation {
@@ -26,7 +28,7 @@ const FAR: f64 = 5.0;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Demonstration {
-    pub method: String,
+    pub method: Method,
     pub seed: u64,
     pub step: u64,
     pub situation: Situation,
@@ -88,7 +90,7 @@ impl Situation {
 impl Demonstration {
     /// The demonstration of executing `velocity` at `obs` under `guidance`.
     pub fn new(
-        method: &str,
+        method: Method,
         seed: u64,
         step: u64,
         obs: &Observation,
@@ -98,7 +100,7 @@ impl Demonstration {
         let (axis, _) = target_axis(obs, guidance);
         let left = Vec2::new(-axis.y, axis.x);
         Demonstration {
-            method: method.to_string(),
+            method,
             seed,
             step,
             situation: Situation::of(obs, guidance),
@@ -186,7 +188,7 @@ mod tests {
         assert!((s.target_distance - 4.0).abs() < 1e-12);
         assert!((s.nearest_gap - (1.6f64.hypot(0.0) - 0.6)).abs() < 1e-2);
         assert!(s.nearest_bearing < 0.0);
-        let d = Demonstration::new("orca", 0, 0, &obs, &g, Vec2::new(0.0, 1.0));
+        let d = Demonstration::new(Method::Orca, 0, 0, &obs, &g, Vec2::new(0.0, 1.0));
         assert!((d.forward - 1.0).abs() < 1e-12 && d.lateral.abs() < 1e-12);
     }
 
@@ -194,7 +196,7 @@ mod tests {
     fn the_nearest_demonstrations_come_first() {
         let make = |x: f64| {
             let (obs, g) = scene((x, 1.0));
-            Demonstration::new("orca", 0, 0, &obs, &g, Vec2::new(0.0, 1.0))
+            Demonstration::new(Method::Orca, 0, 0, &obs, &g, Vec2::new(0.0, 1.0))
         };
         let bank = DemoBank::new(vec![make(4.0), make(0.5), make(2.0)]);
         let (obs, g) = scene((0.6, 1.0));

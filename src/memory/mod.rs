@@ -29,7 +29,7 @@ use sqlx::sqlite::{
 };
 use sqlx::{ConnectOptions, Connection, Row};
 
-use crate::control::Mode;
+use crate::control::{Method, Mode};
 use crate::llm::record::LlmCallRecord;
 
 pub use location::DbLocation;
@@ -91,7 +91,7 @@ pub struct NewEpisode<'a> {
     pub id: &'a str,
     pub token_sha256: &'a str,
     pub task: Task,
-    pub method: &'a str,
+    pub method: Method,
     pub mode: Mode,
     pub llm: &'a str,
     pub landmarks: &'a BTreeMap<String, Point>,
@@ -205,7 +205,7 @@ impl Store {
             .bind(ep.id)
             .bind(ep.token_sha256)
             .bind(ep.task.to_string())
-            .bind(ep.method)
+            .bind(ep.method.name())
             .bind(ep.mode.as_str())
             .bind(ep.llm)
             .bind(&landmarks)
@@ -504,7 +504,7 @@ impl Store {
                 .bind(s.sources.lm_age_s)
                 .bind(s.vx)
                 .bind(s.vy)
-                .bind(&s.safety)
+                .bind(s.safety.as_str())
                 .bind(s.latency_us as i64)
                 .bind(s.created_at_ms)
                 .execute(&mut *tx)
@@ -555,7 +555,7 @@ impl Store {
                      nearest_bearing, social_distance, max_speed, norm, forward, \"lateral\", created_at_ms) \
                      VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13)",
                 )
-                .bind(&d.method)
+                .bind(d.method.name())
                 .bind(s.task.to_string())
                 .bind(d.seed as i64)
                 .bind(d.step as i64)

@@ -9,7 +9,8 @@ use serde::Serialize;
 
 use super::MemoryError;
 use super::demos::{Demonstration, Situation};
-use crate::control::{Mode, Sources};
+use crate::control::{Method, Mode, Sources};
+use crate::fusion::safety::SafetyRule;
 use crate::guidance::Clamp;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
@@ -56,7 +57,8 @@ pub struct EpisodeRow {
     #[serde(skip)]
     pub token_sha256: String,
     pub task: Task,
-    pub method: String,
+    #[schema(value_type = String)]
+    pub method: Method,
     pub mode: Mode,
     pub llm: String,
     pub landmarks: BTreeMap<String, Point>,
@@ -117,7 +119,7 @@ pub struct StepRecord {
     pub sources: Sources,
     pub vx: f64,
     pub vy: f64,
-    pub safety: String,
+    pub safety: SafetyRule,
     pub latency_us: u64,
     pub created_at_ms: i64,
 }
@@ -131,7 +133,8 @@ pub struct StepRow {
     pub sources: Sources,
     pub vx: f64,
     pub vy: f64,
-    pub safety: String,
+    #[schema(value_type = String)]
+    pub safety: SafetyRule,
     pub latency_us: u64,
     pub created_at_ms: i64,
 }
@@ -230,7 +233,10 @@ impl TryFrom<RawEpisode> for EpisodeRow {
             landmarks: parse_json("episodes", &r.landmarks)?,
             id: r.id,
             token_sha256: r.token_sha256,
-            method: r.method,
+            method: r
+                .method
+                .parse()
+                .map_err(|e: crate::control::UnknownMethod| corrupt("episodes", e.to_string()))?,
             llm: r.llm,
             created_at_ms: r.created_at_ms,
             ended_at_ms: r.ended_at_ms,
@@ -286,7 +292,7 @@ impl TryFrom<RawStep> for StepRow {
             },
             vx: r.vx,
             vy: r.vy,
-            safety: r.safety,
+            safety: r.safety.parse().map_err(|e: String| corrupt("steps", e))?,
             latency_us: r.latency_us as u64,
             created_at_ms: r.created_at_ms,
         })
@@ -302,7 +308,10 @@ impl TryFrom<RawDemonstration> for Demonstration {
             other => return Err(corrupt("demonstrations", format!("norm `{other}`"))),
         };
         Ok(Demonstration {
-            method: r.method,
+            method: r
+                .method
+                .parse()
+                .map_err(|e: crate::control::UnknownMethod| corrupt("demonstrations", e.to_string()))?,
             seed: r.seed as u64,
             step: r.step as u64,
             situation: Situation {
@@ -332,4 +341,52 @@ pub struct LlmCallRow {
     pub completion_tokens: Option<i64>,
     pub outcome: String,
     pub error: Option<String>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stored_method_or_safety_rule_is_read_back_typed_and_an_unknown_one_is_corruption() {
+        let episode = |method: &str| RawEpisode {
+            id: "e1".into(),
+            token_sha256: "00".into(),
+            task: "p2p".into(),
+            method: method.into(),
+            mode: "realtime".into(),
+            llm: "offline".into(),
+            landmarks: "{}".into(),
+            status: "active".into(),
+            created_at_ms: 0,
+            ended_at_ms: None,
+        };
+        assert_eq!(EpisodeRow::try_from(episode("orca-social")).unwrap().method, Method::OrcaSocial);
+        let err = EpisodeRow::try_from(episode("sarl")).unwrap_err();
+        assert!(
+            matches!(&err, MemoryError::Corrupt { table: "episodes", reason } if reason.contains("sarl")),
+            "{err}"
+        );
+
+        let step = |safety: &str| RawStep {
+            seq: 0,
+            t: 0.0,
+            observation: r#"{"t":0,"robot":{"px":0,"py":0,"vx":0,"vy":0,"radius":0.3},"humans":[]}"#.into(),
+            guidance_version: 1,
+            rl_vx: None,
+            rl_vy: None,
+            lm_vx: None,
+            lm_vy: None,
+            w_rl: None,
+            w_lm: None,
+            lm_age_s: None,
+            vx: 0.0,
+            vy: 0.0,
+            safety: safety.into(),
+            latency_us: 1,
+            created_at_ms: 0,
+        };
+        assert_eq!(StepRow::try_from(step("pedestrian_first")).unwrap().safety, SafetyRule::PedestrianFirst);
+        assert!(matches!(StepRow::try_from(step("brake")), Err(MemoryError::Corrupt { table: "steps", .. })));
+    }
 }

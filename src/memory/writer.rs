@@ -347,7 +347,7 @@ mod tests {
             sources: Default::default(),
             vx: 0.0,
             vy: 0.0,
-            safety: "none".into(),
+            safety: crate::fusion::safety::SafetyRule::None,
             latency_us: 0,
             created_at_ms: 0,
         }

@@ -49,7 +49,7 @@ async fn t_h_starts_from_demonstrations_and_is_replaced_by_own_history() {
     let demos = store.demonstrations(u32::MAX).await.unwrap();
     store.close().await;
     assert!(!demos.is_empty(), "successful orca episodes left demonstrations");
-    assert!(demos.iter().all(|d| d.method == "orca" && d.situation.task == Task::P2p));
+    assert!(demos.iter().all(|d| d.method == Method::Orca && d.situation.task == Task::P2p));
 
     let lnm = Arc::new(RecordingLnm(Mutex::new(Vec::new())));
     let cfg = NavigatorConfig {

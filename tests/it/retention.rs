@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::time::Duration;
 
 use crowdsim::{Guidance, Task};
-use salm::control::Mode;
+use salm::control::{Method, Mode};
 use salm::memory::{NewEpisode, Store};
 
 #[tokio::test]
@@ -22,7 +22,7 @@ async fn an_episode_ended_past_the_retention_is_deleted_and_a_recent_one_kept() 
             id,
             token_sha256: "00",
             task: Task::P2p,
-            method: "orca",
+            method: Method::Orca,
             mode: Mode::Realtime,
             llm: "offline",
             landmarks: &landmarks,

@@ -10,7 +10,8 @@ use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use crowdsim::{Guidance, Norm, Point, Task};
-use salm::control::{Mode, Sources};
+use salm::control::{Method, Mode, Sources};
+use salm::fusion::safety::SafetyRule;
 use salm::llm::{CallOutcome, CallRole, CallSink, LlmCallRecord};
 use salm::memory::demos::{Demonstration, Situation};
 use salm::memory::{
@@ -66,7 +67,7 @@ fn episode<'a>(id: &'a str, landmarks: &'a BTreeMap<String, Point>, created_at_m
         id,
         token_sha256: "00",
         task: Task::P2p,
-        method: "orca",
+        method: Method::Orca,
         mode: Mode::Realtime,
         llm: "offline",
         landmarks,
@@ -101,7 +102,7 @@ fn step(episode_id: &str, seq: u64) -> StepRecord {
         sources: Sources { rl: Some([0.1, 0.2]), weights: Some([1.0, 0.0]), ..Default::default() },
         vx: 0.1,
         vy: 0.2,
-        safety: "none".into(),
+        safety: SafetyRule::None,
         latency_us: 5,
         created_at_ms: 1,
     }
@@ -336,7 +337,7 @@ async fn retention_deletes_only_episodes_that_ended_before_the_cutoff(store: &St
 async fn demonstrations_read_back_as_written(store: &Store, _: &DbLocation) {
     let demos: Vec<Demonstration> = (0..3)
         .map(|i| Demonstration {
-            method: "orca".into(),
+            method: Method::Orca,
             seed: 10_000 + i,
             step: 2 * i,
             situation: Situation {
