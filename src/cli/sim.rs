@@ -1,8 +1,8 @@
 //! `salm sim`: run a scenario and write every agent's state per step to CSV
 //! (`step,t,agent,kind,px,py,vx,vy`; step 0 is the initial state; `agent` is the human's index in
 //! the scenario's order, -1 for the robot). Without `--method` the humans run alone with plain RVO2
-//! semantics (all step together, preferred velocity toward the goal capped at v_pref, goals kept), so
-//! the output can be compared with RVO2 itself. With a method, the full env runs with the robot, and
+//! semantics (`crowdsim::crowd::CrowdAlone`: all step together, preferred velocity toward the goal
+//! capped at v_pref, goals kept), so the output can be compared with RVO2 itself. With a method, the full env runs with the robot, and
 //! `--judged` writes how each step was judged (the records the metrics are computed from).
 
 use std::fmt::Write as _;
@@ -10,11 +10,10 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args as ClapArgs;
+use crowdsim::crowd::CrowdAlone;
 use crowdsim::env::{AgentKind, Env};
 use crowdsim::metrics::{Outcome, StepRecord};
-use crowdsim::orca::{Obstacles, OrcaAgent, OrcaParams, OrcaWorld};
-use crowdsim::{Task, Vec2, crowd, geometry::clamp_norm};
-use rand::SeedableRng;
+use crowdsim::{Task, Vec2};
 
 use crate::control::Method;
 use crate::control::Mode;
@@ -105,32 +104,19 @@ fn outcome_summary(env: &Env, method: Method, task: Task) -> (String, String) {
 }
 
 fn humans_alone(scenario: &crowdsim::scenario::Scenario, seed: u64, steps: usize) -> anyhow::Result<String> {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let placement = crowd::place(scenario, false, &mut rng)?;
-    let polygons: Vec<Vec<Vec2>> = scenario
-        .obstacles
-        .iter()
-        .map(|o| o.vertices.iter().map(|v| Vec2::new(v[0], v[1])).collect())
-        .collect();
-    let mut world = OrcaWorld::new(OrcaParams::default(), Obstacles::new(&polygons)?);
-    for h in &placement.humans {
-        world.add_agent(OrcaAgent::at_rest(h.start, h.radius, h.v_pref));
-    }
-    let kind = |i: usize| if Some(i) == placement.user_index { "user" } else { "human" };
+    let mut crowd = CrowdAlone::new(scenario, seed)?;
+    let user = crowd.user_index();
+    let kind = |i: usize| if Some(i) == user { "user" } else { "human" };
     let mut csv = String::from(HEADER);
-    let dt = scenario.time_step;
+    let dt = crowd.time_step();
     for step in 0..=steps {
-        for (i, a) in world.agents().iter().enumerate() {
+        for (i, a) in crowd.agents().iter().enumerate() {
             row(&mut csv, step, step as f64 * dt, i as i64, kind(i), a.position, a.velocity);
         }
         if step == steps {
             break;
         }
-        for (i, h) in placement.humans.iter().enumerate() {
-            let pref = clamp_norm(h.goal - world.agent(i).position, h.v_pref);
-            world.set_pref_velocity(i, pref);
-        }
-        world.step(dt);
+        crowd.step();
     }
     Ok(csv)
 }

@@ -2,13 +2,16 @@
 //! next. CrowdNav's circle- and square-crossing rules (start on the circle with jitter and head for
 //! the antipode; start on one side of the square and cross), with starts kept apart by the agents'
 //! radii plus the crowd's placement margin (CrowdNav's `discomfort_dist`), and NaviSTAR's goal
-//! changes (`new_goal`). Deterministic for a given RNG.
+//! changes (`new_goal`). Deterministic for a given RNG. `CrowdAlone` runs a placed crowd on its own
+//! with plain RVO2 semantics, for comparison with RVO2 itself.
 
-use rand::Rng;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 use nalgebra::Rotation2;
 
-use crate::geometry::Vec2;
+use crate::geometry::{Vec2, clamp_norm};
+use crate::orca::{ObstacleError, Obstacles, OrcaAgent, OrcaParams, OrcaWorld};
 use crate::scenario::{CrowdKind, CrowdSpec, RobotPlacement, Scenario};
 
 const MAX_PLACEMENT_TRIES: usize = 10_000;
@@ -224,4 +227,89 @@ pub fn new_goal<R: Rng>(
         }
     }
     None
+}
+
+/// Why a crowd cannot run alone.
+#[derive(Debug, thiserror::Error)]
+pub enum CrowdAloneError {
+    #[error(transparent)]
+    Placement(#[from] PlacementError),
+    #[error(transparent)]
+    Obstacles(#[from] ObstacleError),
+}
+
+/// A scenario's humans alone with plain RVO2 semantics: every human steps together from one snapshot
+/// (`OrcaWorld`) with RVO2's default parameters and no planning margin, heading straight for their
+/// goal at up to their v_pref and keeping it. No robot, no user waiting, no goal changes: the
+/// simulator's crowd reduced to what RVO2 itself computes.
+#[derive(Debug, Clone)]
+pub struct CrowdAlone {
+    world: OrcaWorld,
+    humans: Vec<HumanInit>,
+    user_index: Option<usize>,
+    dt: f64,
+}
+
+impl CrowdAlone {
+    /// The crowd `seed` places (an RNG seeded with `seed` itself, not the environment's crowd
+    /// stream), at rest at its starts.
+    pub fn new(scenario: &Scenario, seed: u64) -> Result<Self, CrowdAloneError> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let placement = place(scenario, false, &mut rng)?;
+        let mut world = OrcaWorld::new(OrcaParams::default(), Obstacles::new(&scenario.obstacle_polygons())?);
+        for h in &placement.humans {
+            world.add_agent(OrcaAgent::at_rest(h.start, h.radius, h.v_pref));
+        }
+        Ok(Self { world, humans: placement.humans, user_index: placement.user_index, dt: scenario.time_step })
+    }
+
+    /// One time step of the scenario: each human prefers the way to their goal, capped at their
+    /// v_pref, and all move together.
+    pub fn step(&mut self) {
+        for (i, h) in self.humans.iter().enumerate() {
+            let pref = clamp_norm(h.goal - self.world.agent(i).position, h.v_pref);
+            self.world.set_pref_velocity(i, pref);
+        }
+        self.world.step(self.dt);
+    }
+
+    /// Every human now, in the placement's order (the user, when there is one, last).
+    pub fn agents(&self) -> &[OrcaAgent] {
+        self.world.agents()
+    }
+
+    pub fn user_index(&self) -> Option<usize> {
+        self.user_index
+    }
+
+    pub fn time_step(&self) -> f64 {
+        self.dt
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_crowd_alone_walks_toward_its_goals_and_repeats_itself_for_a_seed() {
+        let scenario = Scenario::default_circle();
+        let run = || {
+            let mut crowd = CrowdAlone::new(&scenario, 4).unwrap();
+            for _ in 0..40 {
+                crowd.step();
+            }
+            crowd.agents().iter().map(|a| a.position).collect::<Vec<_>>()
+        };
+        assert_eq!(run(), run());
+        let start = CrowdAlone::new(&scenario, 4).unwrap();
+        let goals: Vec<Vec2> = start.humans.iter().map(|h| h.goal).collect();
+        let closer = run()
+            .iter()
+            .zip(start.agents())
+            .zip(&goals)
+            .filter(|((now, then), goal)| (*goal - *now).norm() < (*goal - then.position).norm())
+            .count();
+        assert!(closer > goals.len() / 2, "{closer} of {}", goals.len());
+    }
 }

@@ -410,6 +410,11 @@ impl Scenario {
         self.landmarks.iter().map(|(k, v)| (k.clone(), Point::new(v[0], v[1]))).collect()
     }
 
+    /// The obstacles' polygons, in the scenario's order.
+    pub fn obstacle_polygons(&self) -> Vec<Vec<Vec2>> {
+        self.obstacles.iter().map(|o| o.vertices.iter().map(|v| Vec2::new(v[0], v[1])).collect()).collect()
+    }
+
     fn validate(&self, file: &str) -> Result<(), ScenarioError> {
         let bad = |key: &str, message: &str| ScenarioError::Invalid {
             file: file.into(),
