@@ -137,58 +137,23 @@ impl Env {
         if task == Task::Hf && placement.user_index.is_none() {
             return Err(EnvError::NoUser(task));
         }
-        let humans: Vec<Human> = placement
-            .humans
-            .iter()
-            .map(|h| Human {
-                position: h.start,
-                velocity: Vec2::zeros(),
-                goal: h.goal,
-                radius: h.radius,
-                v_pref: h.v_pref,
-            })
-            .collect();
+        let humans = humans_at_start(&placement);
         let user = placement.user_index;
         let user_start = user.map(|u| humans[u].position).unwrap_or_default();
         let landmarks = scenario.landmark_points();
-        let obstacle_polygons: Vec<Vec<Vec2>> = scenario
-            .obstacles
-            .iter()
-            .map(|o| o.vertices.iter().map(|v| Vec2::new(v[0], v[1])).collect())
-            .collect();
+        let obstacle_polygons = scenario.obstacle_polygons();
         let obstacles = Obstacles::new(&obstacle_polygons)?;
-        let mut params = OrcaParams::default();
-        if let Some(o) = &scenario.orca {
-            params.neighbor_dist = o.neighbor_dist.unwrap_or(params.neighbor_dist);
-            params.max_neighbors = o.max_neighbors.unwrap_or(params.max_neighbors);
-            params.time_horizon = o.time_horizon.unwrap_or(params.time_horizon);
-            params.time_horizon_obst = o.time_horizon_obst.unwrap_or(params.time_horizon_obst);
-        }
-        let safety_space = scenario.orca.as_ref().and_then(|o| o.safety_space).unwrap_or(0.0);
+        let (params, safety_space) = orca_settings(scenario);
         let robot_start = placement.robot_start;
-        let user_id = user.unwrap_or(0) as u32;
         let ctx = LanguageContext {
             task,
-            user_id,
+            user_id: user.unwrap_or(0) as u32,
             landmarks: &landmarks,
             arena_half_width: scenario.arena_half_width(),
             robot_position: Point::from(robot_start),
             goal: placement.robot_goal.map(Point::from),
         };
-        let request = match (task, scenario.request_kind()) {
-            (_, RequestKind::Templates) => language::request(&mut language_rng, &ctx),
-            (Task::P2p, RequestKind::Plain) => {
-                let goal = match ctx.goal {
-                    Some(goal) => goal,
-                    None => language::request(&mut language_rng, &ctx)
-                        .truth
-                        .goal
-                        .expect("a P2P request names a goal"),
-                };
-                plain_goal_request(goal, user)
-            }
-            (Task::Hf, RequestKind::Plain) => plain_follow_request(user_id),
-        };
+        let request = opening_request(&mut language_rng, &ctx, scenario.request_kind(), user);
         let truth = request.truth.clone();
         let planned_feedback = language_rng
             .random_bool(scenario.language.feedback_probability)
@@ -663,6 +628,56 @@ impl Env {
             request: self.request.text.clone(),
             feedback: self.feedback.clone(),
         })
+    }
+}
+
+/// Every placed human at their start, at rest.
+fn humans_at_start(placement: &crowd::Placement) -> Vec<Human> {
+    placement
+        .humans
+        .iter()
+        .map(|h| Human {
+            position: h.start,
+            velocity: Vec2::zeros(),
+            goal: h.goal,
+            radius: h.radius,
+            v_pref: h.v_pref,
+        })
+        .collect()
+}
+
+/// The humans' ORCA parameters (RVO2's defaults, with what the scenario's `[orca]` table sets) and
+/// the safety space added to every radius in their planning.
+fn orca_settings(scenario: &Scenario) -> (OrcaParams, f64) {
+    let mut params = OrcaParams::default();
+    if let Some(o) = &scenario.orca {
+        params.neighbor_dist = o.neighbor_dist.unwrap_or(params.neighbor_dist);
+        params.max_neighbors = o.max_neighbors.unwrap_or(params.max_neighbors);
+        params.time_horizon = o.time_horizon.unwrap_or(params.time_horizon);
+        params.time_horizon_obst = o.time_horizon_obst.unwrap_or(params.time_horizon_obst);
+    }
+    let safety_space = scenario.orca.as_ref().and_then(|o| o.safety_space).unwrap_or(0.0);
+    (params, safety_space)
+}
+
+/// The episode's opening request: drawn from the templates, or the plain one the scenario asks for
+/// (a P2P goal the scene does not fix is still drawn as the templates draw it).
+fn opening_request(
+    rng: &mut ChaCha8Rng,
+    ctx: &LanguageContext,
+    kind: RequestKind,
+    user: Option<usize>,
+) -> Utterance {
+    match (ctx.task, kind) {
+        (_, RequestKind::Templates) => language::request(rng, ctx),
+        (Task::P2p, RequestKind::Plain) => {
+            let goal = match ctx.goal {
+                Some(goal) => goal,
+                None => language::request(rng, ctx).truth.goal.expect("a P2P request names a goal"),
+            };
+            plain_goal_request(goal, user)
+        }
+        (Task::Hf, RequestKind::Plain) => plain_follow_request(ctx.user_id),
     }
 }
 
