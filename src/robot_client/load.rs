@@ -166,9 +166,29 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
         watch: WatchReport { per_episode: plan.watchers, ..Default::default() },
         ..Default::default()
     };
+    let clients = connect(&api, &scenario, plan, &mut report).await;
+    // Robots are not synchronised: spread their ticks evenly over one period.
+    let period = Duration::from_secs_f64(1.0 / plan.hz);
+    let start = tokio::time::Instant::now() + Duration::from_millis(200);
+    let deadline = start + Duration::from_secs_f64(plan.seconds);
+    let running = launch(clients, &scenario, plan, Clock { start, period, deadline }, &mut report);
+    let (finished, flooded) = collect(running, plan, &mut report).await;
+    wind_down(&api, finished, flooded, &mut report).await;
+    Ok(report)
+}
 
+/// Everything a run drives, connected before its clock starts.
+struct Clients {
+    sessions: Vec<Session>,
+    flooders: Vec<Result<flood::Flooder, ClientError>>,
+    viewers: Vec<Result<super::WsStream, ClientError>>,
+}
+
+/// The robots' episodes and sockets (a failure is counted and the robot left out), then the
+/// flooders', then every robot's watch-stream viewers.
+async fn connect(api: &Api, scenario: &Arc<Scenario>, plan: &LoadPlan, report: &mut LoadReport) -> Clients {
     let setups: Vec<_> = futures_util::stream::iter(0..plan.sessions)
-        .map(|i| setup(&api, &scenario, plan, plan.seed + i as u64))
+        .map(|i| setup(api, scenario, plan, plan.seed + i as u64))
         .buffer_unordered(SETUP_CONCURRENCY)
         .collect()
         .await;
@@ -183,11 +203,10 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
     // Flooders take scenes after every robot's first one.
     let flood_seed = plan.seed + plan.sessions as u64;
     let flooders: Vec<_> = futures_util::stream::iter(0..plan.flood)
-        .map(|i| flood::setup(&api, &scenario, plan.task, plan.method.clone(), flood_seed + i as u64))
+        .map(|i| flood::setup(api, scenario, plan.task, plan.method.clone(), flood_seed + i as u64))
         .buffer_unordered(SETUP_CONCURRENCY)
         .collect()
         .await;
-
     let viewers: Vec<_> = futures_util::stream::iter(
         sessions.iter().flat_map(|s| std::iter::repeat_n(&s.created, plan.watchers)),
     )
@@ -195,36 +214,51 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
     .buffer_unordered(SETUP_CONCURRENCY)
     .collect()
     .await;
+    Clients { sessions, flooders, viewers }
+}
 
-    // Robots are not synchronised: spread their ticks evenly over one period.
-    let period = Duration::from_secs_f64(1.0 / plan.hz);
-    let start = tokio::time::Instant::now() + Duration::from_millis(200);
-    let deadline = start + Duration::from_secs_f64(plan.seconds);
+/// The tasks of a run in flight: the robots, the flooders and the viewers.
+struct Running {
+    robots: tokio::task::JoinSet<(Session, SessionStats)>,
+    floods: tokio::task::JoinSet<(Created, flood::FlooderStats)>,
+    watching: tokio::task::JoinSet<watch::ViewerStats>,
+}
+
+/// Starts every viewer, robot and flooder on `clock`, counting the viewers and flooders that
+/// connected and the failures of those that did not.
+fn launch(
+    clients: Clients,
+    scenario: &Arc<Scenario>,
+    plan: &LoadPlan,
+    clock: Clock,
+    report: &mut LoadReport,
+) -> Running {
     let mut watching = tokio::task::JoinSet::new();
-    for v in viewers {
+    for v in clients.viewers {
         match v {
             Ok(ws) => {
                 report.watch.connected += 1;
                 // A second past the robots' end, for the last steps to come through.
-                watching.spawn(watch::read_until(ws, deadline + Duration::from_secs(1)));
+                watching.spawn(watch::read_until(ws, clock.deadline + Duration::from_secs(1)));
             }
             Err(e) => report.watch.error(e),
         }
     }
-    let n = sessions.len().max(1) as u32;
-    let mut tasks = tokio::task::JoinSet::new();
-    for (i, session) in sessions.into_iter().enumerate() {
-        let clock = Clock { start: start + period * i as u32 / n, period, deadline };
+    let n = clients.sessions.len().max(1) as u32;
+    let mut robots = tokio::task::JoinSet::new();
+    for (i, session) in clients.sessions.into_iter().enumerate() {
+        let clock = Clock { start: clock.start + clock.period * i as u32 / n, ..clock };
         let scenario = scenario.clone();
         let next_seed_step = plan.sessions as u64;
-        tasks.spawn(stream(session, scenario, clock, next_seed_step));
+        robots.spawn(stream(session, scenario, clock, next_seed_step));
     }
     let mut floods = tokio::task::JoinSet::new();
-    for f in flooders {
+    for f in clients.flooders {
         match f {
             Ok(f) => {
                 report.flood.connected += 1;
                 let time_step = scenario.time_step;
+                let (start, deadline) = (clock.start, clock.deadline);
                 floods.spawn(async move {
                     tokio::time::sleep_until(start).await;
                     flood::run(f, time_step, deadline).await
@@ -233,10 +267,20 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
             Err(e) => report.flood.error(e),
         }
     }
+    Running { robots, floods, watching }
+}
+
+/// Waits for the robots, then the flooders, then the viewers, merging what each measured; returns
+/// the robots' sessions and the flooders' episodes, still open.
+async fn collect(
+    mut running: Running,
+    plan: &LoadPlan,
+    report: &mut LoadReport,
+) -> (Vec<Session>, Vec<Created>) {
     let mut finished = Vec::new();
     let mut rtt = Vec::new();
     let mut server = Vec::new();
-    while let Some(done) = tasks.join_next().await {
+    while let Some(done) = running.robots.join_next().await {
         match done {
             Ok((session, mut stats)) => {
                 rtt.append(&mut stats.rtt_us);
@@ -250,7 +294,7 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
     report.round_trip = Latency::of(rtt);
     report.server = Latency::of(server);
     let mut flooded = Vec::new();
-    while let Some(done) = floods.join_next().await {
+    while let Some(done) = running.floods.join_next().await {
         match done {
             Ok((created, stats)) => {
                 report.flood.merge(stats);
@@ -260,13 +304,17 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
         }
     }
     report.flood.frames_per_s = report.flood.frames_sent as f64 / plan.seconds;
-    while let Some(done) = watching.join_next().await {
+    while let Some(done) = running.watching.join_next().await {
         match done {
             Ok(stats) => report.watch.merge(stats),
             Err(e) => report.watch.error(format!("a viewer task failed: {e}")),
         }
     }
-    let api = &api;
+    (finished, flooded)
+}
+
+/// Ends the flooders' episodes and then the robots', adding the server's counters of each.
+async fn wind_down(api: &Api, finished: Vec<Session>, flooded: Vec<Created>, report: &mut LoadReport) {
     let ended: Vec<_> = futures_util::stream::iter(flooded)
         .map(|c| async move { end_episode(api, &c).await })
         .buffer_unordered(SETUP_CONCURRENCY)
@@ -278,7 +326,6 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
             Err(e) => report.flood.error(e),
         }
     }
-
     let teardowns: Vec<_> = futures_util::stream::iter(finished)
         .map(|s| teardown(api, s))
         .buffer_unordered(SETUP_CONCURRENCY)
@@ -293,7 +340,6 @@ pub async fn run(base_url: &str, scenario: &Scenario, plan: &LoadPlan) -> Result
             Err(e) => report.error(e),
         }
     }
-    Ok(report)
 }
 
 struct Session {
