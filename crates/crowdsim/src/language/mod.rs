@@ -196,31 +196,48 @@ fn speak<R: Rng>(
     let template = if fitting.is_empty() { &pool[0] } else { fitting[rng.random_range(0..fitting.len())] };
     let mut text = template.phrasings[rng.random_range(0..template.phrasings.len())].to_string();
     let mut patch = GuidancePatch::default();
-    let g = scene.current;
     for part in template.parts {
-        let filled = match part {
+        if let (Some(slot), Some(value)) = (part.slot(), scene.fill(rng, *part, &mut text, &mut patch)) {
+            text = text.replace(slot, &value);
+        }
+    }
+    (template.name, text, patch)
+}
+
+impl Scene<'_> {
+    /// What `part` means: its value set in `patch`, and the words for its slot, if it has one (a
+    /// goal is written into `text` here, in whichever form the phrasing's slot asks).
+    fn fill(
+        &self,
+        rng: &mut dyn RngCore,
+        part: Part,
+        text: &mut String,
+        patch: &mut GuidancePatch,
+    ) -> Option<String> {
+        let g = self.current;
+        match part {
             Goal | GoalXy | GoalPair => {
-                let p = match scene.ctx.goal {
-                    Some(fixed) if !scene.must_change => fixed,
-                    _ => sample_goal(rng, scene.ctx, g.goal),
+                let p = match self.ctx.goal {
+                    Some(fixed) if !self.must_change => fixed,
+                    _ => sample_goal(rng, self.ctx, g.goal),
                 };
                 patch.goal = Some(p);
                 // A phrasing may write the goal in another form than the part's own slot.
                 for (slot, form) in [("{goal}", Goal), ("{xy}", GoalXy), ("{pair}", GoalPair)] {
                     if text.contains(slot) {
-                        text = text.replace(slot, &coords(rng, p, form));
+                        *text = text.replace(slot, &coords(rng, p, form));
                     }
                 }
                 None
             }
             Place => {
-                let places = scene.places();
+                let places = self.places();
                 let (name, p) = places[rng.random_range(0..places.len())].clone();
                 patch.goal = Some(p);
                 Some(name)
             }
             Dest => {
-                let names: Vec<String> = scene.ctx.landmarks.keys().map(|n| display_name(n)).collect();
+                let names: Vec<String> = self.ctx.landmarks.keys().map(|n| display_name(n)).collect();
                 Some(if names.is_empty() {
                     GENERIC_DESTINATIONS[rng.random_range(0..GENERIC_DESTINATIONS.len())].to_string()
                 } else {
@@ -228,62 +245,50 @@ fn speak<R: Rng>(
                 })
             }
             Social => {
-                let v = scene.value(rng, SOCIAL_VALUES, g.social_distance_m);
+                let v = self.value(rng, SOCIAL_VALUES, g.social_distance_m);
                 patch.social_distance_m = Some(v);
                 Some(length(rng, v))
             }
             Speed => {
-                let v = scene.value(rng, SPEED_VALUES, g.max_speed);
+                let v = self.value(rng, SPEED_VALUES, g.max_speed);
                 patch.max_speed = Some(v);
                 Some(speed(rng, v))
             }
             Follow => {
-                let v = scene.value(rng, FOLLOW_VALUES, g.follow_distance_m);
+                let v = self.value(rng, FOLLOW_VALUES, g.follow_distance_m);
                 patch.follow_distance_m = Some(v);
                 Some(length(rng, v))
             }
-            MoreRoom => {
-                patch.social_distance_m =
-                    Some(shifted(g.social_distance_m, MORE_ROOM_M, SOCIAL_DISTANCE_RANGE));
+            relative => {
+                relative_change(relative, g, patch);
                 None
             }
-            Closer => {
-                patch.social_distance_m =
-                    Some(shifted(g.social_distance_m, -CLOSER_M, SOCIAL_DISTANCE_RANGE));
-                None
-            }
-            Slower => {
-                patch.max_speed = Some(scaled(g.max_speed, SLOWER_FACTOR, MAX_SPEED_RANGE));
-                None
-            }
-            Faster => {
-                patch.max_speed = Some(scaled(g.max_speed, FASTER_FACTOR, MAX_SPEED_RANGE));
-                None
-            }
-            FollowCloser => {
-                let v = shifted(g.follow_distance_m, -FOLLOW_STEP_M, FOLLOW_DISTANCE_RANGE);
-                patch.follow_distance_m = Some(v);
-                None
-            }
-            FollowFarther => {
-                let v = shifted(g.follow_distance_m, FOLLOW_STEP_M, FOLLOW_DISTANCE_RANGE);
-                patch.follow_distance_m = Some(v);
-                None
-            }
-            PedestriansFirst => {
-                patch.norm = Some(Norm::PedestrianFirst);
-                None
-            }
-            RobotFirst => {
-                patch.norm = Some(Norm::RobotFirst);
-                None
-            }
-        };
-        if let (Some(slot), Some(value)) = (part.slot(), filled) {
-            text = text.replace(slot, &value);
         }
     }
-    (template.name, text, patch)
+}
+
+/// A part that moves a value by a step or a factor, or sets the norm: its change in `patch`.
+fn relative_change(part: Part, g: &Guidance, patch: &mut GuidancePatch) {
+    match part {
+        MoreRoom => {
+            patch.social_distance_m = Some(shifted(g.social_distance_m, MORE_ROOM_M, SOCIAL_DISTANCE_RANGE))
+        }
+        Closer => {
+            patch.social_distance_m = Some(shifted(g.social_distance_m, -CLOSER_M, SOCIAL_DISTANCE_RANGE))
+        }
+        Slower => patch.max_speed = Some(scaled(g.max_speed, SLOWER_FACTOR, MAX_SPEED_RANGE)),
+        Faster => patch.max_speed = Some(scaled(g.max_speed, FASTER_FACTOR, MAX_SPEED_RANGE)),
+        FollowCloser => {
+            patch.follow_distance_m =
+                Some(shifted(g.follow_distance_m, -FOLLOW_STEP_M, FOLLOW_DISTANCE_RANGE))
+        }
+        FollowFarther => {
+            patch.follow_distance_m = Some(shifted(g.follow_distance_m, FOLLOW_STEP_M, FOLLOW_DISTANCE_RANGE))
+        }
+        PedestriansFirst => patch.norm = Some(Norm::PedestrianFirst),
+        RobotFirst => patch.norm = Some(Norm::RobotFirst),
+        Goal | GoalXy | GoalPair | Place | Dest | Social | Speed | Follow => {}
+    }
 }
 
 /// A goal on the `GOAL_GRID_M` grid inside the arena, at least `MIN_GOAL_DISTANCE_M` from the robot
@@ -449,28 +454,25 @@ mod tests {
         assert_eq!(unique.len(), all.len());
     }
 
+    /// Every part of `template` with a slot has it in `phrasing` (a goal in any of its forms).
+    fn assert_phrasing_has_its_slots(template: &Template, phrasing: &str) {
+        for part in template.parts {
+            let found = match part {
+                Goal | GoalXy | GoalPair => ["{goal}", "{xy}", "{pair}"].iter().any(|s| phrasing.contains(s)),
+                other => match other.slot() {
+                    Some(slot) => phrasing.contains(slot),
+                    None => continue,
+                },
+            };
+            assert!(found, "{}: `{phrasing}` lacks the slot of {part:?}", template.name);
+        }
+    }
+
     #[test]
     fn every_phrasing_fills_exactly_its_templates_slots() {
         for template in REQUESTS_P2P.iter().chain(REQUESTS_HF).chain(FEEDBACK) {
             for phrasing in template.phrasings {
-                for part in template.parts {
-                    match part {
-                        Goal | GoalXy | GoalPair => assert!(
-                            ["{goal}", "{xy}", "{pair}"].iter().any(|s| phrasing.contains(s)),
-                            "{}: `{phrasing}` has no goal slot",
-                            template.name
-                        ),
-                        other => {
-                            if let Some(slot) = other.slot() {
-                                assert!(
-                                    phrasing.contains(slot),
-                                    "{}: `{phrasing}` lacks {slot}",
-                                    template.name
-                                );
-                            }
-                        }
-                    }
-                }
+                assert_phrasing_has_its_slots(template, phrasing);
             }
         }
         let marks = landmarks();
