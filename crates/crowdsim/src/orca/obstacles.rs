@@ -278,91 +278,173 @@ impl Obstacles {
 
     /// The half-plane that keeps `me` clear of edge `i` for the obstacle time horizon, or `None`
     /// when the edge adds nothing (already covered, seen past a non-convex vertex, or only
-    /// constrained through a neighbouring edge's leg).
+    /// constrained through a neighbouring edge's leg). RVO2's steps, in its order: the covered
+    /// test, the collision cases, the legs, the foreign legs, the projection of the velocity.
     fn edge_line(&self, i: usize, me: &OrcaAgent, inv_horizon: f64, lines: &[Line]) -> Option<Line> {
-        let (mut i1, mut i2) = (i, self.vertices[i].next);
-        let (mut o1, mut o2) = (&self.vertices[i1], &self.vertices[i2]);
+        let edge = EdgeView::new(self, i, me);
+        // Both ends of the edge already lie beyond an earlier line's cut-off: nothing new.
+        if edge.covered(lines, inv_horizon) {
+            return None;
+        }
+        if let Some(line) = edge.touching() {
+            return line;
+        }
+        let mut legs = edge.legs()?;
+        self.mark_foreign_legs(&mut legs);
+        legs.project(me, inv_horizon)
+    }
+
+    /// A leg that would point into the neighbouring edge is replaced by that edge's direction;
+    /// such a "foreign" leg is left to the neighbouring edge's own line.
+    fn mark_foreign_legs(&self, legs: &mut Legs) {
+        let left_neighbor = &self.vertices[legs.o1.prev];
+        if legs.o1.is_convex && det(legs.left, -left_neighbor.unit_dir) >= 0.0 {
+            legs.left = -left_neighbor.unit_dir;
+            legs.left_foreign = true;
+        }
+        if legs.o2.is_convex && det(legs.right, legs.o2.unit_dir) <= 0.0 {
+            legs.right = legs.o2.unit_dir;
+            legs.right_foreign = true;
+        }
+    }
+}
+
+/// One obstacle edge (from vertex `i1` to `i2`) as an agent sees it: the two ends relative to the
+/// agent, their squared distances, and where the agent's position projects onto the edge's line.
+struct EdgeView<'a> {
+    i1: usize,
+    i2: usize,
+    o1: &'a ObstacleVertex,
+    o2: &'a ObstacleVertex,
+    rel1: Vec2,
+    rel2: Vec2,
+    radius: f64,
+    radius_sq: f64,
+    dist_sq1: f64,
+    dist_sq2: f64,
+    /// The projection's parameter along the edge: 0 at `o1`, 1 at `o2`.
+    s: f64,
+    dist_sq_line: f64,
+}
+
+impl<'a> EdgeView<'a> {
+    fn new(obstacles: &'a Obstacles, i: usize, me: &OrcaAgent) -> Self {
+        let (i1, i2) = (i, obstacles.vertices[i].next);
+        let (o1, o2) = (&obstacles.vertices[i1], &obstacles.vertices[i2]);
         let rel1 = o1.point - me.position;
         let rel2 = o2.point - me.position;
         let radius = me.radius;
-        let scaled_radius = radius * inv_horizon;
-
-        // Both ends of the edge already lie beyond an earlier line's cut-off: nothing new.
-        let covered = lines.iter().any(|l| {
-            det(rel1 * inv_horizon - l.point, l.direction) - scaled_radius >= -EPSILON
-                && det(rel2 * inv_horizon - l.point, l.direction) - scaled_radius >= -EPSILON
-        });
-        if covered {
-            return None;
-        }
-
-        let dist_sq1 = rel1.norm_squared();
-        let dist_sq2 = rel2.norm_squared();
-        let radius_sq = radius * radius;
         let edge = o2.point - o1.point;
         let s = -rel1.dot(&edge) / edge.norm_squared();
-        let dist_sq_line = (-rel1 - edge * s).norm_squared();
+        EdgeView {
+            i1,
+            i2,
+            o1,
+            o2,
+            rel1,
+            rel2,
+            radius,
+            radius_sq: radius * radius,
+            dist_sq1: rel1.norm_squared(),
+            dist_sq2: rel2.norm_squared(),
+            s,
+            dist_sq_line: (-rel1 - edge * s).norm_squared(),
+        }
+    }
+
+    /// Both ends lie beyond the cut-off of one of `lines`.
+    fn covered(&self, lines: &[Line], inv_horizon: f64) -> bool {
+        let scaled_radius = self.radius * inv_horizon;
+        lines.iter().any(|l| {
+            det(self.rel1 * inv_horizon - l.point, l.direction) - scaled_radius >= -EPSILON
+                && det(self.rel2 * inv_horizon - l.point, l.direction) - scaled_radius >= -EPSILON
+        })
+    }
+
+    /// Already touching the obstacle: forbid any velocity with a component into it. `Some` with
+    /// the edge's answer (a line, or nothing when a neighbouring edge handles it) when touching.
+    fn touching(&self) -> Option<Option<Line>> {
+        let (o1, o2) = (self.o1, self.o2);
         let away_from =
             |rel: Vec2| unit_or(Vec2::new(-rel.y, rel.x), Vec2::new(-o1.unit_dir.y, o1.unit_dir.x));
         let origin_line = |direction: Vec2| Line { point: Vec2::zeros(), direction };
-
-        // Already touching the obstacle: forbid any velocity with a component into it.
-        if s < 0.0 && dist_sq1 <= radius_sq {
-            return o1.is_convex.then(|| origin_line(away_from(rel1)));
+        if self.s < 0.0 && self.dist_sq1 <= self.radius_sq {
+            return Some(o1.is_convex.then(|| origin_line(away_from(self.rel1))));
         }
-        if s > 1.0 && dist_sq2 <= radius_sq {
+        if self.s > 1.0 && self.dist_sq2 <= self.radius_sq {
             // A non-convex right vertex, or one the next edge will handle, adds nothing here.
-            return (o2.is_convex && det(rel2, o2.unit_dir) >= 0.0).then(|| origin_line(away_from(rel2)));
+            return Some(
+                (o2.is_convex && det(self.rel2, o2.unit_dir) >= 0.0)
+                    .then(|| origin_line(away_from(self.rel2))),
+            );
         }
-        if (0.0..1.0).contains(&s) && dist_sq_line <= radius_sq {
-            return Some(origin_line(-o1.unit_dir));
+        if (0.0..1.0).contains(&self.s) && self.dist_sq_line <= self.radius_sq {
+            return Some(Some(origin_line(-o1.unit_dir)));
         }
+        None
+    }
 
-        // No collision: the velocity obstacle is bounded by two legs and the cut-off segment.
-        // Seen obliquely, both legs come from one vertex; at a non-convex vertex the leg continues
-        // the cut-off line.
-        let leg = |dist_sq: f64| (dist_sq - radius_sq).max(0.0).sqrt();
-        let (mut left_leg, mut right_leg);
-        if s < 0.0 && dist_sq_line <= radius_sq {
+    /// The velocity obstacle's legs when the agent does not touch the edge. Seen obliquely, both
+    /// legs come from one vertex; at a non-convex vertex the leg continues the cut-off line. `None`
+    /// when the edge is seen obliquely past a non-convex vertex (it adds nothing).
+    fn legs(&self) -> Option<Legs<'a>> {
+        let leg = |dist_sq: f64| (dist_sq - self.radius_sq).max(0.0).sqrt();
+        let (rel1, rel2, radius) = (self.rel1, self.rel2, self.radius);
+        let (i1, i2, o1, o2) = (self.i1, self.i2, self.o1, self.o2);
+        Some(if self.s < 0.0 && self.dist_sq_line <= self.radius_sq {
             if !o1.is_convex {
                 return None;
             }
-            (i2, o2) = (i1, o1);
-            left_leg = tangent_left(rel1, leg(dist_sq1), radius, dist_sq1);
-            right_leg = tangent_right(rel1, leg(dist_sq1), radius, dist_sq1);
-        } else if s > 1.0 && dist_sq_line <= radius_sq {
+            let left = tangent_left(rel1, leg(self.dist_sq1), radius, self.dist_sq1);
+            let right = tangent_right(rel1, leg(self.dist_sq1), radius, self.dist_sq1);
+            Legs { i1, i2: i1, o1, o2: o1, left, right, left_foreign: false, right_foreign: false }
+        } else if self.s > 1.0 && self.dist_sq_line <= self.radius_sq {
             if !o2.is_convex {
                 return None;
             }
-            (i1, o1) = (i2, o2);
-            left_leg = tangent_left(rel2, leg(dist_sq2), radius, dist_sq2);
-            right_leg = tangent_right(rel2, leg(dist_sq2), radius, dist_sq2);
+            let left = tangent_left(rel2, leg(self.dist_sq2), radius, self.dist_sq2);
+            let right = tangent_right(rel2, leg(self.dist_sq2), radius, self.dist_sq2);
+            Legs { i1: i2, i2, o1: o2, o2, left, right, left_foreign: false, right_foreign: false }
         } else {
-            left_leg =
-                if o1.is_convex { tangent_left(rel1, leg(dist_sq1), radius, dist_sq1) } else { -o1.unit_dir };
-            right_leg =
-                if o2.is_convex { tangent_right(rel2, leg(dist_sq2), radius, dist_sq2) } else { o1.unit_dir };
-        }
+            let left = if o1.is_convex {
+                tangent_left(rel1, leg(self.dist_sq1), radius, self.dist_sq1)
+            } else {
+                -o1.unit_dir
+            };
+            let right = if o2.is_convex {
+                tangent_right(rel2, leg(self.dist_sq2), radius, self.dist_sq2)
+            } else {
+                o1.unit_dir
+            };
+            Legs { i1, i2, o1, o2, left, right, left_foreign: false, right_foreign: false }
+        })
+    }
+}
 
-        // A leg that would point into the neighbouring edge is replaced by that edge's direction;
-        // such a "foreign" leg is left to the neighbouring edge's own line.
-        let left_neighbor = &self.vertices[o1.prev];
-        let mut left_foreign = false;
-        let mut right_foreign = false;
-        if o1.is_convex && det(left_leg, -left_neighbor.unit_dir) >= 0.0 {
-            left_leg = -left_neighbor.unit_dir;
-            left_foreign = true;
-        }
-        if o2.is_convex && det(right_leg, o2.unit_dir) <= 0.0 {
-            right_leg = o2.unit_dir;
-            right_foreign = true;
-        }
+/// The velocity obstacle's two legs, leaving vertices `i1` (left) and `i2` (right; the same vertex
+/// when the edge is seen obliquely), and whether each was replaced by a neighbouring edge's.
+struct Legs<'a> {
+    i1: usize,
+    i2: usize,
+    o1: &'a ObstacleVertex,
+    o2: &'a ObstacleVertex,
+    left: Vec2,
+    right: Vec2,
+    left_foreign: bool,
+    right_foreign: bool,
+}
 
-        let same_vertex = i1 == i2;
-        let left_cutoff = (o1.point - me.position) * inv_horizon;
-        let right_cutoff = (o2.point - me.position) * inv_horizon;
+impl Legs<'_> {
+    /// The line nearest the agent's current velocity on the velocity obstacle's boundary: a
+    /// cut-off circle's tangent, the cut-off segment, or a leg (none for a foreign leg).
+    fn project(&self, me: &OrcaAgent, inv_horizon: f64) -> Option<Line> {
+        let scaled_radius = me.radius * inv_horizon;
+        let same_vertex = self.i1 == self.i2;
+        let left_cutoff = (self.o1.point - me.position) * inv_horizon;
+        let right_cutoff = (self.o2.point - me.position) * inv_horizon;
         let cutoff_vec = right_cutoff - left_cutoff;
         let v = me.velocity;
+        let (left_leg, right_leg) = (self.left, self.right);
 
         let t =
             if same_vertex { 0.5 } else { (v - left_cutoff).dot(&cutoff_vec) / cutoff_vec.norm_squared() };
@@ -400,11 +482,11 @@ impl Obstacles {
         };
 
         if dist_sq_cutoff <= dist_sq_left && dist_sq_cutoff <= dist_sq_right {
-            Some(shifted(left_cutoff, -o1.unit_dir))
+            Some(shifted(left_cutoff, -self.o1.unit_dir))
         } else if dist_sq_left <= dist_sq_right {
-            (!left_foreign).then(|| shifted(left_cutoff, left_leg))
+            (!self.left_foreign).then(|| shifted(left_cutoff, left_leg))
         } else {
-            (!right_foreign).then(|| shifted(right_cutoff, -right_leg))
+            (!self.right_foreign).then(|| shifted(right_cutoff, -right_leg))
         }
     }
 }
