@@ -20,8 +20,8 @@ use crowdsim::{Guidance, GuidancePatch, Observation, Point, guidance::Field};
 /// A character that may not appear in a sentence: a control character other than tab, newline and
 /// carriage return, a bidirectional override, embedding or isolate, or an invisible zero-width
 /// character. Such characters change how a sentence reads without being seen (a NUL between two
-/// clauses once joined them into one), so a sentence holding one is refused before any parser
-/// sees it.
+/// clauses can join them into one), so a sentence holding one is refused before any parser sees
+/// it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[error(
     "the text holds the hidden character U+{code:04X} at character {at}; remove it and send the sentence again"

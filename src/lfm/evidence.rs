@@ -7,7 +7,8 @@
 //! `action_score` folds one `ActionEvidence` into [0, 1]. It is the single scoring rule of the
 //! offline blocks: the offline LNM picks the candidate it scores highest, the offline LFM scores
 //! a_RL and a_LM with it. Hard violations (predicted collision, norm, speed) multiply the score
-//! down rather than subtract, so no amount of progress buys them back.
+//! down rather than subtract, so no amount of progress buys them back. How the constants here were
+//! chosen, with the figures: docs/results.md, "The offline blocks' settings".
 
 use std::fmt::Write;
 
@@ -25,8 +26,7 @@ pub struct Horizon {
 
 /// P2P looks this far ahead (seconds), where the robot crosses the crowd's paths and has to see a
 /// crossing pedestrian coming early; HF `HF_HORIZON_S`, where the robot moves with its user and
-/// holding one velocity for longer is a poorer guess. Chosen on seeds 1000-1099, 2000-2099 and
-/// 3000-3199 (never the Table 1 seeds) among 1.5 to 5 s.
+/// holding one velocity for longer is a poorer guess.
 pub const P2P_HORIZON_S: f64 = 3.0;
 pub const HF_HORIZON_S: f64 = 2.0;
 
@@ -66,9 +66,7 @@ pub const PLANNER_YIELD_ZONE: task::YieldZone = task::YIELD_ZONE.widened(YIELD_S
 /// The shortest way (metres) to losing the user that `lag` is measured over. Where the follow band
 /// reaches closer than this to the lost distance (follow distances above 2 m), lag starts inside
 /// the band, this far short of losing the user; measured from the far edge whatever the distance,
-/// lag at 2.5 m would rise only once the user was already past the lost distance. Against that
-/// rule, on 1,000 HF episodes: SR 96.7 -> 96.9 (seeds 4000..), 96.6 -> 97.3 (seeds 10000..), users
-/// lost 2.3 -> 1.6 % on the latter.
+/// lag at 2.5 m would rise only once the user was already past the lost distance.
 const LAG_SPAN_MIN_M: f64 = 0.5;
 /// Slack on the speed limit for rounding in JSON answers.
 pub const SPEED_EPS: f64 = 1e-6;
@@ -114,9 +112,7 @@ pub const FOLLOW_MIN_GAP_M: f64 = 0.25;
 /// HF: the offline blocks aim this far (degrees) off the walking user's back, on the side the robot
 /// is on, well inside the judge's field of view (`crowdsim::task::FOLLOW_FOV`, 60 degrees either
 /// side). Pedestrians who pass a walking user pass just behind them, where a robot following in the
-/// user's footsteps walks into them, unseen; a little to the side it meets fewer. Chosen on seeds
-/// 4000..4999 among 0, 20, 35 and 50 (HF SS 80.42 / 80.47 / 80.58 / 80.32); on seeds 10000..10999
-/// HF SS 81.00 -> 81.70, compliance after feedback 0.61 -> 0.64, intrusion 0.108 -> 0.099.
+/// user's footsteps walks into them, unseen; a little to the side it meets fewer.
 pub const FOLLOW_SIDE_DEG: f64 = 35.0;
 
 /// Where the navigation target will be one tick from now: the goal in P2P; in HF the point the

@@ -21,21 +21,17 @@ pub const NAME: &str = "offline";
 const REFINE_GRID: u32 = 4;
 /// How much higher (in `action_score`, 0..1) a weight pair's fused action must score for Refine to
 /// leave its starting blend. The score is computed against constant-velocity pedestrians, and the
-/// weights that maximise it are the ones whose prediction is most flattering: picking them every
-/// tick put SALM below SA-LFM's fixed 0.5/0.5 in HF (1,000 episodes, seeds 4000..4999: SR 0.947 vs
-/// 0.968). A margin this size leaves the blend only when it breaks a rule another pair keeps
-/// (predicted collision, pedestrian-first, speed, the follow band). The graph's KeepBest still
-/// takes the aggregate's weights (proportional to the two scores) when they score higher than the
-/// pair Refine kept. Chosen on those seeds among 0.02 to 0.5.
+/// weights that maximise it are the ones whose prediction is most flattering, so Refine does not
+/// chase the best score each tick: a margin this size leaves the blend only when it breaks a rule
+/// another pair keeps (predicted collision, pedestrian-first, speed, the follow band). The graph's
+/// KeepBest still takes the aggregate's weights (proportional to the two scores) when they score
+/// higher than the pair Refine kept.
 pub const REFINE_MARGIN: f64 = 0.3;
-/// a_LM's share of the blend Refine starts from, in P2P ...
+/// a_LM's share of the blend Refine starts from, in P2P: crossing to a goal, more of the planner
+/// gets there sooner ...
 pub const START_LM_SHARE_P2P: f64 = 0.65;
-/// ... and in HF. Chosen on seeds 4000..4999 (1,000 episodes per
-/// task) among shares 0.2 to 1.0: SALM's HF SS was 79.96 / 80.49 / 80.05 / 79.20 at 0.2 / 0.35 /
-/// 0.5 / 0.65; its P2P SS was 84.71 / 84.93 / 85.05 / 84.16 / 84.50 at 0.5 / 0.65 / 0.8 / 0.9 / 1.0.
-/// Following a user, more of the RLNM gives a smoother ride (HF jerk 2.95 -> 2.82 m/s^3). Crossing
-/// to a goal, more of the planner gets there sooner (P2P time efficiency 0.756 -> 0.770). Confirmed
-/// on seeds 10000..10999 against 0.5 for both: average SS 81.47 -> 82.02.
+/// ... and in HF: following a user, more of the RLNM gives a smoother ride. How the margin and
+/// both shares were chosen: docs/results.md, "The offline blocks' settings".
 pub const START_LM_SHARE_HF: f64 = 0.35;
 
 /// The weights Refine starts from for `task`.

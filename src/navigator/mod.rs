@@ -67,10 +67,9 @@ impl std::fmt::Debug for NavigatorConfig {
     }
 }
 
-/// See `NavigatorConfig::max_accel`. Chosen among 0.75, 1.0, 1.25, 1.5, 2.0 and 3.0 m/s^2 by
-/// `salm eval --method salm` on seeds 4000..4999 (1,000 episodes per task, not the Table 1 seeds):
-/// below 1.25 more HF users are lost, above it the jerk term costs more SS than the extra successes
-/// bring.
+/// See `NavigatorConfig::max_accel`: a lower limit loses more HF users, a higher one costs more in
+/// jerk than it gains in successes (how it was chosen: docs/results.md, "The offline blocks'
+/// settings").
 pub const DEFAULT_MAX_ACCEL: f64 = 1.25;
 
 impl Default for NavigatorConfig {
