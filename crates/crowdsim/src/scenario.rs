@@ -17,6 +17,8 @@ use serde::Deserialize;
 use crate::geometry::Vec2;
 use crate::guidance::Point;
 
+mod checks;
+
 /// The default scenario: 10 humans + 1 user crossing a 6 m circle, as in the paper's setup.
 pub const CIRCLE_CROSSING_TOML: &str = include_str!("../../../scenarios/circle_crossing.toml");
 /// 10 humans + 1 user crossing a square.
@@ -410,157 +412,9 @@ impl Scenario {
         self.landmarks.iter().map(|(k, v)| (k.clone(), Point::new(v[0], v[1]))).collect()
     }
 
-    fn validate(&self, file: &str) -> Result<(), ScenarioError> {
-        let bad = |key: &str, message: &str| ScenarioError::Invalid {
-            file: file.into(),
-            key: key.into(),
-            message: message.into(),
-        };
-        let positive = |key: &str, v: f64| -> Result<(), ScenarioError> {
-            if !v.is_finite() || v <= 0.0 {
-                Err(bad(key, &format!("must be a positive finite number, got {v}")))
-            } else {
-                Ok(())
-            }
-        };
-        let finite_point = |key: &str, p: [f64; 2]| -> Result<(), ScenarioError> {
-            if p.iter().all(|c| c.is_finite()) {
-                Ok(())
-            } else {
-                Err(bad(key, "must hold finite coordinates"))
-            }
-        };
-        positive("time_step", self.time_step)?;
-        positive("time_limit", self.time_limit)?;
-        if self.time_step > 1.0 {
-            return Err(bad("time_step", "must be at most 1 s"));
-        }
-        positive("robot.radius", self.robot.radius)?;
-        positive("robot.v_pref", self.robot.v_pref)?;
-        positive("user.radius", self.user.radius)?;
-        positive("user.v_pref", self.user.v_pref)?;
-        if let Some(p) = self.robot.start {
-            finite_point("robot.start", p)?;
-        }
-        if let Some(p) = self.robot.goal {
-            finite_point("robot.goal", p)?;
-        }
-        match (&self.crowd, self.humans.is_empty()) {
-            (Some(_), false) => return Err(bad("humans", "cannot be combined with [crowd]; use one form")),
-            (None, true) => return Err(bad("humans", "is empty and there is no [crowd] table")),
-            _ => {}
-        }
-        if let Some(c) = &self.crowd {
-            positive("crowd.radius", c.radius)?;
-            if c.humans > 256 {
-                return Err(bad("crowd.humans", "must be at most 256"));
-            }
-            if !c.noise.is_finite() || c.noise < 0.0 {
-                return Err(bad("crowd.noise", "must be a finite number >= 0"));
-            }
-            if c.radius < 2.0 {
-                return Err(bad("crowd.radius", "must be at least 2 m to place the robot and the user"));
-            }
-        }
-        for (i, h) in self.humans.iter().enumerate() {
-            finite_point(&format!("humans[{i}].start"), h.start)?;
-            finite_point(&format!("humans[{i}].goal"), h.goal)?;
-            positive(&format!("humans[{i}].radius"), h.radius)?;
-            positive(&format!("humans[{i}].v_pref"), h.v_pref)?;
-        }
-        if !self.user.present && self.user.human.is_some() {
-            return Err(bad("user.human", "names a user but `user.present` is false"));
-        }
-        let probability = |key: &str, v: f64| -> Result<(), ScenarioError> {
-            if (0.0..=1.0).contains(&v) {
-                Ok(())
-            } else {
-                Err(bad(key, &format!("must be a probability in [0, 1], got {v}")))
-            }
-        };
-        probability("language.feedback_probability", self.language.feedback_probability)?;
-        if self.robot.placement != RobotPlacement::Fixed {
-            let name = if self.robot.placement == RobotPlacement::Circle { "circle" } else { "square" };
-            if !self.crowd.as_ref().is_some_and(|c| c.kind == CrowdKind::CircleCrossing) {
-                return Err(bad(
-                    "robot.placement",
-                    &format!("`{name}` needs a [crowd] table of kind circle_crossing"),
-                ));
-            }
-            if self.robot.start.is_some() || self.robot.goal.is_some() {
-                return Err(bad(
-                    "robot.placement",
-                    &format!("`{name}` draws the start and goal; drop robot.start and robot.goal"),
-                ));
-            }
-        }
-        if let Some(c) = &self.crowd {
-            if !c.placement_margin.is_finite() || c.placement_margin < 0.0 {
-                return Err(bad("crowd.placement_margin", "must be a finite number >= 0"));
-            }
-            if let Some(g) = &c.goal_changes {
-                if let Some(every) = g.every_s {
-                    positive("crowd.goal_changes.every_s", every)?;
-                }
-                probability("crowd.goal_changes.chance", g.chance)?;
-                probability("crowd.goal_changes.on_arrival_chance", g.on_arrival_chance)?;
-            }
-        }
-        if let Some(u) = self.user.human
-            && u >= self.humans.len()
-        {
-            return Err(bad(
-                "user.human",
-                &format!("is {u} but there are only {} humans", self.humans.len()),
-            ));
-        }
-        for (i, o) in self.obstacles.iter().enumerate() {
-            if o.vertices.len() < 2 {
-                return Err(bad(&format!("obstacles[{i}].vertices"), "needs at least 2 vertices"));
-            }
-            for v in &o.vertices {
-                finite_point(&format!("obstacles[{i}].vertices"), *v)?;
-            }
-        }
-        for (name, p) in &self.landmarks {
-            finite_point(&format!("landmarks.{name}"), *p)?;
-        }
-        if let Some(o) = &self.orca {
-            for (key, v) in [
-                ("orca.neighbor_dist", o.neighbor_dist),
-                ("orca.time_horizon", o.time_horizon),
-                ("orca.time_horizon_obst", o.time_horizon_obst),
-            ] {
-                if let Some(v) = v {
-                    positive(key, v)?;
-                }
-            }
-            if let Some(v) = o.safety_space
-                && (!v.is_finite() || v < 0.0)
-            {
-                return Err(bad("orca.safety_space", &format!("must be a finite number >= 0, got {v}")));
-            }
-        }
-        // Explicit placements must not start overlapping.
-        let mut discs: Vec<(String, Vec2, f64)> = self
-            .humans
-            .iter()
-            .enumerate()
-            .map(|(i, h)| (format!("humans[{i}].start"), Vec2::new(h.start[0], h.start[1]), h.radius))
-            .collect();
-        if let Some(p) = self.robot.start {
-            discs.push(("robot.start".into(), Vec2::new(p[0], p[1]), self.robot.radius));
-        }
-        for i in 0..discs.len() {
-            for j in i + 1..discs.len() {
-                let (ka, pa, ra) = &discs[i];
-                let (kb, pb, rb) = &discs[j];
-                if (pa - pb).norm() < ra + rb {
-                    return Err(bad(kb, &format!("overlaps {ka} at the start")));
-                }
-            }
-        }
-        Ok(())
+    /// The obstacles' polygons, in the scenario's order.
+    pub fn obstacle_polygons(&self) -> Vec<Vec<Vec2>> {
+        self.obstacles.iter().map(|o| o.vertices.iter().map(|v| Vec2::new(v[0], v[1])).collect()).collect()
     }
 }
 
