@@ -368,6 +368,7 @@ pub struct LlmCallRow {
     pub outcome: String,
     pub error: Option<String>,
 }
+}
 
 #[cfg(test)]
 mod tests {
