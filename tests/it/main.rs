@@ -14,6 +14,7 @@ mod blocks_openai;
 mod cadrl_parity;
 mod connection_limits;
 mod e2e_binaries;
+mod empty_scene;
 mod episode_llm_backend;
 mod episode_trace;
 mod error_codes;

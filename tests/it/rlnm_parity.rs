@@ -84,6 +84,12 @@ fn assert_matches(i: usize, got: &rlnm::PolicyOutput, fx: &Fixture) {
 fn onnx_runtime_matches_pytorch_one_by_one_and_as_a_batch() {
     let fx = fixture();
     assert!(fx.inputs.len() >= 8, "the fixture covers several env states");
+    let in_view = |f: &Features| f.mask.iter().filter(|&&m| m > 0.5).count();
+    assert!(
+        fx.inputs.iter().any(|f| in_view(f) == 0),
+        "the fixture holds an observation with nobody in view"
+    );
+    assert!(fx.inputs.iter().any(|f| in_view(f) >= 10), "the fixture holds a crowded observation");
     let mut model = RlnmModel::load(&root().join(MODEL), &library(), 1).unwrap();
     assert!(model.info().guidance_conditioned);
     for (i, f) in fx.inputs.iter().enumerate() {
