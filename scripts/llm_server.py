@@ -38,6 +38,11 @@ def main() -> None:
     # threads wait on each other whenever one is descheduled; one thread generated about three times
     # faster there (41 against 12-14 tokens/s while two training runs shared the cores).
     ap.add_argument("--threads", type=int, default=1)
+    # Prompt tokens read per step. A call cancelled at its deadline keeps the steps already read in
+    # the slot's cache, so the next call, whose prompt shares that prefix, goes on from there. With
+    # llama.cpp's default (512, then 2,048) a loaded core that cannot read a whole prompt within
+    # the deadline loses all of it, and every later call starts over: no call ever finishes.
+    ap.add_argument("--batch", type=int, default=64)
     args = ap.parse_args()
 
     import xllamacpp
@@ -56,6 +61,8 @@ def main() -> None:
     p.offline = True
     p.warmup = False
     p.cache_prompt = True
+    p.n_batch = args.batch
+    p.n_ubatch = args.batch
     server = xllamacpp.Server(p)
     print(f"serving {model.name} as `smollm2` on http://127.0.0.1:{args.port}/v1", flush=True)
 

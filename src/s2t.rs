@@ -21,11 +21,15 @@ pub struct S2tConfig {
     pub decimals: usize,
     /// Executed actions shown in T_H (the LNM's memory), newest last.
     pub actions_shown: usize,
+    /// Only what the question needs: the robot's velocity (no time, position, speed or radius,
+    /// which the prompt states elsewhere or the relative positions make unneeded), the target's
+    /// relative position and distance, each pedestrian's relative position, velocity and gap.
+    pub terse: bool,
 }
 
 impl Default for S2tConfig {
     fn default() -> Self {
-        Self { max_pedestrians: 6, history_steps: 3, decimals: 2, actions_shown: 5 }
+        Self { max_pedestrians: 6, history_steps: 3, decimals: 2, actions_shown: 5, terse: false }
     }
 }
 
@@ -33,9 +37,10 @@ impl S2tConfig {
     /// For a small model on a local server (`BackendPreset::is_local`), which reads about a hundred
     /// prompt tokens a second (a digit is a token): the nearest two pedestrians, no past robot
     /// states (the current velocity is on the robot's line), the last two executed actions, one
-    /// decimal.
+    /// decimal, terse lines. Every tick's state is read anew (it follows the cached fixed text), so
+    /// each token left out here is saved on every call.
     pub fn compact() -> Self {
-        Self { max_pedestrians: 2, history_steps: 0, decimals: 1, actions_shown: 2 }
+        Self { max_pedestrians: 2, history_steps: 0, decimals: 1, actions_shown: 2, terse: true }
     }
 }
 
@@ -47,28 +52,37 @@ pub fn encode(history: &[Observation], guidance: &Guidance, cfg: &S2tConfig) -> 
     let mut out = String::new();
     let robot = &now.robot;
     let p = robot.position();
-    let _ = writeln!(
-        out,
-        "t={}s robot p={} v={} speed={} r={}",
-        f.n(now.t),
-        f.v(p),
-        f.v(robot.velocity()),
-        f.n(robot.velocity().norm()),
-        f.n(robot.radius)
-    );
+    if cfg.terse {
+        let _ = writeln!(out, "robot v={}", f.v(robot.velocity()));
+    } else {
+        let _ = writeln!(
+            out,
+            "t={}s robot p={} v={} speed={} r={}",
+            f.n(now.t),
+            f.v(p),
+            f.v(robot.velocity()),
+            f.n(robot.velocity().norm()),
+            f.n(robot.radius)
+        );
+    }
     match task::navigation_target(now, guidance) {
         Some(target) => {
             let kind = match guidance.task {
                 Task::P2p => "goal",
                 Task::Hf => "follow point",
             };
-            let _ = writeln!(
-                out,
-                "target ({kind}) p={} rel={} dist={}",
-                f.v(target),
-                f.v(target - p),
-                f.n((target - p).norm())
-            );
+            let rel = target - p;
+            if cfg.terse {
+                let _ = writeln!(out, "target ({kind}) rel={} dist={}", f.v(rel), f.n(rel.norm()));
+            } else {
+                let _ = writeln!(
+                    out,
+                    "target ({kind}) p={} rel={} dist={}",
+                    f.v(target),
+                    f.v(rel),
+                    f.n(rel.norm())
+                );
+            }
         }
         None => {
             let why = match guidance.task {
@@ -79,7 +93,7 @@ pub fn encode(history: &[Observation], guidance: &Guidance, cfg: &S2tConfig) -> 
         }
     }
     if let Some(user) = now.user(guidance.user_id) {
-        let _ = writeln!(out, "user {}", human_line(&f, user, p, robot.radius));
+        let _ = writeln!(out, "user {}", human_line(&f, user, p, robot.radius, cfg.terse));
     }
     let mut peds: Vec<&HumanState> = now.pedestrians(guidance.user_id).collect();
     peds.sort_by(|a, b| {
@@ -90,7 +104,7 @@ pub fn encode(history: &[Observation], guidance: &Guidance, cfg: &S2tConfig) -> 
     let shown = peds.len().min(cfg.max_pedestrians);
     let _ = writeln!(out, "pedestrians {shown} of {} (nearest first):", peds.len());
     for h in peds.iter().take(shown) {
-        let _ = writeln!(out, "  {}", human_line(&f, h, p, robot.radius));
+        let _ = writeln!(out, "  {}", human_line(&f, h, p, robot.radius, cfg.terse));
     }
     let past = &history[..history.len() - 1];
     let start = past.len().saturating_sub(cfg.history_steps);
@@ -134,9 +148,18 @@ pub fn encode_guidance(guidance: &Guidance, decimals: usize) -> String {
     )
 }
 
-fn human_line(f: &Fmt, h: &HumanState, robot: Vec2, robot_radius: f64) -> String {
+fn human_line(f: &Fmt, h: &HumanState, robot: Vec2, robot_radius: f64, terse: bool) -> String {
     let rel = h.position() - robot;
     let dist = rel.norm();
+    if terse {
+        return format!(
+            "h{} rel={} v={} gap={}",
+            h.id,
+            f.v(rel),
+            f.v(h.velocity()),
+            f.n(dist - h.radius - robot_radius)
+        );
+    }
     format!(
         "h{} rel={} v={} dist={} gap={}",
         h.id,
@@ -202,6 +225,18 @@ mod tests {
         let text = encode(&[scene()], &g, &S2tConfig::default());
         assert!(text.starts_with("t=1.00s robot p=(0.00,0.00) v=(0.00,0.50) speed=0.50 r=0.30\n"), "{text}");
         assert!(text.contains("target none (no goal set)"));
+    }
+
+    #[test]
+    fn the_compact_form_keeps_what_the_question_needs_and_nothing_else() {
+        let mut g = Guidance::default_for(Task::P2p);
+        g.goal = Some(Point::new(4.0, 3.0));
+        let text = encode(&[scene()], &g, &S2tConfig::compact());
+        assert_eq!(
+            text,
+            "robot v=(0.0,0.5)\ntarget (goal) rel=(4.0,3.0) dist=5.0\nuser h8 rel=(9.0,0.0) v=(0.0,-0.5) gap=8.4\n\
+             pedestrians 2 of 8 (nearest first):\n  h0 rel=(1.0,0.0) v=(0.0,-0.5) gap=0.4\n  h1 rel=(2.0,0.0) v=(0.0,-0.5) gap=1.4\n"
+        );
     }
 
     #[test]

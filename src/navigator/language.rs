@@ -148,8 +148,13 @@ impl LanguageNavigator {
             return lines.join("\n");
         }
         let skip = self.recent_actions.len().saturating_sub(self.blocks.s2t.actions_shown);
-        let actions: Vec<String> =
-            self.recent_actions.iter().skip(skip).map(|a| format!("({:.2}, {:.2})", a.x, a.y)).collect();
+        let decimals = self.blocks.s2t.decimals;
+        let actions: Vec<String> = self
+            .recent_actions
+            .iter()
+            .skip(skip)
+            .map(|a| format!("({:.*}, {:.*})", decimals, a.x, decimals, a.y))
+            .collect();
         lines.push(format!(
             "executed in the last {} ticks, oldest first: {}",
             actions.len(),
