@@ -1,8 +1,9 @@
 //! The learned policies through the server where service robots spend most of their time: an empty
 //! hallway, and a hallway with one person standing aside. A lockstep episode per method and goal,
 //! the robot moved by each command it is sent (one control tick each), must reach its goal on a
-//! nearly straight path, its first command pointing within 60 degrees of the goal. The models trained with ten
-//! pedestrians in every episode drove about 130 degrees away from the goal with nobody in view.
+//! nearly straight path, its first command pointing within 60 degrees of the goal. The models
+//! trained with ten pedestrians in every episode drove about 130 degrees away from the goal with
+//! nobody in view.
 
 use crate::common;
 
@@ -75,11 +76,7 @@ fn check(method: &str, scene: &str, goal: Vec2, trip: &Trip) {
     // The bound is loose on purpose: it catches a policy that wanders (the old models drove away
     // from the goal); how straight each method goes is measured in docs/results.md.
     let straight = goal.norm() - REACHED_M;
-    assert!(
-        trip.path_m <= 1.3 * straight + 0.1,
-        "{what}: path {:.2} m against {straight:.2} m",
-        trip.path_m
-    );
+    assert!(trip.path_m <= 1.3 * straight + 0.1, "{what}: path {:.2} m against {straight:.2} m", trip.path_m);
     assert!(ticks <= 40, "{what}: {ticks} ticks");
 }
 
