@@ -79,3 +79,32 @@ async fn after_a_restart_only_an_authorised_caller_revives_an_episode_and_reviva
     assert_eq!(memory["episode_id"], second.as_str(), "{memory}");
     t.server.shutdown().await;
 }
+
+/// At a graceful shutdown every robot is told 1001 (going away: reconnect), never 4000 (the episode
+/// ended: give up), although the episodes' actors stop while their sockets are still open.
+#[tokio::test]
+async fn at_shutdown_every_connected_robot_is_told_to_reconnect() {
+    use futures_util::StreamExt;
+    use tokio_tungstenite::tungstenite::Message;
+
+    let t = common::start().await;
+    let mut sockets = Vec::new();
+    for _ in 0..24 {
+        let (id, token) = t.create_p2p().await;
+        let mut ws = t.ws(&id, &token).await;
+        send(&mut ws, &observation(0.0, 1)).await;
+        next_of(&mut ws, "command").await;
+        sockets.push(ws);
+    }
+    t.server.shutdown().await;
+    for (i, mut ws) in sockets.into_iter().enumerate() {
+        let code = loop {
+            match tokio::time::timeout(std::time::Duration::from_secs(5), ws.next()).await.unwrap() {
+                Some(Ok(Message::Close(frame))) => break frame.map(|f| u16::from(f.code)),
+                Some(Ok(_)) => continue,
+                Some(Err(_)) | None => break None,
+            }
+        };
+        assert_eq!(code, Some(1001), "robot {i}: close code at shutdown");
+    }
+}
