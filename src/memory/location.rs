@@ -81,18 +81,39 @@ impl fmt::Debug for DbLocation {
     }
 }
 
-/// `url` with the password of its user part, if any, replaced by `***`.
+/// `url` with every password it holds replaced by `***`: the one in its user part
+/// (`user:password@`) and a `password=` query parameter (libpq's and the driver's alike).
 fn redacted(url: &str) -> String {
     let Some((scheme, rest)) = url.split_once("://") else { return url.to_string() };
-    let authority_end = rest.find(['/', '?']).unwrap_or(rest.len());
-    let (authority, tail) = rest.split_at(authority_end);
-    match authority.rsplit_once('@') {
-        Some((user_info, host)) => match user_info.split_once(':') {
-            Some((user, _password)) => format!("{scheme}://{user}:***@{host}{tail}"),
-            None => url.to_string(),
-        },
-        None => url.to_string(),
+    let (before_query, query) = match rest.split_once('?') {
+        Some((before, query)) => (before, Some(query)),
+        None => (rest, None),
+    };
+    // The user part ends at the last `@` before the query, so a `/` in the password is masked too.
+    let mut out = format!("{scheme}://");
+    match before_query.rsplit_once('@') {
+        Some((user_info, host)) => {
+            match user_info.split_once(':') {
+                Some((user, _password)) => out.push_str(&format!("{user}:***")),
+                None => out.push_str(user_info),
+            }
+            out.push('@');
+            out.push_str(host);
+        }
+        None => out.push_str(before_query),
     }
+    if let Some(query) = query {
+        let params: Vec<String> = query
+            .split('&')
+            .map(|param| match param.split_once('=') {
+                Some((key, _)) if key.eq_ignore_ascii_case("password") => format!("{key}=***"),
+                _ => param.to_string(),
+            })
+            .collect();
+        out.push('?');
+        out.push_str(&params.join("&"));
+    }
+    out
 }
 
 #[cfg(test)]
@@ -132,5 +153,19 @@ mod tests {
         assert!(!err.contains("hunter2"), "{err}");
         let plain: DbLocation = "postgres://salm@db.local/salm".parse().unwrap();
         assert_eq!(plain.to_string(), "postgres://salm@db.local/salm");
+    }
+
+    #[test]
+    fn a_password_given_as_a_query_parameter_never_prints_either() {
+        let db: DbLocation = "postgres://u@h/db?sslmode=require&password=secret".parse().unwrap();
+        assert_eq!(db.to_string(), "postgres://u@h/db?sslmode=require&password=***");
+        assert!(!format!("{db:?}").contains("secret"));
+        let db: DbLocation = "postgresql://u@h/db?password=secret".parse().unwrap();
+        assert_eq!(db.to_string(), "postgresql://u@h/db?password=***");
+        let err = "postgres://u@h:x/db?password=secret".parse::<DbLocation>().unwrap_err();
+        assert!(!err.contains("secret"), "{err}");
+        // A `/` in the user part's password does not end the user part early.
+        let db = DbLocation::Postgres("postgres://u:se/cret@h/db".into());
+        assert_eq!(db.to_string(), "postgres://u:***@h/db");
     }
 }
