@@ -46,6 +46,8 @@ pub enum AppError {
     Llm(String),
     #[error("language backend: {0}")]
     LlmConfig(#[from] crate::llm::config::LlmConfigError),
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
 }
 
 /// The guidance parsers every server has: the offline grammar, under `offline`.
@@ -108,6 +110,7 @@ impl Server {
         mut parsers: BTreeMap<String, Arc<dyn GuidanceParser>>,
         backend: &LlmBackend,
     ) -> Result<Server, AppError> {
+        settings.check()?;
         let store = Store::connect(&settings.db)
             .await
             .map_err(|source| AppError::Db { db: settings.db.clone(), source })?;

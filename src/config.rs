@@ -125,7 +125,7 @@ macro_rules! settings {
             /// The secrets set in the environment (they have no flags).
             fn secrets_from_env() -> SettingsLayer {
                 SettingsLayer {
-                    $( $sname: std::env::var($senv).ok().filter(|v| !v.is_empty()).map(|v| Secret(v)), )*
+                    $( $sname: std::env::var($senv).ok().map(|v| Secret(v)), )*
                     ..SettingsLayer::default()
                 }
             }
@@ -351,6 +351,12 @@ impl Settings {
         if self.lease_ms < 100 {
             return invalid("lease_ms", "must be at least 100");
         }
+        // An empty token would open everything to a caller who sends an empty one.
+        for (name, secret) in [("admin_token", &self.admin_token), ("create_token", &self.create_token)] {
+            if secret.as_ref().is_some_and(|s| s.0.trim().is_empty()) {
+                return invalid(name, "is empty: set a token, or leave the setting out");
+            }
+        }
         if self.max_feedback_chars > MAX_SENTENCE_CHARS {
             return invalid("max_feedback_chars", &format!("must be at most {MAX_SENTENCE_CHARS}"));
         }
@@ -422,6 +428,24 @@ mod tests {
         let cli = Cli::try_parse_from(["salm", "--admin-token-file", path.to_str().unwrap()]).unwrap();
         let err = Settings::load(None, cli.settings).unwrap_err().to_string();
         assert!(err.contains("admin_token_file"), "{err}");
+    }
+
+    #[test]
+    fn an_empty_admin_or_create_token_is_refused_from_the_file_and_the_environment() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("salm.toml");
+        for (text, name) in [
+            ("admin_token = \"\"\n", "admin_token"),
+            ("admin_token = \"  \"\n", "admin_token"),
+            ("create_token = \"\"\n", "create_token"),
+        ] {
+            std::fs::write(&path, text).unwrap();
+            let err = Settings::load(Some(&path), SettingsLayer::default()).unwrap_err().to_string();
+            assert!(err.contains(&format!("`{name}`")) && err.contains("empty"), "{text}: {err}");
+        }
+        // The environment's value is the same `Secret` the file gives; `check` sees it alike.
+        let s = Settings { admin_token: Some(Secret("\t".into())), ..Default::default() };
+        assert!(s.check().unwrap_err().to_string().contains("`admin_token`"));
     }
 
     #[test]

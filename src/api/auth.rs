@@ -25,6 +25,8 @@ impl Caller {
         headers: &HeaderMap,
         query_token: Option<&str>,
     ) -> Result<Self, ApiError> {
+        // An empty `?token=` is no token: it never opens anything.
+        let query_token = query_token.map(str::trim).filter(|t| !t.is_empty());
         let token = bearer(headers)?
             .or(query_token)
             .ok_or(ApiError::Unauthorized("missing token: send `Authorization: Bearer <token>`"))?;

@@ -98,3 +98,43 @@ async fn with_a_create_token_only_its_holder_and_the_admin_start_episodes() {
     assert_eq!(view["status"], "active");
     assert_eq!(create(Some("admin-secret")).await.unwrap().status(), 201);
 }
+
+#[tokio::test]
+async fn an_empty_admin_token_is_refused_at_start_naming_the_setting() {
+    for (empty, name) in [("", "admin_token"), ("   ", "admin_token")] {
+        let dir = tempfile::tempdir().unwrap();
+        let mut s = common::settings(&dir.path().join("salm.db"));
+        s.admin_token = Some(Secret(empty.into()));
+        let err = match salm::app::Server::start(&s, salm::app::default_parsers()).await {
+            Ok(server) => {
+                server.shutdown().await;
+                panic!("a server started with admin_token = {empty:?}");
+            }
+            Err(e) => e.to_string(),
+        };
+        assert!(err.contains(&format!("`{name}`")), "{err}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let mut s = common::settings(&dir.path().join("salm.db"));
+    s.create_token = Some(Secret(String::new()));
+    let refused = salm::app::Server::start(&s, salm::app::default_parsers()).await;
+    assert!(refused.is_err_and(|e| e.to_string().contains("`create_token`")));
+}
+
+#[tokio::test]
+async fn an_empty_query_token_never_authenticates() {
+    let t = common::start_with(|s| s.admin_token = Some(Secret("admin-secret".into()))).await;
+    let (id, _token) = t.create_p2p().await;
+    for route in ["ws", "watch"] {
+        for q in ["?token=", "?token=%20"] {
+            let url = format!("ws://{}/v1/episodes/{id}/{route}{q}", t.server.addr);
+            match tokio_tungstenite::connect_async(url).await {
+                Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
+                    assert_eq!(resp.status(), 401, "{route}{q}")
+                }
+                other => panic!("{route}{q}: expected 401, got {other:?}"),
+            }
+        }
+    }
+    t.server.shutdown().await;
+}
