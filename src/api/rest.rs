@@ -241,7 +241,7 @@ pub async fn post_feedback(
     let Lookup::Active(episode) = found else {
         return Err(ApiError::Conflict(format!("episode `{id}` has ended")));
     };
-    state.registry.check_text(&req.text)?;
+    state.registry.check_text("`text`", &req.text)?;
     Ok(axum::Json(episode.feedback(req.text, Channel::Rest).await?))
 }
 

@@ -77,7 +77,7 @@ pub fn decode(text: &str, limits: &FrameLimits) -> Result<ClientFrame, FrameErro
     let frame: ClientFrame = serde_json::from_str(text).map_err(classify)?;
     match &frame {
         ClientFrame::Observation(obs) => validate_observation(obs, limits)?,
-        ClientFrame::Feedback(f) => crate::episode::check_sentence(&f.text, limits.max_text_chars)?,
+        ClientFrame::Feedback(f) => crate::episode::check_sentence("`text`", &f.text, limits.max_text_chars)?,
     }
     Ok(frame)
 }

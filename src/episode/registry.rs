@@ -178,7 +178,7 @@ impl Registry {
         let landmarks = req.landmarks.unwrap_or_default();
         check_landmarks(&landmarks)?;
         if let Some(text) = &req.request {
-            self.check_text(text)?;
+            self.check_text("`request`", text)?;
         }
         let method = match &req.method {
             Some(name) => name.parse::<Method>().map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?,
@@ -601,8 +601,9 @@ impl Registry {
         Ok(())
     }
 
-    pub fn check_text(&self, text: &str) -> Result<(), EpisodeError> {
-        Ok(crate::guidance::check_sentence(text, self.cfg.max_text_chars)?)
+    /// `check_sentence` under this server's `max_feedback_chars`; `field` names the text in errors.
+    pub fn check_text(&self, field: &str, text: &str) -> Result<(), EpisodeError> {
+        Ok(crate::guidance::check_sentence(field, text, self.cfg.max_text_chars)?)
     }
 
     /// The navigator settings for an episode in `mode` on language backend `llm`.
@@ -664,6 +665,10 @@ fn check_landmarks(landmarks: &BTreeMap<String, Point>) -> Result<(), EpisodeErr
                 "landmark names must have 1 to {MAX_LANDMARK_NAME} characters"
             )));
         }
+        // The sentences' character rule: a name is matched against what the user says and echoed
+        // back in `understood`, so what it shows must be what it is.
+        let field = format!("the landmark name \"{}\"", crate::guidance::escape_hidden(name));
+        crate::guidance::hidden_character(&field, name).map_err(|e| EpisodeError::Sentence(e.into()))?;
         if !(GOAL_COORD_RANGE.contains(p.x) && GOAL_COORD_RANGE.contains(p.y)) {
             return Err(EpisodeError::Invalid(format!(
                 "landmark `{name}` must have finite coordinates within ±{} m",

@@ -18,18 +18,27 @@ use std::collections::BTreeMap;
 use crate::metric_names;
 use crowdsim::{Guidance, GuidancePatch, Observation, Point, guidance::Field};
 
-/// A character that may not appear in a sentence: a control character other than tab, newline and
-/// carriage return, a bidirectional override, embedding or isolate, or an invisible zero-width
-/// character. Such characters change how a sentence reads without being seen (a NUL between two
-/// clauses can join them into one), so a sentence holding one is refused before any parser sees
-/// it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-#[error(
-    "the text holds the hidden character U+{code:04X} at character {at}; remove it and send the sentence again"
-)]
+/// A character that may not appear in a sentence or a landmark name, because it changes how the
+/// text reads (to a person, or to a language model) without being seen: a NUL between two clauses
+/// can join them into one, a right-to-left override shows "rood" as "door", and a TAG character
+/// carries text no browser shows. `hidden_character` is the one rule:
+///
+/// - a control character (general category Cc: C0, DEL and C1) other than tab, newline and
+///   carriage return, the whitespace a typed or transcribed sentence may hold;
+/// - a format character (Cf): soft hyphen U+00AD, U+180E, the bidirectional marks, embeddings,
+///   overrides and isolates (U+061C, U+200E/200F, U+202A..202E, U+2066..2069), zero-width
+///   U+200B..200D, word joiner and invisible operators U+2060..2064, U+FEFF, and the TAG block;
+/// - the line and paragraph separators U+2028 and U+2029 (Zl, Zp);
+/// - variation selectors (U+FE00..FE0F, U+E0100..E01EF), the Hangul fillers (U+115F, U+1160,
+///   U+3164, U+FFA0) and the combining grapheme joiner U+034F, which draw nothing;
+/// - anything in the TAG block U+E0000..E007F, assigned or not.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{field} holds the hidden character U+{code:04X} at character {at}; remove it and send it again")]
 pub struct HiddenCharacter {
+    /// What held it, as the client named it: `text`, `request`, a landmark's name.
+    pub field: String,
     pub code: u32,
-    /// Its index in the text, in characters from 0.
+    /// Its index in the field, in characters from 0.
     pub at: usize,
 }
 
@@ -124,13 +133,13 @@ pub const MAX_SENTENCE_CHARS: usize = 2000;
 
 /// The one check every feedback sentence and opening request passes, whichever way it came: at
 /// most `max_chars` characters (the setting, never above `MAX_SENTENCE_CHARS`), not blank, and no
-/// hidden character.
-pub fn check_sentence(text: &str, max_chars: usize) -> Result<(), SentenceError> {
+/// hidden character (`hidden_character`). `field` names the text in an error (`text`, `request`).
+pub fn check_sentence(field: &str, text: &str, max_chars: usize) -> Result<(), SentenceError> {
     check_length(text, max_chars)?;
     if text.trim().is_empty() {
         return Err(SentenceError::Empty);
     }
-    Ok(hidden_character(text)?)
+    Ok(hidden_character(field, text)?)
 }
 
 /// The length rule of `check_sentence` alone: at most `max_chars` characters.
@@ -142,15 +151,39 @@ pub fn check_length(text: &str, max_chars: usize) -> Result<(), SentenceError> {
     Ok(())
 }
 
-/// The first hidden character in `text` (see `HiddenCharacter`), if any.
-pub fn hidden_character(text: &str) -> Result<(), HiddenCharacter> {
-    let hidden = |c: char| {
-        (c.is_control() && !matches!(c, '\t' | '\n' | '\r'))
-            || matches!(c, '\u{202A}'..='\u{202E}' | '\u{2066}'..='\u{2069}' | '\u{200E}' | '\u{200F}' | '\u{061C}')
-            || matches!(c, '\u{200B}'..='\u{200D}' | '\u{2060}' | '\u{FEFF}')
-    };
-    match text.chars().enumerate().find(|(_, c)| hidden(*c)) {
-        Some((at, c)) => Err(HiddenCharacter { code: u32::from(c), at }),
+/// Whether `c` is a hidden character (see `HiddenCharacter` for the rule).
+pub fn is_hidden(c: char) -> bool {
+    use unicode_properties::{GeneralCategory, UnicodeGeneralCategory};
+    match c.general_category() {
+        GeneralCategory::Control => !matches!(c, '\t' | '\n' | '\r'),
+        GeneralCategory::Format | GeneralCategory::LineSeparator | GeneralCategory::ParagraphSeparator => {
+            true
+        }
+        _ => matches!(
+            c,
+            '\u{FE00}'..='\u{FE0F}'
+                | '\u{E0100}'..='\u{E01EF}'
+                | '\u{E0000}'..='\u{E007F}'
+                | '\u{115F}'
+                | '\u{1160}'
+                | '\u{3164}'
+                | '\u{FFA0}'
+                | '\u{034F}'
+        ),
+    }
+}
+
+/// `text` with each hidden character written as `\u{XXXX}`, for echoing it in an error.
+pub fn escape_hidden(text: &str) -> String {
+    text.chars()
+        .map(|c| if is_hidden(c) { format!("\\u{{{:04X}}}", u32::from(c)) } else { c.to_string() })
+        .collect()
+}
+
+/// The first hidden character in `text`, if any; `field` names the text in the error.
+pub fn hidden_character(field: &str, text: &str) -> Result<(), HiddenCharacter> {
+    match text.chars().enumerate().find(|(_, c)| is_hidden(*c)) {
+        Some((at, c)) => Err(HiddenCharacter { field: field.to_string(), code: u32::from(c), at }),
         None => Ok(()),
     }
 }
@@ -206,4 +239,31 @@ pub trait GuidanceParser: Send + Sync {
         current: &Guidance,
         ctx: ParseContext<'_>,
     ) -> Result<ParseOutcome, ParseError>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_invisible_or_format_character_is_hidden_and_ordinary_text_is_not() {
+        let hidden = [
+            0x00, 0x07, 0x1B, 0x7F, 0x85, 0x9F, 0x00AD, 0x034F, 0x061C, 0x115F, 0x1160, 0x180E, 0x200B,
+            0x200C, 0x200D, 0x200E, 0x200F, 0x2028, 0x2029, 0x202A, 0x202E, 0x2060, 0x2061, 0x2062, 0x2063,
+            0x2064, 0x2066, 0x2069, 0x3164, 0xFE00, 0xFE0F, 0xFEFF, 0xFFA0, 0xE0000, 0xE0001, 0xE0041,
+            0xE007F, 0xE0100, 0xE01EF,
+        ];
+        for code in hidden {
+            let c = char::from_u32(code).unwrap();
+            assert!(is_hidden(c), "U+{code:04X} is hidden");
+            let err = hidden_character("text", &format!("go{c}")).unwrap_err();
+            assert_eq!((err.code, err.at), (code, 2));
+            assert!(err.to_string().contains(&format!("U+{code:04X}")), "{err}");
+        }
+        assert_eq!(escape_hidden("\u{202E}ro\u{3164}od"), "\\u{202E}ro\\u{3164}od");
+        for text in ["keep 1.5 m\tfrom people\r\n", "geh zur Tür, schnell", "慢一点", "café ☕ 👍", "a-b — c"]
+        {
+            assert_eq!(hidden_character("text", text), Ok(()), "{text:?}");
+        }
+    }
 }

@@ -114,6 +114,97 @@ async fn sentences_with_hidden_characters_are_refused_before_any_parser_sees_the
     t.server.shutdown().await;
 }
 
+/// The characters the rule names, each in a sentence that reads innocently in a browser.
+const HIDDEN: &[char] = &[
+    '\u{1B}',
+    '\u{85}',
+    '\u{2028}',
+    '\u{2029}',
+    '\u{AD}',
+    '\u{2062}',
+    '\u{180E}',
+    '\u{3164}',
+    '\u{FFA0}',
+    '\u{FE0F}',
+    '\u{E0100}',
+    '\u{E0001}',
+    '\u{E0041}',
+    '\u{E007F}',
+    '\u{200B}',
+    '\u{2066}',
+    '\u{FEFF}',
+];
+
+#[tokio::test]
+async fn every_kind_of_hidden_character_is_refused_over_both_channels_naming_the_field() {
+    let t = common::start_with(|s| s.feedback_burst = 1000).await;
+    let (id, token) = t.create_p2p().await;
+    let mut ws = t.ws(&id, &token).await;
+    for &c in HIDDEN {
+        let code = format!("U+{:04X}", u32::from(c));
+        let text = format!("keep 1 m from people{c} and go at 2 m/s");
+        send(&mut ws, &json!({"type": "feedback", "text": text})).await;
+        let err = next_frame(&mut ws).await;
+        assert_eq!(err["code"], "hidden_character", "{code}: {err}");
+        let message = err["message"].as_str().unwrap();
+        assert!(message.contains(&code) && message.contains("`text`"), "{err}");
+        let resp = t
+            .http
+            .post(t.url(&format!("/v1/episodes/{id}/feedback")))
+            .bearer_auth(&token)
+            .json(&json!({"text": text}))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(resp.status(), 422, "{code}");
+        let body: serde_json::Value = resp.json().await.unwrap();
+        assert_eq!(body["error"]["code"], "hidden_character", "{body}");
+        assert!(body["error"]["message"].as_str().unwrap().contains(&code), "{body}");
+        // The opening request follows the same rule.
+        let resp = t
+            .http
+            .post(t.url("/v1/episodes"))
+            .json(&json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca", "request": text}))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(resp.status(), 422, "{code}");
+        let body: serde_json::Value = resp.json().await.unwrap();
+        let message = body["error"]["message"].as_str().unwrap();
+        assert!(message.contains(&code) && message.contains("`request`"), "{body}");
+    }
+    let view = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
+    assert_eq!(view["guidance"]["version"], 1, "nothing was applied: {view}");
+    t.server.shutdown().await;
+}
+
+#[tokio::test]
+async fn a_landmark_name_with_a_hidden_character_is_refused_and_the_name_is_shown_escaped() {
+    let t = common::start().await;
+    // "rood" behind a right-to-left override displays as "door".
+    let names = ["\u{202E}rood".to_string(), "do\u{0}or".into(), "\u{1B}[31mdoor".into()];
+    let hidden = HIDDEN.iter().map(|&c| format!("door{c}"));
+    for name in names.into_iter().chain(hidden) {
+        let c = name.chars().find(|&c| salm::guidance::is_hidden(c)).unwrap();
+        let code = format!("U+{:04X}", u32::from(c));
+        let resp = t
+            .http
+            .post(t.url("/v1/episodes"))
+            .json(&json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca",
+                          "landmarks": {name.clone(): {"x": 1.0, "y": 1.0}}}))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(resp.status(), 422, "{name:?}");
+        let body: serde_json::Value = resp.json().await.unwrap();
+        assert_eq!(body["error"]["code"], "hidden_character", "{body}");
+        let message = body["error"]["message"].as_str().unwrap();
+        assert!(message.contains(&code) && message.contains("landmark name"), "{body}");
+        assert!(!message.chars().any(salm::guidance::is_hidden), "the name is shown escaped: {message:?}");
+    }
+    t.server.shutdown().await;
+}
+
 #[tokio::test]
 async fn a_frame_over_the_limit_closes_the_connection_with_1009_and_the_episode_carries_on() {
     use futures_util::StreamExt;
