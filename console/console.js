@@ -109,7 +109,6 @@
     }
     reset();
     history.replaceState(null, "", `#id=${encodeURIComponent(state.id)}&token=${encodeURIComponent(state.token)}`);
-    loadTimeline().catch(() => {});
     connect();
   }
 
@@ -184,6 +183,7 @@
         setGuidance(f.episode.guidance, []);
         $("scene-mode").textContent = `live · ${f.episode.method} · ${f.episode.task}`;
         status(`Watching episode ${f.episode.id} (${f.episode.method}, ${f.episode.task}).`);
+        loadTimeline(f.episode).catch(() => {});
         break;
       case "step":
         schedule({ observation: f.observation, command: f.command });
@@ -256,8 +256,13 @@
     list.scrollTop = list.scrollHeight;
   }
 
-  async function loadTimeline() {
-    const page = await call("GET", `/v1/episodes/${encodeURIComponent(state.id)}/memory?after=18446744073709551615&limit=1000`);
+  // The timeline needs the versions and the feedback, not the steps: the page asks for the steps
+  // after the episode's last command (the `hello` view's), so it holds at most the few decided
+  // since. Without a last command (a new episode, or one just revived) it starts from the first
+  // step, one page at most.
+  async function loadTimeline(episode) {
+    const last = episode.last_command ? `&after=${episode.last_command.seq}` : "";
+    const page = await call("GET", `/v1/episodes/${encodeURIComponent(state.id)}/memory?limit=1000${last}`);
     fillTimeline(page);
   }
 

@@ -51,7 +51,8 @@ pub struct FeedbackRequest {
 #[derive(Debug, Deserialize, utoipa::IntoParams)]
 #[into_params(parameter_in = Query)]
 pub struct MemoryQuery {
-    /// Return steps with `seq` greater than this.
+    /// Return steps with `seq` greater than this; a value past every step (up to
+    /// 18446744073709551615) returns none.
     pub after: Option<u64>,
     /// Return guidance versions after this version.
     pub versions_after: Option<u32>,

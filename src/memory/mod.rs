@@ -335,7 +335,13 @@ impl Store {
 
     /// Up to `limit` steps with `seq > after`, in order.
     pub async fn steps(&self, id: &str, after: Option<u64>, limit: u32) -> Result<Vec<StepRow>, MemoryError> {
-        let after = after.map(|a| a as i64).unwrap_or(-1);
+        // Stored numbers are below 2^63: a cursor at or past that has nothing after it (it must not
+        // wrap to a negative number and start from the beginning).
+        let after = match after.map(i64::try_from) {
+            None => -1,
+            Some(Ok(after)) => after,
+            Some(Err(_)) => return Ok(Vec::new()),
+        };
         let rows = on_pool!(self, pool => sqlx::query_as::<_, records::RawStep>(
             "SELECT * FROM steps WHERE episode_id = $1 AND seq > $2 ORDER BY seq LIMIT $3",
         )

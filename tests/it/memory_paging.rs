@@ -60,3 +60,33 @@ async fn versions_and_feedback_come_in_pages_of_limit() {
     );
     t.server.shutdown().await;
 }
+
+#[tokio::test]
+async fn a_steps_cursor_past_every_step_returns_none_and_never_wraps_to_the_start() {
+    let t = common::start().await;
+    let (id, token) = t.create_p2p().await;
+    let mut ws = t.ws(&id, &token).await;
+    for i in 0..3 {
+        common::send(&mut ws, &common::observation(f64::from(i) * 0.25, 1)).await;
+        common::next_of(&mut ws, "command").await;
+    }
+    let steps = |after: &str| {
+        let (t, id, token) = (&t, &id, &token);
+        let path = format!("/v1/episodes/{id}/memory?after={after}");
+        async move { t.get_json(&path, token).await["steps"].as_array().unwrap().len() }
+    };
+    assert_eq!(steps("0").await, 2);
+    for past in ["2", "9223372036854775807", "9223372036854775808", "18446744073709551615"] {
+        assert_eq!(steps(past).await, 0, "after={past}");
+    }
+    t.server.shutdown().await;
+}
+
+#[tokio::test]
+async fn the_console_asks_for_the_steps_after_the_last_command_not_for_a_wrapping_cursor() {
+    let t = common::start().await;
+    let js = t.http.get(t.url("/console/console.js")).send().await.unwrap().text().await.unwrap();
+    assert!(!js.contains("18446744073709551615"), "no cursor past 2^63 to mean `no steps`");
+    assert!(js.contains("&after=${episode.last_command.seq}"), "the timeline pages after the last command");
+    t.server.shutdown().await;
+}
