@@ -102,7 +102,7 @@ async fn a_burst_of_observations_is_answered_for_the_newest_and_the_rest_are_cou
     }
     let view: Value = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
     let counters = &view["counters"];
-    assert_eq!(counters["observations"], n);
+    assert_eq!(counters["observations"], n, "counters: {counters}");
     assert_eq!(counters["commands"].as_u64().unwrap(), commands);
     assert_eq!(counters["dropped_observations"].as_u64().unwrap() + commands, n as u64);
     t.server.shutdown().await;
