@@ -141,8 +141,7 @@ impl IntoResponse for ApiError {
     }
 }
 
-/// What a client is told about an internal error; the detail goes to the log only.
-pub const INTERNAL_MESSAGE: &str = "internal error; the server's log has the details";
+pub use crate::episode::INTERNAL_MESSAGE;
 
 /// Codes from `EpisodeError::code`, so REST and WebSocket name an error alike.
 impl From<EpisodeError> for ApiError {

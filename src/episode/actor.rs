@@ -608,8 +608,15 @@ impl Actor {
                 Some(reply) => {
                     let _ = reply.send(Err(e));
                 }
+                // Told as the REST path tells it: the detail to the log, the generic message to
+                // the client.
                 None => {
-                    self.push(Outbound::Error(Notice { code: ErrorCode::Internal, message: e.to_string() }))
+                    tracing::error!(episode = %self.meta.id, error = %e, "a WebSocket feedback failed");
+                    let message = match &e {
+                        EpisodeError::Store(_) => super::INTERNAL_MESSAGE.to_string(),
+                        other => other.to_string(),
+                    };
+                    self.push(Outbound::Error(Notice { code: e.code(), message }))
                 }
             },
         }

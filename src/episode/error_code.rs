@@ -111,6 +111,10 @@ error_codes! {
     ReadOnly = "read_only", http: None, ws: true;
 }
 
+/// What a client is told about an internal error (`internal`), over REST and WebSocket alike; the
+/// detail goes to the log only.
+pub const INTERNAL_MESSAGE: &str = "internal error; the server's log has the details";
+
 impl ErrorCode {
     /// The codes a REST answer may carry, in the table's order.
     pub fn rest() -> impl Iterator<Item = ErrorCode> {

@@ -39,7 +39,7 @@ pub struct Rate {
     pub burst: u32,
 }
 pub use actor::{Attachment, Bucket, EpisodeHandle};
-pub use error_code::ErrorCode;
+pub use error_code::{ErrorCode, INTERNAL_MESSAGE};
 pub use lease::{Handover, Replica};
 pub use registry::{ClientLimits, Created, Lookup, Registry, RegistryConfig, token_digest};
 pub use watch::{Next, WATCH_BUFFER, Watched, WatchedFeedback, WatchedStep, Watcher};

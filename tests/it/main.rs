@@ -36,6 +36,7 @@ mod rlnm_parity;
 mod robot_client;
 mod robot_reconnect;
 mod srnn_parity;
+mod storage_failures;
 mod store;
 mod ws_bad_frames;
 mod ws_flood;
