@@ -455,21 +455,40 @@ impl Actor {
     }
 
     /// Reserves the next block of step numbers when the current one is used up, so a crash never
-    /// leads to a number being issued twice. A failed reservation is logged and the robot still
-    /// gets its command.
-    async fn reserve_seq(&mut self) {
+    /// leads to a number being issued twice. Returns whether `next_seq` is reserved: when the
+    /// reservation fails, no number past the reserved ones may be issued (a replica that revives
+    /// the episode starts from what is reserved and stored, and could issue it again).
+    async fn reserve_seq(&mut self) -> bool {
         if self.next_seq < self.seq_reserved {
-            return;
+            return true;
         }
         let below = self.next_seq + SEQ_BLOCK;
         match self.store.reserve_seqs(&self.meta.id, below).await {
-            Ok(()) => self.seq_reserved = below,
-            Err(e) => tracing::error!(episode = %self.meta.id, error = %e, "reserving step numbers failed"),
+            Ok(()) => {
+                self.seq_reserved = below;
+                true
+            }
+            Err(e) => {
+                tracing::error!(episode = %self.meta.id, error = %e, "reserving step numbers failed");
+                false
+            }
         }
     }
 
+    /// Decides one observation. Without a reserved step number (storage failed) the observation
+    /// gets no command: the robot is told (`internal`), and the next observation tries again.
     async fn step(&mut self, obs: Observation, received: Instant) {
-        self.reserve_seq().await;
+        if !self.reserve_seq().await {
+            self.push(Outbound::Error(Notice {
+                code: ErrorCode::Internal,
+                message: format!(
+                    "{} (no command for the observation at t = {} s)",
+                    super::INTERNAL_MESSAGE,
+                    obs.t
+                ),
+            }));
+            return;
+        }
         let navigator = self.navigator.take().expect("the navigator is back after every decision");
         let (navigator, obs, decision) = decide_apart(navigator, obs, self.guidance().clone()).await;
         self.navigator = Some(navigator);
