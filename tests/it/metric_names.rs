@@ -10,19 +10,9 @@ use salm::metric_names::{self, ALL, Kind};
 use serde_json::json;
 
 use crate::common;
+use crate::layering::rust_files;
 
 const ROOT: &str = env!("CARGO_MANIFEST_DIR");
-
-fn rust_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
-    for e in std::fs::read_dir(dir).unwrap() {
-        let p = e.unwrap().path();
-        if p.is_dir() {
-            rust_files(&p, out);
-        } else if p.extension().is_some_and(|x| x == "rs") {
-            out.push(p);
-        }
-    }
-}
 
 #[test]
 fn no_metric_is_named_by_a_literal_outside_the_table() {
