@@ -80,6 +80,29 @@ async fn an_observation_whose_time_goes_back_is_refused_and_the_clock_carries_on
     t.server.shutdown().await;
 }
 
+/// Sends `text` as feedback over the WebSocket, then over REST; returns the WebSocket's answer, and
+/// the REST status and body.
+async fn feedback_both_ways(
+    t: &common::TestServer,
+    ws: &mut common::Ws,
+    id: &str,
+    token: &str,
+    text: &str,
+) -> (serde_json::Value, reqwest::StatusCode, serde_json::Value) {
+    send(ws, &json!({"type": "feedback", "text": text})).await;
+    let err = next_frame(ws).await;
+    let resp = t
+        .http
+        .post(t.url(&format!("/v1/episodes/{id}/feedback")))
+        .bearer_auth(token)
+        .json(&json!({"text": text}))
+        .send()
+        .await
+        .unwrap();
+    let status = resp.status();
+    (err, status, resp.json().await.unwrap())
+}
+
 #[tokio::test]
 async fn sentences_with_hidden_characters_are_refused_before_any_parser_sees_them() {
     let t = common::start().await;
@@ -89,20 +112,10 @@ async fn sentences_with_hidden_characters_are_refused_before_any_parser_sees_the
     for (text, code) in
         [("keep 1 m from people\u{0}go at 2 m/s", "U+0000"), ("slow down \u{202E}2 m/s", "U+202E")]
     {
-        send(&mut ws, &json!({"type": "feedback", "text": text})).await;
-        let err = next_frame(&mut ws).await;
+        let (err, status, body) = feedback_both_ways(&t, &mut ws, &id, &token, text).await;
         assert_eq!(err["code"], "hidden_character", "{err}");
         assert!(err["message"].as_str().unwrap().contains(code), "{err}");
-        let resp = t
-            .http
-            .post(t.url(&format!("/v1/episodes/{id}/feedback")))
-            .bearer_auth(&token)
-            .json(&json!({"text": text}))
-            .send()
-            .await
-            .unwrap();
-        assert!(resp.status().is_client_error(), "{}", resp.status());
-        let body: serde_json::Value = resp.json().await.unwrap();
+        assert!(status.is_client_error(), "{status}");
         assert!(body["error"]["message"].as_str().unwrap().contains(code), "{body}");
     }
     // Nothing changed, and tabs and newlines are ordinary whitespace.
@@ -143,21 +156,11 @@ async fn every_kind_of_hidden_character_is_refused_over_both_channels_naming_the
     for &c in HIDDEN {
         let code = format!("U+{:04X}", u32::from(c));
         let text = format!("keep 1 m from people{c} and go at 2 m/s");
-        send(&mut ws, &json!({"type": "feedback", "text": text})).await;
-        let err = next_frame(&mut ws).await;
+        let (err, status, body) = feedback_both_ways(&t, &mut ws, &id, &token, &text).await;
         assert_eq!(err["code"], "hidden_character", "{code}: {err}");
         let message = err["message"].as_str().unwrap();
         assert!(message.contains(&code) && message.contains("`text`"), "{err}");
-        let resp = t
-            .http
-            .post(t.url(&format!("/v1/episodes/{id}/feedback")))
-            .bearer_auth(&token)
-            .json(&json!({"text": text}))
-            .send()
-            .await
-            .unwrap();
-        assert_eq!(resp.status(), 422, "{code}");
-        let body: serde_json::Value = resp.json().await.unwrap();
+        assert_eq!(status, 422, "{code}");
         assert_eq!(body["error"]["code"], "hidden_character", "{body}");
         assert!(body["error"]["message"].as_str().unwrap().contains(&code), "{body}");
         // The opening request follows the same rule.
