@@ -307,6 +307,7 @@ fn app_state(
             max_humans: settings.max_humans,
             max_text_chars: settings.max_feedback_chars,
             frames_per_s: settings.ws_frames_per_s,
+            watch_send_timeout: std::time::Duration::from_millis(settings.watch_send_timeout_ms),
         },
         public_url: settings.public_url.clone(),
         admin_token_sha256: settings.admin_token.as_ref().map(|t| token_digest(&t.0)),

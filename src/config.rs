@@ -193,6 +193,10 @@ settings! {
         feedback_queue: usize = 8, "SALM_FEEDBACK_QUEUE";
         /// Viewers one episode's watch stream (`/v1/episodes/{id}/watch`) takes at once (503 above it).
         max_watchers_per_episode: usize = 32, "SALM_MAX_WATCHERS_PER_EPISODE";
+        /// A viewer of the watch stream that has not taken a frame for this long, milliseconds
+        /// (it stopped reading, and its connection's buffers are full), is closed with 1008, so
+        /// stalled viewers never hold the places of the ones who read.
+        watch_send_timeout_ms: u64 = 5000, "SALM_WATCH_SEND_TIMEOUT_MS";
         /// How long, milliseconds, an episode stays this replica's after its last lease renewal
         /// (renewed every quarter of it). Replicas sharing one database take over the episodes of
         /// one that died after this long; a call for an episode another live replica runs waits
@@ -348,6 +352,14 @@ impl Settings {
                 return invalid(name, "must start with http:// or https://");
             }
         }
+        if self.watch_send_timeout_ms == 0 {
+            return invalid("watch_send_timeout_ms", "must be positive");
+        }
+        if let Some(origin) = &self.cors_allow_origin
+            && let Err(reason) = check_origin(origin)
+        {
+            return invalid("cors_allow_origin", &reason);
+        }
         if self.lease_ms < 100 {
             return invalid("lease_ms", "must be at least 100");
         }
@@ -364,9 +376,56 @@ impl Settings {
     }
 }
 
+/// A CORS origin as browsers send it: `*`, or `scheme://host[:port]` with nothing after.
+fn check_origin(origin: &str) -> Result<(), String> {
+    if origin == "*" {
+        return Ok(());
+    }
+    let shown = origin.escape_debug();
+    let Some((scheme, rest)) = origin.split_once("://") else {
+        return Err(format!(
+            "\"{shown}\" is not an origin: expected `*` or `scheme://host[:port]`, e.g. `https://console.example.org`"
+        ));
+    };
+    let (host, port) = match rest.rsplit_once(':') {
+        Some((host, port)) if !host.ends_with(']') || rest.starts_with('[') => (host, Some(port)),
+        _ => (rest, None),
+    };
+    let scheme_ok =
+        !scheme.is_empty() && scheme.chars().all(|c| c.is_ascii_alphanumeric() || "+-.".contains(c));
+    let host_ok = !host.is_empty() && host.chars().all(|c| c.is_ascii_alphanumeric() || "-.[]:".contains(c));
+    let port_ok = port.is_none_or(|p| p.parse::<u16>().is_ok());
+    if scheme_ok && host_ok && port_ok {
+        Ok(())
+    } else {
+        Err(format!(
+            "\"{shown}\" is not an origin: expected `*` or `scheme://host[:port]` with no path, e.g. `https://console.example.org`"
+        ))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_malformed_cors_origin_is_refused_naming_the_setting() {
+        for good in ["*", "https://console.example.org", "http://127.0.0.1:8080", "http://[::1]:3000"] {
+            assert_eq!(check_origin(good), Ok(()), "{good}");
+        }
+        for bad in [
+            "console.example.org",
+            "https://x.org/path",
+            "https://",
+            "http://a b",
+            "https://x.org:99999",
+            "ht tp://x",
+        ] {
+            let s = Settings { cors_allow_origin: Some(bad.to_string()), ..Default::default() };
+            let e = s.check().unwrap_err().to_string();
+            assert!(e.starts_with("setting `cors_allow_origin`: "), "{bad}: {e}");
+        }
+    }
 
     #[test]
     fn the_embedded_defaults_bind_to_loopback_and_pass_their_own_checks() {

@@ -57,6 +57,8 @@ metric_table! {
     WATCH_CONNECTIONS: Gauge = "salm_watch_connections", "Open watch-stream viewers";
     WATCH_SKIPPED: Counter = "salm_watch_skipped_total",
         "Watch-stream events skipped by viewers that fell behind";
+    WATCH_STALLED: Counter = "salm_watch_stalled_total",
+        "Watch-stream viewers closed (1008) because a frame waited watch_send_timeout_ms to be taken";
     CONNECTIONS_REFUSED: Counter = "salm_connections_refused_total",
         "TCP connections closed at once: max_connections were open";
     EPISODES_DELETED: Counter = "salm_episodes_deleted_total", "Ended episodes deleted by retention";

@@ -3,8 +3,10 @@
 //! (`read_only`) and the connection carries on. A viewer that reads slower than the episode runs
 //! is told how many events it skipped (`skipped`); it never holds up the robot, whose socket and
 //! actor never wait on a viewer. It ends when the viewer closes, when the episode ends (4000), when
-//! it moves to another replica (1012: open it again), at server shutdown (1001; also while a send waits on a viewer that stopped reading, so such a
-//! viewer cannot hold up the shutdown), or on a frame over the size limit (1009).
+//! it moves to another replica (1012: open it again), at server shutdown (1001; also while a send
+//! waits on a viewer that stopped reading, so such a viewer cannot hold up the shutdown), when a
+//! frame has waited `watch_send_timeout` to be taken (1008: a viewer that stopped reading gives its
+//! place up), or on a frame over the size limit (1009).
 
 use axum::extract::ws::{Message, WebSocket};
 use futures_util::{SinkExt, StreamExt};
@@ -14,6 +16,11 @@ use super::frames::{ErrorFrame, SkippedFrame, WatchFrame, WatchHello};
 use super::socket::{
     GOING_AWAY, MESSAGE_TOO_BIG, SERVICE_RESTART, TAKEN_OVER, close, next_pause, send, sleep_until, too_big,
 };
+
+/// Close code 1008 (policy violation): the viewer stopped taking frames.
+const STALLED: u16 = 1008;
+/// How long the closing frame to a stalled viewer may wait before the connection is dropped.
+const CLOSE_WAIT: std::time::Duration = std::time::Duration::from_millis(200);
 use super::ws::FrameLimits;
 use crate::episode::{Bucket, EpisodeView, ErrorCode, Next, Rate, WATCH_BUFFER, Watcher};
 use crate::metric_names;
@@ -35,7 +42,8 @@ pub async fn serve(
     let per_s = limits.frames_per_s.max(1);
     let mut allowance = Bucket::new(Rate { per_minute: per_s.saturating_mul(60), burst: per_s });
     let mut paused: Option<tokio::time::Instant> = None;
-    if sent(send(&mut tx, &hello), &mut shutdown).await {
+    let limit = limits.watch_send_timeout;
+    if sent(send(&mut tx, &hello), &mut shutdown, limit).await == Sent::Yes {
         loop {
             tokio::select! {
                 event = watcher.next() => {
@@ -51,8 +59,15 @@ pub async fn serve(
                             break;
                         }
                     };
-                    if !sent(send(&mut tx, &frame), &mut shutdown).await {
-                        break;
+                    match sent(send(&mut tx, &frame), &mut shutdown, limit).await {
+                        Sent::Yes => {}
+                        Sent::Stalled => {
+                            metrics::counter!(metric_names::WATCH_STALLED).increment(1);
+                            let closing = tx.send(close(STALLED, "the viewer stopped reading"));
+                            let _ = tokio::time::timeout(CLOSE_WAIT, closing).await;
+                            break;
+                        }
+                        Sent::No => break,
                     }
                 }
                 _ = sleep_until(paused), if paused.is_some() => paused = next_pause(&mut allowance),
@@ -66,7 +81,7 @@ pub async fn serve(
                                     POST /v1/episodes/{id}/feedback or its own WebSocket"
                                     .into(),
                             });
-                            if !sent(send(&mut tx, &refused), &mut shutdown).await {
+                            if sent(send(&mut tx, &refused), &mut shutdown, limit).await != Sent::Yes {
                                 break;
                             }
                         }
@@ -92,13 +107,24 @@ pub async fn serve(
     metrics::gauge!(metric_names::WATCH_CONNECTIONS).decrement(1.0);
 }
 
-/// Whether `sending` went through before the server began shutting down.
+#[derive(Debug, PartialEq, Eq)]
+enum Sent {
+    Yes,
+    /// Failed (the viewer went away), or the server began shutting down.
+    No,
+    /// Not taken within the limit.
+    Stalled,
+}
+
+/// Whether `sending` went through within `limit` and before the server began shutting down.
 async fn sent(
     sending: impl std::future::Future<Output = Result<(), axum::Error>>,
     shutdown: &mut watch::Receiver<bool>,
-) -> bool {
+    limit: std::time::Duration,
+) -> Sent {
     tokio::select! {
-        done = sending => done.is_ok(),
-        _ = shutdown.wait_for(|stopping| *stopping) => false,
+        done = sending => if done.is_ok() { Sent::Yes } else { Sent::No },
+        _ = shutdown.wait_for(|stopping| *stopping) => Sent::No,
+        _ = tokio::time::sleep(limit) => Sent::Stalled,
     }
 }

@@ -17,6 +17,8 @@ pub struct FrameLimits {
     pub max_text_chars: usize,
     /// Frames a connection is read a second (and at once): `api::socket` waits beyond it.
     pub frames_per_s: u32,
+    /// Longest a frame to a watch-stream viewer may wait to be taken (`api::viewer`).
+    pub watch_send_timeout: std::time::Duration,
 }
 
 /// Coordinates (m) beyond this are a unit or frame mistake, not a place.
@@ -40,7 +42,7 @@ pub enum FrameError {
     BadFrame(String),
     #[error("{0} must be a finite number")]
     NotFinite(String),
-    #[error("{field} = {} is outside [{min}, {max}]", short(*value))]
+    #[error("{field} = {} is outside {}", short(*value), range(*min, *max))]
     OutOfRange { field: String, value: f64, min: f64, max: f64 },
     #[error("{n} humans; at most {max} are accepted")]
     TooManyHumans { n: usize, max: usize },
@@ -126,6 +128,15 @@ fn short(v: f64) -> String {
     if plain.len() <= 16 { plain } else { format!("{v:e}") }
 }
 
+/// A range as an error message shows it: `(0, max]` for "above zero", else `[min, max]`.
+fn range(min: f64, max: f64) -> String {
+    if min == f64::MIN_POSITIVE {
+        format!("(0, {}]", short(max))
+    } else {
+        format!("[{}, {}]", short(min), short(max))
+    }
+}
+
 fn check(field: &str, value: f64, min: f64, max: f64) -> Result<(), FrameError> {
     if !value.is_finite() {
         return Err(FrameError::NotFinite(field.to_string()));
@@ -140,8 +151,13 @@ fn check(field: &str, value: f64, min: f64, max: f64) -> Result<(), FrameError> 
 mod tests {
     use super::*;
 
-    const LIMITS: FrameLimits =
-        FrameLimits { max_bytes: 1 << 20, max_humans: 256, max_text_chars: 2000, frames_per_s: 100 };
+    const LIMITS: FrameLimits = FrameLimits {
+        max_bytes: 1 << 20,
+        max_humans: 256,
+        max_text_chars: 2000,
+        frames_per_s: 100,
+        watch_send_timeout: std::time::Duration::from_secs(5),
+    };
 
     fn obs_json(humans: &str) -> String {
         format!(

@@ -1,8 +1,9 @@
 //! The watch stream end to end: any number of read-only viewers of an episode see every step (the
 //! observation and its command), every guidance change and every feedback answer, in order; what
 //! a viewer sends is refused and the connection kept; a viewer that stops reading skips events
-//! (told and counted) while the robot gets every command, and cannot hold up the shutdown; the
-//! episode's viewer limit holds.
+//! (told and counted) while the robot gets every command, and cannot hold up the shutdown; one that
+//! takes no frame for `watch_send_timeout_ms` is closed and gives its place up; the episode's viewer
+//! limit holds.
 
 use crate::common;
 
@@ -99,7 +100,12 @@ async fn a_viewer_is_refused_what_it_sends_and_stays_connected_and_the_admin_may
 
 #[tokio::test]
 async fn a_viewer_that_stops_reading_skips_events_and_never_holds_up_the_robot() {
-    let t = common::start_with(|s| s.ws_frames_per_s = 100_000).await;
+    let t = common::start_with(|s| {
+        s.ws_frames_per_s = 100_000;
+        // Long enough that the viewer, stalled for the whole drive, is not closed meanwhile.
+        s.watch_send_timeout_ms = 600_000;
+    })
+    .await;
     let (id, token) = t.create_p2p().await;
     // A tiny receive buffer, so a viewer that does not read fills up after a few frames.
     let url = format!("ws://{}/v1/episodes/{id}/watch?token={token}", t.server.addr);
@@ -172,5 +178,48 @@ async fn an_episode_takes_up_to_its_viewer_limit_and_a_viewer_learns_when_it_end
     .await
     .expect("closed within 5 s");
     assert_eq!(closed, 4000, "the episode ended");
+    t.server.shutdown().await;
+}
+
+/// A watch-stream viewer on a socket with a tiny receive buffer, which never reads.
+async fn stalled_viewer(t: &common::TestServer, id: &str, token: &str) -> common::Ws {
+    let url = format!("ws://{}/v1/episodes/{id}/watch?token={token}", t.server.addr);
+    let socket = tokio::net::TcpSocket::new_v4().unwrap();
+    socket.set_recv_buffer_size(4096).unwrap();
+    let tcp = tokio_tungstenite::MaybeTlsStream::Plain(socket.connect(t.server.addr).await.unwrap());
+    tokio_tungstenite::client_async(url.into_client_request().unwrap(), tcp).await.unwrap().0
+}
+
+#[tokio::test]
+async fn viewers_that_stop_taking_frames_are_closed_and_give_their_places_up() {
+    let t = common::start_with(|s| {
+        s.ws_frames_per_s = 100_000;
+        s.max_watchers_per_episode = 2;
+        s.watch_send_timeout_ms = 300;
+    })
+    .await;
+    let (id, token) = t.create_p2p().await;
+    let _stalled = [stalled_viewer(&t, &id, &token).await, stalled_viewer(&t, &id, &token).await];
+    let url = format!("ws://{}/v1/episodes/{id}/watch?token={token}", t.server.addr);
+    let mut robot = t.ws(&id, &token).await;
+    let started = std::time::Instant::now();
+    let mut admitted = None;
+    let mut i = 0u64;
+    while admitted.is_none() && started.elapsed() < std::time::Duration::from_secs(30) {
+        // Big frames fill the stalled viewers' buffers; then their sends wait, and time out.
+        for _ in 0..25 {
+            send(&mut robot, &observation(i as f64 * 0.25, 200)).await;
+            assert_eq!(next_of(&mut robot, "command").await["seq"], i);
+            i += 1;
+        }
+        if let Ok((mut ws, _)) = tokio_tungstenite::connect_async(url.as_str()).await {
+            assert_eq!(next_frame(&mut ws).await["type"], "hello");
+            admitted = Some(ws);
+        }
+    }
+    assert!(admitted.is_some(), "the owner's viewer got a place within 30 s ({i} steps)");
+    println!("a place was free after {i} steps, {:.1} s", started.elapsed().as_secs_f64());
+    let view = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
+    assert_eq!(view["counters"]["dropped_commands"], 0, "the robot got every command: {view}");
     t.server.shutdown().await;
 }

@@ -161,9 +161,16 @@ impl fmt::Display for Field {
     }
 }
 
+/// A number as an error message shows it: plain when short, else in scientific notation (`1e300`,
+/// not three hundred digits).
+fn short(v: f64) -> String {
+    let plain = v.to_string();
+    if plain.len() <= 16 { plain } else { format!("{v:e}") }
+}
+
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum GuidanceError {
-    #[error("{field} = {value} is outside [{min}, {max}]")]
+    #[error("{field} = {} is outside [{min}, {max}]", short(*value))]
     OutOfRange { field: Field, value: f64, min: f64, max: f64 },
     #[error("{field} must be a finite number")]
     NotFinite { field: Field },

@@ -31,6 +31,7 @@ impl RobotState {
 #[serde(deny_unknown_fields)]
 pub struct HumanState {
     /// Tracking id, stable over an episode.
+    #[cfg_attr(feature = "openapi", schema(value_type = u64, maximum = 4294967295_u64))]
     pub id: u32,
     pub px: f64,
     pub py: f64,
@@ -57,6 +58,7 @@ pub struct Observation {
     pub humans: Vec<HumanState>,
     /// Tracking id of the user among `humans`, when the robot's perception knows it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<u64>, maximum = 4294967295_u64))]
     pub user_id: Option<u32>,
 }
 
