@@ -1,13 +1,17 @@
 //! Access: every request that reads or steers an episode carries that episode's token as
-//! `Authorization: Bearer <token>` (WebSocket clients may use `?token=`). The configured admin token
+//! `Authorization: Bearer <token>` (WebSocket clients may use `?token=`). An episode has two: the
+//! control token steers and reads it; the watch token, for console links, only reads it (its
+//! state, memory and watch stream). The configured admin token
 //! opens every episode and the listing. Tokens are compared as SHA-256 digests in constant time.
-//! The registry checks a caller against an episode before it revives it from storage.
+//! The registry checks a caller against an episode before it revives it from storage. Releasing an
+//! episode is a call between replicas: the caller names itself in `Salm-Replica` and presents that
+//! replica's secret, whose digest its live replica row holds (or the admin token).
 
 use axum::http::{HeaderMap, header};
 
 use super::AppState;
 use super::error::ApiError;
-use crate::episode::token_digest;
+use crate::episode::{Access, Keys, token_digest};
 
 /// Who is calling: the digest of the token they presented, and whether it is the admin's. A
 /// request without a token is refused (401) before anything is looked up, so it cannot tell an
@@ -15,9 +19,10 @@ use crate::episode::token_digest;
 pub struct Caller {
     digest: String,
     admin: bool,
-    /// Forwarded only to another replica of this server, asking it to hand an episode over.
-    token: String,
 }
+
+/// The header a replica names itself in when it asks another to release an episode.
+pub const REPLICA_HEADER: &str = "salm-replica";
 
 impl Caller {
     pub fn from_request(
@@ -32,12 +37,32 @@ impl Caller {
             .ok_or(ApiError::Unauthorized("missing token: send `Authorization: Bearer <token>`"))?;
         let digest = token_digest(token);
         let admin = state.admin_token_sha256.as_ref().is_some_and(|a| same(&digest, a));
-        Ok(Self { digest, admin, token: token.to_string() })
+        Ok(Self { digest, admin })
     }
 
-    /// Whether this caller may use the episode whose token digest is `episode_token_sha256`.
-    pub fn may(&self, episode_token_sha256: &str) -> bool {
-        self.admin || same(&self.digest, episode_token_sha256)
+    /// Whether this caller may steer the episode that `keys` open (send feedback, end it, open
+    /// its robot socket) and read it: its control token or the admin's.
+    pub fn may(&self, keys: Keys) -> Access {
+        if self.admin || same(&self.digest, keys.token_sha256) {
+            Access::Granted
+        } else if self.watches(keys) {
+            Access::ReadOnly
+        } else {
+            Access::Denied
+        }
+    }
+
+    /// Whether this caller may read the episode (its state, memory and watch stream): its watch
+    /// token too.
+    pub fn may_watch(&self, keys: Keys) -> Access {
+        match self.may(keys) {
+            Access::ReadOnly => Access::Granted,
+            other => other,
+        }
+    }
+
+    fn watches(&self, keys: Keys) -> bool {
+        keys.watch_token_sha256.is_some_and(|w| same(&self.digest, w))
     }
 
     /// Whether this caller may create an episode on a server that requires `create_token`.
@@ -45,9 +70,25 @@ impl Caller {
         self.admin || state.create_token_sha256.as_ref().is_some_and(|c| same(&self.digest, c))
     }
 
-    /// The token presented, for a handover request to another replica (never logged).
-    pub fn token(&self) -> &str {
-        &self.token
+    /// Replica-to-replica routes: the admin, or a live replica of this database (named in
+    /// `Salm-Replica`) presenting its secret.
+    pub async fn require_replica(&self, state: &AppState, headers: &HeaderMap) -> Result<(), ApiError> {
+        if self.admin {
+            return Ok(());
+        }
+        let named = headers.get(REPLICA_HEADER).and_then(|v| v.to_str().ok()).map(str::trim);
+        let secret = match named.filter(|r| !r.is_empty()) {
+            Some(replica) => state.registry.replica_secret(replica).await?,
+            None => None,
+        };
+        if secret.is_some_and(|d| same(&self.digest, &d)) {
+            Ok(())
+        } else {
+            Err(ApiError::Refused(
+                "releasing an episode is asked by one replica of another (or by the admin); an episode's token does not open it"
+                    .to_string(),
+            ))
+        }
     }
 
     /// Admin-only routes.

@@ -56,6 +56,9 @@ pub enum ApiError {
     Unauthorized(&'static str),
     #[error("this token does not grant access to this resource")]
     Forbidden,
+    /// Forbidden, saying why.
+    #[error("{0}")]
+    Refused(String),
     #[error("{0}")]
     NotFound(String),
     #[error("{0}")]
@@ -98,7 +101,7 @@ impl ApiError {
             ApiError::TooLarge => ErrorCode::TooLarge,
             ApiError::UnsupportedMediaType => ErrorCode::UnsupportedMediaType,
             ApiError::Unauthorized(_) => ErrorCode::Unauthorized,
-            ApiError::Forbidden => ErrorCode::Forbidden,
+            ApiError::Forbidden | ApiError::Refused(_) => ErrorCode::Forbidden,
             ApiError::NotFound(_) => ErrorCode::NotFound,
             ApiError::Conflict(_) => ErrorCode::EpisodeEnded,
             ApiError::Unavailable(_) => ErrorCode::Unavailable,
@@ -131,6 +134,10 @@ impl IntoResponse for ApiError {
         {
             resp.headers_mut().insert(header::RETRY_AFTER, v);
         }
+        if let ApiError::Busy(_) = &self {
+            // Busy is brief by nature (a queue, a handover, the active limit): a second is a fair wait.
+            resp.headers_mut().insert(header::RETRY_AFTER, header::HeaderValue::from_static("1"));
+        }
         if let ApiError::Elsewhere { url: Some(url), .. } = &self {
             resp.extensions_mut().insert(RedirectTo(url.trim_end_matches('/').to_string()));
         }
@@ -156,8 +163,8 @@ impl From<EpisodeError> for ApiError {
             | EpisodeError::TimeWentBack { .. } => {
                 ApiError::Unprocessable { code: e.code(), message: e.to_string() }
             }
-            EpisodeError::Busy(_) => ApiError::Busy(e.to_string()),
-            EpisodeError::Forbidden => ApiError::Forbidden,
+            EpisodeError::Busy(_) | EpisodeError::Moving(_) => ApiError::Busy(e.to_string()),
+            EpisodeError::Forbidden => ApiError::Refused(e.to_string()),
             EpisodeError::ClientLimit(_) => {
                 ApiError::TooManyRequests { message: e.to_string(), retry_after_s: 60 }
             }

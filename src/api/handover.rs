@@ -1,11 +1,13 @@
 //! Handover between replicas over the API: a replica that got a call for an episode another live
-//! replica runs asks that one, with the caller's token, to release it (`POST
-//! /v1/episodes/{id}/release`, `rest::release_episode`). The episode layer sees this only as its
-//! `Handover` interface; the route's path is known here, beside the handler that answers it.
+//! replica runs asks that one to release it (`POST /v1/episodes/{id}/release`,
+//! `rest::release_episode`), naming itself and presenting its secret
+//! (`auth::Caller::require_replica`). The episode layer sees this only as its `Handover`
+//! interface; the route's path is known here, beside the handler that answers it.
 
 use std::time::Duration;
 
-use crate::episode::Handover;
+use super::auth::REPLICA_HEADER;
+use crate::episode::{Credentials, Handover};
 
 /// The release route, as `rest::release_episode` serves it.
 pub const RELEASE_PATH: &str = "/v1/episodes/{id}/release";
@@ -34,9 +36,10 @@ impl Default for HttpHandover {
 
 #[async_trait::async_trait]
 impl Handover for HttpHandover {
-    async fn ask(&self, url: &str, id: &str, token: &str) -> bool {
+    async fn ask(&self, url: &str, id: &str, from: &Credentials) -> bool {
         let target = format!("{}{}", url.trim_end_matches('/'), RELEASE_PATH.replace("{id}", id));
-        match self.http.post(&target).bearer_auth(token).send().await {
+        let request = self.http.post(&target).bearer_auth(&from.secret).header(REPLICA_HEADER, &from.replica);
+        match request.send().await {
             Ok(resp) if resp.status().is_success() => true,
             Ok(resp) => {
                 tracing::info!(episode = %id, owner = %url, status = %resp.status(), "the owner kept the episode");

@@ -27,8 +27,11 @@ const DEFAULT_PAGE: u32 = 100;
 #[derive(Debug, Serialize, utoipa::ToSchema)]
 pub struct CreatedEpisode {
     pub id: String,
-    /// Bearer token for this episode; shown once.
+    /// Bearer token for this episode: steers and reads it; shown once.
     pub token: String,
+    /// Read-only bearer token, for links to watch it (the console): opens its state, memory and
+    /// watch stream, never its feedback, end, release or robot socket; shown once.
+    pub watch_token: String,
     pub guidance: Guidance,
     /// Where to open the WebSocket (send the token as `Authorization: Bearer` or `?token=`).
     pub ws_url: String,
@@ -122,6 +125,7 @@ pub async fn create_episode(
         axum::Json(CreatedEpisode {
             id: created.id,
             token: created.token,
+            watch_token: created.watch_token,
             guidance: created.guidance,
             ws_url,
             method: created.method,
@@ -159,8 +163,8 @@ pub async fn list_episodes(
             (`Location`; code `elsewhere`)", body = ErrorBody, headers(("Location" = String))),
         (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
             headers(("WWW-Authenticate" = String))),
-        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
-        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 404, description = "No such episode, or a token that opens none (the same answer, so a guessed \
+            id learns nothing)", body = ErrorBody),
         (status = 408, description = "The episode answered later than the request timeout", body = ErrorBody),
         (status = 409, description = "The episode ended while it was being read", body = ErrorBody),
         (status = 422, description = "A stored episode this server cannot resume (its method or language \
@@ -174,7 +178,7 @@ pub async fn get_episode(
     headers: HeaderMap,
 ) -> Result<axum::Json<EpisodeView>, ApiError> {
     let caller = Caller::from_request(&state, &headers, None)?;
-    let found = state.registry.lookup(&id, |digest| caller.may(digest), caller.token()).await?;
+    let found = state.registry.lookup(&id, |keys| caller.may_watch(keys)).await?;
     Ok(axum::Json(state.registry.view(&found).await?))
 }
 
@@ -187,8 +191,9 @@ pub async fn get_episode(
             (`Location`; code `elsewhere`)", body = ErrorBody, headers(("Location" = String))),
         (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
             headers(("WWW-Authenticate" = String))),
-        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
-        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 403, description = "The episode's watch token, which only reads it", body = ErrorBody),
+        (status = 404, description = "No such episode, or a token that opens none (the same answer, so a guessed \
+            id learns nothing)", body = ErrorBody),
         (status = 408, description = "Storage answered later than the request timeout", body = ErrorBody),
         (status = 409, description = "Already ended", body = ErrorBody),
         (status = 422, description = "A stored episode this server cannot resume (its method or language \
@@ -202,7 +207,7 @@ pub async fn delete_episode(
     headers: HeaderMap,
 ) -> Result<(StatusCode, axum::Json<EpisodeView>), ApiError> {
     let caller = Caller::from_request(&state, &headers, None)?;
-    let found = state.registry.lookup(&id, |digest| caller.may(digest), caller.token()).await?;
+    let found = state.registry.lookup(&id, |keys| caller.may(keys)).await?;
     Ok((StatusCode::ACCEPTED, axum::Json(state.registry.end(found).await?)))
 }
 
@@ -217,8 +222,9 @@ pub async fn delete_episode(
             (`Location`; code `elsewhere`)", body = ErrorBody, headers(("Location" = String))),
         (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
             headers(("WWW-Authenticate" = String))),
-        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
-        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 403, description = "The episode's watch token, which only reads it", body = ErrorBody),
+        (status = 404, description = "No such episode, or a token that opens none (the same answer, so a guessed \
+            id learns nothing)", body = ErrorBody),
         (status = 408, description = "The sentence took longer than the request timeout to interpret", body = ErrorBody),
         (status = 409, description = "Episode ended", body = ErrorBody),
         (status = 413, description = "Body over the limit", body = ErrorBody),
@@ -238,7 +244,7 @@ pub async fn post_feedback(
     Json(req): Json<FeedbackRequest>,
 ) -> Result<axum::Json<FeedbackReply>, ApiError> {
     let caller = Caller::from_request(&state, &headers, None)?;
-    let found = state.registry.lookup(&id, |digest| caller.may(digest), caller.token()).await?;
+    let found = state.registry.lookup(&id, |keys| caller.may(keys)).await?;
     let Lookup::Active(episode) = found else {
         return Err(ApiError::Conflict(format!("episode `{id}` has ended")));
     };
@@ -257,7 +263,8 @@ pub async fn post_feedback(
             does not run it; the episode stays active.", body = ReleaseReply),
         (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
             headers(("WWW-Authenticate" = String))),
-        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
+        (status = 403, description = "Not a replica of this database (named in `Salm-Replica`, with its \
+            secret as the bearer token) nor the admin: an episode's own token does not release it", body = ErrorBody),
         (status = 404, description = "No such episode", body = ErrorBody),
         (status = 408, description = "The episode took longer than the request timeout to stop", body = ErrorBody),
         (status = 500, description = "Storage failed", body = ErrorBody)))]
@@ -267,7 +274,8 @@ pub async fn release_episode(
     headers: HeaderMap,
 ) -> Result<axum::Json<ReleaseReply>, ApiError> {
     let caller = Caller::from_request(&state, &headers, None)?;
-    let released = state.registry.release(&id, |digest| caller.may(digest)).await?;
+    caller.require_replica(&state, &headers).await?;
+    let released = state.registry.release(&id).await?;
     Ok(axum::Json(ReleaseReply { released }))
 }
 
@@ -280,8 +288,8 @@ pub async fn release_episode(
             body = ErrorBody),
         (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
             headers(("WWW-Authenticate" = String))),
-        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
-        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 404, description = "No such episode, or a token that opens none (the same answer, so a guessed \
+            id learns nothing)", body = ErrorBody),
         (status = 408, description = "Storage answered later than the request timeout", body = ErrorBody),
         (status = 422, description = "`limit` outside 1 to 1000", body = ErrorBody),
         (status = 500, description = "Storage failed", body = ErrorBody)))]
@@ -296,7 +304,7 @@ pub async fn get_memory(
         return Err(ApiError::Invalid(format!("limit must be 1 to {MAX_PAGE}")));
     }
     let caller = Caller::from_request(&state, &headers, None)?;
-    state.registry.check_access(&id, |digest| caller.may(digest)).await?;
+    state.registry.check_access(&id, |keys| caller.may_watch(keys)).await?;
     let at = MemoryCursor {
         steps_after: q.after,
         versions_after: q.versions_after,
@@ -317,8 +325,9 @@ pub async fn get_memory(
             (`Location`; code `elsewhere`)", body = ErrorBody, headers(("Location" = String))),
         (status = 401, description = "No token (header or `?token=`), or a malformed `Authorization`",
             body = ErrorBody, headers(("WWW-Authenticate" = String))),
-        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
-        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 403, description = "The episode's watch token, which only reads it", body = ErrorBody),
+        (status = 404, description = "No such episode, or a token that opens none (the same answer, so a guessed \
+            id learns nothing)", body = ErrorBody),
         (status = 408, description = "Storage answered later than the request timeout", body = ErrorBody),
         (status = 409, description = "Episode ended", body = ErrorBody),
         (status = 422, description = "A stored episode this server cannot resume (its method or language \
@@ -334,7 +343,7 @@ pub async fn open_stream(
     upgrade: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
     let caller = Caller::from_request(&state, &headers, q.token.as_deref())?;
-    let found = state.registry.lookup(&id, |digest| caller.may(digest), caller.token()).await?;
+    let found = state.registry.lookup(&id, |keys| caller.may(keys)).await?;
     let Lookup::Active(episode) = found else {
         return Err(ApiError::Conflict(format!("episode `{id}` has ended")));
     };
@@ -364,8 +373,8 @@ pub async fn open_stream(
             (`Location`; code `elsewhere`)", body = ErrorBody, headers(("Location" = String))),
         (status = 401, description = "No token (header or `?token=`), or a malformed `Authorization`",
             body = ErrorBody, headers(("WWW-Authenticate" = String))),
-        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
-        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 404, description = "No such episode, or a token that opens none (the same answer, so a guessed \
+            id learns nothing)", body = ErrorBody),
         (status = 408, description = "The episode answered later than the request timeout", body = ErrorBody),
         (status = 409, description = "Episode ended", body = ErrorBody),
         (status = 422, description = "A stored episode this server cannot resume (its method or language \
@@ -382,7 +391,7 @@ pub async fn watch_episode(
     upgrade: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
     let caller = Caller::from_request(&state, &headers, q.token.as_deref())?;
-    let found = state.registry.lookup(&id, |digest| caller.may(digest), caller.token()).await?;
+    let found = state.registry.lookup(&id, |keys| caller.may_watch(keys)).await?;
     if let Lookup::Ended(_) = found {
         return Err(ApiError::Conflict(format!("episode `{id}` has ended")));
     }

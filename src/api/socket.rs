@@ -93,6 +93,13 @@ pub async fn serve(
                         break;
                     }
                 }
+                // The actor had no room to say it moved (a robot that stopped reading): the close
+                // still says so once the queue is read out.
+                None if episode.counters.moved.load(std::sync::atomic::Ordering::Relaxed) => {
+                    let _ = send(&mut tx, &ServerFrame::from(Outbound::Moved)).await;
+                    let _ = tx.send(close(SERVICE_RESTART, "episode moved to another replica")).await;
+                    break;
+                }
                 None => {
                     let _ = tx.send(close(TAKEN_OVER, "replaced by a newer connection, or the episode ended")).await;
                     break;

@@ -72,6 +72,12 @@ async fn drive(api: Api, base: String, scenario: crowdsim::scenario::Scenario, m
             Ok(episode) => {
                 let c = &episode.created;
                 println!("console: {base}/console#id={}&token={}", c.id, c.token);
+                if let Some(watch) = &c.watch_token {
+                    println!(
+                        "watch-only link (to share; it cannot steer): {base}/console#id={}&token={watch}",
+                        c.id
+                    );
+                }
                 println!(
                     "episode {} ({}, {}): open the console above and type, e.g., \"keep at least 1.5 m from people\"",
                     c.id, c.method, plan.task

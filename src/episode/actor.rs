@@ -18,6 +18,7 @@ use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
 
 use super::feedback::{Interpreted, Sentence, interpret};
+use super::protections::Guards;
 use super::slot::ObservationSlot;
 use super::watch::{Broadcaster, Watched, WatchedFeedback, WatchedStep, Watcher};
 use super::{Command, Counters, EpisodeError, ErrorCode, FeedbackReply, GuidanceUpdate, Notice, Outbound};
@@ -34,25 +35,22 @@ type FeedbackResult = Result<FeedbackReply, EpisodeError>;
 const SEQ_BLOCK: u64 = 1024;
 
 pub(super) enum Control {
-    Feedback {
-        text: String,
-        channel: Channel,
-        reply: Option<oneshot::Sender<FeedbackResult>>,
-    },
-    Attach {
-        reply: oneshot::Sender<Attachment>,
-    },
-    Detach {
-        conn: u64,
-    },
-    Snapshot {
-        reply: oneshot::Sender<Snapshot>,
-    },
-    /// `moved`: the episode goes on on another replica; the connection is told so as it closes.
-    Stop {
-        reply: oneshot::Sender<()>,
-        moved: bool,
-    },
+    Feedback { text: String, channel: Channel, reply: Option<oneshot::Sender<FeedbackResult>> },
+    Attach { reply: oneshot::Sender<Attachment> },
+    Detach { conn: u64 },
+    Snapshot { reply: oneshot::Sender<Snapshot> },
+    Stop { reply: oneshot::Sender<()>, why: StopReason },
+}
+
+/// Why an actor stops: the episode ended, or it goes on elsewhere (`Moved`: on another replica,
+/// whose robot is told to reconnect; `Shutdown`: after this server's restart). Calls that reach a
+/// stopping actor are answered `episode_ended` only for the first; otherwise they are told to send
+/// again (`EpisodeError::Moving`), which reaches the next actor.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum StopReason {
+    Ended,
+    Moved,
+    Shutdown,
 }
 
 /// A WebSocket's end of the episode: its outbound queue. A newer attachment replaces it, which
@@ -74,6 +72,8 @@ pub(super) struct Snapshot {
 pub struct EpisodeMeta {
     pub id: Arc<str>,
     pub token_sha256: String,
+    /// The read-only watch token's digest (none for an episode stored before there were any).
+    pub watch_token_sha256: Option<String>,
     pub task: Task,
     pub method: Method,
     pub mode: Mode,
@@ -91,10 +91,12 @@ pub struct EpisodeHandle {
     ctrl: mpsc::Sender<Control>,
     slot: Arc<ObservationSlot>,
     task: std::sync::Mutex<Option<JoinHandle<()>>>,
-    /// The latest observation time accepted (`-inf` before the first): time never goes back, so a
-    /// stale frame can never pass for a fresh one (nor reset the age of a language result).
-    last_t: std::sync::Mutex<f64>,
-    feedback_bucket: std::sync::Mutex<Bucket>,
+    /// The latest observation time accepted (time never goes back, so a stale frame can never pass
+    /// for a fresh one, nor reset the age of a language result) and the feedback allowance; the
+    /// actor stores them when it stops (`protections`).
+    guards: Arc<Guards>,
+    /// Why the actor was asked to stop (`StopReason as u8 + 1`; 0 while it runs).
+    stopping: std::sync::atomic::AtomicU8,
     /// When a robot or a caller last used the episode (ms since the epoch), and its open sockets:
     /// what idle expiry looks at.
     last_used_ms: std::sync::atomic::AtomicI64,
@@ -108,7 +110,7 @@ impl EpisodeHandle {
     /// the last accepted one's.
     pub fn observe(&self, obs: Observation, received: Instant) -> Result<(), EpisodeError> {
         {
-            let mut last = self.last_t.lock().unwrap_or_else(|e| e.into_inner());
+            let mut last = self.guards.last_t.lock().unwrap_or_else(|e| e.into_inner());
             if obs.t < *last {
                 return Err(EpisodeError::TimeWentBack { t: obs.t, last: *last });
             }
@@ -125,7 +127,7 @@ impl EpisodeHandle {
 
     /// Interprets a sentence and waits until it is stored and in force.
     pub async fn feedback(&self, text: String, channel: Channel) -> FeedbackResult {
-        self.feedback_bucket.lock().unwrap_or_else(|e| e.into_inner()).take()?;
+        self.guards.feedback.lock().unwrap_or_else(|e| e.into_inner()).take()?;
         let (reply, wait) = oneshot::channel();
         self.send(Control::Feedback { text, channel, reply: Some(reply) })?;
         wait.await.map_err(|_| self.ended())?
@@ -133,7 +135,7 @@ impl EpisodeHandle {
 
     /// Queues a sentence whose answer goes to the attached WebSocket as a `guidance` frame.
     pub fn feedback_nowait(&self, text: String) -> Result<(), EpisodeError> {
-        self.feedback_bucket.lock().unwrap_or_else(|e| e.into_inner()).take()?;
+        self.guards.feedback.lock().unwrap_or_else(|e| e.into_inner()).take()?;
         self.send(Control::Feedback { text, channel: Channel::Ws, reply: None })
     }
 
@@ -178,11 +180,12 @@ impl EpisodeHandle {
         wait.await.map_err(|_| self.ended())
     }
 
-    /// Stops the actor after the feedback in flight, gives its lease up, and waits for it to end;
-    /// `moved` when the episode goes on on another replica (its robot is told to reconnect).
-    pub(super) async fn stop(&self, moved: bool) {
+    /// Stops the actor after the feedback in flight, stores its protections and gives its lease
+    /// up, and waits for it to end.
+    pub(super) async fn stop(&self, why: StopReason) {
+        self.stopping.store(why as u8 + 1, std::sync::atomic::Ordering::Relaxed);
         let (reply, wait) = oneshot::channel();
-        if self.ctrl.send(Control::Stop { reply, moved }).await.is_ok() {
+        if self.ctrl.send(Control::Stop { reply, why }).await.is_ok() {
             let _ = wait.await;
         }
         let task = self.task.lock().unwrap_or_else(|e| e.into_inner()).take();
@@ -200,8 +203,15 @@ impl EpisodeHandle {
         })
     }
 
+    /// What a call that found the actor gone is told.
     fn ended(&self) -> EpisodeError {
-        EpisodeError::Ended(self.meta.id.to_string())
+        let id = self.meta.id.to_string();
+        match self.stopping.load(std::sync::atomic::Ordering::Relaxed) {
+            n if n == StopReason::Moved as u8 + 1 || n == StopReason::Shutdown as u8 + 1 => {
+                EpisodeError::Moving(id)
+            }
+            _ => EpisodeError::Ended(id),
+        }
     }
 }
 
@@ -219,7 +229,9 @@ pub(super) struct ActorInit {
     pub next_seq: u64,
     pub outbox_capacity: usize,
     pub feedback_queue: usize,
-    pub feedback_rate: super::Rate,
+    /// Where the previous actor left the episode's guards and counters (fresh for a new episode).
+    pub guards: Guards,
+    pub counters: super::Counters,
 }
 
 /// The token bucket behind `Rate` (the feedback rate, the registry's per-client creation rate, a
@@ -239,6 +251,20 @@ impl Bucket {
     pub(super) fn is_full(&self) -> bool {
         let per_s = f64::from(self.rate.per_minute) / 60.0;
         self.tokens + self.at.elapsed().as_secs_f64() * per_s >= f64::from(self.rate.burst.max(1))
+    }
+
+    /// Tokens held now.
+    pub(super) fn level(&self) -> f64 {
+        let per_s = f64::from(self.rate.per_minute) / 60.0;
+        (self.tokens + self.at.elapsed().as_secs_f64() * per_s).min(f64::from(self.rate.burst.max(1)))
+    }
+
+    /// A bucket that held `tokens` `elapsed_s` ago, refilled since.
+    pub(super) fn resume(rate: super::Rate, tokens: f64, elapsed_s: f64) -> Self {
+        let per_s = f64::from(rate.per_minute) / 60.0;
+        let full = f64::from(rate.burst.max(1));
+        let tokens = if tokens.is_finite() { tokens.max(0.0) } else { full };
+        Self { rate, tokens: (tokens + elapsed_s * per_s).min(full), at: Instant::now() }
     }
 
     /// Takes one token, or says how long until one is there.
@@ -262,7 +288,8 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
     // misbehaving client queue unbounded work.
     let (ctrl_tx, ctrl_rx) = mpsc::channel(32);
     let slot = Arc::new(ObservationSlot::default());
-    let counters = Arc::new(Counters::default());
+    let counters = Arc::new(init.counters);
+    let guards = Arc::new(init.guards);
     let (viewers, subscribe) = Broadcaster::new();
     let handle = Arc::new(EpisodeHandle {
         meta: init.meta.clone(),
@@ -270,8 +297,8 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
         ctrl: ctrl_tx,
         slot: slot.clone(),
         task: std::sync::Mutex::new(None),
-        last_t: std::sync::Mutex::new(f64::NEG_INFINITY),
-        feedback_bucket: std::sync::Mutex::new(Bucket::new(init.feedback_rate)),
+        guards: guards.clone(),
+        stopping: std::sync::atomic::AtomicU8::new(0),
         last_used_ms: std::sync::atomic::AtomicI64::new(now_ms()),
         sockets: std::sync::atomic::AtomicUsize::new(0),
         viewers: subscribe,
@@ -289,6 +316,7 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
         feedback_limit: init.feedback_queue,
         meta: init.meta,
         counters,
+        guards,
         slot,
         outbox: None,
         next_conn: 0,
@@ -323,6 +351,7 @@ struct Actor {
     steps: StepTrail,
     replica: Arc<str>,
     counters: Arc<Counters>,
+    guards: Arc<Guards>,
     slot: Arc<ObservationSlot>,
     next_seq: u64,
     /// Step numbers below this are reserved in the database (`Store::reserve_seqs`).
@@ -351,7 +380,7 @@ impl Actor {
                 biased;
                 msg = ctrl.recv() => match msg {
                     None => break None,
-                    Some(Control::Stop { reply, moved }) => break Some((reply, moved)),
+                    Some(Control::Stop { reply, why }) => break Some((reply, why)),
                     Some(msg) => self.handle(msg),
                 },
                 done = async { in_flight.as_mut().expect("guarded").await }, if in_flight.is_some() => {
@@ -369,21 +398,33 @@ impl Actor {
         if let Some(task) = in_flight {
             self.finish(task.await);
         }
+        // Sentences not yet started: sent again, they reach the next actor (or learn the end).
+        let why = stop_reply.as_ref().map_or(StopReason::Ended, |(_, why)| *why);
         for w in self.waiting.drain(..) {
             if let Some(reply) = w.reply {
-                let _ = reply.send(Err(EpisodeError::Ended(self.meta.id.to_string())));
+                let id = self.meta.id.to_string();
+                let _ = reply.send(Err(match why {
+                    StopReason::Ended => EpisodeError::Ended(id),
+                    StopReason::Moved | StopReason::Shutdown => EpisodeError::Moving(id),
+                }));
             }
         }
-        // Everything issued is in the writer's hands now; the next numbers start right after, on
-        // whichever replica takes the episode next (a no-op if one already has).
-        match self.store.release_seqs(&self.meta.id, self.next_seq, &self.replica).await {
+        // Everything issued is in the writer's hands now; the next numbers start right after, and
+        // the next actor from these protections, on whichever replica takes the episode next (a
+        // no-op if one already has).
+        let protections = serde_json::to_string(&self.guards.save(&self.counters)).ok();
+        match self
+            .store
+            .release_seqs(&self.meta.id, self.next_seq, &self.replica, protections.as_deref())
+            .await
+        {
             Ok(true) => {}
             Ok(false) => tracing::info!(episode = %self.meta.id, "another replica holds the episode now"),
             Err(e) => {
                 tracing::warn!(episode = %self.meta.id, error = %e, "could not record the last step number")
             }
         }
-        if stop_reply.as_ref().is_some_and(|(_, moved)| *moved) {
+        if why == StopReason::Moved {
             // Read by the viewers once the broadcast closes, when this actor is gone.
             self.counters.moved.store(true, std::sync::atomic::Ordering::Relaxed);
             if let Some((_, tx)) = self.outbox.take() {

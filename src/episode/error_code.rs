@@ -191,6 +191,7 @@ mod tests {
             EpisodeError::RateLimited { retry_after_s: 1.0 },
             EpisodeError::ClientLimit("c".into()),
             EpisodeError::Forbidden,
+            EpisodeError::Moving("m".into()),
             EpisodeError::TimeWentBack { t: 0.0, last: 1.0 },
             EpisodeError::Elsewhere { id: "e".into(), url: None },
         ];

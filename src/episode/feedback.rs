@@ -102,6 +102,8 @@ mod tests {
             landmarks: &landmarks,
             created_at_ms: 0,
             lease_owner: "r1",
+            client_addr: None,
+            watch_token_sha256: "w",
         };
         store.create_episode(&ep, &g).await.unwrap();
         let history = [g.clone()];

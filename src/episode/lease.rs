@@ -22,11 +22,26 @@ use crate::metric_names;
 /// How often a replica waiting for another's lease asks again.
 const POLL: Duration = Duration::from_millis(100);
 
-/// How this replica asks another, at `url`, to stop episode `id` and give its lease up, for a
-/// caller holding `token`; whether it did. Provided by the server assembly (over the API).
+/// How this replica (`from`) asks another, at `url`, to stop episode `id` and give its lease up;
+/// whether it did. Provided by the server assembly (over the API).
 #[async_trait::async_trait]
 pub trait Handover: Send + Sync + std::fmt::Debug {
-    async fn ask(&self, url: &str, id: &str, token: &str) -> bool;
+    async fn ask(&self, url: &str, id: &str, from: &Credentials) -> bool;
+}
+
+/// What a replica presents when it asks another: its id and its secret, whose digest its replica
+/// row holds (`Store::replica_secret`), so only a live replica of the same database can make
+/// another release an episode.
+#[derive(Clone)]
+pub struct Credentials {
+    pub replica: String,
+    pub secret: String,
+}
+
+impl std::fmt::Debug for Credentials {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Credentials").field("replica", &self.replica).finish_non_exhaustive()
+    }
 }
 
 /// This process as a replica.
@@ -40,11 +55,14 @@ pub struct Replica {
     pub lease: Duration,
     /// How handover requests reach other replicas.
     handover: Arc<dyn Handover>,
+    /// Fresh per process start; only its digest is stored.
+    secret: String,
 }
 
 impl Replica {
     pub fn new(url: Option<String>, lease: Duration, handover: Arc<dyn Handover>) -> Replica {
-        Replica { id: uuid::Uuid::new_v4().to_string(), url, lease, handover }
+        let secret = rand::random::<[u8; 32]>().iter().map(|b| format!("{b:02x}")).collect();
+        Replica { id: uuid::Uuid::new_v4().to_string(), url, lease, handover, secret }
     }
 
     /// How often the heartbeat renews: four renewals per lease, so one slow write costs nothing.
@@ -55,24 +73,30 @@ impl Replica {
     /// Renews this replica's row for another `lease`.
     pub async fn heartbeat(&self, store: &Store) -> Result<(), EpisodeError> {
         let expires = now_ms() + self.lease.as_millis() as i64;
-        Ok(store.renew_replica(&self.id, self.url.as_deref(), expires).await?)
+        let secret = super::token_digest(&self.secret);
+        Ok(store.renew_replica(&self.id, self.url.as_deref(), expires, Some(&secret)).await?)
     }
 
-    /// Takes the lease of active episode `id` for this replica, for a caller holding `token`. Free,
-    /// this replica's own, or its owner's row expired: at once. Held by another live replica: asks
-    /// it, with the caller's token, to hand the episode over (`Handover`: the episode runs where its
+    /// What this replica presents when it asks another to release an episode.
+    pub fn credentials(&self) -> Credentials {
+        Credentials { replica: self.id.clone(), secret: self.secret.clone() }
+    }
+
+    /// Takes the lease of active episode `id` for this replica (the caller was checked against the
+    /// episode). Free, this replica's own, or its owner's row expired: at once. Held by another live
+    /// replica: asks it, with this replica's credentials, to hand the episode over (`Handover`: the episode runs where its
     /// calls arrive, as a load balancer hashing the id sends them).
     /// Otherwise waits while that owner might be dead (its row not yet expired and not renewed
     /// since), asking every `POLL`; an owner that renews meanwhile is alive, and the answer is
     /// `Elsewhere` with its address. Waits at most one `lease` and a poll.
-    pub async fn take(&self, store: &Store, id: &str, token: &str) -> Result<(), EpisodeError> {
+    pub async fn take(&self, store: &Store, id: &str) -> Result<(), EpisodeError> {
         if store.acquire_lease(id, &self.id, now_ms()).await? {
             return Ok(());
         }
         // A handover frees the lease before it is answered: the loop's first try then takes it.
         if let Some(holder) = store.lease_holder(id).await?
             && let Some(url) = &holder.url
-            && self.handover.ask(url, id, token).await
+            && self.handover.ask(url, id, &self.credentials()).await
         {
             metrics::counter!(metric_names::EPISODES_HANDED_OVER).increment(1);
         }

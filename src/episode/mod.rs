@@ -12,6 +12,7 @@ mod actor;
 mod error_code;
 mod feedback;
 mod lease;
+mod protections;
 mod registry;
 mod slot;
 mod watch;
@@ -40,9 +41,44 @@ pub struct Rate {
 }
 pub use actor::{Attachment, Bucket, EpisodeHandle};
 pub use error_code::{ErrorCode, INTERNAL_MESSAGE};
-pub use lease::{Handover, Replica};
-pub use registry::{ClientLimits, Created, Lookup, Registry, RegistryConfig, token_digest};
+pub use lease::{Credentials, Handover, Replica};
+pub use registry::{Access, ClientLimits, Created, Keys, Lookup, Registry, RegistryConfig, token_digest};
 pub use watch::{Next, WATCH_BUFFER, Watched, WatchedFeedback, WatchedStep, Watcher};
+
+/// Landmarks as a JSON object whose names are each given once: a name given twice is refused
+/// (`invalid`) rather than one of its places silently kept.
+fn unique_landmarks<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<Option<BTreeMap<String, Point>>, D::Error> {
+    struct Unique;
+    impl<'de> serde::de::Visitor<'de> for Unique {
+        type Value = Option<BTreeMap<String, Point>>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("an object of landmark names and points")
+        }
+        fn visit_none<E>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+        fn visit_unit<E>(self) -> Result<Self::Value, E> {
+            Ok(None)
+        }
+        fn visit_some<D: serde::Deserializer<'de>>(self, d: D) -> Result<Self::Value, D::Error> {
+            d.deserialize_map(self)
+        }
+        fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+            let mut out = BTreeMap::new();
+            while let Some((name, point)) = map.next_entry::<String, Point>()? {
+                if out.contains_key(&name) {
+                    let shown = crate::guidance::escape_hidden(&name);
+                    return Err(serde::de::Error::custom(format!("landmark \"{shown}\" is given twice")));
+                }
+                out.insert(name, point);
+            }
+            Ok(Some(out))
+        }
+    }
+    d.deserialize_option(Unique)
+}
 
 /// What `POST /v1/episodes` asks for.
 #[derive(Debug, Clone, Deserialize, utoipa::ToSchema)]
@@ -54,14 +90,15 @@ pub struct CreateEpisode {
     pub goal: Option<Point>,
     /// Tracking id of the user among the observed humans.
     #[serde(default)]
+    #[schema(value_type = Option<u64>, maximum = 4294967295_u64)]
     pub user_id: Option<u32>,
     /// The user's opening sentence, parsed like feedback ("follow me, and keep 1 m from people").
     #[serde(default)]
     pub request: Option<String>,
     #[serde(default)]
     pub preferences: Option<Preferences>,
-    /// Named places the user may refer to ("the door"), world frame, metres.
-    #[serde(default)]
+    /// Named places the user may refer to ("the door"), world frame, metres; each name once.
+    #[serde(default, deserialize_with = "unique_landmarks")]
     pub landmarks: Option<BTreeMap<String, Point>>,
     /// Navigation method: one of `Method::NAMES`; unset, the server's `default_method` (`salm` when
     /// its model loaded, else `orca-social`).
@@ -170,7 +207,8 @@ pub struct FeedbackReply {
     pub clamped: Vec<Clamp>,
 }
 
-/// Counters since the episode's actor started (a restart begins them again).
+/// Counters since the episode was created (carried from one actor to the next, except after a
+/// crash; `protections`).
 #[derive(Debug, Default)]
 pub struct Counters {
     pub observations: AtomicU64,
@@ -185,7 +223,7 @@ pub struct Counters {
     pub moved: std::sync::atomic::AtomicBool,
 }
 
-#[derive(Debug, Clone, Default, PartialEq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct CountersView {
     pub observations: u64,
     pub commands: u64,
@@ -211,6 +249,23 @@ impl Counters {
             feedback: get(&self.feedback),
             watch_skipped: get(&self.watch_skipped),
         }
+    }
+
+    /// Counters going on from `view` (a revived episode's).
+    pub fn from_view(view: &CountersView) -> Counters {
+        let c = Counters::default();
+        for (counter, n) in [
+            (&c.observations, view.observations),
+            (&c.commands, view.commands),
+            (&c.dropped_observations, view.dropped_observations),
+            (&c.dropped_commands, view.dropped_commands),
+            (&c.rejected_frames, view.rejected_frames),
+            (&c.feedback, view.feedback),
+            (&c.watch_skipped, view.watch_skipped),
+        ] {
+            counter.store(n, Ordering::Relaxed);
+        }
+        c
     }
 
     pub fn bump(c: &AtomicU64) {
@@ -261,11 +316,18 @@ pub enum EpisodeError {
     Sentence(#[from] SentenceError),
     #[error("{0}")]
     Busy(String),
+    /// The actor running the episode is stopping (it moves to another replica, or the server
+    /// restarts): the same call sent again reaches the episode's next actor.
+    #[error("episode `{0}` is moving to another replica or restarting; send the call again")]
+    Moving(String),
     #[error("too many requests: try again in {retry_after_s:.1} s")]
     RateLimited { retry_after_s: f64 },
     #[error("{0}")]
     ClientLimit(String),
-    #[error("this token does not open the episode")]
+    /// The episode's watch token on a call that steers it.
+    #[error(
+        "this is the episode's watch token: it reads the episode (its state, memory and watch stream) but does not steer it"
+    )]
     Forbidden,
     #[error(
         "observation time t = {t} s is before the last one accepted ({last} s): a robot's clock only goes forward; start a new episode for a new clock"
@@ -290,7 +352,7 @@ impl EpisodeError {
             EpisodeError::UnknownMethod(_) => ErrorCode::UnknownMethod,
             EpisodeError::UnknownLlm { .. } => ErrorCode::UnknownLlm,
             EpisodeError::Sentence(e) => e.into(),
-            EpisodeError::Busy(_) => ErrorCode::Busy,
+            EpisodeError::Busy(_) | EpisodeError::Moving(_) => ErrorCode::Busy,
             EpisodeError::RateLimited { .. } | EpisodeError::ClientLimit(_) => ErrorCode::RateLimited,
             EpisodeError::Forbidden => ErrorCode::Forbidden,
             EpisodeError::TimeWentBack { .. } => ErrorCode::TimeWentBack,

@@ -13,9 +13,10 @@ use crowdsim::{Guidance, Point};
 use sha2::{Digest, Sha256};
 use tokio::task::JoinHandle;
 
-use super::actor::{ActorInit, Bucket, EpisodeMeta, spawn};
+use super::actor::{ActorInit, Bucket, EpisodeMeta, StopReason, spawn};
 use super::feedback::{Sentence, interpret};
 use super::lease::Replica;
+use super::protections::Guards;
 use super::{CreateEpisode, EpisodeError, EpisodeHandle, EpisodeView, MemoryCursor, MemoryPage, Watcher};
 use crate::control::{Method, Mode, Navigator};
 use crate::guidance::GuidanceParser;
@@ -65,12 +66,41 @@ pub enum Lookup {
     Ended(EpisodeRow),
 }
 
-impl Lookup {
-    pub fn token_sha256(&self) -> &str {
+/// What a caller's token opens of one episode. A token that opens nothing is told the episode does
+/// not exist (404), as for an unknown id, so a guessed id learns nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Access {
+    Granted,
+    /// The episode's watch token, on a call that steers it (403).
+    ReadOnly,
+    Denied,
+}
+
+impl Access {
+    fn check(self, id: &str) -> Result<(), EpisodeError> {
         match self {
-            Lookup::Active(h) => &h.meta.token_sha256,
-            Lookup::Ended(row) => &row.token_sha256,
+            Access::Granted => Ok(()),
+            Access::ReadOnly => Err(EpisodeError::Forbidden),
+            Access::Denied => Err(EpisodeError::NotFound(id.to_string())),
         }
+    }
+}
+
+/// What opens an episode, as digests: its control token, and its read-only watch token (none for
+/// an episode stored before there were watch tokens).
+#[derive(Debug, Clone, Copy)]
+pub struct Keys<'a> {
+    pub token_sha256: &'a str,
+    pub watch_token_sha256: Option<&'a str>,
+}
+
+impl<'a> Keys<'a> {
+    fn of_meta(m: &'a EpisodeMeta) -> Keys<'a> {
+        Keys { token_sha256: &m.token_sha256, watch_token_sha256: m.watch_token_sha256.as_deref() }
+    }
+
+    fn of_row(r: &'a EpisodeRow) -> Keys<'a> {
+        Keys { token_sha256: &r.token_sha256, watch_token_sha256: r.watch_token_sha256.as_deref() }
     }
 }
 
@@ -79,6 +109,8 @@ impl Lookup {
 pub struct Created {
     pub id: String,
     pub token: String,
+    /// Opens the episode's read-only views (its watch stream, memory and state), nothing else.
+    pub watch_token: String,
     pub guidance: Guidance,
     pub method: Method,
     pub mode: Mode,
@@ -89,6 +121,10 @@ pub struct Created {
 
 pub struct Registry {
     episodes: RwLock<HashMap<String, Arc<EpisodeHandle>>>,
+    /// Episodes whose actor is stopping here, until it has stopped, stored its protections and
+    /// given its lease up: a call that finds one waits for that, then looks again, so an episode
+    /// never runs twice and the next actor starts from everything the last one stored.
+    settling: Arc<std::sync::Mutex<HashMap<String, tokio::sync::watch::Receiver<bool>>>>,
     stopping: std::sync::Mutex<Vec<JoinHandle<()>>>,
     store: Store,
     writer: StepWriter,
@@ -113,6 +149,7 @@ impl Registry {
     ) -> Registry {
         Registry {
             episodes: RwLock::new(HashMap::new()),
+            settling: Arc::default(),
             stopping: std::sync::Mutex::new(Vec::new()),
             store,
             writer,
@@ -152,6 +189,11 @@ impl Registry {
     /// The latest `limit` episodes, newest first, live or ended.
     pub async fn episodes(&self, limit: u32) -> Result<Vec<EpisodeRow>, EpisodeError> {
         Ok(self.store.episodes(limit).await?)
+    }
+
+    /// The secret digest of live replica `replica` of this database (`Replica::credentials`).
+    pub async fn replica_secret(&self, replica: &str) -> Result<Option<String>, EpisodeError> {
+        Ok(self.store.replica_secret(replica, now_ms()).await?)
     }
 
     /// Whether storage answers (readiness).
@@ -203,8 +245,10 @@ impl Registry {
         .map_err(invalid_guidance)?;
 
         let id = uuid::Uuid::new_v4().to_string();
-        let token: String = rand::random::<[u8; 32]>().iter().map(|b| format!("{b:02x}")).collect();
+        let token = new_token();
         let token_sha256 = token_digest(&token);
+        let watch_token = new_token();
+        let watch_token_sha256 = token_digest(&watch_token);
         let created_at_ms = now_ms();
         self.store
             .create_episode(
@@ -218,6 +262,8 @@ impl Registry {
                     landmarks: &landmarks,
                     created_at_ms,
                     lease_owner: &self.cfg.replica.id,
+                    client_addr: client,
+                    watch_token_sha256: &watch_token_sha256,
                 },
                 &guidance,
             )
@@ -243,6 +289,7 @@ impl Registry {
         let meta = EpisodeMeta {
             id: Arc::from(id.as_str()),
             token_sha256,
+            watch_token_sha256: Some(watch_token_sha256),
             task: req.task,
             method,
             mode,
@@ -251,53 +298,49 @@ impl Registry {
             created_at_ms,
             client,
         };
-        let handle = spawn(self.actor_init(meta, history, navigator, parser, 0));
+        let fresh = (Guards::new(self.cfg.feedback_rate), super::Counters::default());
+        let handle = spawn(self.actor_init(meta, history, navigator, parser, 0, fresh));
         self.write().insert(id.clone(), handle);
         metrics::gauge!(metric_names::EPISODES_ACTIVE).set(self.active_count() as f64);
         tracing::info!(episode = %id, method = %method, mode = mode.as_str(), "episode created");
-        Ok(Created { id, token, guidance: current, method, mode, llm, understood })
+        Ok(Created { id, token, watch_token, guidance: current, method, mode, llm, understood })
     }
 
     /// The running episode `id`, reviving it from memory if the server restarted since.
     /// Whether `may` accepts episode `id`'s token digest, without reviving it (for reads of its
     /// memory).
-    pub async fn check_access(&self, id: &str, may: impl Fn(&str) -> bool) -> Result<(), EpisodeError> {
-        let active = self.read().get(id).map(|h| h.meta.token_sha256.clone());
-        let digest = match active {
-            Some(d) => d,
+    pub async fn check_access(&self, id: &str, may: impl Fn(Keys) -> Access) -> Result<(), EpisodeError> {
+        let active = self.read().get(id).map(|h| may(Keys::of_meta(&h.meta)));
+        let access = match active {
+            Some(access) => access,
             None => {
-                self.store
-                    .episode(id)
-                    .await?
-                    .ok_or_else(|| EpisodeError::NotFound(id.to_string()))?
-                    .token_sha256
+                let row =
+                    self.store.episode(id).await?.ok_or_else(|| EpisodeError::NotFound(id.to_string()))?;
+                may(Keys::of_row(&row))
             }
         };
-        if may(&digest) { Ok(()) } else { Err(EpisodeError::Forbidden) }
+        access.check(id)
     }
 
     /// The episode `id`, when `may` accepts its token digest (the caller's authorisation). An
     /// active episode that is not in memory (after a restart) is revived, but only for a caller
     /// who may use it and only within `max_active` like a new one.
-    /// `token` is the caller's, for asking another replica to hand the episode over.
-    pub async fn lookup(
-        &self,
-        id: &str,
-        may: impl Fn(&str) -> bool,
-        token: &str,
-    ) -> Result<Lookup, EpisodeError> {
-        let active = self.read().get(id).cloned();
-        if let Some(h) = active {
-            if !may(&h.meta.token_sha256) {
-                return Err(EpisodeError::Forbidden);
+    pub async fn lookup(&self, id: &str, may: impl Fn(Keys) -> Access) -> Result<Lookup, EpisodeError> {
+        loop {
+            let active = self.read().get(id).cloned();
+            if let Some(h) = active {
+                may(Keys::of_meta(&h.meta)).check(id)?;
+                h.touch();
+                return Ok(Lookup::Active(h));
             }
-            h.touch();
-            return Ok(Lookup::Active(h));
+            // Stopping here: once it has, it may be running again (another call revived it), or
+            // it is revived below from what it stored.
+            if !self.settled(id).await {
+                break;
+            }
         }
         let row = self.store.episode(id).await?.ok_or_else(|| EpisodeError::NotFound(id.to_string()))?;
-        if !may(&row.token_sha256) {
-            return Err(EpisodeError::Forbidden);
-        }
+        may(Keys::of_row(&row)).check(id)?;
         if row.status == EpisodeStatus::Ended {
             return Ok(Lookup::Ended(row));
         }
@@ -309,7 +352,7 @@ impl Registry {
         }
         // Everything below is read once the lease is this replica's: the previous owner has
         // stopped (or died), so what it stored is all there is.
-        match self.cfg.replica.take(&self.store, id, token).await {
+        match self.cfg.replica.take(&self.store, id).await {
             Ok(()) => {}
             // Ended while this replica waited for its lease.
             Err(EpisodeError::Ended(_)) => {
@@ -328,21 +371,27 @@ impl Registry {
         // reserved before a crash.
         let stored = self.store.last_seq(id).await?.map_or(0, |s| s + 1);
         let next_seq = stored.max(self.store.seq_reserved(id).await?);
+        let protections = Guards::resume(
+            self.cfg.feedback_rate,
+            row.protections.as_deref(),
+            self.store.last_step_t(id).await?,
+        );
         let navigator = navigator::build(row.method, &self.navigator_config(row.mode, &row.llm))
             .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let parser = self.parser(&row.llm)?;
         let meta = EpisodeMeta {
             id: Arc::from(row.id.as_str()),
             token_sha256: row.token_sha256,
+            watch_token_sha256: row.watch_token_sha256,
             task: row.task,
             method: row.method,
             mode: row.mode,
             llm: row.llm,
             landmarks: Arc::new(row.landmarks),
             created_at_ms: row.created_at_ms,
-            client: None,
+            client: row.client_addr,
         };
-        let init = self.actor_init(meta, history, navigator, parser, next_seq);
+        let init = self.actor_init(meta, history, navigator, parser, next_seq, protections);
         let handle = {
             let mut map = self.write();
             // Another request may have revived it while this one read the database.
@@ -429,10 +478,13 @@ impl Registry {
         if !self.store.end_episode(&id, now_ms()).await? {
             return Err(EpisodeError::Ended(id));
         }
-        self.write().remove(&id);
-        metrics::gauge!(metric_names::EPISODES_ACTIVE).set(self.active_count() as f64);
-        let stopping = tokio::spawn(async move { handle.stop(false).await });
-        self.stopping.lock().unwrap_or_else(|e| e.into_inner()).push(stopping);
+        if let Some(stopping) = self.begin_stop(&id, StopReason::Ended) {
+            self.stopping.lock().unwrap_or_else(|e| e.into_inner()).push(stopping);
+        } else {
+            // Released or taken over meanwhile: the actor that runs it elsewhere learns the end
+            // at its next lease check.
+            drop(handle);
+        }
         tracing::info!(episode = %id, "episode ended");
         let row = self.store.episode(&id).await?.ok_or_else(|| EpisodeError::NotFound(id.clone()))?;
         self.view(&Lookup::Ended(row)).await
@@ -482,26 +534,62 @@ impl Registry {
     }
 
     /// Stops episode `id` here and gives its lease up, for another replica that got a call for it
-    /// (a robot connected here is told to reconnect). Returns whether it was running here.
-    pub async fn release(&self, id: &str, may: impl Fn(&str) -> bool) -> Result<bool, EpisodeError> {
-        let running = self.read().get(id).cloned();
-        let Some(handle) = running else {
-            self.check_access(id, may).await?;
-            return Ok(false);
-        };
-        if !may(&handle.meta.token_sha256) {
-            return Err(EpisodeError::Forbidden);
-        }
-        let removed = self.write().remove(id);
-        metrics::gauge!(metric_names::EPISODES_ACTIVE).set(self.active_count() as f64);
-        match removed {
-            Some(handle) => {
-                handle.stop(true).await;
+    /// (a robot connected here is told to reconnect); answered once the actor has stopped, stored
+    /// its protections and freed the lease. Returns whether it was running here. The caller is a
+    /// replica (or the admin), checked by the API.
+    pub async fn release(&self, id: &str) -> Result<bool, EpisodeError> {
+        match self.begin_stop(id, StopReason::Moved) {
+            Some(stopping) => {
+                let _ = stopping.await;
                 tracing::info!(episode = %id, "episode handed over to another replica");
                 Ok(true)
             }
-            // Ended or handed over meanwhile by another call.
-            None => Ok(false),
+            None => {
+                // Stopping already (ended, or released by another call): answered once it has.
+                self.settled(id).await;
+                self.store.episode(id).await?.ok_or_else(|| EpisodeError::NotFound(id.to_string()))?;
+                Ok(false)
+            }
+        }
+    }
+
+    /// Takes episode `id` out of the running ones and stops its actor (`why`) in a task, which it
+    /// returns; until the actor has stopped, calls for the episode wait (`settled`). `None` when it
+    /// is not running here.
+    fn begin_stop(&self, id: &str, why: StopReason) -> Option<JoinHandle<()>> {
+        let (done, settled) = tokio::sync::watch::channel(false);
+        let handle = {
+            let mut running = self.write();
+            let handle = running.remove(id)?;
+            // Before the running map is unlocked: a lookup that misses the episode there finds it
+            // here.
+            self.settling.lock().unwrap_or_else(|e| e.into_inner()).insert(id.to_string(), settled.clone());
+            handle
+        };
+        metrics::gauge!(metric_names::EPISODES_ACTIVE).set(self.active_count() as f64);
+        let settling = self.settling.clone();
+        let id = id.to_string();
+        Some(tokio::spawn(async move {
+            handle.stop(why).await;
+            let mut map = settling.lock().unwrap_or_else(|e| e.into_inner());
+            if map.get(&id).is_some_and(|rx| rx.same_channel(&settled)) {
+                map.remove(&id);
+            }
+            drop(map);
+            let _ = done.send(true);
+        }))
+    }
+
+    /// Waits while episode `id`'s actor here is stopping; returns whether it was.
+    async fn settled(&self, id: &str) -> bool {
+        let settling = self.settling.lock().unwrap_or_else(|e| e.into_inner()).get(id).cloned();
+        match settling {
+            Some(mut rx) => {
+                // An error means the stopping task is gone (runtime shutdown): nothing to wait for.
+                let _ = rx.wait_for(|done| *done).await;
+                true
+            }
+            None => false,
         }
     }
 
@@ -549,19 +637,15 @@ impl Registry {
                     continue;
                 }
             }
-            if let Some(handle) = self.write().remove(&id) {
-                taken.push(handle);
+            if let Some(stopping) = self.begin_stop(&id, StopReason::Moved) {
+                tracing::warn!(episode = %id, "another replica took the episode over; stopping it here");
+                metrics::counter!(metric_names::EPISODES_MOVED).increment(1);
+                taken.push(stopping);
             }
         }
-        for handle in &taken {
-            tracing::warn!(episode = %handle.meta.id, "another replica took the episode over; stopping it here");
-            metrics::counter!(metric_names::EPISODES_MOVED).increment(1);
-            let handle = handle.clone();
-            let stopping = tokio::spawn(async move { handle.stop(true).await });
-            self.stopping.lock().unwrap_or_else(|e| e.into_inner()).push(stopping);
-        }
-        metrics::gauge!(metric_names::EPISODES_ACTIVE).set(self.active_count() as f64);
-        taken.len()
+        let n = taken.len();
+        self.stopping.lock().unwrap_or_else(|e| e.into_inner()).extend(taken);
+        n
     }
 
     /// Stops every actor (graceful shutdown). Episodes stay active in memory, so a restarted server
@@ -569,7 +653,7 @@ impl Registry {
     pub async fn shutdown(&self) {
         let handles: Vec<_> = self.write().drain().map(|(_, h)| h).collect();
         for h in &handles {
-            h.stop(false).await;
+            h.stop(StopReason::Shutdown).await;
         }
         let stopping: Vec<_> = self.stopping.lock().unwrap_or_else(|e| e.into_inner()).drain(..).collect();
         for task in stopping {
@@ -626,6 +710,7 @@ impl Registry {
         navigator: Box<dyn Navigator>,
         parser: Arc<dyn GuidanceParser>,
         next_seq: u64,
+        (guards, counters): (Guards, super::Counters),
     ) -> ActorInit {
         ActorInit {
             meta,
@@ -638,7 +723,8 @@ impl Registry {
             next_seq,
             outbox_capacity: self.cfg.outbox_capacity,
             feedback_queue: self.cfg.feedback_queue,
-            feedback_rate: self.cfg.feedback_rate,
+            guards,
+            counters,
         }
     }
 
@@ -649,6 +735,11 @@ impl Registry {
     fn write(&self) -> std::sync::RwLockWriteGuard<'_, HashMap<String, Arc<EpisodeHandle>>> {
         self.episodes.write().unwrap_or_else(|e| e.into_inner())
     }
+}
+
+/// A fresh bearer token: 32 random bytes as hex.
+fn new_token() -> String {
+    rand::random::<[u8; 32]>().iter().map(|b| format!("{b:02x}")).collect()
 }
 
 fn invalid_guidance(e: GuidanceError) -> EpisodeError {

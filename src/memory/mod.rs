@@ -95,6 +95,10 @@ pub struct NewEpisode<'a> {
     pub created_at_ms: i64,
     /// The replica that runs it, holding its lease from the start.
     pub lease_owner: &'a str,
+    /// The address that created it, when known.
+    pub client_addr: Option<std::net::IpAddr>,
+    /// SHA-256 (hex) of its read-only watch token.
+    pub watch_token_sha256: &'a str,
 }
 
 /// Creates an empty database file readable and writable by its owner only (0600), unless it exists:
@@ -196,8 +200,8 @@ impl Store {
             let mut tx = pool.begin().await?;
             sqlx::query(
                 "INSERT INTO episodes (id, token_sha256, task, method, mode, llm, landmarks, status, created_at_ms,
-                                       lease_owner)
-                 VALUES ($1, $2, $3, $4, $5, $6, $7, 'active', $8, $9)",
+                                       lease_owner, client_addr, watch_token_sha256)
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, 'active', $8, $9, $10, $11)",
             )
             .bind(ep.id)
             .bind(ep.token_sha256)
@@ -208,6 +212,8 @@ impl Store {
             .bind(&landmarks)
             .bind(ep.created_at_ms)
             .bind(ep.lease_owner)
+            .bind(ep.client_addr.map(|a| a.to_string()))
+            .bind(ep.watch_token_sha256)
             .execute(&mut *tx)
             .await?;
             insert_guidance(ep.id, guidance, None, ep.created_at_ms).execute(&mut *tx).await?;
@@ -378,41 +384,67 @@ impl Store {
         Ok(())
     }
 
-    /// At a clean stop of replica `owner`: exactly the numbers below `next` were issued, and the
-    /// episode's lease is given up, so any replica may take it over at once. Does nothing (returns
-    /// false) when `owner` no longer holds the lease: the replica that took the episode over may
-    /// have issued numbers past `next` already.
-    pub async fn release_seqs(&self, id: &str, next: u64, owner: &str) -> Result<bool, MemoryError> {
+    /// At a clean stop of replica `owner`: exactly the numbers below `next` were issued, the
+    /// episode's `protections` (JSON, when given) are what its next actor starts from, and its
+    /// lease is given up, so any replica may take it over at once. Does nothing (returns false)
+    /// when `owner` no longer holds the lease: the replica that took the episode over may have
+    /// issued numbers past `next` already.
+    pub async fn release_seqs(
+        &self,
+        id: &str,
+        next: u64,
+        owner: &str,
+        protections: Option<&str>,
+    ) -> Result<bool, MemoryError> {
         let done = on_pool!(self, pool => sqlx::query(
-            "UPDATE episodes SET seq_reserved = $1, lease_owner = NULL WHERE id = $2 AND lease_owner = $3",
+            "UPDATE episodes SET seq_reserved = $1, lease_owner = NULL, protections = COALESCE($4, protections)
+             WHERE id = $2 AND lease_owner = $3",
         )
         .bind(next as i64)
         .bind(id)
         .bind(owner)
+        .bind(protections)
         .execute(pool)
         .await?
         .rows_affected());
         Ok(done == 1)
     }
 
-    /// Replica `id` is alive until `expires_at_ms`; `url` is where it can be reached directly.
+    /// Replica `id` is alive until `expires_at_ms`; `url` is where it can be reached directly, and
+    /// `secret_sha256` (kept once given) the digest of the secret it asks other replicas with.
     pub async fn renew_replica(
         &self,
         id: &str,
         url: Option<&str>,
         expires_at_ms: i64,
+        secret_sha256: Option<&str>,
     ) -> Result<(), MemoryError> {
         on_pool!(self, pool => sqlx::query(
-            "INSERT INTO replicas (id, url, expires_at_ms) VALUES ($1, $2, $3)
-             ON CONFLICT (id) DO UPDATE SET url = excluded.url, expires_at_ms = excluded.expires_at_ms",
+            "INSERT INTO replicas (id, url, expires_at_ms, secret_sha256) VALUES ($1, $2, $3, $4)
+             ON CONFLICT (id) DO UPDATE SET url = excluded.url, expires_at_ms = excluded.expires_at_ms,
+                 secret_sha256 = COALESCE(excluded.secret_sha256, replicas.secret_sha256)",
         )
         .bind(id)
         .bind(url)
         .bind(expires_at_ms)
+        .bind(secret_sha256)
         .execute(pool)
         .await
         .map(drop)?);
         Ok(())
+    }
+
+    /// The secret digest of replica `id` while its row is alive at `now_ms`: how a release request
+    /// from another replica is told from a client's.
+    pub async fn replica_secret(&self, id: &str, now_ms: i64) -> Result<Option<String>, MemoryError> {
+        let secret: Option<Option<String>> = on_pool!(self, pool => sqlx::query_scalar(
+            "SELECT secret_sha256 FROM replicas WHERE id = $1 AND expires_at_ms > $2",
+        )
+        .bind(id)
+        .bind(now_ms)
+        .fetch_optional(pool)
+        .await?);
+        Ok(secret.flatten())
     }
 
     /// Replica `id` stopped cleanly; rows of replicas expired before `cutoff_ms` go with it.
@@ -465,6 +497,16 @@ impl Store {
         )
         .bind(owner)
         .fetch_all(pool)
+        .await?))
+    }
+
+    /// The time of an episode's last stored step (the observation it answered).
+    pub async fn last_step_t(&self, id: &str) -> Result<Option<f64>, MemoryError> {
+        Ok(on_pool!(self, pool => sqlx::query_scalar(
+            "SELECT t FROM steps WHERE episode_id = $1 ORDER BY seq DESC LIMIT 1",
+        )
+        .bind(id)
+        .fetch_optional(pool)
         .await?))
     }
 

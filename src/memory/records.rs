@@ -85,6 +85,15 @@ pub struct EpisodeRow {
     pub status: EpisodeStatus,
     pub created_at_ms: i64,
     pub ended_at_ms: Option<i64>,
+    /// The address that created it, when known.
+    #[serde(skip)]
+    pub client_addr: Option<std::net::IpAddr>,
+    /// SHA-256 (hex) of its read-only watch token (none for episodes created before there was one).
+    #[serde(skip)]
+    pub watch_token_sha256: Option<String>,
+    /// What its last actor left when it stopped (JSON), for the next one.
+    #[serde(skip)]
+    pub protections: Option<String>,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
@@ -171,6 +180,9 @@ row_struct! {
         status: String,
         created_at_ms: i64,
         ended_at_ms: Option<i64>,
+        client_addr: Option<String>,
+        watch_token_sha256: Option<String>,
+        protections: Option<String>,
     }
 }
 
@@ -265,6 +277,12 @@ impl TryFrom<RawEpisode> for EpisodeRow {
             llm: r.llm,
             created_at_ms: r.created_at_ms,
             ended_at_ms: r.ended_at_ms,
+            client_addr: r
+                .client_addr
+                .map(|a| a.parse().map_err(|e: std::net::AddrParseError| corrupt("episodes", e.to_string())))
+                .transpose()?,
+            watch_token_sha256: r.watch_token_sha256,
+            protections: r.protections,
         })
     }
 }
@@ -387,7 +405,14 @@ mod tests {
             status: "active".into(),
             created_at_ms: 0,
             ended_at_ms: None,
+            client_addr: Some("10.0.0.7".into()),
+            watch_token_sha256: None,
+            protections: None,
         };
+        assert_eq!(
+            EpisodeRow::try_from(episode("orca-social")).unwrap().client_addr,
+            "10.0.0.7".parse().ok()
+        );
         assert_eq!(EpisodeRow::try_from(episode("orca-social")).unwrap().method, Method::OrcaSocial);
         let err = EpisodeRow::try_from(episode("sarl")).unwrap_err();
         assert!(

@@ -150,6 +150,9 @@ impl NewEpisode {
 pub struct Created {
     pub id: String,
     pub token: String,
+    /// The read-only token, for links that watch (absent from servers before it existed).
+    #[serde(default)]
+    pub watch_token: Option<String>,
     pub guidance: Guidance,
     pub ws_url: String,
     pub method: String,

@@ -172,7 +172,8 @@ def test_the_generated_client_creates_steers_reads_and_ends_an_episode(client, s
     assert isinstance(late.parsed, ErrorBody) and late.parsed.error.code == "episode_ended"
     foreign = client.AuthenticatedClient(base_url=server, token="not-the-token", raise_on_unexpected_status=True)
     refused = get_episode.sync_detailed(episode.id, client=foreign)
-    assert refused.status_code == 403 and isinstance(refused.parsed, ErrorBody)
+    assert refused.status_code == 404 and isinstance(refused.parsed, ErrorBody)
+    assert refused.parsed.error.code == "not_found"
 
 
 def test_the_generated_frame_models_read_and_write_the_websocket(client, server):

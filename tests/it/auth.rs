@@ -1,5 +1,6 @@
 //! Tokens: an episode is read and steered only with its own token (or the admin token), by header
-//! or, for WebSockets, `?token=`.
+//! or, for WebSockets, `?token=`; its watch token only reads it. A token that opens nothing is told
+//! the episode does not exist, exactly as for an unknown id.
 
 use crate::common;
 
@@ -24,8 +25,16 @@ async fn missing_wrong_and_foreign_tokens_are_refused() {
     assert_eq!(missing.headers()["www-authenticate"], "Bearer");
     let body: Value = missing.json().await.unwrap();
     assert_eq!(body["error"]["code"], "unauthorized");
-    assert_eq!(get(Some("not-the-token")).await.unwrap().status(), 403);
-    assert_eq!(get(Some(&other_token)).await.unwrap().status(), 403);
+    // A wrong token learns nothing: the same 404 as an id that does not exist.
+    let unknown = t.get_json(&format!("/v1/episodes/{}", "0".repeat(36)), &token).await;
+    assert_eq!(unknown["error"]["code"], "not_found");
+    for wrong in ["not-the-token", other_token.as_str()] {
+        let resp = get(Some(wrong)).await.unwrap();
+        assert_eq!(resp.status(), 404);
+        let body: Value = resp.json().await.unwrap();
+        assert_eq!(body["error"]["code"], "not_found");
+        assert_eq!(body["error"]["message"], format!("no episode `{id}`"));
+    }
     assert_eq!(get(Some(&token)).await.unwrap().status(), 200);
     assert_eq!(get(Some("admin-secret")).await.unwrap().status(), 200);
     let basic = t
@@ -45,7 +54,7 @@ async fn missing_wrong_and_foreign_tokens_are_refused() {
         .send()
         .await
         .unwrap();
-    assert_eq!(feedback.status(), 403, "another episode's token cannot steer this one");
+    assert_eq!(feedback.status(), 404, "another episode's token cannot steer this one");
 
     let list = t.http.get(t.url("/v1/episodes")).bearer_auth(&token).send().await.unwrap();
     assert_eq!(list.status(), 403, "listing needs the admin token");
@@ -66,7 +75,7 @@ async fn the_websocket_takes_the_token_as_a_query_parameter_and_refuses_without_
         other => panic!("expected 401, got {other:?}"),
     }
     let wrong = tokio_tungstenite::connect_async(format!("{url}?token=nope")).await;
-    assert!(matches!(wrong, Err(tokio_tungstenite::tungstenite::Error::Http(r)) if r.status() == 403));
+    assert!(matches!(wrong, Err(tokio_tungstenite::tungstenite::Error::Http(r)) if r.status() == 404));
     let (mut ws, _) = tokio_tungstenite::connect_async(format!("{url}?token={token}")).await.unwrap();
     assert_eq!(common::next_frame(&mut ws).await["type"], "guidance");
     t.server.shutdown().await;
@@ -136,5 +145,52 @@ async fn an_empty_query_token_never_authenticates() {
             }
         }
     }
+    t.server.shutdown().await;
+}
+
+#[tokio::test]
+async fn the_watch_token_reads_an_episode_and_steers_nothing() {
+    let t = common::start().await;
+    let (id, token, created) =
+        t.create(json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca"})).await;
+    let watch = created["watch_token"].as_str().expect("a watch token at creation").to_string();
+    assert_ne!(watch, token);
+    let mut robot = t.ws(&id, &token).await;
+    common::send(&mut robot, &common::observation(0.0, 1)).await;
+    common::next_of(&mut robot, "command").await;
+
+    // It reads: the state, the memory and the watch stream.
+    assert_eq!(t.get_json(&format!("/v1/episodes/{id}"), &watch).await["status"], "active");
+    let memory = t.get_json(&format!("/v1/episodes/{id}/memory"), &watch).await;
+    assert_eq!(memory["steps"].as_array().unwrap().len(), 1);
+    let (_viewer, hello) = t.watch(&id, &watch).await;
+    assert_eq!(hello["episode"]["id"], id.as_str());
+
+    // It steers nothing: feedback, end, release and the robot's socket are refused (403, saying
+    // why), and the robot keeps its socket.
+    let url = |path: &str| t.url(&format!("/v1/episodes/{id}{path}"));
+    let refused = [
+        t.http
+            .post(url("/feedback"))
+            .bearer_auth(&watch)
+            .json(&json!({"text": "stop"}))
+            .send()
+            .await
+            .unwrap(),
+        t.http.delete(url("")).bearer_auth(&watch).send().await.unwrap(),
+        t.http.post(url("/release")).bearer_auth(&watch).send().await.unwrap(),
+    ];
+    for resp in refused {
+        assert_eq!(resp.status(), 403);
+        let body: Value = resp.json().await.unwrap();
+        assert_eq!(body["error"]["code"], "forbidden", "{body}");
+    }
+    let ws_url = format!("ws://{}/v1/episodes/{id}/ws?token={watch}", t.server.addr);
+    let taken = tokio_tungstenite::connect_async(ws_url).await;
+    assert!(matches!(taken, Err(tokio_tungstenite::tungstenite::Error::Http(r)) if r.status() == 403));
+    common::send(&mut robot, &common::observation(0.25, 1)).await;
+    assert_eq!(common::next_of(&mut robot, "command").await["seq"], 1, "the robot still drives");
+    let view = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
+    assert_eq!(view["guidance"]["version"], 1, "nothing the watch token sent changed the guidance");
     t.server.shutdown().await;
 }

@@ -174,7 +174,7 @@ async fn a_replica_that_finds_its_episode_taken_stops_it_and_the_robot_carries_o
     // or its clock ran behind): the lease is taken behind its back.
     let store = Store::connect(&db).await.unwrap();
     let holder = store.lease_holder(&id).await.unwrap().unwrap();
-    store.renew_replica(&holder.replica, holder.url.as_deref(), 0).await.unwrap();
+    store.renew_replica(&holder.replica, holder.url.as_deref(), 0, None).await.unwrap();
     assert!(store.acquire_lease(&id, "a-replica-that-died-since", salm::memory::now_ms()).await.unwrap());
 
     // Its next renewal finds out and stops the episode there; the robot reconnects to the other.

@@ -23,6 +23,7 @@ mod eval_openai;
 mod failover;
 mod guidance_phrasings;
 mod guidance_sentence_set;
+mod handover;
 mod layering;
 mod llm_openai;
 mod memory_mechanism;

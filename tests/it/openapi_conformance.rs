@@ -147,20 +147,29 @@ async fn every_status_a_bad_request_gets_is_documented_for_its_operation() {
     let release = "/v1/episodes/{id}/release";
     let at = |template: &str, id: &str| t.url(&template.replace("{id}", id));
     let say = json!({"text": "keep at least 1.5 m from people"});
-    for (method, template) in [
-        (Method::GET, episode),
-        (Method::DELETE, episode),
-        (Method::POST, feedback),
-        (Method::GET, memory),
-        (Method::GET, stream),
-        (Method::GET, watch),
-        (Method::POST, release),
+    // A foreign token is told the episode does not exist; the watch token may read, not steer; only
+    // a replica or the admin releases.
+    let watch_token = first["watch_token"].as_str().unwrap();
+    for (method, template, steers) in [
+        (Method::GET, episode, false),
+        (Method::DELETE, episode, true),
+        (Method::POST, feedback, true),
+        (Method::GET, memory, false),
+        (Method::GET, stream, true),
+        (Method::GET, watch, false),
     ] {
         let req = |id: &str| http.request(method.clone(), at(template, id)).json(&say);
         doc.expect(method.clone(), template, req(id), 401).await;
-        doc.expect(method.clone(), template, req(id).bearer_auth(other), 403).await;
+        doc.expect(method.clone(), template, req(id).bearer_auth(other), 404).await;
         doc.expect(method.clone(), template, req(unknown).bearer_auth(token), 404).await;
+        if steers {
+            doc.expect(method.clone(), template, req(id).bearer_auth(watch_token), 403).await;
+        }
     }
+    let hand_over = |id: &str, bearer: &str| http.post(at(release, id)).bearer_auth(bearer.to_string());
+    doc.expect(Method::POST, release, http.post(at(release, id)), 401).await;
+    doc.expect(Method::POST, release, hand_over(id, token), 403).await;
+    doc.expect(Method::POST, release, hand_over(unknown, ADMIN), 404).await;
 
     let steer = || http.post(at(feedback, id)).bearer_auth(token);
     let raw =
@@ -185,9 +194,8 @@ async fn every_status_a_bad_request_gets_is_documented_for_its_operation() {
     doc.expect(Method::GET, watch, http.get(at(watch, id)).bearer_auth(token), 400).await;
 
     // Stopped here (one replica: the next call revives it), and then not running here.
-    let hand_over = || http.post(at(release, id)).bearer_auth(token);
-    assert_eq!(doc.expect(Method::POST, release, hand_over(), 200).await["released"], true);
-    assert_eq!(doc.expect(Method::POST, release, hand_over(), 200).await["released"], false);
+    assert_eq!(doc.expect(Method::POST, release, hand_over(id, ADMIN), 200).await["released"], true);
+    assert_eq!(doc.expect(Method::POST, release, hand_over(id, ADMIN), 200).await["released"], false);
 
     doc.expect(Method::DELETE, episode, http.delete(at(episode, id)).bearer_auth(token), 202).await;
     doc.expect(Method::DELETE, episode, http.delete(at(episode, id)).bearer_auth(token), 409).await;

@@ -66,10 +66,12 @@ async fn after_a_restart_only_an_authorised_caller_revives_an_episode_and_reviva
         }
         async move { req.send().await.unwrap().status().as_u16() }
     };
-    // No token: 401 for an existing id and an unknown one alike; another episode's token: 403.
+    // No token: 401 for an existing id and an unknown one alike; another episode's token: 404, as
+    // for an unknown id.
     assert_eq!(get(second.clone(), None).await, 401);
     assert_eq!(get("no-such-episode".into(), None).await, 401);
-    assert_eq!(get(second.clone(), Some(first_token.clone())).await, 403);
+    assert_eq!(get(second.clone(), Some(first_token.clone())).await, 404);
+    assert_eq!(get("no-such-episode".into(), Some(first_token.clone())).await, 404);
     // None of those revived `second`: the one slot is still free for `first`.
     assert_eq!(get(first.clone(), Some(first_token.clone())).await, 200);
     // And a revival counts against the cap like a creation.

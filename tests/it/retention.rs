@@ -28,6 +28,8 @@ async fn an_episode_ended_past_the_retention_is_deleted_and_a_recent_one_kept() 
             landmarks: &landmarks,
             created_at_ms: ended_at,
             lease_owner: "r1",
+            client_addr: None,
+            watch_token_sha256: "w",
         };
         store.create_episode(&ep, &Guidance::default_for(Task::P2p)).await.unwrap();
         store.end_episode(id, ended_at).await.unwrap();

@@ -73,6 +73,8 @@ fn episode<'a>(id: &'a str, landmarks: &'a BTreeMap<String, Point>, created_at_m
         landmarks,
         created_at_ms,
         lease_owner: "replica-a",
+        client_addr: None,
+        watch_token_sha256: "w",
     }
 }
 
@@ -221,17 +223,17 @@ async fn a_seq_reservation_only_grows_until_it_is_released(store: &Store, _: &Db
     assert_eq!(store.seq_reserved("ep1").await.unwrap(), 64, "a reservation never shrinks");
     store.reserve_seqs("ep1", 128).await.unwrap();
     assert_eq!(store.seq_reserved("ep1").await.unwrap(), 128);
-    assert!(!store.release_seqs("ep1", 10, "replica-b").await.unwrap(), "not replica-b's to release");
+    assert!(!store.release_seqs("ep1", 10, "replica-b", None).await.unwrap(), "not replica-b's to release");
     assert_eq!(store.seq_reserved("ep1").await.unwrap(), 128);
-    assert!(store.release_seqs("ep1", 70, "replica-a").await.unwrap());
+    assert!(store.release_seqs("ep1", 70, "replica-a", None).await.unwrap());
     assert_eq!(store.seq_reserved("ep1").await.unwrap(), 70, "a clean stop sets the next unissued");
     assert_eq!(store.seq_reserved("no-such-episode").await.unwrap(), 0);
 }
 
 async fn a_lease_passes_only_from_a_replica_that_expired_or_gave_it_up(store: &Store, _: &DbLocation) {
     let now = salm::memory::now_ms();
-    store.renew_replica("replica-a", Some("http://10.0.0.1:8080"), now + 60_000).await.unwrap();
-    store.renew_replica("replica-b", None, now + 60_000).await.unwrap();
+    store.renew_replica("replica-a", Some("http://10.0.0.1:8080"), now + 60_000, None).await.unwrap();
+    store.renew_replica("replica-b", None, now + 60_000, None).await.unwrap();
     store
         .create_episode(&episode("ep1", &BTreeMap::new(), 1), &Guidance::default_for(Task::P2p))
         .await
@@ -243,19 +245,19 @@ async fn a_lease_passes_only_from_a_replica_that_expired_or_gave_it_up(store: &S
     assert_eq!(store.leased_by("replica-a").await.unwrap(), vec!["ep1".to_string()]);
 
     // replica-a's row runs out: it is taken as dead.
-    store.renew_replica("replica-a", Some("http://10.0.0.1:8080"), now - 1).await.unwrap();
+    store.renew_replica("replica-a", Some("http://10.0.0.1:8080"), now - 1, None).await.unwrap();
     assert!(store.acquire_lease("ep1", "replica-b", now).await.unwrap());
     assert_eq!(store.lease_holder("ep1").await.unwrap().unwrap().replica, "replica-b");
     assert!(store.leased_by("replica-a").await.unwrap().is_empty());
     assert!(!store.acquire_lease("ep1", "replica-a", now).await.unwrap(), "replica-b is alive");
 
     // A clean stop gives it up: anyone may take it at once, whoever is alive.
-    assert!(store.release_seqs("ep1", 5, "replica-b").await.unwrap());
+    assert!(store.release_seqs("ep1", 5, "replica-b", None).await.unwrap());
     assert_eq!(store.lease_holder("ep1").await.unwrap(), None);
     assert!(store.acquire_lease("ep1", "replica-a", now).await.unwrap());
 
     // A retired replica's row is gone, which counts as expired.
-    store.renew_replica("replica-a", None, now + 60_000).await.unwrap();
+    store.renew_replica("replica-a", None, now + 60_000, None).await.unwrap();
     store.retire_replica("replica-a", now - 86_400_000).await.unwrap();
     assert_eq!(store.lease_holder("ep1").await.unwrap(), None, "no row, no holder");
     assert!(store.acquire_lease("ep1", "replica-b", now).await.unwrap());
@@ -270,7 +272,7 @@ async fn of_two_replicas_racing_for_a_free_lease_exactly_one_wins(store: &Store,
     let other = Store::connect(db).await.unwrap();
     let now = salm::memory::now_ms();
     for id in ["replica-b", "replica-c"] {
-        store.renew_replica(id, None, now + 60_000).await.unwrap();
+        store.renew_replica(id, None, now + 60_000, None).await.unwrap();
     }
     let g = Guidance::default_for(Task::P2p);
     for i in 0..20 {
