@@ -196,7 +196,7 @@ async fn connect(api: &Api, scenario: &Arc<Scenario>, plan: &LoadPlan, report: &
     for s in setups {
         match s {
             Ok(s) => sessions.push(s),
-            Err(e) => report.error(e),
+            Err(e) => report.error(explain_refusal(e)),
         }
     }
     report.connected = sessions.len();
@@ -215,6 +215,19 @@ async fn connect(api: &Api, scenario: &Arc<Scenario>, plan: &LoadPlan, report: &
     .collect()
     .await;
     Clients { sessions, flooders, viewers }
+}
+
+/// A creation refused with `429` says which settings to raise: every session of a load test comes
+/// from one address, which the server's per-client limits count together.
+fn explain_refusal(e: ClientError) -> String {
+    match &e {
+        ClientError::Status { status: 429, .. } => format!(
+            "{e} (every session comes from this one address, and the server limits what one client address \
+             holds and creates: start it with `--max-episodes-per-client 0 --creations-per-minute-per-client 0`, \
+             or values above --sessions, for a load test)"
+        ),
+        _ => e.to_string(),
+    }
 }
 
 /// The tasks of a run in flight: the robots, the flooders and the viewers.
@@ -505,4 +518,23 @@ async fn end_episode(api: &Api, created: &Created) -> Result<ServerCounters, Cli
     let counters = counters?;
     deleted?;
     Ok(counters)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_creation_refused_by_the_per_client_limits_names_the_settings_to_raise() {
+        let refused = ClientError::Status {
+            what: "POST /v1/episodes".into(),
+            status: 429,
+            code: "rate_limited".into(),
+            message: "127.0.0.1 holds 1000 active episodes".into(),
+        };
+        let text = explain_refusal(refused);
+        assert!(text.contains("--max-episodes-per-client 0 --creations-per-minute-per-client 0"), "{text}");
+        let other = ClientError::Status { what: "x".into(), status: 503, code: "busy".into(), message: "m".into() };
+        assert!(!explain_refusal(other).contains("--max-episodes-per-client"));
+    }
 }

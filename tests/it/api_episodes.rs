@@ -244,3 +244,28 @@ async fn one_client_address_cannot_take_every_slot_or_create_without_pause() {
     assert_eq!(statuses, vec![201, 201, 429], "a burst of 2, then wait");
     t.server.shutdown().await;
 }
+
+#[tokio::test]
+async fn a_landmark_named_twice_is_refused_rather_than_one_place_silently_kept() {
+    let t = common::start().await;
+    // JSON allows a key twice; serde would keep the last. The body is sent as text to keep both.
+    let body = r#"{"task": "p2p", "method": "orca",
+                   "landmarks": {"door": {"x": 4.0, "y": -2.5}, "door": {"x": -4.0, "y": 2.5}}}"#;
+    let resp = t
+        .http
+        .post(t.url("/v1/episodes"))
+        .header("content-type", "application/json")
+        .body(body)
+        .send()
+        .await
+        .unwrap();
+    assert_eq!(resp.status(), 422);
+    let err: serde_json::Value = resp.json().await.unwrap();
+    assert_eq!(err["error"]["code"], "invalid");
+    let message = err["error"]["message"].as_str().unwrap();
+    assert!(message.contains(r#"landmark "door" is given twice"#), "{message}");
+    let distinct = body.replacen("\"door\": {\"x\": -4.0", "\"desk\": {\"x\": -4.0", 1);
+    let ok = t.http.post(t.url("/v1/episodes")).header("content-type", "application/json").body(distinct);
+    assert_eq!(ok.send().await.unwrap().status(), 201);
+    t.server.shutdown().await;
+}
