@@ -534,7 +534,8 @@ mod tests {
         };
         let text = explain_refusal(refused);
         assert!(text.contains("--max-episodes-per-client 0 --creations-per-minute-per-client 0"), "{text}");
-        let other = ClientError::Status { what: "x".into(), status: 503, code: "busy".into(), message: "m".into() };
+        let other =
+            ClientError::Status { what: "x".into(), status: 503, code: "busy".into(), message: "m".into() };
         assert!(!explain_refusal(other).contains("--max-episodes-per-client"));
     }
 }

@@ -13,6 +13,7 @@ mod blocks_offline;
 mod blocks_openai;
 mod cadrl_parity;
 mod connection_limits;
+mod docs_examples;
 mod e2e_binaries;
 mod empty_scene;
 mod episode_llm_backend;
