@@ -18,6 +18,7 @@ pub mod memory;
 pub mod metric_names;
 pub mod navigator;
 pub mod onnx;
+pub mod recording;
 pub mod rlnm;
 pub mod robot_client;
 pub mod s2t;
