@@ -97,14 +97,21 @@ async fn record(args: RecordArgs) -> anyhow::Result<()> {
             let mut env = Env::new(&scenario, task, seed)?;
             let mut demos = Vec::new();
             let mut step = 0u64;
-            let metrics =
-                run_episode_observed(&mut env, nav.as_mut(), &parser, None, &mut |obs, guidance, v| {
-                    if step.is_multiple_of(args.every) {
-                        demos.push(Demonstration::new(args.method, seed, step, obs, guidance, v));
-                    }
-                    step += 1;
-                })
-                .await;
+            let metrics = run_episode_observed(&mut env, nav.as_mut(), &parser, None, &mut |tick| {
+                if step.is_multiple_of(args.every) {
+                    let v = tick.decision.velocity;
+                    demos.push(Demonstration::new(
+                        args.method,
+                        seed,
+                        step,
+                        tick.observation,
+                        tick.guidance,
+                        v,
+                    ));
+                }
+                step += 1;
+            })
+            .await;
             if metrics.success {
                 successes += 1;
                 kept += demos.len();

@@ -1,6 +1,6 @@
 //! `salm eval`: score one method on one task over N seeded episodes, print the metrics table, and
-//! optionally write the JSON report and one SVG per episode (a still picture, or with `--animate` a
-//! replay that plays the episode in real time).
+//! optionally write the JSON report, one SVG per episode (a still picture, or with `--animate` a
+//! replay that plays the episode in real time) and one MCAP recording per episode (`--record`).
 
 use std::path::PathBuf;
 
@@ -37,6 +37,10 @@ pub struct Args {
     /// and the guidance change shown when they happen) instead of still pictures.
     #[arg(long, requires = "render")]
     pub animate: bool,
+    /// Write one MCAP recording per episode into this directory, as the server's
+    /// `GET /v1/episodes/{id}/recording.mcap` writes them (Foxglove opens them).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
     /// Run the way a robot meets the server: every step takes one control tick of wall-clock time,
     /// sentences are read while the robot goes on, and (with --mode realtime) language results
     /// apply when they arrive. For a real language model; slow by design.
@@ -50,9 +54,11 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     let super::Harness { scenario, navigator: mut cfg, parser, calls, .. } = args.harness.setup().await?;
     args.harness.models.load_into(&[args.method], &mut cfg)?;
     let mut nav = navigator::build(args.method, &cfg)?;
-    if let Some(dir) = &args.render {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("creating --render directory {}", dir.display()))?;
+    for (flag, dir) in [("--render", &args.render), ("--record", &args.record)] {
+        if let Some(dir) = dir {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("creating {flag} directory {}", dir.display()))?;
+        }
     }
     let bar = ProgressBar::new(args.episodes as u64);
     bar.set_style(
@@ -61,15 +67,30 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     );
     bar.set_message(format!("{} {}", args.method, args.task));
     let pace = args.paced.then(|| std::time::Duration::from_secs_f64(scenario.time_step));
-    let plan =
-        EvalPlan { scenario: &scenario, task: args.task, episodes: args.episodes, seed: args.seed, pace };
-    let mut render_error = None;
+    let plan = EvalPlan {
+        scenario: &scenario,
+        task: args.task,
+        episodes: args.episodes,
+        seed: args.seed,
+        pace,
+        record: args.record.is_some(),
+    };
+    let mut write_error = None;
     let mut report = evaluate(
         &plan,
         nav.as_mut(),
         parser.as_ref(),
         |_| bar.inc(1),
-        |env| {
+        |env, memory| {
+            if let (Some(dir), Some(memory)) = (&args.record, memory) {
+                let path = dir.join(format!("{}.mcap", memory.id));
+                let written = crate::recording::write(&memory)
+                    .map_err(|e| e.to_string())
+                    .and_then(|bytes| std::fs::write(&path, bytes).map_err(|e| e.to_string()));
+                if let Err(e) = written {
+                    write_error.get_or_insert(format!("MCAP {}: {e}", path.display()));
+                }
+            }
             if let Some(dir) = &args.render {
                 let path = dir.join(format!("{}_{}_seed{}.svg", args.method, args.task, env.seed()));
                 let svg = if args.animate {
@@ -78,7 +99,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
                     crowdsim::render::svg(env)
                 };
                 if let Err(e) = std::fs::write(&path, svg) {
-                    render_error.get_or_insert(format!("{}: {e}", path.display()));
+                    write_error.get_or_insert(format!("SVG {}: {e}", path.display()));
                 }
             }
         },
@@ -87,8 +108,8 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let records = calls.records();
     report.llm_calls = crate::llm::record::summarise(records.iter().map(Into::into));
-    if let Some(e) = render_error {
-        anyhow::bail!("writing SVG {e}");
+    if let Some(e) = write_error {
+        anyhow::bail!("writing {e}");
     }
     print!("{}", table(&[&report]));
     for r in &report.llm_calls {

@@ -66,9 +66,15 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         for task in [Task::P2p, Task::Hf] {
             bar.set_message(format!("{method} {task}"));
             let mut nav = navigator::build(*method, &cfg)?;
-            let plan =
-                EvalPlan { scenario: &scenario, task, episodes: args.episodes, seed: args.seed, pace: None };
-            reports.push(evaluate(&plan, nav.as_mut(), parser.as_ref(), |_| bar.inc(1), |_| {}).await?);
+            let plan = EvalPlan {
+                scenario: &scenario,
+                task,
+                episodes: args.episodes,
+                seed: args.seed,
+                pace: None,
+                record: false,
+            };
+            reports.push(evaluate(&plan, nav.as_mut(), parser.as_ref(), |_| bar.inc(1), |_, _| {}).await?);
         }
         rows.push(Row::new(&reports[0], &reports[1]));
     }

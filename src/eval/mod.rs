@@ -11,13 +11,15 @@ use std::time::{Duration, Instant};
 use crowdsim::env::{Env, EnvError};
 use crowdsim::metrics::{self, Aggregate, EpisodeMetrics};
 use crowdsim::scenario::Scenario;
-use crowdsim::{Guidance, Observation, Task, Vec2};
+use crowdsim::{Guidance, Observation, Task};
 use serde::Serialize;
 
-use crate::control::{Method, Navigator};
+use crate::control::{Decision, Method, Navigator};
 use crate::fusion::safety::SafetyRule;
 use crate::guidance::{Applied, GuidanceParser, ParseContext};
+use crate::recording::EpisodeMemory;
 
+pub mod memory;
 pub mod table;
 
 /// A run's report, as `salm eval --json` writes it.
@@ -52,14 +54,41 @@ pub async fn run_episode(
     navigator: &mut dyn Navigator,
     parser: &dyn GuidanceParser,
 ) -> EpisodeMetrics {
-    run_episode_observed(env, navigator, parser, None, &mut |_, _, _| {}).await
+    run_episode_observed(env, navigator, parser, None, &mut |_| {}).await
 }
 
-/// A sentence being read while the robot goes on (paced runs).
-type Reading<'p> = Pin<Box<dyn Future<Output = Applied> + Send + 'p>>;
+/// What the harness saw and did at one tick, for whoever watches a run (demonstrations,
+/// recordings).
+pub struct Tick<'a> {
+    pub observation: &'a Observation,
+    /// The method's guidance, under which it decided this step.
+    pub guidance: &'a Guidance,
+    /// What the method decided; its velocity is what the robot executes.
+    pub decision: &'a Decision,
+    /// How long the method took to decide.
+    pub decided_in: Duration,
+    /// The sentences read since the previous tick, in order, with what each did.
+    pub heard: &'a [Heard],
+}
 
-/// `run_episode`, calling `on_step(observation, the method's guidance, executed velocity)` at every
-/// tick (demonstration recording).
+/// A sentence the method read, and what reading it did.
+pub struct Heard {
+    pub text: String,
+    pub applied: Applied,
+}
+
+/// The guidance a method starts an episode with, before anything is said: the task's defaults,
+/// with the user the simulator names.
+pub fn initial_guidance(env: &Env) -> Guidance {
+    let mut guidance = Guidance::default_for(env.task());
+    guidance.user_id = env.user_id();
+    guidance
+}
+
+/// A sentence being read while the robot goes on (paced runs), and what reading it did.
+type Reading<'p> = Pin<Box<dyn Future<Output = Heard> + Send + 'p>>;
+
+/// `run_episode`, calling `on_tick` at every tick the robot executes (demonstrations, recordings).
 ///
 /// `pace`: `None` steps as fast as the method answers, each sentence read before the next step.
 /// `Some(tick)` runs the way a robot meets the server: every step takes `tick` of wall-clock time
@@ -71,14 +100,14 @@ pub async fn run_episode_observed(
     navigator: &mut dyn Navigator,
     parser: &dyn GuidanceParser,
     pace: Option<Duration>,
-    on_step: &mut (dyn FnMut(&Observation, &Guidance, Vec2) + Send),
+    on_tick: &mut (dyn FnMut(&Tick<'_>) + Send),
 ) -> EpisodeMetrics {
     navigator.reset();
-    let mut guidance = Guidance::default_for(env.task());
-    guidance.user_id = env.user_id();
+    let mut guidance = initial_guidance(env);
     let mut history: Vec<Guidance> = Vec::new();
     let mut queued: VecDeque<String> = VecDeque::new();
     let mut reading: Option<Reading<'_>> = None;
+    let mut heard: Vec<Heard> = Vec::new();
     loop {
         let tick_started = tokio::time::Instant::now();
         let obs = env.observation();
@@ -90,20 +119,30 @@ pub async fn run_episode_observed(
                 // Exactly as in the service: a failure leaves the guidance as it was.
                 let applied = crate::guidance::apply_sentence(parser, &text, &guidance, ctx).await;
                 if !applied.changed.is_empty() {
-                    history.push(std::mem::replace(&mut guidance, applied.next));
+                    history.push(std::mem::replace(&mut guidance, applied.next.clone()));
                 }
+                heard.push(Heard { text, applied });
             }
         } else if reading.is_none()
             && let Some(text) = queued.pop_front()
         {
             reading = Some(read_later(parser, text, &guidance, env, &history, &obs));
         }
+        let deciding = Instant::now();
         let decision = navigator.decide(&obs, &guidance).await;
+        let decided_in = deciding.elapsed();
         if decision.safety == SafetyRule::NonFinite {
             env.abort(format!("{} proposed a non-finite velocity", navigator.method()));
             break;
         }
-        on_step(&obs, &guidance, decision.velocity);
+        on_tick(&Tick {
+            observation: &obs,
+            guidance: &guidance,
+            decision: &decision,
+            decided_in,
+            heard: &heard,
+        });
+        heard.clear();
         if env.step(decision.velocity).done.is_some() {
             break;
         }
@@ -112,11 +151,12 @@ pub async fn run_episode_observed(
             // The sentence in reading makes progress while the robot waits for its next tick.
             while let Some(r) = reading.as_mut() {
                 tokio::select! {
-                    applied = r => {
+                    done = r => {
                         reading = None;
-                        if !applied.changed.is_empty() {
-                            history.push(std::mem::replace(&mut guidance, applied.next));
+                        if !done.applied.changed.is_empty() {
+                            history.push(std::mem::replace(&mut guidance, done.applied.next.clone()));
                         }
+                        heard.push(done);
                     }
                     _ = tokio::time::sleep_until(next_tick) => break,
                 }
@@ -140,7 +180,8 @@ fn read_later<'p>(
         (guidance.clone(), env.landmarks().clone(), history.to_vec(), obs.clone());
     Box::pin(async move {
         let ctx = ParseContext { landmarks: &landmarks, history: &history, observation: Some(&obs) };
-        crate::guidance::apply_sentence(parser, &text, &guidance, ctx).await
+        let applied = crate::guidance::apply_sentence(parser, &text, &guidance, ctx).await;
+        Heard { text, applied }
     })
 }
 
@@ -153,26 +194,34 @@ pub struct EvalPlan<'a> {
     pub seed: u64,
     /// Wall-clock time per step (`run_episode_observed`); `None`: as fast as the method answers.
     pub pace: Option<Duration>,
+    /// Whether to keep each episode's memory (`memory::Recorder`) for a recording.
+    pub record: bool,
 }
 
 /// Runs `plan` with a fresh env per episode, calling `on_episode` after each (progress bars) and
-/// `on_env` with each finished env (rendering).
+/// `on_env` with each finished env (rendering) and, when the plan records, its memory.
 pub async fn evaluate(
     plan: &EvalPlan<'_>,
     navigator: &mut dyn Navigator,
     parser: &dyn GuidanceParser,
     mut on_episode: impl FnMut(&EpisodeMetrics),
-    mut on_env: impl FnMut(&Env),
+    mut on_env: impl FnMut(&Env, Option<EpisodeMemory>),
 ) -> Result<EvalReport, EnvError> {
     let started = Instant::now();
     let mut per_episode = Vec::with_capacity(plan.episodes);
     let mut steps = 0usize;
     for i in 0..plan.episodes {
         let mut env = Env::new(plan.scenario, plan.task, plan.seed + i as u64)?;
-        let m = run_episode_observed(&mut env, navigator, parser, plan.pace, &mut |_, _, _| {}).await;
+        let mut recorder = plan.record.then(|| memory::Recorder::new(&env, parser.name()));
+        let m = run_episode_observed(&mut env, navigator, parser, plan.pace, &mut |tick| {
+            if let Some(r) = recorder.as_mut() {
+                r.tick(tick);
+            }
+        })
+        .await;
         steps += m.steps;
         on_episode(&m);
-        on_env(&env);
+        on_env(&env, recorder.map(|r| r.finish(&env, navigator.method())));
         per_episode.push(m);
     }
     let wall_s = started.elapsed().as_secs_f64();
