@@ -168,7 +168,7 @@ impl From<EpisodeError> for ApiError {
             EpisodeError::Elsewhere { ref url, .. } => {
                 ApiError::Elsewhere { url: url.clone(), message: e.to_string() }
             }
-            EpisodeError::Store(_) => ApiError::Internal(e.to_string()),
+            EpisodeError::Store(_) | EpisodeError::Recording(_) => ApiError::Internal(e.to_string()),
         }
     }
 }

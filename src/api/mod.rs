@@ -61,6 +61,7 @@ fn api_routes() -> OpenApiRouter<AppState> {
         .routes(routes!(rest::post_feedback))
         .routes(routes!(rest::release_episode))
         .routes(routes!(rest::get_memory))
+        .routes(routes!(rest::get_recording))
         .routes(routes!(rest::open_stream))
         .routes(routes!(rest::watch_episode))
         .routes(routes!(rest::healthz))

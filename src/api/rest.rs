@@ -6,7 +6,7 @@ use std::sync::atomic::Ordering;
 use axum::extract::ws::WebSocketUpgrade;
 use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::{Path, State};
-use axum::http::{HeaderMap, StatusCode, header};
+use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 use crowdsim::Guidance;
 use serde::{Deserialize, Serialize};
@@ -303,6 +303,48 @@ pub async fn get_memory(
         feedback_after: q.feedback_after,
     };
     Ok(axum::Json(state.registry.memory_page(&id, at, limit).await?))
+}
+
+/// An MCAP file (https://mcap.dev), uncompressed and indexed: Foxglove opens it as it is.
+#[derive(utoipa::ToSchema)]
+#[schema(value_type = String, format = Binary)]
+pub struct McapFile(pub Vec<u8>);
+
+#[utoipa::path(get, path = "/v1/episodes/{id}/recording.mcap", tag = "episodes",
+    security(("bearer" = [])),
+    params(("id" = String, Path, description = "Episode id")),
+    responses(
+        (status = 200, description = "Everything the episode's memory holds, as an MCAP file (uncompressed, \
+            indexed), active or ended: `/scene` (`foxglove.SceneUpdate`: robot, pedestrians, user, goal, landmarks, \
+            social-distance ring) and `/robot/pose` (`foxglove.PoseInFrame`) per step, and the JSON channels \
+            `/observations`, `/commands` (each stored step, less its observation), `/guidance` and `/feedback`, \
+            every message stamped with the episode clock (the observations' `t`)",
+            content_type = "application/octet-stream", body = McapFile,
+            headers(("Content-Disposition" = String, description = "`attachment; filename=\"{id}.mcap\"`"))),
+        (status = 401, description = "No token, or a malformed `Authorization`", body = ErrorBody,
+            headers(("WWW-Authenticate" = String))),
+        (status = 403, description = "Not this episode's token nor the admin's", body = ErrorBody),
+        (status = 404, description = "No such episode", body = ErrorBody),
+        (status = 408, description = "Storage answered later than the request timeout", body = ErrorBody),
+        (status = 500, description = "Storage failed", body = ErrorBody)))]
+pub async fn get_recording(
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    headers: HeaderMap,
+) -> Result<Response, ApiError> {
+    let caller = Caller::from_request(&state, &headers, None)?;
+    state.registry.check_access(&id, |digest| caller.may(digest)).await?;
+    let file = state.registry.recording(&id).await?;
+    let disposition = HeaderValue::from_str(&format!("attachment; filename=\"{id}.mcap\""))
+        .unwrap_or(HeaderValue::from_static("attachment"));
+    Ok((
+        [
+            (header::CONTENT_TYPE, HeaderValue::from_static("application/octet-stream")),
+            (header::CONTENT_DISPOSITION, disposition),
+        ],
+        file,
+    )
+        .into_response())
 }
 
 #[utoipa::path(get, path = "/v1/episodes/{id}/ws", tag = "stream",

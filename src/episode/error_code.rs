@@ -193,6 +193,7 @@ mod tests {
             EpisodeError::Forbidden,
             EpisodeError::TimeWentBack { t: 0.0, last: 1.0 },
             EpisodeError::Elsewhere { id: "e".into(), url: None },
+            EpisodeError::Recording("r".into()),
         ];
         for e in &errors {
             assert!(e.code().http_status().is_some(), "{e}");

@@ -277,6 +277,9 @@ pub enum EpisodeError {
     Elsewhere { id: String, url: Option<String> },
     #[error("storage failed: {0}")]
     Store(#[from] MemoryError),
+    /// Writing an episode's recording failed (the memory read fine).
+    #[error("recording: {0}")]
+    Recording(String),
 }
 
 impl EpisodeError {
@@ -295,7 +298,7 @@ impl EpisodeError {
             EpisodeError::Forbidden => ErrorCode::Forbidden,
             EpisodeError::TimeWentBack { .. } => ErrorCode::TimeWentBack,
             EpisodeError::Elsewhere { .. } => ErrorCode::Elsewhere,
-            EpisodeError::Store(_) => ErrorCode::Internal,
+            EpisodeError::Store(_) | EpisodeError::Recording(_) => ErrorCode::Internal,
         }
     }
 }

@@ -23,6 +23,7 @@ use crate::memory::{Channel, EpisodeRow, EpisodeStatus, NewEpisode, StepWriter, 
 use crate::metric_names;
 use crate::navigator::LanguageBlocks;
 use crate::navigator::{self, NavigatorConfig};
+use crate::recording::{self, EpisodeMemory, RecordingError};
 
 /// Most landmarks one episode may name, and the longest name.
 const MAX_LANDMARKS: usize = 256;
@@ -146,6 +147,20 @@ impl Registry {
             guidance_versions,
             feedback,
             steps,
+        })
+    }
+
+    /// The episode's recording, an MCAP file of everything its memory holds
+    /// (`crate::recording`). Read-your-writes, like `memory_page`; the caller has been checked with
+    /// `check_access`.
+    pub async fn recording(&self, id: &str) -> Result<Vec<u8>, EpisodeError> {
+        self.writer.flush().await?;
+        let memory = EpisodeMemory::read(&self.store, id)
+            .await?
+            .ok_or_else(|| EpisodeError::NotFound(id.to_string()))?;
+        recording::write(&memory).map_err(|e| match e {
+            RecordingError::Memory(e) => EpisodeError::Store(e),
+            other => EpisodeError::Recording(other.to_string()),
         })
     }
 

@@ -31,6 +31,7 @@ mod metric_names;
 mod openapi_conformance;
 mod openapi_drift;
 mod realtime_navigator;
+mod recording;
 mod restart;
 mod retention;
 mod rlnm_parity;

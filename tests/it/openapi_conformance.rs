@@ -142,6 +142,7 @@ async fn every_status_a_bad_request_gets_is_documented_for_its_operation() {
     let episode = "/v1/episodes/{id}";
     let feedback = "/v1/episodes/{id}/feedback";
     let memory = "/v1/episodes/{id}/memory";
+    let recording = "/v1/episodes/{id}/recording.mcap";
     let stream = "/v1/episodes/{id}/ws";
     let watch = "/v1/episodes/{id}/watch";
     let release = "/v1/episodes/{id}/release";
@@ -152,6 +153,7 @@ async fn every_status_a_bad_request_gets_is_documented_for_its_operation() {
         (Method::DELETE, episode),
         (Method::POST, feedback),
         (Method::GET, memory),
+        (Method::GET, recording),
         (Method::GET, stream),
         (Method::GET, watch),
         (Method::POST, release),

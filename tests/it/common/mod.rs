@@ -81,6 +81,12 @@ impl TestServer {
         self.http.get(self.url(path)).bearer_auth(token).send().await.unwrap().json().await.unwrap()
     }
 
+    /// POST `text` as the user's feedback to episode `id` with `token`; the reply as it came.
+    pub async fn say(&self, id: &str, token: &str, text: &str) -> reqwest::Response {
+        let url = self.url(&format!("/v1/episodes/{id}/feedback"));
+        self.http.post(url).bearer_auth(token).json(&json!({"text": text})).send().await.unwrap()
+    }
+
     pub async fn create_p2p(&self) -> (String, String) {
         let (id, token, _) =
             self.create(json!({"task": "p2p", "goal": {"x": 5.0, "y": 0.0}, "method": "orca"})).await;
