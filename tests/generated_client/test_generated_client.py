@@ -13,11 +13,8 @@ skipped only where openapi-python-client is not installed (CI installs both).
 import importlib
 import importlib.util
 import json
-import os
-import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -28,11 +25,11 @@ if importlib.util.find_spec("openapi_python_client") is None:
 
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO / "tests" / "support"))
-from salm_binary import ort_library, salm_binary  # noqa: E402
+from salm_binary import salm_binary, start_salm, stop_salm  # noqa: E402
 
 DOCUMENT = REPO / "openapi" / "openapi.json"
 PACKAGE = "salm_client"
-# How long the server may take to print its address and to answer /readyz.
+# How long the server may take to answer /readyz.
 START_TIMEOUT_S = 60.0
 SENTENCE = "keep at least 1.5 m from people"
 
@@ -57,43 +54,6 @@ def client(tmp_path_factory):
         yield importlib.import_module(PACKAGE)
     finally:
         sys.path.remove(str(out))
-
-
-def start_salm(binary, db, bind="127.0.0.1:0"):
-    """`salm serve` on `bind` with its memory in `db`; returns the process and its base URL."""
-    env = dict(os.environ)
-    library = ort_library()
-    if library:
-        env["ORT_DYLIB_PATH"] = library
-    process = subprocess.Popen(
-        [str(binary), "serve", "--bind", bind, "--db", str(db), "--shutdown-drain-ms", "0"],
-        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-    )
-    found = {}
-    listening = threading.Event()
-
-    def read_stdout():
-        # Reads every line, so the server never blocks on a full pipe.
-        for line in process.stdout:
-            if line.startswith("salm listening on "):
-                found["url"] = line.split()[3]
-                listening.set()
-
-    threading.Thread(target=read_stdout, daemon=True).start()
-    if not listening.wait(START_TIMEOUT_S):
-        stop_salm(process)
-        pytest.fail("salm serve printed no address")
-    return process, found["url"]
-
-
-def stop_salm(process):
-    """SIGTERM, the graceful shutdown; killed if it has not ended within 30 s."""
-    process.send_signal(signal.SIGTERM)
-    try:
-        process.wait(timeout=30)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        process.wait()
 
 
 @pytest.fixture(scope="module")

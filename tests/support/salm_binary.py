@@ -1,5 +1,6 @@
 """What the Python tests that run the `salm` binary share: the binary itself, built with cargo and
-copied out of the (possibly shared) target directory, and the ONNX Runtime library for its models.
+copied out of the (possibly shared) target directory, the ONNX Runtime library for its models, and
+`salm serve` started and stopped.
 """
 
 import glob
@@ -7,10 +8,14 @@ import importlib.util
 import json
 import os
 import shutil
+import signal
 import subprocess
+import threading
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
+# How long the server may take to print its address.
+START_TIMEOUT_S = 60.0
 
 
 def salm_binary(into: Path) -> Path:
@@ -44,3 +49,40 @@ def ort_library():
         return None
     found = sorted(glob.glob(os.path.join(spec.submodule_search_locations[0], "capi", "libonnxruntime.so.*")))
     return found[0] if found else None
+
+
+def start_salm(binary, db, bind="127.0.0.1:0"):
+    """`salm serve` on `bind` with its memory in `db`; returns the process and its base URL."""
+    env = dict(os.environ)
+    library = ort_library()
+    if library:
+        env["ORT_DYLIB_PATH"] = library
+    process = subprocess.Popen(
+        [str(binary), "serve", "--bind", bind, "--db", str(db), "--shutdown-drain-ms", "0"],
+        cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )
+    found = {}
+    listening = threading.Event()
+
+    def read_stdout():
+        # Reads every line, so the server never blocks on a full pipe.
+        for line in process.stdout:
+            if line.startswith("salm listening on "):
+                found["url"] = line.split()[3]
+                listening.set()
+
+    threading.Thread(target=read_stdout, daemon=True).start()
+    if not listening.wait(START_TIMEOUT_S):
+        stop_salm(process)
+        raise RuntimeError("salm serve printed no address")
+    return process, found["url"]
+
+
+def stop_salm(process):
+    """SIGTERM, the graceful shutdown; killed if it has not ended within 30 s."""
+    process.send_signal(signal.SIGTERM)
+    try:
+        process.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
