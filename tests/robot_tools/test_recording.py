@@ -1,8 +1,9 @@
 """An episode's recording (`GET /v1/episodes/{id}/recording.mcap`) read with the PyPI `mcap` package,
 as a robotics engineer's script would read it, against the same episode's memory
 (`GET /v1/episodes/{id}/memory`): the channels and their schemas, one message per row, every
-message stamped with the episode clock and in time order. Needs `mcap` and `websockets` (CI installs
-both); skipped where `mcap` is not installed."""
+message stamped with the episode clock and in time order, and each message valid under its channel's
+JSON Schema (Foxglove's for the scene and the pose). Needs `mcap`, `jsonschema` and `websockets` (CI
+installs them); skipped where `mcap` is not installed."""
 
 import io
 import json
@@ -12,6 +13,7 @@ import urllib.request
 import pytest
 
 mcap_reader = pytest.importorskip("mcap.reader")
+from jsonschema import Draft202012Validator  # noqa: E402
 from websockets.sync.client import connect  # noqa: E402
 
 CHANNELS = {
@@ -90,6 +92,29 @@ def test_the_channels_and_schemas_are_the_documented_ones(episode):
     # Foxglove's own schemas, so Foxglove's panels recognise the scene and the pose.
     assert "entities" in json.loads(topics["/scene"].data)["properties"]
     assert json.loads(topics["/robot/pose"].data)["required"] == ["timestamp", "frame_id", "pose"]
+
+
+def test_every_message_is_valid_under_its_channels_schema(episode):
+    _, _, recording, _ = episode
+    reader = mcap_reader.make_reader(io.BytesIO(recording))
+    validators = {}
+    checked = {}
+    for schema, channel, message in reader.iter_messages():
+        if schema.id not in validators:
+            text = json.loads(schema.data)
+            Draft202012Validator.check_schema(text)
+            validators[schema.id] = Draft202012Validator(text)
+        data = json.loads(message.data)
+        errors = [e.message for e in validators[schema.id].iter_errors(data)]
+        assert not errors, (channel.topic, errors[:3])
+        checked[channel.topic] = checked.get(channel.topic, 0) + 1
+    assert set(checked) == set(CHANNELS)
+    # The schemas hold the messages to something: a command without its velocity is refused.
+    _, _, command = next(mcap_reader.make_reader(io.BytesIO(recording)).iter_messages(topics=["/commands"]))
+    incomplete = json.loads(command.data)
+    del incomplete["vx"]
+    command_schema = next(v for v in validators.values() if v.schema["title"] == "salm.Command")
+    assert not command_schema.is_valid(incomplete)
 
 
 def test_there_is_one_message_per_row_of_the_memory(episode):
