@@ -41,14 +41,14 @@ pub(super) async fn interpret(
     let received_at_ms = now_ms();
     let (current, earlier) = s.history.split_last().expect("an episode always has a guidance version");
     let ctx = ParseContext { landmarks: s.landmarks, history: earlier, observation: s.observation };
-    let Applied { next, changed, understood, clamped, error, answered_by } =
-        apply_sentence(parser, s.text, current, ctx).await;
+    let applied = apply_sentence(parser, s.text, current, ctx).await;
+    let stored_parser = applied.stored_parser(parser.name());
+    let Applied { next, changed, understood, clamped, error, .. } = applied;
     let record = FeedbackRecord {
         episode_id: s.episode_id.to_string(),
         channel: s.channel,
         text: s.text.to_string(),
-        // The offline backend's records keep its name; a model backend's say which reader answered.
-        parser: if parser.name() == "offline" { "offline".into() } else { answered_by.to_string() },
+        parser: stored_parser,
         understood: understood.clone(),
         changed: changed.clone(),
         clamped: clamped.clone(),

@@ -49,11 +49,7 @@ impl Recorder {
                 // A deployed robot relays what its user says over its socket.
                 channel: Channel::Ws,
                 text: heard.text.clone(),
-                parser: if self.parser == "offline" {
-                    self.parser.clone()
-                } else {
-                    a.answered_by.to_string()
-                },
+                parser: a.stored_parser(&self.parser),
                 understood: a.understood.clone(),
                 changed: a.changed.clone(),
                 clamped: a.clamped.clone(),

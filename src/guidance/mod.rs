@@ -57,6 +57,15 @@ pub struct Applied {
     pub answered_by: &'static str,
 }
 
+impl Applied {
+    /// The parser a stored feedback row names for this sentence, read by the parser named
+    /// `parser_name`: the offline backend keeps its name; a model backend's rows say which reader
+    /// answered.
+    pub fn stored_parser(&self, parser_name: &str) -> String {
+        if parser_name == "offline" { parser_name.to_string() } else { self.answered_by.to_string() }
+    }
+}
+
 /// Parse, apply, and refuse: the one way a sentence changes guidance, in the server and in the
 /// harness alike. A parser failure, a panic in the parser, or a patch `Guidance::apply` refuses
 /// leaves the guidance as it was, with the reason in `error`.
