@@ -200,7 +200,7 @@ mod tests {
     fn scene() -> Observation {
         Observation {
             t: 1.0,
-            robot: RobotState { px: 0.0, py: 0.0, vx: -0.0001, vy: 0.5, radius: 0.3 },
+            robot: RobotState { px: 0.0, py: 0.0, vx: -0.0001, vy: 0.5, radius: 0.3, theta: None },
             humans: (0..9).map(|i| human(i, 1.0 + i as f64, 0.0)).rev().collect(),
             user_id: Some(8),
         }

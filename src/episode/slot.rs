@@ -41,7 +41,7 @@ mod tests {
     use crowdsim::RobotState;
 
     fn obs(t: f64) -> Observation {
-        let robot = RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 };
+        let robot = RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3, theta: None };
         Observation { t, robot, humans: vec![], user_id: None }
     }
 

@@ -131,7 +131,7 @@ mod tests {
     }
 
     fn step(seq: u64) -> Watched {
-        let robot = crowdsim::RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 };
+        let robot = crowdsim::RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3, theta: None };
         Watched::Step(WatchedStep {
             observation: Observation { t: seq as f64, robot, humans: vec![], user_id: None },
             command: Command {

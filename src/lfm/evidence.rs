@@ -453,7 +453,7 @@ mod tests {
     fn obs_with(humans: Vec<HumanState>) -> Observation {
         Observation {
             t: 0.0,
-            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 },
+            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3, theta: None },
             humans,
             user_id: None,
         }

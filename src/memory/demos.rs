@@ -170,7 +170,7 @@ mod tests {
     fn scene(ped: (f64, f64)) -> (Observation, Guidance) {
         let obs = Observation {
             t: 0.0,
-            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 },
+            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3, theta: None },
             humans: vec![HumanState { id: 1, px: ped.0, py: ped.1, vx: 0.0, vy: 0.0, radius: 0.3 }],
             user_id: None,
         };

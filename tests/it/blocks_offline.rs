@@ -13,7 +13,14 @@ fn human(id: u32, px: f64, py: f64, vx: f64, vy: f64) -> HumanState {
 fn obs(robot: [f64; 4], humans: Vec<HumanState>) -> Observation {
     Observation {
         t: 0.0,
-        robot: RobotState { px: robot[0], py: robot[1], vx: robot[2], vy: robot[3], radius: 0.3 },
+        robot: RobotState {
+            px: robot[0],
+            py: robot[1],
+            vx: robot[2],
+            vy: robot[3],
+            radius: 0.3,
+            theta: None,
+        },
         humans,
         user_id: None,
     }

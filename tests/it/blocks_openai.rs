@@ -32,7 +32,7 @@ fn prompts() -> Arc<Prompts> {
 fn scene() -> Observation {
     Observation {
         t: 2.0,
-        robot: RobotState { px: 0.0, py: 0.0, vx: 0.5, vy: 0.0, radius: 0.3 },
+        robot: RobotState { px: 0.0, py: 0.0, vx: 0.5, vy: 0.0, radius: 0.3, theta: None },
         humans: vec![
             HumanState { id: 1, px: 2.0, py: 0.0, vx: -1.0, vy: 0.0, radius: 0.3 },
             HumanState { id: 7, px: -1.0, py: 1.0, vx: 0.0, vy: 0.0, radius: 0.3 },

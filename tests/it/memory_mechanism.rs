@@ -69,7 +69,7 @@ async fn t_h_starts_from_demonstrations_and_is_replaced_by_own_history() {
     for k in 0..8 {
         let obs = Observation {
             t: k as f64 * 0.25,
-            robot: RobotState { px: 0.0, py: k as f64 * 0.1, vx: 0.0, vy: 0.4, radius: 0.3 },
+            robot: RobotState { px: 0.0, py: k as f64 * 0.1, vx: 0.0, vy: 0.4, radius: 0.3, theta: None },
             humans: vec![HumanState { id: 1, px: 1.0, py: 2.0, vx: 0.0, vy: 0.0, radius: 0.3 }],
             user_id: None,
         };

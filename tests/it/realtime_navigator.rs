@@ -33,7 +33,7 @@ impl Lnm for SlowLnm {
 fn obs(t: f64) -> Observation {
     Observation {
         t,
-        robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 },
+        robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3, theta: None },
         humans: vec![HumanState { id: 1, px: 8.0, py: 8.0, vx: 0.0, vy: 0.0, radius: 0.3 }],
         user_id: None,
     }

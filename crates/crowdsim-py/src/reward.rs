@@ -135,7 +135,7 @@ mod tests {
     fn scene(robot_x: f64, ped_x: f64) -> Observation {
         Observation {
             t: 0.0,
-            robot: RobotState { px: robot_x, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 },
+            robot: RobotState { px: robot_x, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3, theta: None },
             humans: vec![HumanState { id: 1, px: ped_x, py: 3.0, vx: 0.0, vy: 0.0, radius: 0.3 }],
             user_id: None,
         }
@@ -213,7 +213,7 @@ mod tests {
     fn hf_pays_the_robot_motion_and_the_meeting_not_the_user_walking_off() {
         let user_at = |x: f64, vx: f64| Observation {
             t: 0.0,
-            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 },
+            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3, theta: None },
             humans: vec![HumanState { id: 4, px: x, py: 0.0, vx, vy: 0.0, radius: 0.3 }],
             user_id: Some(4),
         };

@@ -3,7 +3,9 @@
 //! Per step: the robot's command (clamped to its v_pref) and every human's ORCA velocity are computed
 //! from the same snapshot; collisions are checked continuously over the step (swept distance, as
 //! CrowdNav does); everyone moves; then the task rules (success, timeout, lost user) and the language
-//! events run. The env keeps the ground-truth guidance and judges every step against it; methods only
+//! events run. A unicycle robot (`[robot] kinematics = "unicycle"`) has a heading: it takes a twist
+//! (`drive`), or a world-frame velocity that it tracks as its base would (`step`), and by
+//! CrowdNav's rule turns first, then moves along its new heading. The env keeps the ground-truth guidance and judges every step against it; methods only
 //! ever see observations and utterance text. Same scenario + task + seed gives the same episode.
 
 use std::collections::BTreeMap;
@@ -14,6 +16,7 @@ use rand_chacha::ChaCha8Rng;
 use crate::crowd::{self, PlacementError};
 use crate::geometry::{self, Vec2, clamp_norm, closest_approach};
 use crate::guidance::{Field, Guidance, Point, Task};
+use crate::kinematics::{self, Drive, Kinematics, Twist};
 use crate::language::{self, LanguageContext, Utterance};
 use crate::metrics::{self, EpisodeMetrics, EpisodeSummaryInput, FeedbackRecord, Outcome, StepRecord};
 use crate::observation::{HumanState, Observation, RobotState};
@@ -93,6 +96,10 @@ pub struct Env {
     t: f64,
     robot_position: Vec2,
     robot_velocity: Vec2,
+    /// The robot's kinematics; a unicycle's heading (radians) and the twist it last drove.
+    kinematics: Kinematics,
+    robot_heading: f64,
+    robot_twist: Twist,
     robot_start: Vec2,
     /// The robot's goal when the scene fixes it (new pedestrian goals keep clear of it).
     robot_goal: Option<Vec2>,
@@ -159,6 +166,13 @@ impl Env {
             .random_bool(scenario.language.feedback_probability)
             .then(|| language::feedback(&mut language_rng, &ctx, &truth));
         let initial_goal_distance = truth.goal_vec().map(|g| (g - robot_start).norm()).unwrap_or(0.0);
+        // A unicycle starts facing its target: the goal, else the user (CrowdNav's robot faces its
+        // goal across the circle).
+        let facing = truth.goal_vec().or(user.map(|_| user_start)).map(|p| p - robot_start);
+        let robot_heading = facing
+            .filter(|d| d.norm() > 1e-9)
+            .map(kinematics::heading_of)
+            .unwrap_or(std::f64::consts::FRAC_PI_2);
         let mut env = Self {
             scenario: scenario.clone(),
             task,
@@ -168,6 +182,9 @@ impl Env {
             t: 0.0,
             robot_position: robot_start,
             robot_velocity: Vec2::zeros(),
+            kinematics: scenario.robot.kinematics(),
+            robot_heading,
+            robot_twist: Twist::STOP,
             robot_start,
             robot_goal: placement.robot_goal,
             humans,
@@ -262,6 +279,14 @@ impl Env {
     pub fn arena_half_width(&self) -> f64 {
         self.scenario.arena_half_width()
     }
+    /// The robot's kinematics and limits.
+    pub fn kinematics(&self) -> &Kinematics {
+        &self.kinematics
+    }
+    /// A unicycle's heading, radians in (-pi, pi]; `None` for a holonomic robot.
+    pub fn robot_heading(&self) -> Option<f64> {
+        self.kinematics.is_unicycle().then_some(self.robot_heading)
+    }
 
     /// Utterances not yet handed to the method: the request at the start, the feedback when it fires.
     pub fn take_utterances(&mut self) -> Vec<Utterance> {
@@ -278,6 +303,7 @@ impl Env {
                 vx: self.robot_velocity.x,
                 vy: self.robot_velocity.y,
                 radius: self.scenario.robot.radius,
+                theta: self.robot_heading(),
             },
             humans: self
                 .humans
@@ -304,7 +330,8 @@ impl Env {
         }
     }
 
-    /// Advances one time step with the robot commanded to `action` (m/s, world frame).
+    /// Advances one time step with the robot commanded to `action` (m/s, world frame). A unicycle
+    /// tracks it (`kinematics::track`, within its limits and its v_pref) and drives that twist.
     pub fn step(&mut self, action: Vec2) -> StepResult {
         if let Some(done) = &self.outcome {
             return StepResult { done: Some(done.clone()), feedback_fired: false };
@@ -313,8 +340,53 @@ impl Env {
             self.abort(format!("the policy returned a non-finite velocity ({}, {})", action.x, action.y));
             return StepResult { done: self.outcome.clone(), feedback_fired: false };
         }
+        match self.kinematics.kind {
+            Drive::Holonomic => self.advance(clamp_norm(action, self.scenario.robot.v_pref)),
+            Drive::Unicycle => {
+                let (heading, previous, v_pref) =
+                    (self.robot_heading, self.robot_twist, self.scenario.robot.v_pref);
+                let twist = kinematics::track(action, heading, previous, v_pref, &self.kinematics, self.dt);
+                self.drive(twist)
+            }
+        }
+    }
+
+    /// Advances one time step with the robot driving body-frame `twist`. A unicycle ignores
+    /// `linear_y`, turns by `angular_z * dt` (at most its turn rate), then moves along its new
+    /// heading at `linear_x` (at most its v_pref, either way); a holonomic robot moves at the twist
+    /// seen in the world frame (its heading stays 0).
+    pub fn drive(&mut self, twist: Twist) -> StepResult {
+        if let Some(done) = &self.outcome {
+            return StepResult { done: Some(done.clone()), feedback_fired: false };
+        }
+        if !twist.is_finite() {
+            self.abort(format!("the policy returned a non-finite twist {twist:?}"));
+            return StepResult { done: self.outcome.clone(), feedback_fired: false };
+        }
+        let v_pref = self.scenario.robot.v_pref;
+        match self.kinematics.kind {
+            Drive::Holonomic => {
+                let v = kinematics::executed(twist, 0.0, Drive::Holonomic, self.dt);
+                self.advance(clamp_norm(v, v_pref))
+            }
+            Drive::Unicycle => {
+                let max_w = self.kinematics.max_angular_speed;
+                let twist = Twist {
+                    linear_x: twist.linear_x.clamp(-v_pref, v_pref),
+                    linear_y: 0.0,
+                    angular_z: twist.angular_z.clamp(-max_w, max_w),
+                };
+                let v = kinematics::executed(twist, self.robot_heading, Drive::Unicycle, self.dt);
+                self.robot_heading = kinematics::wrap_angle(self.robot_heading + twist.angular_z * self.dt);
+                self.robot_twist = twist;
+                self.advance(v)
+            }
+        }
+    }
+
+    /// One step with the robot moving at world-frame `robot_v` (already within its limits).
+    fn advance(&mut self, robot_v: Vec2) -> StepResult {
         let dt = self.dt;
-        let robot_v = clamp_norm(action, self.scenario.robot.v_pref);
         self.compute_human_velocities();
 
         let robot_radius = self.scenario.robot.radius;

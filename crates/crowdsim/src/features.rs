@@ -339,7 +339,7 @@ mod tests {
     fn obs(t: f64, robot: (f64, f64), humans: Vec<HumanState>) -> Observation {
         Observation {
             t,
-            robot: RobotState { px: robot.0, py: robot.1, vx: 0.0, vy: 0.5, radius: 0.3 },
+            robot: RobotState { px: robot.0, py: robot.1, vx: 0.0, vy: 0.5, radius: 0.3, theta: None },
             humans,
             user_id: None,
         }

@@ -12,6 +12,7 @@ pub mod env;
 pub mod features;
 pub mod geometry;
 pub mod guidance;
+pub mod kinematics;
 pub mod language;
 pub mod metrics;
 pub mod observation;
@@ -24,6 +25,7 @@ pub mod task;
 
 pub use geometry::Vec2;
 pub use guidance::{Field, Guidance, GuidancePatch, Norm, Point, Task};
+pub use kinematics::{Drive, Kinematics, Twist};
 pub use observation::{HumanState, Observation, RobotState};
 pub use policy::Policy;
 

@@ -15,6 +15,10 @@ pub struct RobotState {
     pub vx: f64,
     pub vy: f64,
     pub radius: f64,
+    /// Heading (yaw), radians, counter-clockwise from the world x axis (REP-103). A unicycle robot
+    /// must send it; a holonomic one may, and then gets its twist in its body frame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub theta: Option<f64>,
 }
 
 impl RobotState {

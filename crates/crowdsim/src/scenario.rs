@@ -16,6 +16,7 @@ use serde::Deserialize;
 
 use crate::geometry::Vec2;
 use crate::guidance::Point;
+use crate::kinematics::{self, Drive, Kinematics};
 
 mod checks;
 
@@ -192,6 +193,28 @@ pub struct RobotSpec {
     pub radius: f64,
     #[serde(default = "default_v_pref")]
     pub v_pref: f64,
+    /// `holonomic` (CrowdNav's default) or `unicycle` (a differential drive, CrowdNav's unicycle
+    /// rule: turn, then move along the new heading).
+    #[serde(default)]
+    pub kinematics: Drive,
+    /// A unicycle's largest turn rate, rad/s.
+    #[serde(default = "default_max_angular_speed")]
+    pub max_angular_speed: f64,
+    /// A unicycle's largest forward and angular accelerations, m/s^2 and rad/s^2 (0: none).
+    #[serde(default = "default_max_linear_accel")]
+    pub max_linear_accel: f64,
+    #[serde(default = "default_max_angular_accel")]
+    pub max_angular_accel: f64,
+}
+
+fn default_max_angular_speed() -> f64 {
+    kinematics::DEFAULT_MAX_ANGULAR_SPEED
+}
+fn default_max_linear_accel() -> f64 {
+    kinematics::DEFAULT_MAX_LINEAR_ACCEL
+}
+fn default_max_angular_accel() -> f64 {
+    kinematics::DEFAULT_MAX_ANGULAR_ACCEL
 }
 
 impl Default for RobotSpec {
@@ -202,6 +225,22 @@ impl Default for RobotSpec {
             goal: None,
             radius: default_radius(),
             v_pref: default_v_pref(),
+            kinematics: Drive::Holonomic,
+            max_angular_speed: default_max_angular_speed(),
+            max_linear_accel: default_max_linear_accel(),
+            max_angular_accel: default_max_angular_accel(),
+        }
+    }
+}
+
+impl RobotSpec {
+    /// The robot's kinematics and the limits its base keeps.
+    pub fn kinematics(&self) -> Kinematics {
+        Kinematics {
+            kind: self.kinematics,
+            max_angular_speed: self.max_angular_speed,
+            max_linear_accel: self.max_linear_accel,
+            max_angular_accel: self.max_angular_accel,
         }
     }
 }
@@ -368,6 +407,12 @@ impl Scenario {
         for p in self.landmarks.values_mut() {
             *p = scaled(*p);
         }
+        self
+    }
+
+    /// The scenario with its robot driven as `kind` (its limits as the file sets them).
+    pub fn with_kinematics(mut self, kind: Drive) -> Self {
+        self.robot.kinematics = kind;
         self
     }
 
@@ -592,6 +637,8 @@ mod tests {
             ("[robot]\nplacement = 'circle'\nstart = [0, -4]\n", "robot.placement"),
             ("[robot]\nplacement = 'square'\ngoal = [0, 4]\n", "robot.placement"),
             ("[crowd.goal_changes]\nchance = 2.0\n", "crowd.goal_changes.chance"),
+            ("[robot]\nkinematics = 'unicycle'\nmax_angular_speed = 0\n", "robot.max_angular_speed"),
+            ("[robot]\nmax_linear_accel = -1\n", "robot.max_linear_accel"),
         ] {
             let err = Scenario::from_toml(&format!("{base}{extra}"), "k.toml").unwrap_err().to_string();
             assert!(err.contains(key), "{extra}: {err}");

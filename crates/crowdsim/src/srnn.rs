@@ -114,7 +114,7 @@ mod tests {
     fn obs(humans: &[(u32, f64, f64)]) -> Observation {
         Observation {
             t: 0.0,
-            robot: RobotState { px: 1.0, py: -2.0, vx: 0.5, vy: 0.25, radius: 0.3 },
+            robot: RobotState { px: 1.0, py: -2.0, vx: 0.5, vy: 0.25, radius: 0.3, theta: None },
             humans: humans
                 .iter()
                 .map(|&(id, px, py)| HumanState { id, px, py, vx: 0.0, vy: 0.0, radius: 0.3 })

@@ -149,7 +149,7 @@ mod tests {
     fn obs_with_user(ux: f64, uy: f64, uvx: f64, uvy: f64) -> Observation {
         Observation {
             t: 0.0,
-            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 },
+            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3, theta: None },
             humans: vec![HumanState { id: 7, px: ux, py: uy, vx: uvx, vy: uvy, radius: 0.3 }],
             user_id: Some(7),
         }
@@ -189,7 +189,7 @@ mod judge_tests {
     fn scene(ped_x: f64) -> Observation {
         Observation {
             t: 0.0,
-            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 },
+            robot: RobotState { px: 0.0, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3, theta: None },
             humans: vec![HumanState { id: 1, px: ped_x, py: 0.0, vx: 0.0, vy: 0.0, radius: 0.3 }],
             user_id: None,
         }

@@ -518,3 +518,41 @@ fn navistar_humans_change_goals_every_five_seconds() {
     // 90 degrees shows on the step after a change.
     assert!(turned_at.iter().any(|s| *s == 21 || *s == 22), "{turned_at:?}");
 }
+
+#[test]
+fn a_unicycle_starts_facing_its_goal_and_reaches_it_turning_not_sidestepping() {
+    let scenario = explicit(LONE_HUMAN_FAR_AWAY).with_kinematics(crowdsim::Drive::Unicycle);
+    let mut env = Env::new(&scenario, Task::P2p, 0).unwrap();
+    let theta = env.observation().robot.theta.expect("a unicycle's observation carries its heading");
+    assert!((theta - std::f64::consts::FRAC_PI_2).abs() < 1e-12, "facing the goal straight ahead: {theta}");
+    // Asked to go sideways, it turns in place first: it does not move on the first step.
+    env.step(Vec2::new(1.0, 0.0));
+    let obs = env.observation();
+    assert_eq!((obs.robot.px, obs.robot.py), (0.0, -4.0));
+    assert!(obs.robot.theta.unwrap() < theta, "it turned clockwise, toward +x");
+    let mut linear = baselines::by_name("linear", 0.25).unwrap();
+    assert_eq!(run(&mut env, linear.as_mut()), Outcome::Success);
+    // Every step moved along the heading it had turned to.
+    assert!(env.records().iter().all(|r| (r.vx * r.vx + r.vy * r.vy).sqrt() <= 1.0 + 1e-12));
+}
+
+#[test]
+fn a_twist_drives_a_unicycle_by_crowdnavs_rule_turn_then_move() {
+    let scenario = explicit(LONE_HUMAN_FAR_AWAY).with_kinematics(crowdsim::Drive::Unicycle);
+    let mut env = Env::new(&scenario, Task::P2p, 0).unwrap();
+    // A quarter turn clockwise within the 0.25 s step (2 pi rad/s) ...
+    env.drive(crowdsim::Twist { linear_x: 0.8, linear_y: 0.5, angular_z: -std::f64::consts::TAU });
+    let obs = env.observation();
+    // ... is cut to the turn rate (pi rad/s: pi/4 in the step), then the robot moves 0.2 m along
+    // its new heading, pi/4; `linear_y` is no motion a unicycle has.
+    let heading = std::f64::consts::FRAC_PI_4;
+    assert!((obs.robot.theta.unwrap() - heading).abs() < 1e-12);
+    assert!((obs.robot.px - 0.2 * heading.cos()).abs() < 1e-12);
+    assert!((obs.robot.py - (-4.0 + 0.2 * heading.sin())).abs() < 1e-12);
+    assert!((obs.robot.vx - 0.8 * heading.cos()).abs() < 1e-12);
+    // A holonomic scene's observations carry no heading, as before.
+    assert_eq!(
+        Env::new(&explicit(LONE_HUMAN_FAR_AWAY), Task::P2p, 0).unwrap().observation().robot.theta,
+        None
+    );
+}

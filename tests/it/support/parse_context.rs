@@ -26,7 +26,7 @@ pub fn observation(user_id: u32) -> Observation {
     let human = |id, p: Point| HumanState { id, px: p.x, py: p.y, vx: 0.0, vy: 0.0, radius: 0.3 };
     Observation {
         t: 3.0,
-        robot: RobotState { px: 0.0, py: -4.0, vx: 0.0, vy: 0.0, radius: 0.3 },
+        robot: RobotState { px: 0.0, py: -4.0, vx: 0.0, vy: 0.0, radius: 0.3, theta: None },
         humans: vec![human(3, Point::new(-2.0, 1.0)), human(user_id, USER_AT)],
         user_id: Some(user_id),
     }

@@ -38,6 +38,9 @@ impl Scenario {
         if let Some(p) = self.robot.goal {
             c.finite_point("robot.goal", p)?;
         }
+        if let Err((key, message)) = self.robot.kinematics().validate() {
+            return Err(c.bad(&format!("robot.{key}"), &message));
+        }
         Ok(())
     }
 
