@@ -275,6 +275,7 @@ fn registry_config(
         outbox_capacity: settings.ws_outbox,
         feedback_queue: settings.feedback_queue,
         max_watchers: settings.max_watchers_per_episode,
+        command_valid_for_s: settings.command_valid_for_s,
         feedback_rate: crate::episode::Rate {
             per_minute: settings.feedback_per_minute,
             burst: settings.feedback_burst,

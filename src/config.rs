@@ -143,6 +143,14 @@ macro_rules! settings {
     };
 }
 
+/// A command's lifetime by default: two control ticks, so one late or lost command is ridden out
+/// and a second stops the base (Nav2's velocity smoother and twist_mux time their inputs out the
+/// same way).
+pub const DEFAULT_COMMAND_VALID_FOR_S: f64 = 2.0 * crowdsim::CONTROL_TICK_S;
+/// The longest lifetime a command may be given: a robot driving blind for longer is not stopped by
+/// it in any useful sense.
+pub const MAX_COMMAND_VALID_FOR_S: f64 = 10.0;
+
 settings! {
     required {
         /// Address to listen on. Loopback by default: exposing a robot's controls is a decision.
@@ -176,6 +184,9 @@ settings! {
         default_mode: Mode = Mode::Realtime, "SALM_DEFAULT_MODE";
         /// Control period the navigators plan with, seconds.
         time_step_s: f64 = crowdsim::CONTROL_TICK_S, "SALM_TIME_STEP_S";
+        /// How long a command stays valid, seconds (every command's `valid_for_s`): a base that has
+        /// no newer command this long after one arrived stops. Two control ticks by default.
+        command_valid_for_s: f64 = DEFAULT_COMMAND_VALID_FOR_S, "SALM_COMMAND_VALID_FOR_S";
         /// Capacity of the step writer's queue; steps beyond it are dropped and counted.
         step_queue: usize = 16_384, "SALM_STEP_QUEUE";
         /// Most steps written in one SQLite transaction.
@@ -324,6 +335,12 @@ impl Settings {
         }
         if !(self.time_step_s.is_finite() && self.time_step_s > 0.0) {
             return invalid("time_step_s", "must be a positive number of seconds");
+        }
+        if !(self.command_valid_for_s.is_finite()
+            && self.command_valid_for_s > 0.0
+            && self.command_valid_for_s <= MAX_COMMAND_VALID_FOR_S)
+        {
+            return invalid("command_valid_for_s", "must be in (0, 10] seconds");
         }
         for (name, v) in [
             ("step_queue", self.step_queue),

@@ -8,7 +8,7 @@
 use std::fmt;
 use std::str::FromStr;
 
-use crowdsim::{Guidance, Observation, Vec2};
+use crowdsim::{Guidance, Observation, Twist, Vec2};
 use serde::{Deserialize, Serialize};
 
 use crate::fusion::safety::{self, SafetyRule};
@@ -41,12 +41,24 @@ pub fn wire(v: Vec2) -> [f64; 2] {
     [v.x, v.y]
 }
 
-/// One tick's output. `velocity` has passed the safety filter.
+/// One tick's output. `velocity` has passed the safety filter: the world-frame velocity the robot
+/// will move at.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Decision {
     pub velocity: Vec2,
     pub sources: Sources,
     pub safety: SafetyRule,
+    /// The body-frame twist the base drives, when it is not `velocity` seen from the body (a
+    /// unicycle's, `navigator::unicycle`); `None` for a holonomic robot.
+    pub twist: Option<Twist>,
+}
+
+impl Decision {
+    /// The twist the base executes: the unicycle's own, or `velocity` in the body frame of a robot
+    /// at `heading` (0 when the observation had none).
+    pub fn twist(&self, heading: Option<f64>) -> Twist {
+        self.twist.unwrap_or_else(|| Twist::holonomic(self.velocity, heading.unwrap_or(0.0)))
+    }
 }
 
 /// Why the robot did what it did: the latest language cycle's traces (prompt, raw answer, parsed
@@ -80,7 +92,7 @@ pub trait Navigator: Send {
 /// proposal within the speed limit, reported as `rl`; no proposal (the model failed) is a stop.
 pub fn single_proposal(proposal: Option<Vec2>, guidance: &Guidance) -> Decision {
     let (velocity, safety) = safety::limit(proposal.unwrap_or(Vec2::new(f64::NAN, f64::NAN)), guidance);
-    Decision { velocity, sources: Sources::rl(proposal), safety }
+    Decision { velocity, sources: Sources::rl(proposal), safety, twist: None }
 }
 
 /// How an episode's navigator meets the language blocks.
@@ -216,6 +228,21 @@ impl Method {
         match self {
             Method::Linear | Method::Orca | Method::OrcaSocial | Method::SocialForce => Some(self.name()),
             _ => None,
+        }
+    }
+
+    /// Whether it can drive a robot of `kind`, and why not. Every method drives a holonomic robot;
+    /// a unicycle is driven through the twist tracking (`navigator::unicycle`) by the baselines and
+    /// SALM's blocks, whose proposals are wishes the tracking follows, but not by the learned
+    /// baselines: CADRL, SRNN and NaviSTAR are policies trained for a holonomic robot, and a
+    /// unicycle would not be the robot they were trained for.
+    pub fn drives(self, kind: crowdsim::Drive) -> Result<(), String> {
+        match (kind, self) {
+            (crowdsim::Drive::Unicycle, Method::Cadrl | Method::Srnn | Method::Navistar) => Err(format!(
+                "`{}` is a policy trained for a holonomic robot and has no unicycle model; it does not drive a unicycle",
+                self.name()
+            )),
+            _ => Ok(()),
         }
     }
 }

@@ -153,7 +153,8 @@ impl From<EpisodeError> for ApiError {
             EpisodeError::UnknownMethod(_)
             | EpisodeError::UnknownLlm { .. }
             | EpisodeError::Sentence(_)
-            | EpisodeError::TimeWentBack { .. } => {
+            | EpisodeError::TimeWentBack { .. }
+            | EpisodeError::HeadingRequired => {
                 ApiError::Unprocessable { code: e.code(), message: e.to_string() }
             }
             EpisodeError::Busy(_) => ApiError::Busy(e.to_string()),

@@ -36,6 +36,8 @@ pub struct CreatedEpisode {
     pub method: Method,
     pub mode: Mode,
     pub llm: String,
+    /// The robot's kinematics and the limits its commands keep.
+    pub kinematics: crowdsim::Kinematics,
     /// What the opening `request` was understood as.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub understood: Option<String>,
@@ -96,8 +98,9 @@ pub struct Health {
         (status = 408, description = "The opening `request` took longer than the request timeout", body = ErrorBody),
         (status = 413, description = "Body over the limit", body = ErrorBody),
         (status = 415, description = "Body not sent as `Content-Type: application/json`", body = ErrorBody),
-        (status = 422, description = "Wrong types, out-of-range or unknown values (method, llm), or an opening \
-            `request` that is too long, empty or holds a hidden character", body = ErrorBody),
+        (status = 422, description = "Wrong types, out-of-range or unknown values (method, llm, kinematics), \
+            a method that cannot drive the robot's kinematics, or an opening `request` that is too long, \
+            empty or holds a hidden character", body = ErrorBody),
         (status = 429, description = "This client holds or creates too many episodes", body = ErrorBody,
             headers(("Retry-After" = u64, description = "Seconds to wait before creating again"))),
         (status = 500, description = "Storage failed", body = ErrorBody),
@@ -127,6 +130,7 @@ pub async fn create_episode(
             method: created.method,
             mode: created.mode,
             llm: created.llm,
+            kinematics: created.kinematics,
             understood: created.understood,
         }),
     ))

@@ -27,6 +27,8 @@ const MAX_SPEED_MPS: f64 = 50.0;
 const MAX_RADIUS_M: f64 = 10.0;
 /// Episode time (s): 0 up to about 30 years, enough for any clock that starts at the episode.
 const MAX_T_S: f64 = 1e9;
+/// Headings (rad) beyond this are a unit mistake; an unwrapped yaw of many turns still passes.
+const MAX_HEADING_RAD: f64 = 1e6;
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FrameError {
@@ -101,6 +103,9 @@ pub fn validate_observation(obs: &Observation, limits: &FrameLimits) -> Result<(
     check("t", obs.t, 0.0, MAX_T_S)?;
     let r = &obs.robot;
     agent("robot", [r.px, r.py], [r.vx, r.vy], r.radius)?;
+    if let Some(theta) = r.theta {
+        check("robot.theta", theta, -MAX_HEADING_RAD, MAX_HEADING_RAD)?;
+    }
     let mut seen = HashSet::with_capacity(obs.humans.len());
     for (i, h) in obs.humans.iter().enumerate() {
         agent(&format!("humans[{i}]"), [h.px, h.py], [h.vx, h.vy], h.radius)?;
@@ -192,6 +197,22 @@ mod tests {
         assert_eq!(decode(&obs_json(&many), &LIMITS).unwrap_err().code(), "too_many_humans");
         let twice = [one, one].join(",");
         assert_eq!(decode(&obs_json(&twice), &LIMITS).unwrap_err(), FrameError::DuplicateHuman(1));
+    }
+
+    #[test]
+    fn a_heading_is_optional_and_checked() {
+        let with = |theta: &str| {
+            format!(
+                r#"{{"type":"observation","t":0,"robot":{{"px":0,"py":0,"vx":0,"vy":0,"radius":0.3,"theta":{theta}}},"humans":[]}}"#
+            )
+        };
+        let f = decode(&with("1.5"), &LIMITS).unwrap();
+        assert!(matches!(f, ClientFrame::Observation(o) if o.robot.theta == Some(1.5)));
+        assert!(
+            matches!(decode(&obs_json(""), &LIMITS).unwrap(), ClientFrame::Observation(o) if o.robot.theta.is_none())
+        );
+        assert_eq!(decode(&with("2e6"), &LIMITS).unwrap_err().code(), "out_of_range");
+        assert_eq!(decode(&with("\"north\""), &LIMITS).unwrap_err().code(), "bad_frame");
     }
 
     #[test]

@@ -27,6 +27,13 @@ pub(crate) fn method_parser() -> impl clap::builder::TypedValueParser<Value = Me
         .map(|s| s.parse::<Method>().expect("a listed method"))
 }
 
+/// `--kinematics`: `holonomic` or `unicycle`.
+pub(crate) fn kinematics_parser() -> impl clap::builder::TypedValueParser<Value = crowdsim::Drive> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(["holonomic", "unicycle"])
+        .map(|s| s.parse::<crowdsim::Drive>().expect("a listed kinematics"))
+}
+
 /// Where the models and the ONNX Runtime library are (`salm eval`, `table`, `sim`, `demos`): the
 /// server's model settings, declared once in `config`.
 pub use crate::config::ModelArgs;
@@ -104,6 +111,11 @@ pub struct HarnessArgs {
     /// Demonstrations for the LNM's T_H, from a database filled by `salm demos record`.
     #[arg(long)]
     pub demos: Option<std::path::PathBuf>,
+    /// The robot's kinematics: holonomic or unicycle (a differential drive, driven through the
+    /// twist tracking; the methods trained for a holonomic robot are refused). Default: the
+    /// scenario's `[robot] kinematics`.
+    #[arg(long, value_parser = kinematics_parser())]
+    pub kinematics: Option<crowdsim::Drive>,
     #[command(flatten)]
     pub llm: crate::llm::config::LlmArgs,
     #[command(flatten)]
@@ -131,7 +143,10 @@ impl HarnessArgs {
     pub async fn setup_in(&self, default: Scenario) -> anyhow::Result<Harness> {
         use crate::llm::{MemorySink, Prompts};
         use crate::navigator::LanguageBlocks;
-        let scenario = load_scenario(self.scenario.as_deref(), self.humans, default)?;
+        let mut scenario = load_scenario(self.scenario.as_deref(), self.humans, default)?;
+        if let Some(kind) = self.kinematics {
+            scenario = scenario.with_kinematics(kind);
+        }
         let backend = self.llm.to_backend().context("language backend")?;
         let calls = std::sync::Arc::new(MemorySink::new());
         let blocks = LanguageBlocks::new(
@@ -146,6 +161,7 @@ impl HarnessArgs {
             mode: self.mode,
             language: Some(blocks),
             demos: load_demos(self.demos.as_deref()).await?,
+            kinematics: scenario.robot.kinematics(),
             ..crate::navigator::NavigatorConfig::default()
         };
         Ok(Harness { scenario, navigator, parser, llm: backend.name(), calls })

@@ -40,14 +40,25 @@ pub struct Args {
     /// `0` ends the run at the first drop.
     #[arg(long, default_value_t = 30.0)]
     pub reconnect_for_s: f64,
+    /// The robot's kinematics: holonomic, or unicycle (a differential drive that sends its heading
+    /// and drives each command's twist). Default: the scenario's `[robot] kinematics`.
+    #[arg(long, value_parser = super::kinematics_parser())]
+    pub kinematics: Option<crowdsim::Drive>,
+    /// Wait for every command however late, simulated time standing still meanwhile (reproducible
+    /// runs), instead of stopping the base when the command in force expires (`valid_for_s`).
+    #[arg(long)]
+    pub wait_for_commands: bool,
     /// Write the whole run (metrics, feedback, every step) as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
 }
 
 pub async fn run(args: Args) -> anyhow::Result<()> {
-    let scenario =
+    let mut scenario =
         super::load_scenario(args.scenario.as_deref(), None, crowdsim::scenario::Scenario::default_circle())?;
+    if let Some(kind) = args.kinematics {
+        scenario = scenario.with_kinematics(kind);
+    }
     let scenario_name = scenario.name.clone().unwrap_or_else(|| "unnamed".into());
     if !(args.timeout_s.is_finite() && args.timeout_s > 0.0) {
         anyhow::bail!("--timeout-s must be a positive number of seconds");
@@ -65,6 +76,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
             give_up_after: Duration::from_secs_f64(args.reconnect_for_s),
             ..Backoff::default()
         },
+        stop_when_stale: !args.wait_for_commands,
     };
     let started = Instant::now();
     let run = episode::run(&args.url, &scenario, &plan)
@@ -106,6 +118,12 @@ fn summary(run: &RobotRun, scenario: &str, wall_s: f64) -> anyhow::Result<String
         run.commands,
         run.guidance.version
     );
+    if run.stale_stops > 0 || run.late_commands > 0 {
+        out.push_str(&format!(
+            "  the base stopped {} time(s) for want of a fresh command; {} late command(s) dropped\n",
+            run.stale_stops, run.late_commands
+        ));
+    }
     for r in &run.reconnects {
         out.push_str(&format!(
             "  step {:>3} reconnected after {} attempt(s), guidance version {}: {}\n",

@@ -41,11 +41,23 @@ pub struct Args {
 pub async fn run(args: Args) -> anyhow::Result<()> {
     let super::Harness { scenario, navigator: mut cfg, parser, llm, .. } =
         args.harness.setup_in(crowdsim::scenario::Scenario::navistar()).await?;
+    let kind = cfg.kinematics.kind;
     let methods: Vec<Method> = match &args.methods {
         Some(m) => m.clone(),
-        // Every paper row, in the paper's order; rows whose model cannot load are reported, not fatal.
+        // Every paper row, in the paper's order; rows whose model cannot load, or that cannot drive
+        // this robot, are reported, not fatal.
         None => {
-            let wanted: Vec<Method> = PAPER.iter().map(|r| r.method).collect();
+            let wanted: Vec<Method> = PAPER
+                .iter()
+                .map(|r| r.method)
+                .filter(|m| match m.drives(kind) {
+                    Ok(()) => true,
+                    Err(reason) => {
+                        eprintln!("table: not running {m}: {reason}");
+                        false
+                    }
+                })
+                .collect();
             let (runnable, ruled_out) = args.harness.models.runnable(&wanted);
             for (methods, reason) in ruled_out {
                 let names: Vec<&str> = methods.iter().map(|m| m.name()).collect();
@@ -80,6 +92,7 @@ pub async fn run(args: Args) -> anyhow::Result<()> {
         seed: args.seed,
         llm: llm.into(),
         mode: args.harness.mode.as_str().into(),
+        kinematics: kind,
         rows,
         not_run,
     };

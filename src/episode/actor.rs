@@ -79,6 +79,8 @@ pub struct EpisodeMeta {
     pub mode: Mode,
     pub llm: String,
     pub landmarks: Arc<BTreeMap<String, Point>>,
+    /// The robot's kinematics (a unicycle's observations must carry the heading).
+    pub kinematics: crowdsim::Kinematics,
     pub created_at_ms: i64,
     /// The address that created it (unknown for an episode revived after a restart).
     pub client: Option<std::net::IpAddr>,
@@ -105,8 +107,11 @@ pub struct EpisodeHandle {
 
 impl EpisodeHandle {
     /// Hands an observation to the episode; the newest one wins. Refused when its time is before
-    /// the last accepted one's.
+    /// the last accepted one's, or when a unicycle's observation has no heading.
     pub fn observe(&self, obs: Observation, received: Instant) -> Result<(), EpisodeError> {
+        if self.meta.kinematics.is_unicycle() && obs.robot.theta.is_none() {
+            return Err(EpisodeError::HeadingRequired);
+        }
         {
             let mut last = self.last_t.lock().unwrap_or_else(|e| e.into_inner());
             if obs.t < *last {
@@ -220,6 +225,8 @@ pub(super) struct ActorInit {
     pub outbox_capacity: usize,
     pub feedback_queue: usize,
     pub feedback_rate: super::Rate,
+    /// Every command's `valid_for_s`.
+    pub command_valid_for_s: f64,
 }
 
 /// The token bucket behind `Rate` (the feedback rate, the registry's per-client creation rate, a
@@ -287,6 +294,7 @@ pub(super) fn spawn(init: ActorInit) -> Arc<EpisodeHandle> {
         seq_reserved: init.next_seq,
         outbox_capacity: init.outbox_capacity,
         feedback_limit: init.feedback_queue,
+        command_valid_for_s: init.command_valid_for_s,
         meta: init.meta,
         counters,
         slot,
@@ -329,6 +337,7 @@ struct Actor {
     seq_reserved: u64,
     outbox_capacity: usize,
     feedback_limit: usize,
+    command_valid_for_s: f64,
     outbox: Option<(u64, mpsc::Sender<Outbound>)>,
     next_conn: u64,
     last_obs: Option<Observation>,
@@ -494,11 +503,16 @@ impl Actor {
         self.navigator = Some(navigator);
         let latency = received.elapsed();
         let guidance_version = self.guidance().version;
+        let twist = decision.twist(obs.robot.theta);
         let command = Command {
             seq: self.next_seq,
             t: obs.t,
             vx: decision.velocity.x,
             vy: decision.velocity.y,
+            linear_x: twist.linear_x,
+            linear_y: twist.linear_y,
+            angular_z: twist.angular_z,
+            valid_for_s: self.command_valid_for_s,
             method: self.meta.method,
             guidance_version,
             sources: decision.sources,

@@ -85,6 +85,8 @@ error_codes! {
     HiddenCharacter = "hidden_character", http: Some(422), ws: true;
     /// An observation whose time is before the last accepted one's.
     TimeWentBack = "time_went_back", http: Some(422), ws: true;
+    /// An observation without the robot's heading (`robot.theta`) in a unicycle robot's episode.
+    HeadingRequired = "heading_required", http: Some(422), ws: true;
     /// Over a rate limit; try again later.
     RateLimited = "rate_limited", http: Some(429), ws: true;
     /// Too much waiting or too many active; try again shortly.

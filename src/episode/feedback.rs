@@ -100,6 +100,7 @@ mod tests {
             mode: Mode::Realtime,
             llm: "offline",
             landmarks: &landmarks,
+            kinematics: Default::default(),
             created_at_ms: 0,
             lease_owner: "r1",
         };

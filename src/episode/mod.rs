@@ -74,6 +74,11 @@ pub struct CreateEpisode {
     /// with (`--llm`); unset, the server's.
     #[serde(default)]
     pub llm: Option<String>,
+    /// The robot's kinematics: `holonomic` (unset) or `unicycle` (a differential drive: every
+    /// observation must carry `robot.theta`, and commands are twists it can drive), with the turn
+    /// rate and acceleration limits its commands keep.
+    #[serde(default)]
+    pub kinematics: Option<crowdsim::Kinematics>,
 }
 
 /// Starting preferences; unset fields take the task's defaults.
@@ -93,9 +98,23 @@ pub struct Command {
     pub seq: u64,
     /// The `t` of the observation this answers.
     pub t: f64,
-    /// m/s, world frame; finite and within the active `max_speed`.
+    /// m/s, world frame; finite and within the active `max_speed`: the velocity the robot moves at
+    /// (a unicycle's: `linear_x` along the heading it turns to within the tick, `theta +
+    /// angular_z * time_step`).
     pub vx: f64,
     pub vy: f64,
+    /// The body-frame twist a base executes (REP-103, as on `cmd_vel`): forward, m/s; within the
+    /// active `max_speed` (with `linear_y`).
+    pub linear_x: f64,
+    /// To the left, m/s; 0 for a unicycle.
+    pub linear_y: f64,
+    /// Counter-clockwise turn rate, rad/s; 0 for a holonomic robot, within the episode's
+    /// `max_angular_speed` for a unicycle. A holonomic robot that sends no heading gets its
+    /// twist along the world axes.
+    pub angular_z: f64,
+    /// How long this command stays valid, seconds from its arrival: a base that has no newer
+    /// command by then stops (the server's `command_valid_for_s`).
+    pub valid_for_s: f64,
     #[schema(value_type = String)]
     pub method: Method,
     pub guidance_version: u32,
@@ -229,6 +248,7 @@ pub struct EpisodeView {
     pub mode: Mode,
     pub llm: String,
     pub landmarks: BTreeMap<String, Point>,
+    pub kinematics: crowdsim::Kinematics,
     pub created_at_ms: i64,
     pub ended_at_ms: Option<i64>,
     pub guidance: Guidance,
@@ -268,6 +288,10 @@ pub enum EpisodeError {
     #[error("this token does not open the episode")]
     Forbidden,
     #[error(
+        "this episode's robot is a unicycle: every observation must carry its heading, `robot.theta` (radians, REP-103)"
+    )]
+    HeadingRequired,
+    #[error(
         "observation time t = {t} s is before the last one accepted ({last} s): a robot's clock only goes forward; start a new episode for a new clock"
     )]
     TimeWentBack { t: f64, last: f64 },
@@ -294,6 +318,7 @@ impl EpisodeError {
             EpisodeError::RateLimited { .. } | EpisodeError::ClientLimit(_) => ErrorCode::RateLimited,
             EpisodeError::Forbidden => ErrorCode::Forbidden,
             EpisodeError::TimeWentBack { .. } => ErrorCode::TimeWentBack,
+            EpisodeError::HeadingRequired => ErrorCode::HeadingRequired,
             EpisodeError::Elsewhere { .. } => ErrorCode::Elsewhere,
             EpisodeError::Store(_) => ErrorCode::Internal,
         }

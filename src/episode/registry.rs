@@ -40,6 +40,8 @@ pub struct RegistryConfig {
     pub feedback_rate: super::Rate,
     /// Most viewers of one episode's watch stream at once.
     pub max_watchers: usize,
+    /// Every command's lifetime, seconds (`valid_for_s`).
+    pub command_valid_for_s: f64,
     pub client_limits: ClientLimits,
     /// Episodes idle this long (no socket, no call) are ended; `None` never.
     pub idle_after: Option<std::time::Duration>,
@@ -83,6 +85,7 @@ pub struct Created {
     pub method: Method,
     pub mode: Mode,
     pub llm: String,
+    pub kinematics: crowdsim::Kinematics,
     /// What the opening request was understood as, when there was one.
     pub understood: Option<String>,
 }
@@ -186,8 +189,12 @@ impl Registry {
         };
         let mode = req.mode.unwrap_or(self.cfg.default_mode);
         let llm = req.llm.unwrap_or_else(|| self.cfg.default_llm.clone());
+        let kinematics = req.kinematics.unwrap_or_default();
+        kinematics
+            .validate()
+            .map_err(|(field, message)| EpisodeError::Invalid(format!("kinematics.{field} {message}")))?;
         let parser = self.parser(&llm)?;
-        let navigator = navigator::build(method, &self.navigator_config(mode, &llm))
+        let navigator = navigator::build(method, &self.navigator_config(mode, &llm, kinematics))
             .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let prefs = req.preferences.unwrap_or_default();
         let defaults = Guidance::default_for(req.task);
@@ -216,6 +223,7 @@ impl Registry {
                     mode,
                     llm: &llm,
                     landmarks: &landmarks,
+                    kinematics,
                     created_at_ms,
                     lease_owner: &self.cfg.replica.id,
                 },
@@ -248,6 +256,7 @@ impl Registry {
             mode,
             llm: llm.clone(),
             landmarks: Arc::new(landmarks),
+            kinematics,
             created_at_ms,
             client,
         };
@@ -255,7 +264,7 @@ impl Registry {
         self.write().insert(id.clone(), handle);
         metrics::gauge!(metric_names::EPISODES_ACTIVE).set(self.active_count() as f64);
         tracing::info!(episode = %id, method = %method, mode = mode.as_str(), "episode created");
-        Ok(Created { id, token, guidance: current, method, mode, llm, understood })
+        Ok(Created { id, token, guidance: current, method, mode, llm, kinematics, understood })
     }
 
     /// The running episode `id`, reviving it from memory if the server restarted since.
@@ -328,8 +337,9 @@ impl Registry {
         // reserved before a crash.
         let stored = self.store.last_seq(id).await?.map_or(0, |s| s + 1);
         let next_seq = stored.max(self.store.seq_reserved(id).await?);
-        let navigator = navigator::build(row.method, &self.navigator_config(row.mode, &row.llm))
-            .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
+        let navigator =
+            navigator::build(row.method, &self.navigator_config(row.mode, &row.llm, row.kinematics))
+                .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let parser = self.parser(&row.llm)?;
         let meta = EpisodeMeta {
             id: Arc::from(row.id.as_str()),
@@ -339,6 +349,7 @@ impl Registry {
             mode: row.mode,
             llm: row.llm,
             landmarks: Arc::new(row.landmarks),
+            kinematics: row.kinematics,
             created_at_ms: row.created_at_ms,
             client: None,
         };
@@ -366,6 +377,7 @@ impl Registry {
                     mode: m.mode,
                     llm: m.llm.clone(),
                     landmarks: (*m.landmarks).clone(),
+                    kinematics: m.kinematics,
                     created_at_ms: m.created_at_ms,
                     ended_at_ms: None,
                     guidance: snap.guidance,
@@ -388,6 +400,7 @@ impl Registry {
                     mode: row.mode,
                     llm: row.llm.clone(),
                     landmarks: row.landmarks.clone(),
+                    kinematics: row.kinematics,
                     created_at_ms: row.created_at_ms,
                     ended_at_ms: row.ended_at_ms,
                     guidance,
@@ -606,10 +619,16 @@ impl Registry {
         Ok(crate::guidance::check_sentence(field, text, self.cfg.max_text_chars)?)
     }
 
-    /// The navigator settings for an episode in `mode` on language backend `llm`.
-    fn navigator_config(&self, mode: Mode, llm: &str) -> navigator::NavigatorConfig {
+    /// The navigator settings for an episode in `mode` on language backend `llm`, for a robot of
+    /// `kinematics`.
+    fn navigator_config(
+        &self,
+        mode: Mode,
+        llm: &str,
+        kinematics: crowdsim::Kinematics,
+    ) -> navigator::NavigatorConfig {
         let language = self.cfg.language.get(llm).cloned().or_else(|| self.cfg.navigator.language.clone());
-        navigator::NavigatorConfig { mode, language, ..self.cfg.navigator.clone() }
+        navigator::NavigatorConfig { mode, language, kinematics, ..self.cfg.navigator.clone() }
     }
 
     fn parser(&self, llm: &str) -> Result<Arc<dyn GuidanceParser>, EpisodeError> {
@@ -638,6 +657,7 @@ impl Registry {
             next_seq,
             outbox_capacity: self.cfg.outbox_capacity,
             feedback_queue: self.cfg.feedback_queue,
+            command_valid_for_s: self.cfg.command_valid_for_s,
             feedback_rate: self.cfg.feedback_rate,
         }
     }

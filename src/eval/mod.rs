@@ -104,7 +104,13 @@ pub async fn run_episode_observed(
             break;
         }
         on_step(&obs, &guidance, decision.velocity);
-        if env.step(decision.velocity).done.is_some() {
+        // A unicycle's navigator says the twist its base drives; a holonomic robot moves at the
+        // velocity.
+        let stepped = match decision.twist {
+            Some(twist) => env.drive(twist),
+            None => env.step(decision.velocity),
+        };
+        if stepped.done.is_some() {
             break;
         }
         if let Some(tick) = pace {

@@ -68,9 +68,16 @@ pub struct Table {
     pub seed: u64,
     pub llm: String,
     pub mode: String,
+    /// The robot's kinematics (absent: holonomic).
+    #[serde(skip_serializing_if = "is_holonomic")]
+    pub kinematics: crowdsim::Drive,
     pub rows: Vec<Row>,
     /// Paper rows this build cannot run (by name on the wire).
     pub not_run: Vec<Method>,
+}
+
+fn is_holonomic(kind: &crowdsim::Drive) -> bool {
+    *kind == crowdsim::Drive::Holonomic
 }
 
 impl Row {
@@ -110,8 +117,13 @@ impl Table {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "Scenario: {}. Episodes per task: {}, seeds {}..{}, language backend: {}, mode: {}. Paper figures in brackets.\n",
+            "Scenario: {}{}. Episodes per task: {}, seeds {}..{}, language backend: {}, mode: {}. Paper figures in brackets.\n",
             self.scenario,
+            if is_holonomic(&self.kinematics) {
+                String::new()
+            } else {
+                format!(", {} robot", self.kinematics)
+            },
             self.episodes,
             self.seed,
             self.seed + self.episodes as u64 - 1,

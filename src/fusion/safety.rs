@@ -10,6 +10,10 @@
 //! that yields (the stop included) would be hit within the step, the safest proposal goes out. When
 //! every proposal and the stop would be hit, the filter searches headings and speeds within the limit
 //! for a velocity that is not (`escape`).
+//!
+//! `filter_executed` is the same filter for a robot that cannot move at every velocity (a
+//! unicycle): each candidate is judged by the velocity the robot will actually move at
+//! (`executed`), not by the holonomic wish.
 
 use crowdsim::geometry::{self, closest_approach};
 use crowdsim::{Guidance, Norm, Observation, Vec2, task};
@@ -99,28 +103,41 @@ pub fn filter(
     guidance: &Guidance,
     dt: f64,
 ) -> (Vec2, SafetyRule) {
+    filter_executed(proposal, alternatives, obs, guidance, dt, &|v| v)
+}
+
+/// `filter` with every candidate judged by `executed(candidate)`, the world-frame velocity the
+/// robot will move at when commanded it. Returns the chosen candidate (the wish, within the speed
+/// limit) and the rule that acted.
+pub fn filter_executed(
+    proposal: Vec2,
+    alternatives: &[Vec2],
+    obs: &Observation,
+    guidance: &Guidance,
+    dt: f64,
+    executed: &dyn Fn(Vec2) -> Vec2,
+) -> (Vec2, SafetyRule) {
     let (mut v, mut rule) = limit(proposal, guidance);
-    if guidance.norm == Norm::PedestrianFirst && task::violates_pedestrian_first(obs, v, guidance) {
+    let yields = |c: Vec2| task::violates_pedestrian_first(obs, executed(c), guidance);
+    if guidance.norm == Norm::PedestrianFirst && yields(v) {
         v = Vec2::zeros();
         rule = SafetyRule::PedestrianFirst;
     }
-    let gap = predicted_gap(obs, v, dt);
+    let gap = predicted_gap(obs, executed(v), dt);
     if gap >= COLLISION_MARGIN {
         return (v, rule);
     }
     // The safest alternative that keeps the norm; when even that would be hit (a pedestrian walking
     // into a robot that stopped for them), not colliding outranks yielding, and every proposal
     // competes, the one pedestrian-first stopped included.
-    let keeps_norm = |alt: &Vec2| {
-        guidance.norm != Norm::PedestrianFirst || !task::violates_pedestrian_first(obs, *alt, guidance)
-    };
+    let keeps_norm = |alt: &Vec2| guidance.norm != Norm::PedestrianFirst || !yields(*alt);
     // (predicted gap, velocity, keeps the norm) of each candidate, scored once.
     let candidates: Vec<(f64, Vec2, bool)> = std::iter::once(proposal)
         .chain(alternatives.iter().copied())
         .chain(std::iter::once(Vec2::zeros()))
         .map(|alt| {
             let alt = limit(alt, guidance).0;
-            (predicted_gap(obs, alt, dt), alt, keeps_norm(&alt))
+            (predicted_gap(obs, executed(alt), dt), alt, keeps_norm(&alt))
         })
         .collect();
     let safest = |norm_only: bool| {
@@ -135,7 +152,7 @@ pub fn filter(
     }
     if best.0 < COLLISION_MARGIN {
         // candidates[0] is the proposal within the speed limit, before pedestrian-first stopped it.
-        let out = escape(candidates[0].1, obs, guidance, dt, &keeps_norm);
+        let out = escape(candidates[0].1, obs, guidance, dt, &keeps_norm, executed);
         if out.0 > best.0 {
             best = out;
         }
@@ -157,6 +174,7 @@ fn escape(
     guidance: &Guidance,
     dt: f64,
     keeps_norm: &dyn Fn(&Vec2) -> bool,
+    executed: &dyn Fn(Vec2) -> Vec2,
 ) -> (f64, Vec2) {
     let max = guidance.max_speed.max(0.0);
     let scored: Vec<(f64, Vec2)> = ESCAPE_SPEED_SHARES
@@ -167,7 +185,7 @@ fn escape(
                 Vec2::new(a.cos(), a.sin()) * (max * share)
             })
         })
-        .map(|c| (predicted_gap(obs, c, dt), c))
+        .map(|c| (predicted_gap(obs, executed(c), dt), c))
         .collect();
     let nearest_clear = |allowed: &dyn Fn(&Vec2) -> bool| {
         scored

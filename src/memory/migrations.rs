@@ -20,8 +20,8 @@ macro_rules! embed {
     };
 }
 
-pub const SQLITE: Embedded = embed!("sqlite": "0001_memory.sql", "0002_demonstrations.sql", "0003_seq_reservations.sql", "0004_leases.sql");
-pub const POSTGRES: Embedded = embed!("postgres": "0001_memory.sql", "0002_demonstrations.sql", "0003_seq_reservations.sql", "0004_leases.sql");
+pub const SQLITE: Embedded = embed!("sqlite": "0001_memory.sql", "0002_demonstrations.sql", "0003_seq_reservations.sql", "0004_leases.sql", "0005_kinematics.sql");
+pub const POSTGRES: Embedded = embed!("postgres": "0001_memory.sql", "0002_demonstrations.sql", "0003_seq_reservations.sql", "0004_leases.sql", "0005_kinematics.sql");
 
 impl Embedded {
     /// The migrations, as sqlx would resolve them from the folder.

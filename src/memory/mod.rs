@@ -92,6 +92,8 @@ pub struct NewEpisode<'a> {
     pub mode: Mode,
     pub llm: &'a str,
     pub landmarks: &'a BTreeMap<String, Point>,
+    /// Stored only when it is not the default holonomic robot.
+    pub kinematics: crowdsim::Kinematics,
     pub created_at_ms: i64,
     /// The replica that runs it, holding its lease from the start.
     pub lease_owner: &'a str,
@@ -192,12 +194,13 @@ impl Store {
     /// Stores the episode and its first guidance version in one transaction.
     pub async fn create_episode(&self, ep: &NewEpisode<'_>, guidance: &Guidance) -> Result<(), MemoryError> {
         let landmarks = json(ep.landmarks);
+        let kinematics = (ep.kinematics != crowdsim::Kinematics::default()).then(|| json(&ep.kinematics));
         on_pool!(self, pool => {
             let mut tx = pool.begin().await?;
             sqlx::query(
                 "INSERT INTO episodes (id, token_sha256, task, method, mode, llm, landmarks, status, created_at_ms,
-                                       lease_owner)
-                 VALUES ($1, $2, $3, $4, $5, $6, $7, 'active', $8, $9)",
+                                       lease_owner, kinematics)
+                 VALUES ($1, $2, $3, $4, $5, $6, $7, 'active', $8, $9, $10)",
             )
             .bind(ep.id)
             .bind(ep.token_sha256)
@@ -208,6 +211,7 @@ impl Store {
             .bind(&landmarks)
             .bind(ep.created_at_ms)
             .bind(ep.lease_owner)
+            .bind(&kinematics)
             .execute(&mut *tx)
             .await?;
             insert_guidance(ep.id, guidance, None, ep.created_at_ms).execute(&mut *tx).await?;

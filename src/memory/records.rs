@@ -82,6 +82,8 @@ pub struct EpisodeRow {
     pub mode: Mode,
     pub llm: String,
     pub landmarks: BTreeMap<String, Point>,
+    /// The robot's kinematics and limits.
+    pub kinematics: crowdsim::Kinematics,
     pub status: EpisodeStatus,
     pub created_at_ms: i64,
     pub ended_at_ms: Option<i64>,
@@ -168,6 +170,7 @@ row_struct! {
         mode: String,
         llm: String,
         landmarks: String,
+        kinematics: Option<String>,
         status: String,
         created_at_ms: i64,
         ended_at_ms: Option<i64>,
@@ -256,6 +259,10 @@ impl TryFrom<RawEpisode> for EpisodeRow {
             mode: r.mode.parse().map_err(|e: String| corrupt("episodes", e))?,
             status: r.status.parse().map_err(|e: String| corrupt("episodes", e))?,
             landmarks: parse_json("episodes", &r.landmarks)?,
+            kinematics: match &r.kinematics {
+                Some(text) => parse_json("episodes", text)?,
+                None => crowdsim::Kinematics::default(),
+            },
             id: r.id,
             token_sha256: r.token_sha256,
             method: r
@@ -384,6 +391,7 @@ mod tests {
             mode: "realtime".into(),
             llm: "offline".into(),
             landmarks: "{}".into(),
+            kinematics: None,
             status: "active".into(),
             created_at_ms: 0,
             ended_at_ms: None,

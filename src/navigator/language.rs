@@ -337,7 +337,7 @@ impl Navigator for LanguageNavigator {
             self.recent_actions.pop_front();
         }
         self.recent_actions.push_back(velocity);
-        Decision { velocity, sources, safety }
+        Decision { velocity, sources, safety, twist: None }
     }
 }
 

@@ -3,10 +3,12 @@
 //! `Decision`) is `control`; the model methods live with their models (`rlnm`, `cadrl`, `srnn`);
 //! baseline policies from `crowdsim::baselines` are wrapped by `PolicyNavigator`; the language-backed
 //! methods (`sa-lnm`, `sa-lfm`, `salm`) are `language::LanguageNavigator`, built from the
-//! `blocks::LanguageBlocks` of one backend.
+//! `blocks::LanguageBlocks` of one backend. A unicycle robot's navigator is the method's, behind
+//! `unicycle::UnicycleNavigator` (the twist tracking).
 
 pub mod blocks;
 pub mod language;
+pub mod unicycle;
 
 use std::path::Path;
 use std::sync::Arc;
@@ -49,6 +51,9 @@ pub struct NavigatorConfig {
     /// The decoder's acceleration limit (m/s^2): a fused command changes the robot's current
     /// velocity by at most this times the time step (0: no limit). The safety filter runs after it.
     pub max_accel: f64,
+    /// The robot's kinematics: a unicycle's navigator tracks the method's velocity with a twist
+    /// (`unicycle`), within these limits.
+    pub kinematics: crowdsim::Kinematics,
 }
 
 impl std::fmt::Debug for NavigatorConfig {
@@ -59,6 +64,7 @@ impl std::fmt::Debug for NavigatorConfig {
             .field("lm_half_life_s", &self.lm_half_life_s)
             .field("lockstep_every", &self.lockstep_every)
             .field("max_accel", &self.max_accel)
+            .field("kinematics", &self.kinematics)
             .field("language", &self.language.as_ref().map(|l| l.backend.name()).unwrap_or("offline"))
             .field("demos", &self.demos.as_ref().map_or(0, |d| d.len()))
             .field("rlnm", &self.rlnm.as_ref().map(|e| e.info().path.display().to_string()))
@@ -87,6 +93,7 @@ impl Default for NavigatorConfig {
             srnn: None,
             robot_v_pref: 1.0,
             max_accel: DEFAULT_MAX_ACCEL,
+            kinematics: crowdsim::Kinematics::default(),
         }
     }
 }
@@ -156,8 +163,21 @@ fn loaded<E: Clone>(method: Method, model: Model, engine: &Option<E>) -> Result<
     })
 }
 
-/// The navigator for `method`.
+/// The navigator for `method`, for the robot `cfg.kinematics` describes; refused when the method
+/// cannot drive it (`Method::drives`).
 pub fn build(method: Method, cfg: &NavigatorConfig) -> Result<Box<dyn Navigator>, BuildError> {
+    method.drives(cfg.kinematics.kind).map_err(|reason| BuildError::Unavailable { method, reason })?;
+    let navigator = build_holonomic(method, cfg)?;
+    Ok(match cfg.kinematics.kind {
+        crowdsim::Drive::Holonomic => navigator,
+        crowdsim::Drive::Unicycle => {
+            Box::new(unicycle::UnicycleNavigator::new(navigator, cfg.kinematics, cfg.time_step))
+        }
+    })
+}
+
+/// The method's own navigator, proposing world-frame velocities.
+fn build_holonomic(method: Method, cfg: &NavigatorConfig) -> Result<Box<dyn Navigator>, BuildError> {
     if let Some(name) = method.baseline() {
         let policy =
             baselines::by_name(name, cfg.time_step).expect("every baseline method is a crowdsim baseline");
@@ -254,6 +274,6 @@ impl Navigator for PolicyNavigator {
     async fn decide(&mut self, obs: &Observation, guidance: &Guidance) -> Decision {
         let proposal = self.policy.act(obs, guidance);
         let (velocity, safety) = safety::limit(proposal, guidance);
-        Decision { velocity, sources: Sources::default(), safety }
+        Decision { velocity, sources: Sources::default(), safety, twist: None }
     }
 }

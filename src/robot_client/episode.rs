@@ -10,6 +10,15 @@
 //! observation whose command was lost is sent again, and a feedback frame whose answer was lost is
 //! said again unless the stated guidance shows it took effect.
 //!
+//! A command has a lifetime (`valid_for_s`). With `RobotPlan::stop_when_stale`, as `salm robot`
+//! runs by default, the robot's base stops when no fresh command has arrived within the lifetime
+//! of the last one (wall clock): the simulated robot stands still for a step while the crowd moves
+//! on, the next observation goes out, and a command that arrives for an observation already left
+//! behind is dropped, counted. Without it, simulated time waits for the server.
+//!
+//! A unicycle robot (the scenario's `[robot] kinematics`) sends its heading and drives each
+//! command's twist; a holonomic one moves at its world-frame velocity.
+//!
 //! The server only ever sees what a real robot would send; the env judges the run against its own
 //! ground truth (`crowdsim::metrics`), exactly as `salm eval` does in process.
 
@@ -18,11 +27,12 @@ use std::time::{Duration, Instant};
 use crowdsim::env::Env;
 use crowdsim::metrics::{EpisodeMetrics, Outcome};
 use crowdsim::scenario::Scenario;
-use crowdsim::{Guidance, Observation, Task, Vec2};
+use crowdsim::{Guidance, Observation, Task, Twist, Vec2};
 use serde::Serialize;
 
 use super::{
     Api, Backoff, ClientError, CommandFrame, GuidanceFrame, NewEpisode, ServerFrame, Stream, check_command,
+    check_drivable,
 };
 
 /// What to run.
@@ -38,6 +48,9 @@ pub struct RobotPlan {
     pub frame_timeout: Duration,
     /// How to reconnect when the WebSocket drops.
     pub reconnect: Backoff,
+    /// Stop the base when no fresh command arrived within the last one's `valid_for_s`, as a real
+    /// base does; `false`: simulated time waits for every command (reproducible runs).
+    pub stop_when_stale: bool,
 }
 
 impl RobotPlan {
@@ -49,6 +62,7 @@ impl RobotPlan {
             feedback_at: Vec::new(),
             frame_timeout: Duration::from_secs(10),
             reconnect: Backoff::default(),
+            stop_when_stale: false,
         }
     }
 }
@@ -89,9 +103,18 @@ pub struct StepLog {
     /// Surface gap from the robot to the closest pedestrian (the user excluded), metres.
     pub min_pedestrian_gap_m: f64,
     pub safety: String,
+    /// The robot's heading when it sent the observation (a unicycle's), radians.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub theta: Option<f64>,
+    /// The twist the base drove (REP-103 body frame).
+    pub linear_x: f64,
+    pub linear_y: f64,
+    pub angular_z: f64,
+    /// No fresh command came within the last one's lifetime: the base stopped for this step.
+    pub stale: bool,
     /// Server-side latency the command reports.
     pub latency_us: u64,
-    /// Observation sent to command received, at the robot.
+    /// Observation sent to command received (or to the stop), at the robot.
     pub round_trip_us: u64,
 }
 
@@ -118,6 +141,10 @@ pub struct RobotRun {
     pub outcome: Outcome,
     pub observations: usize,
     pub commands: usize,
+    /// Steps the base stood still because the command in force had expired.
+    pub stale_stops: usize,
+    /// Commands that arrived for an observation the robot had already moved past, dropped.
+    pub late_commands: usize,
     pub guidance: Guidance,
     pub feedback: Vec<FeedbackLog>,
     pub reconnects: Vec<ReconnectLog>,
@@ -167,10 +194,14 @@ async fn drive(
             ),
         });
     }
-    let mut link = Link { stream, created, plan, reconnects: Vec::new() };
+    let mut link = Link { stream, created, plan, reconnects: Vec::new(), late_commands: 0 };
     let mut guidance = hello.guidance;
     let mut feedback = Vec::new();
     let mut steps = Vec::new();
+    // When the command in force expires (`stop_when_stale` only), and the lifetime commands have.
+    let mut expires: Option<Instant> = None;
+    let mut lifetime = Duration::ZERO;
+    let mut stale_stops = 0;
     for step in 0.. {
         let obs = env.observation();
         for text in said.drain(..) {
@@ -182,23 +213,32 @@ async fn drive(
             feedback.push(log);
         }
         let sent = Instant::now();
-        let cmd = link.exchange(&mut guidance, step, &obs).await?;
+        let answer = link.exchange(&mut guidance, step, &obs, expires).await?;
         let round_trip_us = sent.elapsed().as_micros() as u64;
-        check_command(&cmd, &guidance)?;
-        steps.push(StepLog {
-            step,
-            t: obs.t,
-            vx: cmd.vx,
-            vy: cmd.vy,
-            guidance_version: cmd.guidance_version,
-            max_speed: guidance.max_speed,
-            social_distance_m: guidance.social_distance_m,
-            min_pedestrian_gap_m: min_pedestrian_gap(&obs),
-            safety: cmd.safety.clone(),
-            latency_us: cmd.latency_us,
-            round_trip_us,
-        });
-        let result = env.step(Vec2::new(cmd.vx, cmd.vy));
+        let gap = min_pedestrian_gap(&obs);
+        let result = match answer {
+            Answer::Command(cmd) => {
+                check_command(&cmd, &guidance)?;
+                check_drivable(&cmd, env.kinematics())?;
+                lifetime = Duration::from_secs_f64(cmd.valid_for_s);
+                expires = plan.stop_when_stale.then(|| Instant::now() + lifetime);
+                steps.push(StepLog::of(step, &obs, &cmd, &guidance, gap, round_trip_us));
+                let twist =
+                    Twist { linear_x: cmd.linear_x, linear_y: cmd.linear_y, angular_z: cmd.angular_z };
+                if env.kinematics().is_unicycle() {
+                    env.drive(twist)
+                } else {
+                    env.step(Vec2::new(cmd.vx, cmd.vy))
+                }
+            }
+            Answer::Expired => {
+                // The base stops and stays stopped for another lifetime unless a command comes.
+                stale_stops += 1;
+                expires = Some(Instant::now() + lifetime);
+                steps.push(StepLog::stale(step, &obs, &guidance, gap, round_trip_us));
+                if env.kinematics().is_unicycle() { env.drive(Twist::STOP) } else { env.step(Vec2::zeros()) }
+            }
+        };
         said.extend(env.take_utterances().into_iter().map(|u| u.text));
         if result.done.is_some() {
             break;
@@ -213,13 +253,73 @@ async fn drive(
         seed: env.seed(),
         outcome: metrics.outcome.clone(),
         observations: steps.len(),
-        commands: steps.len(),
+        commands: steps.len() - stale_stops,
+        stale_stops,
+        late_commands: link.late_commands,
         guidance,
         feedback,
         reconnects: link.reconnects,
         metrics,
         steps,
     })
+}
+
+impl StepLog {
+    fn of(
+        step: usize,
+        obs: &Observation,
+        cmd: &CommandFrame,
+        g: &Guidance,
+        gap: f64,
+        round_trip_us: u64,
+    ) -> Self {
+        StepLog {
+            step,
+            t: obs.t,
+            vx: cmd.vx,
+            vy: cmd.vy,
+            guidance_version: cmd.guidance_version,
+            max_speed: g.max_speed,
+            social_distance_m: g.social_distance_m,
+            min_pedestrian_gap_m: gap,
+            safety: cmd.safety.clone(),
+            theta: obs.robot.theta,
+            linear_x: cmd.linear_x,
+            linear_y: cmd.linear_y,
+            angular_z: cmd.angular_z,
+            stale: false,
+            latency_us: cmd.latency_us,
+            round_trip_us,
+        }
+    }
+
+    /// A step the base stood still for, its command expired.
+    fn stale(step: usize, obs: &Observation, g: &Guidance, gap: f64, round_trip_us: u64) -> Self {
+        StepLog {
+            step,
+            t: obs.t,
+            vx: 0.0,
+            vy: 0.0,
+            guidance_version: g.version,
+            max_speed: g.max_speed,
+            social_distance_m: g.social_distance_m,
+            min_pedestrian_gap_m: gap,
+            safety: "none".into(),
+            theta: obs.robot.theta,
+            linear_x: 0.0,
+            linear_y: 0.0,
+            angular_z: 0.0,
+            stale: true,
+            latency_us: 0,
+            round_trip_us,
+        }
+    }
+}
+
+/// What an observation got: its command, or nothing before the command in force expired.
+enum Answer {
+    Command(CommandFrame),
+    Expired,
 }
 
 /// The episode's WebSocket as the run sees it: every exchange over it survives the connection
@@ -229,19 +329,32 @@ struct Link<'a> {
     created: &'a super::Created,
     plan: &'a RobotPlan,
     reconnects: Vec<ReconnectLog>,
+    /// Commands for observations already left behind, dropped.
+    late_commands: usize,
 }
 
 impl Link<'_> {
-    /// Sends `obs` and returns the command that answers it; after a reconnect, sends it again.
+    /// Sends `obs` and returns the command that answers it, or `Expired` once `expires` (the end
+    /// of the command in force) passes first; after a reconnect, sends it again.
     async fn exchange(
         &mut self,
         guidance: &mut Guidance,
         step: usize,
         obs: &Observation,
-    ) -> Result<CommandFrame, ClientError> {
+        expires: Option<Instant>,
+    ) -> Result<Answer, ClientError> {
         loop {
             let answer = match self.stream.send_observation(obs).await {
-                Ok(()) => await_command(&mut self.stream, guidance, obs).await,
+                Ok(()) => {
+                    let waiting = await_command(&mut self.stream, guidance, obs, &mut self.late_commands);
+                    match expires {
+                        None => waiting.await.map(Answer::Command),
+                        Some(at) => match tokio::time::timeout_at(at.into(), waiting).await {
+                            Ok(answer) => answer.map(Answer::Command),
+                            Err(_) => Ok(Answer::Expired),
+                        },
+                    }
+                }
                 Err(e) => Err(e),
             };
             match answer {
@@ -261,7 +374,8 @@ impl Link<'_> {
     ) -> Result<FeedbackLog, ClientError> {
         let before = guidance.version;
         loop {
-            match say_over_ws(&mut self.stream, guidance, step, text.clone()).await {
+            let late = self.plan.stop_when_stale.then_some(&mut self.late_commands);
+            match say_over_ws(&mut self.stream, guidance, step, text.clone(), late).await {
                 Err(e) if e.is_connection_lost() => {
                     *guidance = self.reconnect(step, e).await?.guidance;
                     if guidance.version != before {
@@ -291,7 +405,12 @@ impl Link<'_> {
     ) -> Result<FeedbackLog, ClientError> {
         let answer = api.feedback(&self.created.id, &self.created.token, text).await?;
         if !answer.changed.is_empty()
-            && let Err(e) = await_guidance(&mut self.stream, answer.guidance.version).await
+            && let Err(e) = await_guidance(
+                &mut self.stream,
+                answer.guidance.version,
+                self.plan.stop_when_stale.then_some(&mut self.late_commands),
+            )
+            .await
         {
             if !e.is_connection_lost() {
                 return Err(e);
@@ -351,6 +470,7 @@ async fn say_over_ws(
     guidance: &mut Guidance,
     step: usize,
     text: String,
+    mut late: Option<&mut usize>,
 ) -> Result<FeedbackLog, ClientError> {
     stream.send_feedback(&text).await?;
     let what = "waiting for the answer to a feedback frame";
@@ -371,35 +491,42 @@ async fn say_over_ws(
                 }
             }
             ServerFrame::Error(e) => return Err(refused(what, e)),
-            ServerFrame::Command(c) => return Err(unexpected(what, &c)),
+            ServerFrame::Command(c) => count_late(&mut late, what, &c)?,
         }
     }
 }
 
 /// Waits for the `guidance` frame of `version`, the one the server pushes after REST feedback, so
 /// that later frames on the stream are in the order they were caused.
-async fn await_guidance(stream: &mut Stream, version: u32) -> Result<(), ClientError> {
+async fn await_guidance(
+    stream: &mut Stream,
+    version: u32,
+    mut late: Option<&mut usize>,
+) -> Result<(), ClientError> {
     let what = "waiting for the guidance frame pushed after REST feedback";
     loop {
         match stream.next(what).await? {
             ServerFrame::Guidance(g) if g.guidance.version == version => return Ok(()),
             ServerFrame::Guidance(_) => continue,
             ServerFrame::Error(e) => return Err(refused(what, e)),
-            ServerFrame::Command(c) => return Err(unexpected(what, &c)),
+            ServerFrame::Command(c) => count_late(&mut late, what, &c)?,
         }
     }
 }
 
-/// The command answering `obs`; guidance frames on the way are taken into account.
+/// The command answering `obs`; guidance frames on the way are taken into account, and commands
+/// for earlier observations (the robot moved on without them) are dropped and counted in `late`.
 async fn await_command(
     stream: &mut Stream,
     guidance: &mut Guidance,
     obs: &Observation,
+    late: &mut usize,
 ) -> Result<CommandFrame, ClientError> {
     let what = "waiting for the command";
     loop {
         match stream.next(what).await? {
             ServerFrame::Command(c) if c.t == obs.t => return Ok(c),
+            ServerFrame::Command(c) if c.t < obs.t => *late += 1,
             ServerFrame::Command(c) => return Err(unexpected(what, &c)),
             ServerFrame::Guidance(g) => *guidance = g.guidance,
             ServerFrame::Error(e) => return Err(refused(what, e)),
@@ -409,6 +536,18 @@ async fn await_command(
 
 fn refused(what: &str, e: super::ErrorFrame) -> ClientError {
     ClientError::Refused { what: what.into(), code: e.code, message: e.message }
+}
+
+/// A command while no observation waits for one: late, for an observation the robot moved on from
+/// (counted in `late`), when the robot stops on stale commands; a protocol error otherwise.
+fn count_late(late: &mut Option<&mut usize>, what: &str, c: &CommandFrame) -> Result<(), ClientError> {
+    match late {
+        Some(n) => {
+            **n += 1;
+            Ok(())
+        }
+        None => Err(unexpected(what, c)),
+    }
 }
 
 fn unexpected(what: &str, c: &CommandFrame) -> ClientError {

@@ -119,6 +119,9 @@ pub struct NewEpisode {
     pub landmarks: Option<BTreeMap<String, Point>>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub method: Option<String>,
+    /// The robot's kinematics, when it is not a holonomic one with the default limits.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kinematics: Option<crowdsim::Kinematics>,
 }
 
 impl NewEpisode {
@@ -140,6 +143,7 @@ impl NewEpisode {
             user_id: env.user_id(),
             landmarks: (!landmarks.is_empty()).then_some(landmarks),
             method,
+            kinematics: (*env.kinematics() != crowdsim::Kinematics::default()).then_some(*env.kinematics()),
         };
         (body, rest)
     }
@@ -199,6 +203,12 @@ pub struct CommandFrame {
     pub t: f64,
     pub vx: f64,
     pub vy: f64,
+    /// The body-frame twist (REP-103): what a base executes.
+    pub linear_x: f64,
+    pub linear_y: f64,
+    pub angular_z: f64,
+    /// Seconds from its arrival after which a base without a newer command stops.
+    pub valid_for_s: f64,
     pub method: String,
     pub guidance_version: u32,
     pub safety: String,
@@ -569,11 +579,22 @@ fn decode_frame(text: &str, what: &str) -> Result<ServerFrame, ClientError> {
     })
 }
 
-/// Refuses a command a robot must not execute: non-finite, or faster than the guidance allows.
+/// Refuses a command a robot must not execute: non-finite, faster than the guidance allows (the
+/// world-frame velocity or the twist), or without a lifetime.
 pub fn check_command(cmd: &CommandFrame, guidance: &Guidance) -> Result<(), ClientError> {
     let bad = |reason: String| Err(ClientError::BadAnswer { what: format!("command {}", cmd.seq), reason });
     if !(cmd.vx.is_finite() && cmd.vy.is_finite()) {
         return bad(format!("non-finite velocity ({}, {})", cmd.vx, cmd.vy));
+    }
+    if !(cmd.linear_x.is_finite() && cmd.linear_y.is_finite() && cmd.angular_z.is_finite()) {
+        return bad(format!("non-finite twist ({}, {}, {})", cmd.linear_x, cmd.linear_y, cmd.angular_z));
+    }
+    if !(cmd.valid_for_s.is_finite() && cmd.valid_for_s > 0.0) {
+        return bad(format!("lifetime {} s is not a positive number of seconds", cmd.valid_for_s));
+    }
+    let linear = cmd.linear_x.hypot(cmd.linear_y);
+    if linear > guidance.max_speed + 1e-9 {
+        return bad(format!("twist speed {linear:.4} m/s exceeds the limit {} m/s", guidance.max_speed));
     }
     if cmd.guidance_version != guidance.version {
         return bad(format!(
@@ -585,6 +606,24 @@ pub fn check_command(cmd: &CommandFrame, guidance: &Guidance) -> Result<(), Clie
     // A hair of slack for the rounding of the JSON round trip.
     if speed > guidance.max_speed + 1e-9 {
         return bad(format!("speed {speed:.4} m/s exceeds the limit {} m/s", guidance.max_speed));
+    }
+    Ok(())
+}
+
+/// Refuses a command a robot of `kinematics` cannot drive: a unicycle's twist sideways, or turning
+/// faster than its limit.
+pub fn check_drivable(cmd: &CommandFrame, kinematics: &crowdsim::Kinematics) -> Result<(), ClientError> {
+    let bad = |reason: String| Err(ClientError::BadAnswer { what: format!("command {}", cmd.seq), reason });
+    if kinematics.is_unicycle() {
+        if cmd.linear_y != 0.0 {
+            return bad(format!("a unicycle cannot move sideways (linear_y {})", cmd.linear_y));
+        }
+        if cmd.angular_z.abs() > kinematics.max_angular_speed + 1e-9 {
+            return bad(format!(
+                "turn rate {:.4} rad/s exceeds the limit {} rad/s",
+                cmd.angular_z, kinematics.max_angular_speed
+            ));
+        }
     }
     Ok(())
 }

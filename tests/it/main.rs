@@ -39,6 +39,7 @@ mod robot_reconnect;
 mod srnn_parity;
 mod storage_failures;
 mod store;
+mod unicycle;
 mod ws_bad_frames;
 mod ws_flood;
 mod ws_observation_proptest;

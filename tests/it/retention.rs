@@ -26,6 +26,7 @@ async fn an_episode_ended_past_the_retention_is_deleted_and_a_recent_one_kept() 
             mode: Mode::Realtime,
             llm: "offline",
             landmarks: &landmarks,
+            kinematics: Default::default(),
             created_at_ms: ended_at,
             lease_owner: "r1",
         };

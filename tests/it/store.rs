@@ -71,6 +71,7 @@ fn episode<'a>(id: &'a str, landmarks: &'a BTreeMap<String, Point>, created_at_m
         mode: Mode::Realtime,
         llm: "offline",
         landmarks,
+        kinematics: Default::default(),
         created_at_ms,
         lease_owner: "replica-a",
     }
