@@ -13,6 +13,7 @@ skipped only where openapi-python-client is not installed (CI installs both).
 import importlib
 import importlib.util
 import json
+import math
 import os
 import signal
 import subprocess
@@ -181,8 +182,8 @@ def test_the_generated_frame_models_read_and_write_the_websocket(client, server)
     from salm_client.api.episodes import create_episode
     from salm_client.models import (
         ClientFrameFeedback, ClientFrameFeedbackType, ClientFrameObservation, ClientFrameObservationType,
-        CreateEpisode, HumanState, Point, RobotState, ServerFrameCommand, ServerFrameError, ServerFrameGuidance,
-        Task,
+        CreateEpisode, Drive, HumanState, Kinematics, Point, RobotState, ServerFrameCommand, ServerFrameError,
+        ServerFrameGuidance, Task,
     )
 
     models = sys.modules[PACKAGE + ".models"]
@@ -202,7 +203,7 @@ def test_the_generated_frame_models_read_and_write_the_websocket(client, server)
         observation = ClientFrameObservation(
             type_=ClientFrameObservationType.OBSERVATION,
             t=0.0,
-            robot=RobotState(px=0.0, py=0.0, vx=0.0, vy=0.0, radius=0.3),
+            robot=RobotState(px=0.0, py=0.0, vx=0.0, vy=0.0, radius=0.3, theta=math.pi / 2),
             humans=[HumanState(id=1, px=2.0, py=0.5, vx=-0.5, vy=0.0, radius=0.3)],
         )
         ws.send(json.dumps(observation.to_dict()))
@@ -210,6 +211,9 @@ def test_the_generated_frame_models_read_and_write_the_websocket(client, server)
         assert isinstance(command, ServerFrameCommand)
         assert command.t == 0.0 and command.method == episode.method
         assert (command.vx**2 + command.vy**2) ** 0.5 <= hello.guidance.max_speed + 1e-9
+        # Facing +y, the robot's body-frame twist is its velocity turned by -90 degrees.
+        assert abs(command.linear_x - command.vy) < 1e-9 and abs(command.linear_y + command.vx) < 1e-9
+        assert command.angular_z == 0.0 and command.valid_for_s == 0.5
 
         ws.send(json.dumps(ClientFrameFeedback(type_=ClientFrameFeedbackType.FEEDBACK, text=SENTENCE).to_dict()))
         answer = read(ws)
@@ -222,6 +226,21 @@ def test_the_generated_frame_models_read_and_write_the_websocket(client, server)
         while not isinstance(refused, ServerFrameError):
             refused = read(ws)
         assert refused.code == "bad_frame"
+
+    unicycle = create_episode.sync(client=plain, body=CreateEpisode(
+        task=Task.P2P, goal=Point(x=0.0, y=5.0), method="linear", kinematics=Kinematics(kind=Drive.UNICYCLE)))
+    assert unicycle.kinematics.kind == Drive.UNICYCLE
+    with connect(unicycle.ws_url, additional_headers={"Authorization": f"Bearer {unicycle.token}"}) as ws:
+        read(ws)
+        ws.send(json.dumps(observation.to_dict()))
+        command = read(ws)
+        # Facing its goal, the differential drive drives straight ahead: no sideways twist.
+        assert isinstance(command, ServerFrameCommand) and command.linear_y == 0.0
+        assert command.linear_x > 0.0 and abs(command.angular_z) <= unicycle.kinematics.max_angular_speed
+        robot = observation.robot
+        heading = robot.theta + command.angular_z * 0.25
+        assert abs(command.vx - command.linear_x * math.cos(heading)) < 1e-9
+        assert abs(command.vy - command.linear_x * math.sin(heading)) < 1e-9
 
 
 def docs_robot():
