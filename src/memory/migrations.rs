@@ -84,7 +84,7 @@ mod tests {
     #[test]
     fn files_read_as_sqlx_reads_a_folder() {
         let migrations = SQLITE.migrations().unwrap();
-        assert_eq!(migrations.iter().map(|m| m.version).collect::<Vec<_>>(), [1, 2, 3, 4]);
+        assert_eq!(migrations.iter().map(|m| m.version).collect::<Vec<_>>(), [1, 2, 3, 4, 5]);
         assert_eq!(migrations[2].description, "seq reservations");
         assert_eq!(migrations[0].migration_type, MigrationType::Simple);
         assert!(!migrations[0].no_tx);

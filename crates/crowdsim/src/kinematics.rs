@@ -86,13 +86,14 @@ pub struct Kinematics {
     pub max_angular_accel: f64,
 }
 
-fn default_max_angular_speed() -> f64 {
+// The defaults as serde takes them, here and in a scenario's `[robot]` table.
+pub(crate) fn default_max_angular_speed() -> f64 {
     DEFAULT_MAX_ANGULAR_SPEED
 }
-fn default_max_linear_accel() -> f64 {
+pub(crate) fn default_max_linear_accel() -> f64 {
     DEFAULT_MAX_LINEAR_ACCEL
 }
-fn default_max_angular_accel() -> f64 {
+pub(crate) fn default_max_angular_accel() -> f64 {
     DEFAULT_MAX_ANGULAR_ACCEL
 }
 

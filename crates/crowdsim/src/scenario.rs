@@ -198,23 +198,13 @@ pub struct RobotSpec {
     #[serde(default)]
     pub kinematics: Drive,
     /// A unicycle's largest turn rate, rad/s.
-    #[serde(default = "default_max_angular_speed")]
+    #[serde(default = "kinematics::default_max_angular_speed")]
     pub max_angular_speed: f64,
     /// A unicycle's largest forward and angular accelerations, m/s^2 and rad/s^2 (0: none).
-    #[serde(default = "default_max_linear_accel")]
+    #[serde(default = "kinematics::default_max_linear_accel")]
     pub max_linear_accel: f64,
-    #[serde(default = "default_max_angular_accel")]
+    #[serde(default = "kinematics::default_max_angular_accel")]
     pub max_angular_accel: f64,
-}
-
-fn default_max_angular_speed() -> f64 {
-    kinematics::DEFAULT_MAX_ANGULAR_SPEED
-}
-fn default_max_linear_accel() -> f64 {
-    kinematics::DEFAULT_MAX_LINEAR_ACCEL
-}
-fn default_max_angular_accel() -> f64 {
-    kinematics::DEFAULT_MAX_ANGULAR_ACCEL
 }
 
 impl Default for RobotSpec {
@@ -226,9 +216,9 @@ impl Default for RobotSpec {
             radius: default_radius(),
             v_pref: default_v_pref(),
             kinematics: Drive::Holonomic,
-            max_angular_speed: default_max_angular_speed(),
-            max_linear_accel: default_max_linear_accel(),
-            max_angular_accel: default_max_angular_accel(),
+            max_angular_speed: kinematics::DEFAULT_MAX_ANGULAR_SPEED,
+            max_linear_accel: kinematics::DEFAULT_MAX_LINEAR_ACCEL,
+            max_angular_accel: kinematics::DEFAULT_MAX_ANGULAR_ACCEL,
         }
     }
 }
