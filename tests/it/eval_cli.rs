@@ -355,3 +355,45 @@ fn orca_on_crowdnavs_setting_lands_on_crowdnavs_published_row() {
     let social = run("orca-social");
     assert!(social["sr"].as_f64().unwrap() > 0.7, "the preference-aware ORCA is another robot: {social}");
 }
+
+#[test]
+fn a_unicycle_robot_runs_in_eval_and_table_and_a_holonomic_policy_is_refused_with_its_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let unicycle = eval_json(dir.path(), "u.json", &["--kinematics", "unicycle"]);
+    let holonomic = eval_json(dir.path(), "h.json", &[]);
+    assert_eq!(unicycle["per_episode"].as_array().unwrap().len(), 6);
+    assert_ne!(
+        unicycle["per_episode"], holonomic["per_episode"],
+        "the same scenes driven as a unicycle are other episodes"
+    );
+    let refused = salm()
+        .args(["eval", "--method", "cadrl", "--kinematics", "unicycle", "--episodes", "1"])
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(err.contains("cadrl") && err.contains("holonomic"), "{err}");
+
+    let json = dir.path().join("t.json");
+    let table = salm()
+        .args([
+            "table",
+            "--episodes",
+            "1",
+            "--humans",
+            "2",
+            "--kinematics",
+            "unicycle",
+            "--methods",
+            "orca,linear",
+        ])
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(table.status.success(), "{}", String::from_utf8_lossy(&table.stderr));
+    assert!(String::from_utf8_lossy(&table.stdout).contains("unicycle robot"));
+    let t: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    assert_eq!(t["kinematics"], "unicycle");
+    assert_eq!(t["rows"].as_array().unwrap().len(), 2);
+}
