@@ -1,13 +1,15 @@
 #!/usr/bin/env python3
 """A robot's side of SALM over the WebSocket, as a ROS 2 bridge does it without ROS: create an
-episode, send one observation per control tick (world frame, REP-103), and turn each command into
-the body-frame twist a base executes (`linear_x`, `linear_y`, `angular_z`: what a bridge publishes
-on /cmd_vel).
+episode for its kind of base (`"kinematics": {"kind": "unicycle"}` for a differential drive), send
+one observation per control tick (world frame, REP-103, with the heading `theta`), and turn each
+command into the body-frame twist a base executes (`linear_x`, `linear_y`, `angular_z`: what a
+bridge publishes on /cmd_vel).
 
-A command carries the world-frame velocity `vx`, `vy`; a server that also sends the body-frame twist
-(`linear_x`, `linear_y`, `angular_z`, with `valid_for_s`, its lifetime) is used as it is. Otherwise
-the twist is computed here from `vx`, `vy` and the robot's heading: rotated into the body frame for
-a holonomic base, or steered toward it for a differential-drive one. Each printed line says which.
+A command carries the world-frame velocity `vx`, `vy` and the body-frame twist (`linear_x`,
+`linear_y`, `angular_z`, with `valid_for_s`, its lifetime), which is used as it is. From a server
+that sends no twist, it is computed here from `vx`, `vy` and the heading: rotated into the body
+frame for a holonomic base, or steered toward it for a differential-drive one. Each printed line
+says which.
 The simulated base integrates the twist, so the next observation is where the command took it.
 
     python3 ws_twist_client.py --url http://127.0.0.1:8080 --base diff --ticks 20
@@ -50,8 +52,10 @@ def body_twist(cmd, yaw, base):
     return speed * max(0.0, math.cos(error)), 0.0, turn, "from vx/vy"
 
 
-def create_episode(base_url, goal):
-    body = json.dumps({"task": "p2p", "goal": {"x": goal[0], "y": goal[1]}, "method": "orca"}).encode()
+def create_episode(base_url, goal, base):
+    kind = "unicycle" if base == "diff" else "holonomic"
+    body = json.dumps({"task": "p2p", "goal": {"x": goal[0], "y": goal[1]}, "method": "orca",
+                       "kinematics": {"kind": kind}}).encode()
     req = urllib.request.Request(f"{base_url}/v1/episodes", body, {"Content-Type": "application/json"})
     with urllib.request.urlopen(req, timeout=30) as resp:
         return json.load(resp)
@@ -64,7 +68,7 @@ def main():
     parser.add_argument("--ticks", type=int, default=20, help="control ticks to run")
     args = parser.parse_args()
 
-    episode = create_episode(args.url, (4.0, 0.0))
+    episode = create_episode(args.url, (4.0, 0.0), args.base)
     x, y, yaw = 0.0, 0.0, 0.0  # the base's pose in the world (odom) frame
     vx_world, vy_world = 0.0, 0.0
     with connect(episode["ws_url"], additional_headers={"Authorization": f"Bearer {episode['token']}"}) as ws:
@@ -72,7 +76,7 @@ def main():
         for i in range(args.ticks):
             ws.send(json.dumps({
                 "type": "observation", "t": i * TICK_S,
-                "robot": {"px": x, "py": y, "vx": vx_world, "vy": vy_world, "radius": 0.3},
+                "robot": {"px": x, "py": y, "vx": vx_world, "vy": vy_world, "radius": 0.3, "theta": yaw},
                 "humans": [{"id": 1, "px": 2.5, "py": 0.3, "vx": -0.3, "vy": 0.0, "radius": 0.3}],
             }))
             while (cmd := json.loads(ws.recv(timeout=10)))["type"] != "command":

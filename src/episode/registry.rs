@@ -42,6 +42,8 @@ pub struct RegistryConfig {
     pub feedback_rate: super::Rate,
     /// Most viewers of one episode's watch stream at once.
     pub max_watchers: usize,
+    /// Every command's lifetime, seconds (`valid_for_s`).
+    pub command_valid_for_s: f64,
     pub client_limits: ClientLimits,
     /// Episodes idle this long (no socket, no call) are ended; `None` never.
     pub idle_after: Option<std::time::Duration>,
@@ -64,7 +66,7 @@ pub struct ClientLimits {
 /// An episode found by id.
 pub enum Lookup {
     Active(Arc<EpisodeHandle>),
-    Ended(EpisodeRow),
+    Ended(Box<EpisodeRow>),
 }
 
 /// What a caller's token opens of one episode. A token that opens nothing is told the episode does
@@ -116,6 +118,7 @@ pub struct Created {
     pub method: Method,
     pub mode: Mode,
     pub llm: String,
+    pub kinematics: crowdsim::Kinematics,
     /// What the opening request was understood as, when there was one.
     pub understood: Option<String>,
 }
@@ -243,8 +246,12 @@ impl Registry {
         };
         let mode = req.mode.unwrap_or(self.cfg.default_mode);
         let llm = req.llm.unwrap_or_else(|| self.cfg.default_llm.clone());
+        let kinematics = req.kinematics.unwrap_or_default();
+        kinematics
+            .validate()
+            .map_err(|(field, message)| EpisodeError::Invalid(format!("kinematics.{field} {message}")))?;
         let parser = self.parser(&llm)?;
-        let navigator = navigator::build(method, &self.navigator_config(mode, &llm))
+        let navigator = navigator::build(method, &self.navigator_config(mode, &llm, kinematics))
             .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let prefs = req.preferences.unwrap_or_default();
         let defaults = Guidance::default_for(req.task);
@@ -275,6 +282,7 @@ impl Registry {
                     mode,
                     llm: &llm,
                     landmarks: &landmarks,
+                    kinematics,
                     created_at_ms,
                     lease_owner: &self.cfg.replica.id,
                     client_addr: client,
@@ -310,6 +318,7 @@ impl Registry {
             mode,
             llm: llm.clone(),
             landmarks: Arc::new(landmarks),
+            kinematics,
             created_at_ms,
             client,
         };
@@ -318,7 +327,7 @@ impl Registry {
         self.write().insert(id.clone(), handle);
         metrics::gauge!(metric_names::EPISODES_ACTIVE).set(self.active_count() as f64);
         tracing::info!(episode = %id, method = %method, mode = mode.as_str(), "episode created");
-        Ok(Created { id, token, watch_token, guidance: current, method, mode, llm, understood })
+        Ok(Created { id, token, watch_token, guidance: current, method, mode, llm, kinematics, understood })
     }
 
     /// The running episode `id`, reviving it from memory if the server restarted since.
@@ -357,7 +366,7 @@ impl Registry {
         let row = self.store.episode(id).await?.ok_or_else(|| EpisodeError::NotFound(id.to_string()))?;
         may(Keys::of_row(&row)).check(id)?;
         if row.status == EpisodeStatus::Ended {
-            return Ok(Lookup::Ended(row));
+            return Ok(Lookup::Ended(Box::new(row)));
         }
         if self.active_count() >= self.cfg.max_active {
             return Err(EpisodeError::Busy(format!(
@@ -373,7 +382,7 @@ impl Registry {
             Err(EpisodeError::Ended(_)) => {
                 let row =
                     self.store.episode(id).await?.ok_or_else(|| EpisodeError::NotFound(id.to_string()))?;
-                return Ok(Lookup::Ended(row));
+                return Ok(Lookup::Ended(Box::new(row)));
             }
             Err(e) => return Err(e),
         }
@@ -391,8 +400,9 @@ impl Registry {
             row.protections.as_deref(),
             self.store.last_step_t(id).await?,
         );
-        let navigator = navigator::build(row.method, &self.navigator_config(row.mode, &row.llm))
-            .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
+        let navigator =
+            navigator::build(row.method, &self.navigator_config(row.mode, &row.llm, row.kinematics))
+                .map_err(|e| EpisodeError::UnknownMethod(e.to_string()))?;
         let parser = self.parser(&row.llm)?;
         let meta = EpisodeMeta {
             id: Arc::from(row.id.as_str()),
@@ -403,6 +413,7 @@ impl Registry {
             mode: row.mode,
             llm: row.llm,
             landmarks: Arc::new(row.landmarks),
+            kinematics: row.kinematics,
             created_at_ms: row.created_at_ms,
             client: row.client_addr,
         };
@@ -430,6 +441,7 @@ impl Registry {
                     mode: m.mode,
                     llm: m.llm.clone(),
                     landmarks: (*m.landmarks).clone(),
+                    kinematics: m.kinematics,
                     created_at_ms: m.created_at_ms,
                     ended_at_ms: None,
                     guidance: snap.guidance,
@@ -452,6 +464,7 @@ impl Registry {
                     mode: row.mode,
                     llm: row.llm.clone(),
                     landmarks: row.landmarks.clone(),
+                    kinematics: row.kinematics,
                     created_at_ms: row.created_at_ms,
                     ended_at_ms: row.ended_at_ms,
                     guidance,
@@ -502,7 +515,7 @@ impl Registry {
         }
         tracing::info!(episode = %id, "episode ended");
         let row = self.store.episode(&id).await?.ok_or_else(|| EpisodeError::NotFound(id.clone()))?;
-        self.view(&Lookup::Ended(row)).await
+        self.view(&Lookup::Ended(Box::new(row))).await
     }
 
     /// Ends every episode idle for `idle_after` (no socket open and no call); returns how many. The
@@ -705,10 +718,16 @@ impl Registry {
         Ok(crate::guidance::check_sentence(field, text, self.cfg.max_text_chars)?)
     }
 
-    /// The navigator settings for an episode in `mode` on language backend `llm`.
-    fn navigator_config(&self, mode: Mode, llm: &str) -> navigator::NavigatorConfig {
+    /// The navigator settings for an episode in `mode` on language backend `llm`, for a robot of
+    /// `kinematics`.
+    fn navigator_config(
+        &self,
+        mode: Mode,
+        llm: &str,
+        kinematics: crowdsim::Kinematics,
+    ) -> navigator::NavigatorConfig {
         let language = self.cfg.language.get(llm).cloned().or_else(|| self.cfg.navigator.language.clone());
-        navigator::NavigatorConfig { mode, language, ..self.cfg.navigator.clone() }
+        navigator::NavigatorConfig { mode, language, kinematics, ..self.cfg.navigator.clone() }
     }
 
     fn parser(&self, llm: &str) -> Result<Arc<dyn GuidanceParser>, EpisodeError> {
@@ -740,6 +759,7 @@ impl Registry {
             feedback_queue: self.cfg.feedback_queue,
             guards,
             counters,
+            command_valid_for_s: self.cfg.command_valid_for_s,
         }
     }
 
