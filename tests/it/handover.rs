@@ -47,18 +47,20 @@ async fn feedback_release_and_reads_sent_together_never_lose_an_acknowledged_cha
     let (id, token) = t.create_p2p().await;
     let mut statuses: BTreeMap<&str, BTreeMap<u16, usize>> = BTreeMap::new();
     let mut version = 1;
-    for round in 0..150 {
+    for round in 0..300 {
         // Each round asks for a distance other than the last, so every acknowledged sentence is a
         // new guidance version.
         let distance = 0.6 + f64::from(round % 10) / 10.0;
         let text = format!("social distance: {distance:.1} m");
         let steer = async {
             // A retryable 503 (the episode is moving) is sent again, as docs/server.md says.
+            let mut retries = 0;
             loop {
                 let (status, body) = feedback(&t, &id, &token, &text).await;
                 if status != 503 {
-                    return (status, body);
+                    return (status, body, retries);
                 }
+                retries += 1;
                 tokio::time::sleep(Duration::from_millis(10)).await;
             }
         };
@@ -67,8 +69,9 @@ async fn feedback_release_and_reads_sent_together_never_lose_an_acknowledged_cha
                 t.http.get(t.url(&format!("/v1/episodes/{id}"))).bearer_auth(&token).send().await.unwrap();
             resp.status().as_u16()
         };
-        let ((fb, body), (rel, _), got) = tokio::join!(steer, release(&t, &id, ADMIN, None), get);
+        let ((fb, body, retries), (rel, _), got) = tokio::join!(steer, release(&t, &id, ADMIN, None), get);
         *statuses.entry("feedback").or_default().entry(fb).or_default() += 1;
+        *statuses.entry("feedback 503, sent again").or_default().entry(503).or_default() += retries;
         *statuses.entry("release").or_default().entry(rel).or_default() += 1;
         *statuses.entry("get").or_default().entry(got).or_default() += 1;
         assert_eq!(fb, 200, "round {round}: feedback answered {fb} {body}");
@@ -83,7 +86,7 @@ async fn feedback_release_and_reads_sent_together_never_lose_an_acknowledged_cha
         assert_eq!(view["guidance"]["version"], version, "round {round}: stale guidance {view}");
         assert_eq!(view["guidance"]["social_distance_m"], (distance * 10.0).round() / 10.0);
     }
-    println!("answers over 150 rounds: {statuses:?}");
+    println!("answers over 300 rounds: {statuses:?}");
     let memory = t.get_json(&format!("/v1/episodes/{id}/memory?limit=1000"), &token).await;
     let versions: Vec<u64> = memory["guidance_versions"]
         .as_array()
