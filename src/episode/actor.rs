@@ -44,8 +44,8 @@ pub(super) enum Control {
 
 /// Why an actor stops: the episode ended, or it goes on elsewhere (`Moved`: on another replica,
 /// whose robot is told to reconnect; `Shutdown`: after this server's restart). Calls that reach a
-/// stopping actor are answered `episode_ended` only for the first; otherwise they are told to send
-/// again (`EpisodeError::Moving`), which reaches the next actor.
+/// stopping actor are answered `episode_ended` only when the episode ended; otherwise they are told
+/// to send again (`EpisodeError::Moving`), which reaches the next actor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum StopReason {
     Ended,
@@ -82,7 +82,8 @@ pub struct EpisodeMeta {
     /// The robot's kinematics (a unicycle's observations must carry the heading).
     pub kinematics: crowdsim::Kinematics,
     pub created_at_ms: i64,
-    /// The address that created it (unknown for an episode revived after a restart).
+    /// The address that created it (stored with the episode, so a revived one keeps it; unknown
+    /// for episodes stored before the address was).
     pub client: Option<std::net::IpAddr>,
 }
 
