@@ -573,6 +573,7 @@ impl Actor {
             sources: command.sources.clone(),
             vx: command.vx,
             vy: command.vy,
+            twist,
             safety: command.safety,
             latency_us: command.latency_us,
             created_at_ms: now_ms(),

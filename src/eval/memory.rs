@@ -67,6 +67,7 @@ impl Recorder {
             }
         }
         let d = tick.decision;
+        let twist = d.twist(tick.observation.robot.theta);
         self.steps.push(StepRow {
             seq: self.steps.len() as u64,
             t: tick.observation.t,
@@ -75,6 +76,9 @@ impl Recorder {
             sources: d.sources.clone(),
             vx: d.velocity.x,
             vy: d.velocity.y,
+            linear_x: Some(twist.linear_x),
+            linear_y: Some(twist.linear_y),
+            angular_z: Some(twist.angular_z),
             safety: d.safety,
             latency_us: tick.decided_in.as_micros() as u64,
             created_at_ms: at_ms,

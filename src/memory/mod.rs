@@ -535,8 +535,9 @@ impl Store {
                 // DO NOTHING: a step re-sent after a writer retry must not fail the whole batch.
                 sqlx::query(
                     "INSERT INTO steps (episode_id, seq, t, observation, guidance_version, rl_vx, rl_vy,
-                        lm_vx, lm_vy, w_rl, w_lm, lm_age_s, vx, vy, safety, latency_us, created_at_ms)
-                     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17)
+                        lm_vx, lm_vy, w_rl, w_lm, lm_age_s, vx, vy, linear_x, linear_y, angular_z, safety,
+                        latency_us, created_at_ms)
+                     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20)
                      ON CONFLICT DO NOTHING",
                 )
                 .bind(&*s.episode_id)
@@ -553,6 +554,9 @@ impl Store {
                 .bind(s.sources.lm_age_s)
                 .bind(s.vx)
                 .bind(s.vy)
+                .bind(s.twist.linear_x)
+                .bind(s.twist.linear_y)
+                .bind(s.twist.angular_z)
                 .bind(s.safety.as_str())
                 .bind(s.latency_us as i64)
                 .bind(s.created_at_ms)

@@ -150,6 +150,8 @@ pub struct StepRecord {
     pub sources: Sources,
     pub vx: f64,
     pub vy: f64,
+    /// The body-frame twist the command carried.
+    pub twist: crowdsim::Twist,
     pub safety: SafetyRule,
     pub latency_us: u64,
     pub created_at_ms: i64,
@@ -164,6 +166,14 @@ pub struct StepRow {
     pub sources: Sources,
     pub vx: f64,
     pub vy: f64,
+    /// The body-frame twist the command carried (forward, left, m/s; turn rate, rad/s); absent
+    /// for steps stored before commands had one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub linear_x: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub linear_y: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub angular_z: Option<f64>,
     #[schema(value_type = String)]
     pub safety: SafetyRule,
     pub latency_us: u64,
@@ -228,6 +238,9 @@ row_struct! {
         lm_age_s: Option<f64>,
         vx: f64,
         vy: f64,
+        linear_x: Option<f64>,
+        linear_y: Option<f64>,
+        angular_z: Option<f64>,
         safety: String,
         latency_us: i64,
         created_at_ms: i64,
@@ -342,6 +355,9 @@ impl TryFrom<RawStep> for StepRow {
             },
             vx: r.vx,
             vy: r.vy,
+            linear_x: r.linear_x,
+            linear_y: r.linear_y,
+            angular_z: r.angular_z,
             safety: r.safety.parse().map_err(|e: String| corrupt("steps", e))?,
             latency_us: r.latency_us as u64,
             created_at_ms: r.created_at_ms,
@@ -442,6 +458,9 @@ mod tests {
             lm_age_s: None,
             vx: 0.0,
             vy: 0.0,
+            linear_x: None,
+            linear_y: None,
+            angular_z: None,
             safety: safety.into(),
             latency_us: 1,
             created_at_ms: 0,

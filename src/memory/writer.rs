@@ -348,6 +348,7 @@ mod tests {
             sources: Default::default(),
             vx: 0.0,
             vy: 0.0,
+            twist: crowdsim::Twist::STOP,
             safety: crate::fusion::safety::SafetyRule::None,
             latency_us: 0,
             created_at_ms: 0,

@@ -105,6 +105,7 @@ fn step(episode_id: &str, seq: u64) -> StepRecord {
         sources: Sources { rl: Some([0.1, 0.2]), weights: Some([1.0, 0.0]), ..Default::default() },
         vx: 0.1,
         vy: 0.2,
+        twist: crowdsim::Twist { linear_x: 0.1, linear_y: 0.2, angular_z: 0.0 },
         safety: SafetyRule::None,
         latency_us: 5,
         created_at_ms: 1,
@@ -200,6 +201,7 @@ async fn steps_from_the_writer_page_by_sequence_number_and_a_resent_step_is_kept
         Sources { rl: Some([0.1, 0.2]), weights: Some([1.0, 0.0]), ..Default::default() }
     );
     assert_eq!((page[0].t, page[0].latency_us, page[0].observation.t), (1.0, 5, 0.0));
+    assert_eq!((page[0].linear_x, page[0].linear_y, page[0].angular_z), (Some(0.1), Some(0.2), Some(0.0)));
     let all = store.steps("ep1", None, 100).await.unwrap();
     assert_eq!(all.len(), 10);
     assert_eq!(all[3].vx, 0.1, "the first write of step 3 stands");
