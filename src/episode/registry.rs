@@ -506,12 +506,10 @@ impl Registry {
         if !self.store.end_episode(&id, now_ms()).await? {
             return Err(EpisodeError::Ended(id));
         }
+        // Not running here any more (released or taken over meanwhile): the actor that runs it
+        // elsewhere learns the end at its next lease check.
         if let Some(stopping) = self.begin_stop(&id, StopReason::Ended) {
             self.stopping.lock().unwrap_or_else(|e| e.into_inner()).push(stopping);
-        } else {
-            // Released or taken over meanwhile: the actor that runs it elsewhere learns the end
-            // at its next lease check.
-            drop(handle);
         }
         tracing::info!(episode = %id, "episode ended");
         let row = self.store.episode(&id).await?.ok_or_else(|| EpisodeError::NotFound(id.clone()))?;
