@@ -34,10 +34,13 @@ def main() -> None:
     ap.add_argument("--model", type=Path, default=None, help="a GGUF file (default: SmolLM2-135M-Instruct)")
     ap.add_argument("--ctx", type=int, default=4096, help="context tokens, shared by the slots")
     ap.add_argument("--parallel", type=int, default=2, help="slots: requests decoded side by side")
-    # One thread: on a 2-core machine that also runs SALM (and builds, or trains), two llama.cpp
-    # threads wait on each other whenever one is descheduled; one thread generated about three times
-    # faster there (41 against 12-14 tokens/s while two training runs shared the cores).
-    ap.add_argument("--threads", type=int, default=1)
+    # Every core by default: on a quiet 2-core machine two threads read a prompt about 1.8 times as
+    # fast as one (195 against 109 tokens/s) and generate 1.5 times as fast. On a machine whose
+    # cores are busy with other work (builds, training, a test suite) give it one: two llama.cpp
+    # threads wait on each other whenever one is descheduled, and one thread generated about three
+    # times faster there (41 against 12-14 tokens/s while two training runs shared the cores).
+    ap.add_argument("--threads", type=int, default=os.cpu_count() or 1,
+                    help="llama.cpp threads (default: every core; 1 on a machine busy with other work)")
     # Prompt tokens read per step. A call cancelled at its deadline keeps the steps already read in
     # the slot's cache, so the next call, whose prompt shares that prefix, goes on from there. With
     # llama.cpp's default (512, then 2,048) a loaded core that cannot read a whole prompt within

@@ -23,7 +23,9 @@ pub struct S2tConfig {
     pub actions_shown: usize,
     /// Only what the question needs: the robot's velocity (no time, position, speed or radius,
     /// which the prompt states elsewhere or the relative positions make unneeded), the target's
-    /// relative position and distance, each pedestrian's relative position, velocity and gap.
+    /// relative position and distance, each pedestrian's relative position, velocity and gap. The
+    /// user has a line of their own only in human following (the target depends on them); in
+    /// point to point they are one of the pedestrians, listed by distance like the others.
     pub terse: bool,
 }
 
@@ -35,12 +37,13 @@ impl Default for S2tConfig {
 
 impl S2tConfig {
     /// For a small model on a local server (`BackendPreset::is_local`), which reads about a hundred
-    /// prompt tokens a second (a digit is a token): the nearest two pedestrians, no past robot
-    /// states (the current velocity is on the robot's line), the last two executed actions, one
-    /// decimal, terse lines. Every tick's state is read anew (it follows the cached fixed text), so
-    /// each token left out here is saved on every call.
+    /// prompt tokens a second on one core (a digit is a token): the nearest two pedestrians, no past
+    /// robot states and no executed actions (the last executed action is the robot's velocity, on
+    /// the robot's line; T_H says so in a fixed sentence), one decimal, terse lines. Every tick's
+    /// state is read anew (it follows the cached fixed text), so each token left out here is saved
+    /// on every call.
     pub fn compact() -> Self {
-        Self { max_pedestrians: 2, history_steps: 0, decimals: 1, actions_shown: 2, terse: true }
+        Self { max_pedestrians: 2, history_steps: 0, decimals: 1, actions_shown: 0, terse: true }
     }
 }
 
@@ -92,17 +95,26 @@ pub fn encode(history: &[Observation], guidance: &Guidance, cfg: &S2tConfig) -> 
             let _ = writeln!(out, "target none ({why})");
         }
     }
-    if let Some(user) = now.user(guidance.user_id) {
+    let user_apart = !cfg.terse || guidance.task == Task::Hf;
+    if user_apart && let Some(user) = now.user(guidance.user_id) {
         let _ = writeln!(out, "user {}", human_line(&f, user, p, robot.radius, cfg.terse));
     }
-    let mut peds: Vec<&HumanState> = now.pedestrians(guidance.user_id).collect();
+    let mut peds: Vec<&HumanState> = if user_apart {
+        now.pedestrians(guidance.user_id).collect()
+    } else {
+        now.humans.iter().collect()
+    };
     peds.sort_by(|a, b| {
         let da = (a.position() - p).norm_squared();
         let db = (b.position() - p).norm_squared();
         da.total_cmp(&db).then(a.id.cmp(&b.id))
     });
     let shown = peds.len().min(cfg.max_pedestrians);
-    let _ = writeln!(out, "pedestrians {shown} of {} (nearest first):", peds.len());
+    if cfg.terse {
+        let _ = writeln!(out, "pedestrians {shown} of {}:", peds.len());
+    } else {
+        let _ = writeln!(out, "pedestrians {shown} of {} (nearest first):", peds.len());
+    }
     for h in peds.iter().take(shown) {
         let _ = writeln!(out, "  {}", human_line(&f, h, p, robot.radius, cfg.terse));
     }
@@ -123,7 +135,8 @@ pub fn encode(history: &[Observation], guidance: &Guidance, cfg: &S2tConfig) -> 
     out
 }
 
-/// The guidance as the prompts' T_G text.
+/// The guidance as the prompts' T_G text. Its version is left out: it tells a model nothing, and a
+/// prompt that stays the same across a change that did not touch these fields stays cached.
 pub fn encode_guidance(guidance: &Guidance, decimals: usize) -> String {
     let f = Fmt(decimals);
     let task = match guidance.task {
@@ -139,8 +152,7 @@ pub fn encode_guidance(guidance: &Guidance, decimals: usize) -> String {
         crowdsim::Norm::RobotFirst => "robot_first (keep going, only avoid collisions and keep the distance)",
     };
     format!(
-        "version {}\ntask: {task}\ngoal: {goal}\nuser: {user}\nsocial distance (gap): {} m\nspeed limit: {} m/s\nnorm: {norm}\nfollow distance: {} m (band ±{} m)\n",
-        guidance.version,
+        "task: {task}\ngoal: {goal}\nuser: {user}\nsocial distance (gap): {} m\nspeed limit: {} m/s\nnorm: {norm}\nfollow distance: {} m (band ±{} m)\n",
         f.n(guidance.social_distance_m),
         f.n(guidance.max_speed),
         f.n(guidance.follow_distance_m),
@@ -232,11 +244,15 @@ mod tests {
         let mut g = Guidance::default_for(Task::P2p);
         g.goal = Some(Point::new(4.0, 3.0));
         let text = encode(&[scene()], &g, &S2tConfig::compact());
+        // Point to point: the user is one of the pedestrians (here the farthest, so not listed).
         assert_eq!(
             text,
-            "robot v=(0.0,0.5)\ntarget (goal) rel=(4.0,3.0) dist=5.0\nuser h8 rel=(9.0,0.0) v=(0.0,-0.5) gap=8.4\n\
-             pedestrians 2 of 8 (nearest first):\n  h0 rel=(1.0,0.0) v=(0.0,-0.5) gap=0.4\n  h1 rel=(2.0,0.0) v=(0.0,-0.5) gap=1.4\n"
+            "robot v=(0.0,0.5)\ntarget (goal) rel=(4.0,3.0) dist=5.0\n\
+             pedestrians 2 of 9:\n  h0 rel=(1.0,0.0) v=(0.0,-0.5) gap=0.4\n  h1 rel=(2.0,0.0) v=(0.0,-0.5) gap=1.4\n"
         );
+        // Human following: the target depends on the user, who has a line of their own.
+        let text = encode(&[scene()], &Guidance::default_for(Task::Hf), &S2tConfig::compact());
+        assert!(text.contains("\nuser h8 rel=(9.0,0.0) v=(0.0,-0.5) gap=8.4\npedestrians 2 of 8:\n"), "{text}");
     }
 
     #[test]

@@ -360,32 +360,37 @@ pub fn checklist(name: &str, ev: &ActionEvidence, guidance: &Guidance, horizon: 
 }
 
 /// The same checklist on one line, for a small model that reads about a hundred tokens a second
-/// (`OpenAiLfm::compact`): only the facts, `ok` or `VIOLATED` per rule.
+/// (`OpenAiLfm::compact`): only the facts, and the rules named only when they are violated
+/// (`rules ok` otherwise), so a line costs a few dozen tokens.
 pub fn checklist_line(name: &str, ev: &ActionEvidence, guidance: &Guidance) -> String {
-    let ok = |b: bool| if b { "ok" } else { "VIOLATED" };
-    let mut s = format!("{name} = ({:.2}, {:.2}):", ev.velocity[0], ev.velocity[1]);
+    let mut s = format!("{name} ({:.2},{:.2}):", ev.velocity[0], ev.velocity[1]);
     if let (Some(now), Some(after)) = (ev.target_distance_now, ev.target_distance_after) {
-        let _ = write!(s, " progress {:+.2} m;", now - after);
+        let _ = write!(s, " progress {:+.2} m,", now - after);
     }
     if ev.min_separation_m.is_finite() {
-        let _ = write!(
-            s,
-            " min gap {:.2} m (need {:.2}) {};",
-            ev.min_separation_m,
-            guidance.social_distance_m,
-            ok(ev.distance_ok)
-        );
+        let _ = write!(s, " min gap {:.2} m,", ev.min_separation_m);
     }
     let _ = match ev.collision_at_s {
-        Some(t) => write!(s, " COLLISION at {t:.2} s;"),
-        None => write!(s, " no collision;"),
+        Some(t) => write!(s, " COLLISION at {t:.2} s,"),
+        None => write!(s, " no collision,"),
     };
-    let _ = write!(s, " speed {}", ok(ev.speed_ok));
-    if guidance.norm == Norm::PedestrianFirst {
-        let _ = write!(s, "; yield {}", ok(ev.norm_blocker.is_none()));
+    let mut violated = Vec::new();
+    if ev.min_separation_m.is_finite() && !ev.distance_ok {
+        violated.push("social distance");
     }
-    if let Some(b) = ev.follow_ok {
-        let _ = write!(s, "; follow band {}", ok(b));
+    if !ev.speed_ok {
+        violated.push("speed");
+    }
+    if guidance.norm == Norm::PedestrianFirst && ev.norm_blocker.is_some() {
+        violated.push("yield");
+    }
+    if ev.follow_ok == Some(false) {
+        violated.push("follow band");
+    }
+    if violated.is_empty() {
+        s.push_str(" rules ok");
+    } else {
+        let _ = write!(s, " VIOLATED {}", violated.join(", "));
     }
     s
 }
@@ -428,7 +433,7 @@ pub fn pair_checklist(pair: &PairEvidence, guidance: &Guidance, horizon: Horizon
 /// `pair_checklist` on two lines (`checklist_line`).
 pub fn pair_line(pair: &PairEvidence, guidance: &Guidance) -> String {
     format!(
-        "|a_RL - a_LM| = {:.2} m/s, {:.0} deg apart; {}",
+        "a_RL vs a_LM: {:.2} m/s, {:.0} deg apart; {}",
         pair.difference,
         pair.angle_deg,
         checklist_line("even blend", &pair.blend, guidance)
@@ -476,6 +481,19 @@ mod tests {
         let aside = evaluate(&obs, &g, Vec2::new(0.0, 1.0), &[], Horizon::default());
         assert!(aside.collision_at_s.is_none());
         assert!(action_score(&aside, &g, Horizon::default()) > action_score(&ev, &g, Horizon::default()));
+    }
+
+    #[test]
+    fn the_one_line_checklist_names_only_the_rules_an_action_breaks() {
+        let obs = obs_with(vec![HumanState { id: 1, px: 2.0, py: 0.0, vx: -1.0, vy: 0.0, radius: 0.3 }]);
+        let g = p2p_to(5.0, 0.0);
+        let into = evaluate(&obs, &g, Vec2::new(1.0, 0.0), &[], Horizon::default());
+        let line = checklist_line("a_RL", &into, &g);
+        assert!(line.starts_with("a_RL (1.00,0.00): progress +0.25 m, min gap "), "{line}");
+        assert!(line.contains(" COLLISION at ") && line.ends_with(" VIOLATED social distance"), "{line}");
+        let aside = evaluate(&obs, &g, Vec2::new(0.0, 1.0), &[], Horizon::default());
+        let line = checklist_line("a_LM", &aside, &g);
+        assert!(line.contains(" no collision,") && line.ends_with(" rules ok"), "{line}");
     }
 
     #[test]

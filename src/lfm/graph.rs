@@ -80,8 +80,8 @@ impl Action {
 
     pub fn description(self) -> &'static str {
         match self {
-            Action::Rl => "a_RL (the reinforcement-learning policy's action)",
-            Action::Lm => "a_LM (the language navigation model's action)",
+            Action::Rl => "a_RL (the learned policy's action)",
+            Action::Lm => "a_LM (the language model's action)",
         }
     }
 }

@@ -31,6 +31,8 @@ const HISTORY: usize = 8;
 const RECENT_ACTIONS: usize = 5;
 /// Demonstrations shown in T_H while the episode's own history is short.
 const DEMONSTRATIONS_SHOWN: usize = 3;
+/// T_H when no executed action is listed (`S2tConfig::actions_shown` 0): where the last one is.
+const LAST_ACTION_IS_THE_VELOCITY: &str = "the last executed action is the robot's velocity v in the state";
 /// `sa-lnm` drives on an a_LM at most this many half-lives old, then stops until a newer one arrives.
 const LNM_ONLY_MAX_HALF_LIVES: f64 = 2.0;
 
@@ -145,6 +147,11 @@ impl LanguageNavigator {
             lines.extend(bank.nearest(&situation, DEMONSTRATIONS_SHOWN).into_iter().map(|d| d.text()));
         }
         if self.recent_actions.is_empty() {
+            return lines.join("\n");
+        }
+        if self.blocks.s2t.actions_shown == 0 {
+            // The same words every tick, so they stay in a caching server's prefix.
+            lines.push(LAST_ACTION_IS_THE_VELOCITY.to_string());
             return lines.join("\n");
         }
         let skip = self.recent_actions.len().saturating_sub(self.blocks.s2t.actions_shown);
