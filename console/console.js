@@ -361,7 +361,9 @@
       const share = rl + lm > 0 ? lm / (rl + lm) : 0;
       const rgb = RL_RGB.map((c, i) => Math.round(c + (LM_RGB[i] - c) * share));
       const name = share > 0.66 ? "language model" : share < 0.34 ? "RL policy" : "RL and language model";
-      return { colour: `rgb(${rgb.join(",")})`, name: `${name} (RL ${fmt(rl)}, LM ${fmt(lm)})`, key: share > 0.5 ? "lm" : "rl" };
+      // How old the language answer in use is: a slow model shows here before it shows anywhere else.
+      const age = Number.isFinite(sources.lm_age_s) ? `; language answer ${fmt(sources.lm_age_s)} s old` : "";
+      return { colour: `rgb(${rgb.join(",")})`, name: `${name} (RL ${fmt(rl)}, LM ${fmt(lm)}${age})`, key: share > 0.5 ? "lm" : "rl" };
     }
     if (sources && sources.rl) return { colour: `rgb(${RL_RGB.join(",")})`, name: "RL policy", key: "rl" };
     return { colour: "#7f7f7f", name: "the method alone (no blocks)", key: "none" };

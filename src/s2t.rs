@@ -4,7 +4,8 @@
 //! Every number has a fixed number of decimals and `-0.00` is written `0.00`, so the same scene
 //! always gives the same text (prompt hashes repeat, caches hit, tests can pin output). Pedestrians
 //! are listed relative to the robot, nearest first, capped in count, because a language model reads
-//! the first few lines best and the far ones matter least. The user is listed on a line of their own.
+//! the first few lines best and the far ones matter least. The user is listed on a line of their own
+//! (in the terse form only in human following, where the target depends on them).
 //! This module formats; it does not judge (no "danger" labels): judging is the blocks' work.
 
 use std::fmt::Write;
