@@ -100,11 +100,8 @@ pub fn encode(history: &[Observation], guidance: &Guidance, cfg: &S2tConfig) -> 
     if user_apart && let Some(user) = now.user(guidance.user_id) {
         let _ = writeln!(out, "user {}", human_line(&f, user, p, robot.radius, cfg.terse));
     }
-    let mut peds: Vec<&HumanState> = if user_apart {
-        now.pedestrians(guidance.user_id).collect()
-    } else {
-        now.humans.iter().collect()
-    };
+    let mut peds: Vec<&HumanState> =
+        if user_apart { now.pedestrians(guidance.user_id).collect() } else { now.humans.iter().collect() };
     peds.sort_by(|a, b| {
         let da = (a.position() - p).norm_squared();
         let db = (b.position() - p).norm_squared();
@@ -253,7 +250,10 @@ mod tests {
         );
         // Human following: the target depends on the user, who has a line of their own.
         let text = encode(&[scene()], &Guidance::default_for(Task::Hf), &S2tConfig::compact());
-        assert!(text.contains("\nuser h8 rel=(9.0,0.0) v=(0.0,-0.5) gap=8.4\npedestrians 2 of 8:\n"), "{text}");
+        assert!(
+            text.contains("\nuser h8 rel=(9.0,0.0) v=(0.0,-0.5) gap=8.4\npedestrians 2 of 8:\n"),
+            "{text}"
+        );
     }
 
     #[test]
