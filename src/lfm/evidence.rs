@@ -12,7 +12,7 @@
 
 use std::fmt::Write;
 
-use crowdsim::geometry::{closest_approach, det};
+use crowdsim::geometry::{det, dist_sq_point_segment};
 use crowdsim::{Guidance, HumanState, Norm, Observation, Task, Vec2, task};
 use serde::Serialize;
 
@@ -148,96 +148,186 @@ pub fn evaluate(
     recent: &[Vec2],
     horizon: Horizon,
 ) -> ActionEvidence {
-    let p = obs.robot.position();
-    let r = obs.robot.radius;
-    let dt = horizon.dt;
-    let target = target_after_tick(obs, guidance, dt);
-    let user = obs.user_id.or(guidance.user_id);
+    Forecast::new(obs, guidance, horizon).evaluate(v, recent)
+}
 
-    let mut min_sep = f64::INFINITY;
-    let mut min_sep_at = 0.0;
-    let mut collision_at = None;
-    for h in &obs.humans {
-        let is_user = Some(h.id) == user;
-        for k in 0..horizon.steps_for(guidance.task) {
-            let t0 = k as f64 * dt;
-            let (pr, ph) = (p + v * t0, h.position() + h.velocity() * t0);
-            // Collision: the swept check over the whole sub-step, the present included.
-            let swept = closest_approach(pr, v, ph, h.velocity(), dt) - r - h.radius;
-            if swept < 0.0 && collision_at.is_none() {
-                collision_at = Some(t0 + dt);
-            }
-            // Separation: the gap at each future tick. The present gap is the same for every
-            // candidate, so leaving it out is what lets a robot inside the distance back out.
-            let gap = ((ph + h.velocity() * dt) - (pr + v * dt)).norm() - r - h.radius;
-            if !is_user && gap < min_sep {
-                min_sep = gap;
-                min_sep_at = t0 + dt;
-            }
+/// What `evaluate` reads of one observation under one guidance, computed once for every velocity
+/// judged against it: the navigation target after the tick, the user, and each pedestrian's
+/// constant-velocity positions at the horizon's sub-steps. A planner scoring dozens of candidates
+/// in a scene predicts the crowd once. The evidence is the same, to the bit, as computing it all
+/// again for each velocity: every value is the same expression of the same numbers.
+#[derive(Debug, Clone)]
+pub struct Forecast {
+    guidance: Guidance,
+    horizon: Horizon,
+    /// The robot's position and radius now.
+    p: Vec2,
+    r: f64,
+    target: Option<Vec2>,
+    humans: Vec<Predicted>,
+    /// The user as the follow band judges them (HF only).
+    followed: Option<HumanState>,
+}
+
+/// One human over the horizon.
+#[derive(Debug, Clone)]
+struct Predicted {
+    id: u32,
+    velocity: Vec2,
+    radius: f64,
+    is_user: bool,
+    /// At sub-step k: the position at `k dt` and at `(k + 1) dt`.
+    at: Vec<(Vec2, Vec2)>,
+    /// Pedestrian-first: the position now and one tick later (`yield_blocker`).
+    now_and_next: [Vec2; 2],
+}
+
+impl Forecast {
+    pub fn new(obs: &Observation, guidance: &Guidance, horizon: Horizon) -> Self {
+        let dt = horizon.dt;
+        let steps = horizon.steps_for(guidance.task);
+        let user = obs.user_id.or(guidance.user_id);
+        let humans = obs
+            .humans
+            .iter()
+            .map(|h| {
+                let at = (0..steps)
+                    .map(|k| {
+                        let ph = h.position() + h.velocity() * (k as f64 * dt);
+                        (ph, ph + h.velocity() * dt)
+                    })
+                    .collect();
+                let now_and_next = [0.0, dt].map(|t| h.position() + h.velocity() * t);
+                Predicted {
+                    id: h.id,
+                    velocity: h.velocity(),
+                    radius: h.radius,
+                    is_user: Some(h.id) == user,
+                    at,
+                    now_and_next,
+                }
+            })
+            .collect();
+        let followed = match guidance.task {
+            Task::Hf => obs.user(guidance.user_id).copied(),
+            Task::P2p => None,
+        };
+        Self {
+            guidance: guidance.clone(),
+            horizon,
+            p: obs.robot.position(),
+            r: obs.robot.radius,
+            target: target_after_tick(obs, guidance, dt),
+            humans,
+            followed,
         }
     }
 
-    let norm_blocker = match guidance.norm {
-        Norm::RobotFirst => None,
-        Norm::PedestrianFirst => yield_blocker(obs, guidance, v, dt),
-    };
+    /// Evidence for holding `v`, `recent` the executed actions it is compared with.
+    pub fn evaluate(&self, v: Vec2, recent: &[Vec2]) -> ActionEvidence {
+        let (p, r, dt) = (self.p, self.r, self.horizon.dt);
+        let guidance = &self.guidance;
 
-    // Human following: the user as the follow band and the lag judge them.
-    let followed = match guidance.task {
-        Task::Hf => obs.user(guidance.user_id),
-        Task::P2p => None,
-    };
-    let follow_ok = followed.map(|u| {
-        let after = u.position() + u.velocity() * dt;
-        task::is_following(p + v * dt, after, u.velocity(), guidance.follow_distance_m)
-    });
-    let lag = followed.map(|u| {
-        let lost = crowdsim::env::LOST_DISTANCE;
-        let start = (guidance.follow_distance_m + task::FOLLOW_BAND_HALF_WIDTH).min(lost - LAG_SPAN_MIN_M);
-        (((u.position() - p).norm() - start) / (lost - start)).clamp(0.0, 1.0)
-    });
+        let mut min_sep = f64::INFINITY;
+        let mut min_sep_at = 0.0;
+        let mut collision_at = None;
+        for h in &self.humans {
+            let rel_v = (h.velocity - v) * dt;
+            for (k, &(ph, ph_next)) in h.at.iter().enumerate() {
+                let t0 = k as f64 * dt;
+                let pr = p + v * t0;
+                // Collision: the swept check over the whole sub-step, the present included (only
+                // the first one found is kept).
+                if collision_at.is_none() {
+                    let rel_start = ph - pr;
+                    let closest = dist_sq_point_segment(rel_start, rel_start + rel_v, Vec2::zeros()).sqrt();
+                    if closest - r - h.radius < 0.0 {
+                        collision_at = Some(t0 + dt);
+                    }
+                }
+                // Separation: the gap at each future tick. The present gap is the same for every
+                // candidate, so leaving it out is what lets a robot inside the distance back out.
+                if !h.is_user {
+                    let gap = (ph_next - (pr + v * dt)).norm() - r - h.radius;
+                    if gap < min_sep {
+                        min_sep = gap;
+                        min_sep_at = t0 + dt;
+                    }
+                }
+            }
+        }
 
-    let memory_agreement = (!recent.is_empty()).then(|| {
-        let n = recent.len().min(4);
-        let mean = recent[recent.len() - n..].iter().fold(Vec2::zeros(), |acc, a| acc + a) / n as f64;
-        let scale = 2.0 * guidance.max_speed.max(0.1);
-        1.0 - ((v - mean).norm() / scale).min(1.0)
-    });
+        let norm_blocker = match guidance.norm {
+            Norm::RobotFirst => None,
+            Norm::PedestrianFirst => self.yield_blocker(v),
+        };
 
-    ActionEvidence {
-        velocity: [v.x, v.y],
-        speed: v.norm(),
-        target_distance_now: target.map(|t| (t - p).norm()),
-        target_distance_after: target.map(|t| (t - (p + v * dt)).norm()),
-        min_separation_m: min_sep,
-        min_separation_at_s: min_sep_at,
-        collision_at_s: collision_at,
-        speed_ok: v.norm() <= guidance.max_speed + SPEED_EPS,
-        distance_ok: min_sep >= guidance.social_distance_m,
-        norm_ok: norm_blocker.is_none(),
-        norm_blocker,
-        follow_ok,
-        lag,
-        memory_agreement,
-    }
-}
-
-/// Pedestrian-first: the pedestrian that moving at `v` would approach inside `PLANNER_YIELD_ZONE`
-/// (near, and ahead of the motion), now or one tick later. Yielding is not giving up the target:
-/// passing a pedestrian who is not in the robot's path, or sidestepping one who is, is allowed.
-fn yield_blocker(obs: &Observation, guidance: &Guidance, v: Vec2, dt: f64) -> Option<u32> {
-    let speed = v.norm();
-    if speed < 1e-9 {
-        return None;
-    }
-    let (p, r) = (obs.robot.position(), obs.robot.radius);
-    obs.pedestrians(guidance.user_id).find_map(|h| {
-        let blocks = [0.0, dt].into_iter().any(|t| {
-            let rel = (h.position() + h.velocity() * t) - (p + v * t);
-            PLANNER_YIELD_ZONE.advances_on(rel, h.radius, r, v, guidance.social_distance_m)
+        // Human following: the user as the follow band and the lag judge them.
+        let follow_ok = self.followed.map(|u| {
+            let after = u.position() + u.velocity() * dt;
+            task::is_following(p + v * dt, after, u.velocity(), guidance.follow_distance_m)
         });
-        blocks.then_some(h.id)
-    })
+        let lag = self.followed.map(|u| {
+            let lost = crowdsim::env::LOST_DISTANCE;
+            let start =
+                (guidance.follow_distance_m + task::FOLLOW_BAND_HALF_WIDTH).min(lost - LAG_SPAN_MIN_M);
+            (((u.position() - p).norm() - start) / (lost - start)).clamp(0.0, 1.0)
+        });
+
+        let memory_agreement = (!recent.is_empty()).then(|| {
+            let n = recent.len().min(4);
+            let mean = recent[recent.len() - n..].iter().fold(Vec2::zeros(), |acc, a| acc + a) / n as f64;
+            let scale = 2.0 * guidance.max_speed.max(0.1);
+            1.0 - ((v - mean).norm() / scale).min(1.0)
+        });
+
+        let target = self.target;
+        ActionEvidence {
+            velocity: [v.x, v.y],
+            speed: v.norm(),
+            target_distance_now: target.map(|t| (t - p).norm()),
+            target_distance_after: target.map(|t| (t - (p + v * dt)).norm()),
+            min_separation_m: min_sep,
+            min_separation_at_s: min_sep_at,
+            collision_at_s: collision_at,
+            speed_ok: v.norm() <= guidance.max_speed + SPEED_EPS,
+            distance_ok: min_sep >= guidance.social_distance_m,
+            norm_ok: norm_blocker.is_none(),
+            norm_blocker,
+            follow_ok,
+            lag,
+            memory_agreement,
+        }
+    }
+
+    /// Pedestrian-first: the pedestrian that moving at `v` would approach inside
+    /// `PLANNER_YIELD_ZONE` (near, and ahead of the motion), now or one tick later. Yielding is not
+    /// giving up the target: passing a pedestrian who is not in the robot's path, or sidestepping
+    /// one who is, is allowed.
+    fn yield_blocker(&self, v: Vec2) -> Option<u32> {
+        let speed = v.norm();
+        if speed < 1e-9 {
+            return None;
+        }
+        let (p, r, dt) = (self.p, self.r, self.horizon.dt);
+        let robot = [p + v * 0.0, p + v * dt];
+        self.humans.iter().filter(|h| !h.is_user).find_map(|h| {
+            let blocks = (0..2).any(|i| {
+                let rel = h.now_and_next[i] - robot[i];
+                PLANNER_YIELD_ZONE.advances_on(rel, h.radius, r, v, self.guidance.social_distance_m)
+            });
+            blocks.then_some(h.id)
+        })
+    }
+
+    /// `evaluate_pair` against this forecast.
+    pub fn evaluate_pair(&self, a_rl: Vec2, a_lm: Vec2, recent: &[Vec2]) -> PairEvidence {
+        PairEvidence {
+            difference: (a_rl - a_lm).norm(),
+            angle_deg: crowdsim::geometry::angle_between(a_rl, a_lm).to_degrees(),
+            blend: self.evaluate((a_rl + a_lm) * 0.5, recent),
+        }
+    }
 }
 
 /// `action_score`'s weights. Progress and agreement with the recent actions share the base score;
@@ -409,11 +499,7 @@ pub fn evaluate_pair(
     recent: &[Vec2],
     horizon: Horizon,
 ) -> PairEvidence {
-    PairEvidence {
-        difference: (a_rl - a_lm).norm(),
-        angle_deg: crowdsim::geometry::angle_between(a_rl, a_lm).to_degrees(),
-        blend: evaluate(obs, guidance, (a_rl + a_lm) * 0.5, recent, horizon),
-    }
+    Forecast::new(obs, guidance, horizon).evaluate_pair(a_rl, a_lm, recent)
 }
 
 pub fn pair_checklist(pair: &PairEvidence, guidance: &Guidance, horizon: Horizon) -> String {
@@ -509,7 +595,11 @@ mod tests {
                 let v = Vec2::new(a.cos(), a.sin()) * speed;
                 if task::violates_pedestrian_first(&obs, v, &g) {
                     flagged += 1;
-                    assert_eq!(yield_blocker(&obs, &g, v, 0.25), Some(3), "{ped:?} at {v:?}");
+                    assert_eq!(
+                        Forecast::new(&obs, &g, Horizon::default()).yield_blocker(v),
+                        Some(3),
+                        "{ped:?} at {v:?}"
+                    );
                 }
             }
         }

@@ -14,14 +14,14 @@
 //! weight pair a thought proposes is scored by code as the fused action it would execute, which is
 //! what KeepBest compares.
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crowdsim::{Observation, Vec2};
 use serde_json::{Value, json};
 use tokio::time::Instant;
 
-use super::evidence::{self, ActionEvidence, Horizon, PairEvidence};
+use super::evidence::{self, ActionEvidence, Forecast, Horizon, PairEvidence};
 use super::got::{self, GraphSpec, NodeId, NodeSpec, Operation, Operations, Thought, ThoughtOut};
 use super::{LfmError, LfmInput, LfmOutput};
 
@@ -87,7 +87,7 @@ impl Action {
 }
 
 /// Everything the thoughts of one `weigh` call read, evidence precomputed.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Scene {
     pub input: LfmInput,
     pub now: Observation,
@@ -97,6 +97,11 @@ pub struct Scene {
     pub pair: PairEvidence,
     /// When the whole graph must be done; LLM-backed thoughts pass it on to their calls.
     pub deadline: Instant,
+    /// The crowd predicted once for every action the thoughts judge.
+    forecast: Forecast,
+    /// `action_score` of each fused action judged so far, by its velocity's bits: the thoughts
+    /// judge some actions more than once (a_RL alone, a_LM alone, the weights Refine keeps).
+    scored: Mutex<Vec<([u64; 2], f64)>>,
 }
 
 impl Scene {
@@ -105,14 +110,22 @@ impl Scene {
         let a_rl = finite(input.a_rl, "a_RL")?;
         let a_lm = finite(input.a_lm, "a_LM")?;
         let (g, recent) = (&input.guidance, input.recent_actions.as_slice());
+        let forecast = Forecast::new(&now, g, horizon);
+        let (rl, lm) = (forecast.evaluate(a_rl, recent), forecast.evaluate(a_lm, recent));
+        let pair = forecast.evaluate_pair(a_rl, a_lm, recent);
+        // The three actions already judged, with the same memory the fused ones are.
+        let scored = [(a_rl, &rl), (a_lm, &lm), ((a_rl + a_lm) * 0.5, &pair.blend)]
+            .map(|(v, ev)| (bits(v), evidence::action_score(ev, g, horizon)));
         Ok(Self {
-            rl: evidence::evaluate(&now, g, a_rl, recent, horizon),
-            lm: evidence::evaluate(&now, g, a_lm, recent, horizon),
-            pair: evidence::evaluate_pair(&now, g, a_rl, a_lm, recent, horizon),
+            rl,
+            lm,
+            pair,
             input: input.clone(),
             now,
             horizon,
             deadline,
+            forecast,
+            scored: Mutex::new(scored.to_vec()),
         })
     }
 
@@ -131,10 +144,21 @@ impl Scene {
     pub fn fused_score(&self, weights: [f64; 2]) -> f64 {
         let a = Vec2::new(self.input.a_rl[0], self.input.a_rl[1]) * weights[0]
             + Vec2::new(self.input.a_lm[0], self.input.a_lm[1]) * weights[1];
-        let ev =
-            evidence::evaluate(&self.now, &self.input.guidance, a, &self.input.recent_actions, self.horizon);
-        evidence::action_score(&ev, &self.input.guidance, self.horizon)
+        let key = bits(a);
+        let mut scored = self.scored.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(&(_, score)) = scored.iter().find(|(k, _)| *k == key) {
+            return score;
+        }
+        let ev = self.forecast.evaluate(a, &self.input.recent_actions);
+        let score = evidence::action_score(&ev, &self.input.guidance, self.horizon);
+        scored.push((key, score));
+        score
     }
+}
+
+/// A velocity's exact identity: two actions with the same bits have the same evidence.
+fn bits(v: Vec2) -> [u64; 2] {
+    [v.x.to_bits(), v.y.to_bits()]
 }
 
 fn finite(a: Vec2, name: &'static str) -> Result<Vec2, LfmError> {

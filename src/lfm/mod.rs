@@ -84,5 +84,11 @@ pub trait Lfm: Send + Sync {
     /// `offline` or `openai:<model>`, as shown in traces.
     fn name(&self) -> String;
 
+    /// Whether `weigh` reads `LfmInput::lnm_prompt`; one that does not is given it empty, and the
+    /// navigator only checks that it renders.
+    fn reads_lnm_prompt(&self) -> bool {
+        true
+    }
+
     async fn weigh(&self, input: &LfmInput) -> Result<LfmOutput, LfmError>;
 }

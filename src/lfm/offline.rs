@@ -61,6 +61,11 @@ impl Lfm for OfflineLfm {
         NAME.to_string()
     }
 
+    /// Every thought is computed from the numbers; T_HRI is for a model to read.
+    fn reads_lnm_prompt(&self) -> bool {
+        false
+    }
+
     async fn weigh(&self, input: &LfmInput) -> Result<LfmOutput, LfmError> {
         graph::run(Arc::new(NumericJudge), input, self.horizon, self.deadline, NAME).await
     }

@@ -84,31 +84,33 @@ pub trait Lnm: Send + Sync {
     async fn act(&self, input: &LnmInput) -> Result<LnmOutput, LnmError>;
 }
 
+/// The slots of the LNM prompt, in the order `hri_prompt` fills them.
+const HRI_SLOTS: [&str; 8] =
+    ["time_step", "robot_radius", "max_speed", "guidance", "history", "additional", "state", "straight"];
+
 /// T_HRI for `input`: the LNM prompt with every section filled. The LFM receives this same text.
 pub fn hri_prompt(prompts: &Prompts, input: &LnmInput, cfg: &S2tConfig) -> Result<String, LnmError> {
     let now = input.now()?;
     let or_none = |s: &str| if s.trim().is_empty() { "none".to_string() } else { s.trim_end().to_string() };
-    let time_step = format!("{:.2}", input.time_step());
-    let radius = format!("{:.2}", now.robot.radius);
-    let max_speed = format!("{:.2}", input.guidance.max_speed);
-    let guidance = s2t::encode_guidance(&input.guidance, cfg.decimals);
-    let history = or_none(&input.memory);
-    let additional = or_none(&input.additional);
-    let state = s2t::encode(&input.history, &input.guidance, cfg);
-    let straight = straight_line(now, &input.guidance);
-    Ok(prompts.render(
-        PromptId::Lnm,
-        &[
-            ("time_step", &time_step),
-            ("robot_radius", &radius),
-            ("max_speed", &max_speed),
-            ("guidance", &guidance),
-            ("history", &history),
-            ("additional", &additional),
-            ("state", &state),
-            ("straight", &straight),
-        ],
-    )?)
+    let values = [
+        format!("{:.2}", input.time_step()),
+        format!("{:.2}", now.robot.radius),
+        format!("{:.2}", input.guidance.max_speed),
+        s2t::encode_guidance(&input.guidance, cfg.decimals),
+        or_none(&input.memory),
+        or_none(&input.additional),
+        s2t::encode(&input.history, &input.guidance, cfg),
+        straight_line(now, &input.guidance),
+    ];
+    let slots: Vec<(&str, &str)> = HRI_SLOTS.iter().copied().zip(values.iter().map(String::as_str)).collect();
+    Ok(prompts.render(PromptId::Lnm, &slots)?)
+}
+
+/// Whether `hri_prompt` renders with `prompts`, without describing a scene: how it fails depends on
+/// the template alone (a slot it lacks or adds), never on the input.
+pub fn check_hri_prompt(prompts: &Prompts) -> Result<(), LnmError> {
+    prompts.render(PromptId::Lnm, &HRI_SLOTS.map(|slot| (slot, "")))?;
+    Ok(())
 }
 
 /// The speed of `straight_line`'s velocity as a share of the limit: a margin for a small model that

@@ -15,7 +15,7 @@ use crowdsim::Vec2;
 use serde_json::json;
 
 use super::{Lnm, LnmError, LnmInput, LnmOutput};
-use crate::lfm::evidence::{self, ActionEvidence, Horizon};
+use crate::lfm::evidence::{self, ActionEvidence, Forecast, Horizon};
 use crate::llm::trace::TraceClock;
 
 pub const NAME: &str = "offline planner";
@@ -82,9 +82,10 @@ impl OfflineLnm {
         // Smoothness: agreement with the velocity the robot has now.
         let current = [Vec2::new(now.robot.vx, now.robot.vy)];
         let candidates = self.candidates(input)?;
+        let forecast = Forecast::new(now, &input.guidance, self.horizon);
         let mut best: Option<Plan> = None;
         for v in &candidates {
-            let ev = evidence::evaluate(now, &input.guidance, *v, &current, self.horizon);
+            let ev = forecast.evaluate(*v, &current);
             let score = evidence::action_score(&ev, &input.guidance, self.horizon);
             if best.as_ref().is_none_or(|b| score > b.score) {
                 best = Some(Plan { velocity: *v, score, candidates: candidates.len(), evidence: ev });

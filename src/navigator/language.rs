@@ -181,6 +181,16 @@ impl LanguageNavigator {
     }
 }
 
+/// T_HRI as the LFM is shown it: rendered for an LFM that reads it; for one that does not (the
+/// offline LFM), empty once it is known to render, so the cycle falls back exactly when it would.
+fn lfm_prompt(blocks: &Blocks, input: &LnmInput) -> Result<String, lnm::LnmError> {
+    if blocks.lfm.reads_lnm_prompt() {
+        lnm::hri_prompt(&blocks.prompts, input, &blocks.s2t)
+    } else {
+        lnm::check_hri_prompt(&blocks.prompts).map(|()| String::new())
+    }
+}
+
 /// One language cycle: the LNM concurrently with `a_rl` (the RLNM's inference for this tick), then
 /// (for `salm`) the LFM on the pair. Returns a_RL and the cycle's result. A failure falls back (LNM
 /// failure: no result, RLNM only; LFM failure: RLNM-only weights for this cycle).
@@ -203,7 +213,7 @@ async fn run_cycle(
     let (weights, graph) = match fusion {
         Fusion::LnmOnly => ([0.0, 1.0], None),
         Fusion::Fixed => ([0.5, 0.5], None),
-        Fusion::Lfm => match lnm::hri_prompt(&blocks.prompts, &input, &blocks.s2t) {
+        Fusion::Lfm => match lfm_prompt(&blocks, &input) {
             // The LFM judges the LNM's prompt; without it there is nothing to judge, so this cycle
             // falls back like a failed LFM.
             Err(e) => {
