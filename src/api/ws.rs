@@ -102,15 +102,15 @@ pub fn validate_observation(obs: &Observation, limits: &FrameLimits) -> Result<(
     if obs.humans.len() > limits.max_humans {
         return Err(FrameError::TooManyHumans { n: obs.humans.len(), max: limits.max_humans });
     }
-    check("t", obs.t, 0.0, MAX_T_S)?;
+    check(|| "t".into(), obs.t, 0.0, MAX_T_S)?;
     let r = &obs.robot;
-    agent("robot", [r.px, r.py], [r.vx, r.vy], r.radius)?;
+    agent(&|| "robot".into(), [r.px, r.py], [r.vx, r.vy], r.radius)?;
     if let Some(theta) = r.theta {
-        check("robot.theta", theta, -MAX_HEADING_RAD, MAX_HEADING_RAD)?;
+        check(|| "robot.theta".into(), theta, -MAX_HEADING_RAD, MAX_HEADING_RAD)?;
     }
     let mut seen = HashSet::with_capacity(obs.humans.len());
     for (i, h) in obs.humans.iter().enumerate() {
-        agent(&format!("humans[{i}]"), [h.px, h.py], [h.vx, h.vy], h.radius)?;
+        agent(&|| format!("humans[{i}]"), [h.px, h.py], [h.vx, h.vy], h.radius)?;
         if !seen.insert(h.id) {
             return Err(FrameError::DuplicateHuman(h.id));
         }
@@ -118,12 +118,14 @@ pub fn validate_observation(obs: &Observation, limits: &FrameLimits) -> Result<(
     Ok(())
 }
 
-fn agent(name: &str, p: [f64; 2], v: [f64; 2], radius: f64) -> Result<(), FrameError> {
-    check(&format!("{name}.px"), p[0], -MAX_COORD_M, MAX_COORD_M)?;
-    check(&format!("{name}.py"), p[1], -MAX_COORD_M, MAX_COORD_M)?;
-    check(&format!("{name}.vx"), v[0], -MAX_SPEED_MPS, MAX_SPEED_MPS)?;
-    check(&format!("{name}.vy"), v[1], -MAX_SPEED_MPS, MAX_SPEED_MPS)?;
-    check(&format!("{name}.radius"), radius, f64::MIN_POSITIVE, MAX_RADIUS_M)
+/// `name` names the agent in an error message; it is written only for a value that is refused.
+fn agent(name: &dyn Fn() -> String, p: [f64; 2], v: [f64; 2], radius: f64) -> Result<(), FrameError> {
+    let field = |f: &'static str| move || format!("{}.{f}", name());
+    check(field("px"), p[0], -MAX_COORD_M, MAX_COORD_M)?;
+    check(field("py"), p[1], -MAX_COORD_M, MAX_COORD_M)?;
+    check(field("vx"), v[0], -MAX_SPEED_MPS, MAX_SPEED_MPS)?;
+    check(field("vy"), v[1], -MAX_SPEED_MPS, MAX_SPEED_MPS)?;
+    check(field("radius"), radius, f64::MIN_POSITIVE, MAX_RADIUS_M)
 }
 
 /// A number as an error message shows it: plain when it is short, else in scientific notation
@@ -142,12 +144,12 @@ fn range(min: f64, max: f64) -> String {
     }
 }
 
-fn check(field: &str, value: f64, min: f64, max: f64) -> Result<(), FrameError> {
+fn check(field: impl FnOnce() -> String, value: f64, min: f64, max: f64) -> Result<(), FrameError> {
     if !value.is_finite() {
-        return Err(FrameError::NotFinite(field.to_string()));
+        return Err(FrameError::NotFinite(field()));
     }
     if value < min || value > max {
-        return Err(FrameError::OutOfRange { field: field.to_string(), value, min, max });
+        return Err(FrameError::OutOfRange { field: field(), value, min, max });
     }
     Ok(())
 }

@@ -228,14 +228,20 @@ impl Forecast {
         let (p, r, dt) = (self.p, self.r, self.horizon.dt);
         let guidance = &self.guidance;
 
+        // The robot holding `v`: where it is at each sub-step and one sub-step later.
+        let robot: Vec<(Vec2, Vec2)> = (0..self.horizon.steps_for(guidance.task))
+            .map(|k| {
+                let pr = p + v * (k as f64 * dt);
+                (pr, pr + v * dt)
+            })
+            .collect();
         let mut min_sep = f64::INFINITY;
         let mut min_sep_at = 0.0;
         let mut collision_at = None;
         for h in &self.humans {
             let rel_v = (h.velocity - v) * dt;
-            for (k, &(ph, ph_next)) in h.at.iter().enumerate() {
+            for (k, (&(ph, ph_next), &(pr, pr_next))) in h.at.iter().zip(&robot).enumerate() {
                 let t0 = k as f64 * dt;
-                let pr = p + v * t0;
                 // Collision: the swept check over the whole sub-step, the present included (only
                 // the first one found is kept).
                 if collision_at.is_none() {
@@ -248,7 +254,7 @@ impl Forecast {
                 // Separation: the gap at each future tick. The present gap is the same for every
                 // candidate, so leaving it out is what lets a robot inside the distance back out.
                 if !h.is_user {
-                    let gap = (ph_next - (pr + v * dt)).norm() - r - h.radius;
+                    let gap = (ph_next - pr_next).norm() - r - h.radius;
                     if gap < min_sep {
                         min_sep = gap;
                         min_sep_at = t0 + dt;

@@ -1,18 +1,23 @@
 //! A small graph-of-thoughts engine (after Besta et al.): a static graph of operations (Generate,
 //! Score, Aggregate, Refine, KeepBest) whose edges are dependencies. Every operation whose inputs
-//! are done runs at once, concurrently with the others (a tokio `JoinSet`); one deadline bounds the
-//! whole graph; every thought (its inputs, text, score, timing, and for LLM-backed thoughts the
+//! are done starts at once and runs concurrently with the others, all polled by the graph's own
+//! task (a `FuturesUnordered`: the thoughts wait on models, not on the CPU, and a thought that
+//! computes its answer costs no task of its own); one deadline bounds the whole graph; every thought (its inputs, text, score, timing, and for LLM-backed thoughts the
 //! prompt and raw answer) is kept in a `GraphTrace` for inspection, also when the graph fails.
 //!
 //! The engine knows nothing of navigation. What Generate, Score, Aggregate and Refine do is the
 //! caller's `Operations`; KeepBest is the engine's own: it keeps the highest-scored input thought.
 
+use std::future::Future;
+use std::panic::AssertUnwindSafe;
+use std::pin::Pin;
 use std::sync::Arc;
 use std::time::{Duration, SystemTime};
 
+use futures_util::stream::FuturesUnordered;
+use futures_util::{FutureExt, StreamExt};
 use serde::Serialize;
 use serde_json::Value;
-use tokio::task::JoinSet;
 use tokio::time::Instant;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
@@ -154,10 +159,10 @@ impl GotError {
 }
 
 /// The caller's Generate, Score, Aggregate and Refine. `inputs` are the dependency thoughts in
-/// the order the node lists them.
+/// the order the node lists them (shared: a thought is read by every node that depends on it).
 #[async_trait::async_trait]
 pub trait Operations: Send + Sync + 'static {
-    async fn run(&self, node: &NodeSpec, inputs: &[Thought]) -> Result<ThoughtOut, String>;
+    async fn run(&self, node: &NodeSpec, inputs: &[Arc<Thought>]) -> Result<ThoughtOut, String>;
 }
 
 /// Runs `spec` to completion or to the first failure, within `deadline`.
@@ -179,16 +184,19 @@ pub async fn execute(
         thoughts: spec.nodes.iter().map(pending_thought).collect(),
     };
     let ms_since = |t: Instant| t.saturating_duration_since(start).as_secs_f64() * 1000.0;
-    let mut running: JoinSet<(NodeId, Result<ThoughtOut, String>, Instant, Instant)> = JoinSet::new();
+    let mut running = Running::new();
+    // Each finished thought, shared with the thoughts that read it until the trace takes it back.
+    let mut done: Vec<Option<Arc<Thought>>> = vec![None; spec.nodes.len()];
 
     loop {
-        launch_ready(spec, &mut trace, &ops, &mut running, start);
+        launch_ready(spec, &mut trace, &mut done, &ops, &mut running, start);
         if running.is_empty() {
             break;
         }
-        let joined = match tokio::time::timeout_at(deadline_at, running.join_next()).await {
+        let joined = match tokio::time::timeout_at(deadline_at, running.next()).await {
             Err(_) => {
-                running.abort_all();
+                drop(running);
+                settle(&mut trace, done);
                 cancel_unfinished(&mut trace, "deadline");
                 trace.latency_ms = ms_since(Instant::now());
                 return Err(GotError::Deadline { trace: Box::new(trace) });
@@ -196,42 +204,60 @@ pub async fn execute(
             Ok(None) => break,
             Ok(Some(joined)) => joined,
         };
-        let (id, result, began, ended) = match joined {
-            Ok(done) => done,
-            Err(e) => {
-                // A panicking operation cannot say which node it was; blame every running one.
-                running.abort_all();
-                let names = running_names(&trace);
-                cancel_unfinished(&mut trace, "an operation panicked");
-                trace.latency_ms = ms_since(Instant::now());
-                return Err(GotError::Failed { node: names, reason: e.to_string(), trace: Box::new(trace) });
-            }
+        let (id, result, began, ended) = joined;
+        let Ok(result) = result else {
+            // Blamed, like a failure, on every thought still running: the panicking one among them.
+            drop(running);
+            settle(&mut trace, done);
+            let names = running_names(&trace);
+            let reason = format!("thought `{}` panicked", trace.thoughts[id].name);
+            cancel_unfinished(&mut trace, "an operation panicked");
+            trace.latency_ms = ms_since(Instant::now());
+            return Err(GotError::Failed { node: names, reason, trace: Box::new(trace) });
         };
         let t = &mut trace.thoughts[id];
         t.started_ms = Some(ms_since(began));
         t.latency_ms = Some(ended.saturating_duration_since(began).as_secs_f64() * 1000.0);
         match result {
-            Ok(out) => fill(t, out),
+            Ok(out) => done[id] = Some(Arc::new(fill(t, out))),
             Err(reason) => {
                 t.status = ThoughtStatus::Failed;
                 t.error = Some(reason.clone());
                 let node = t.name.clone();
-                running.abort_all();
+                drop(running);
+                settle(&mut trace, done);
                 cancel_unfinished(&mut trace, "another thought failed");
                 trace.latency_ms = ms_since(Instant::now());
                 return Err(GotError::Failed { node, reason, trace: Box::new(trace) });
             }
         }
     }
+    drop(running);
+    settle(&mut trace, done);
     trace.latency_ms = ms_since(Instant::now());
     Ok(trace)
 }
 
+/// The finished thoughts back into the trace (no longer shared once every operation is over).
+fn settle(trace: &mut GraphTrace, done: Vec<Option<Arc<Thought>>>) {
+    for (slot, thought) in trace.thoughts.iter_mut().zip(done) {
+        if let Some(t) = thought {
+            *slot = Arc::try_unwrap(t).unwrap_or_else(|shared| (*shared).clone());
+        }
+    }
+}
+
+/// A finished operation: its node, its result (`Err`: it panicked), when it began and ended.
+type Finished = (NodeId, std::thread::Result<Result<ThoughtOut, String>>, Instant, Instant);
+/// The operations in flight; dropping the set cancels them.
+type Running = FuturesUnordered<Pin<Box<dyn Future<Output = Finished> + Send>>>;
+
 fn launch_ready(
     spec: &GraphSpec,
     trace: &mut GraphTrace,
+    done: &mut [Option<Arc<Thought>>],
     ops: &Arc<dyn Operations>,
-    running: &mut JoinSet<(NodeId, Result<ThoughtOut, String>, Instant, Instant)>,
+    running: &mut Running,
     start: Instant,
 ) {
     // KeepBest completes inline and can make further nodes ready, hence the fixed point.
@@ -244,30 +270,31 @@ fn launch_ready(
             if !ready {
                 continue;
             }
-            let inputs: Vec<Thought> = node.deps.iter().map(|&d| trace.thoughts[d].clone()).collect();
+            let inputs: Vec<Arc<Thought>> =
+                node.deps.iter().map(|&d| done[d].clone().expect("a done thought is kept")).collect();
             if node.op == Operation::KeepBest {
                 let out = keep_best(&inputs);
                 let t = &mut trace.thoughts[node.id];
                 t.started_ms = Some(Instant::now().saturating_duration_since(start).as_secs_f64() * 1000.0);
                 t.latency_ms = Some(0.0);
-                fill(t, out);
+                done[node.id] = Some(Arc::new(fill(t, out)));
                 progressed = true;
                 continue;
             }
             trace.thoughts[node.id].status = ThoughtStatus::Running;
             let ops = Arc::clone(ops);
             let node = node.clone();
-            running.spawn(async move {
+            running.push(Box::pin(async move {
                 let began = Instant::now();
-                let result = ops.run(&node, &inputs).await;
+                let result = AssertUnwindSafe(ops.run(&node, &inputs)).catch_unwind().await;
                 (node.id, result, began, Instant::now())
-            });
+            }));
         }
     }
 }
 
 /// The input with the highest score; the earliest listed wins ties, unscored inputs lose.
-fn keep_best(inputs: &[Thought]) -> ThoughtOut {
+fn keep_best(inputs: &[Arc<Thought>]) -> ThoughtOut {
     let mut best = &inputs[0];
     for t in &inputs[1..] {
         if t.score.unwrap_or(f64::NEG_INFINITY) > best.score.unwrap_or(f64::NEG_INFINITY) {
@@ -306,13 +333,18 @@ fn pending_thought(node: &NodeSpec) -> Thought {
     }
 }
 
-fn fill(t: &mut Thought, out: ThoughtOut) {
+/// Marks `t` done and returns it with `out` filled in; the trace takes the whole thought back
+/// (`settle`) once no operation reads it.
+fn fill(t: &mut Thought, out: ThoughtOut) -> Thought {
     t.status = ThoughtStatus::Done;
-    t.text = out.text;
-    t.score = out.score;
-    t.value = out.value;
-    t.prompt = out.prompt;
-    t.raw_answer = out.raw_answer;
+    Thought {
+        text: out.text,
+        score: out.score,
+        value: out.value,
+        prompt: out.prompt,
+        raw_answer: out.raw_answer,
+        ..t.clone()
+    }
 }
 
 fn running_names(trace: &GraphTrace) -> String {
@@ -348,7 +380,7 @@ mod tests {
 
     #[async_trait::async_trait]
     impl Operations for Sleepy {
-        async fn run(&self, node: &NodeSpec, inputs: &[Thought]) -> Result<ThoughtOut, String> {
+        async fn run(&self, node: &NodeSpec, inputs: &[Arc<Thought>]) -> Result<ThoughtOut, String> {
             self.log.lock().unwrap().push((node.id, "start"));
             tokio::time::sleep(Duration::from_millis(self.sleep_ms[node.id])).await;
             self.log.lock().unwrap().push((node.id, "end"));

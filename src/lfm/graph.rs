@@ -198,7 +198,7 @@ struct LfmOperations<J> {
 
 #[async_trait::async_trait]
 impl<J: Judge> Operations for LfmOperations<J> {
-    async fn run(&self, node: &NodeSpec, inputs: &[Thought]) -> Result<ThoughtOut, String> {
+    async fn run(&self, node: &NodeSpec, inputs: &[Arc<Thought>]) -> Result<ThoughtOut, String> {
         let s = &self.scene;
         let g = &s.input.guidance;
         match node.id {

@@ -22,6 +22,7 @@ pub fn clamp_norm(v: Vec2, max_len: f64) -> Vec2 {
 }
 
 /// Squared distance from point `p` to the segment `a`-`b`.
+#[inline]
 pub fn dist_sq_point_segment(a: Vec2, b: Vec2, p: Vec2) -> f64 {
     let ab = b - a;
     let len_sq = ab.norm_squared();
@@ -36,6 +37,7 @@ pub fn dist_sq_point_segment(a: Vec2, b: Vec2, p: Vec2) -> f64 {
 ///
 /// This is the swept check CrowdNav uses for collisions: the relative motion is a segment, and the
 /// closest approach is the distance from the origin to that segment.
+#[inline]
 pub fn closest_approach(p1: Vec2, v1: Vec2, p2: Vec2, v2: Vec2, dt: f64) -> f64 {
     let rel_start = p2 - p1;
     let rel_end = rel_start + (v2 - v1) * dt;

@@ -22,9 +22,11 @@ pub struct RobotState {
 }
 
 impl RobotState {
+    #[inline]
     pub fn position(&self) -> Vec2 {
         Vec2::new(self.px, self.py)
     }
+    #[inline]
     pub fn velocity(&self) -> Vec2 {
         Vec2::new(self.vx, self.vy)
     }
@@ -45,9 +47,11 @@ pub struct HumanState {
 }
 
 impl HumanState {
+    #[inline]
     pub fn position(&self) -> Vec2 {
         Vec2::new(self.px, self.py)
     }
+    #[inline]
     pub fn velocity(&self) -> Vec2 {
         Vec2::new(self.vx, self.vy)
     }
