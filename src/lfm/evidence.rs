@@ -225,6 +225,56 @@ impl Forecast {
 
     /// Evidence for holding `v`, `recent` the executed actions it is compared with.
     pub fn evaluate(&self, v: Vec2, recent: &[Vec2]) -> ActionEvidence {
+        let mut ev = self.motion(v, recent);
+        self.add_crowd(&mut ev, v);
+        ev
+    }
+
+    /// The evidence about the robot's own motion (progress, speed, the follow band, memory), with
+    /// the crowd's findings left as they are in an empty scene (`add_crowd` fills them in). What
+    /// `base_score` reads is all here.
+    pub fn motion(&self, v: Vec2, recent: &[Vec2]) -> ActionEvidence {
+        let (p, dt) = (self.p, self.horizon.dt);
+        let guidance = &self.guidance;
+        // Human following: the user as the follow band and the lag judge them.
+        let follow_ok = self.followed.map(|u| {
+            let after = u.position() + u.velocity() * dt;
+            task::is_following(p + v * dt, after, u.velocity(), guidance.follow_distance_m)
+        });
+        let lag = self.followed.map(|u| {
+            let lost = crowdsim::env::LOST_DISTANCE;
+            let start =
+                (guidance.follow_distance_m + task::FOLLOW_BAND_HALF_WIDTH).min(lost - LAG_SPAN_MIN_M);
+            (((u.position() - p).norm() - start) / (lost - start)).clamp(0.0, 1.0)
+        });
+        let memory_agreement = (!recent.is_empty()).then(|| {
+            let n = recent.len().min(4);
+            let mean = recent[recent.len() - n..].iter().fold(Vec2::zeros(), |acc, a| acc + a) / n as f64;
+            let scale = 2.0 * guidance.max_speed.max(0.1);
+            1.0 - ((v - mean).norm() / scale).min(1.0)
+        });
+        let target = self.target;
+        ActionEvidence {
+            velocity: [v.x, v.y],
+            speed: v.norm(),
+            target_distance_now: target.map(|t| (t - p).norm()),
+            target_distance_after: target.map(|t| (t - (p + v * dt)).norm()),
+            min_separation_m: f64::INFINITY,
+            min_separation_at_s: 0.0,
+            collision_at_s: None,
+            speed_ok: v.norm() <= guidance.max_speed + SPEED_EPS,
+            distance_ok: true,
+            norm_ok: true,
+            norm_blocker: None,
+            follow_ok,
+            lag,
+            memory_agreement,
+        }
+    }
+
+    /// The crowd's findings about holding `v`, into `ev` (from `motion`): predicted separation and
+    /// collision, and pedestrian-first.
+    pub fn add_crowd(&self, ev: &mut ActionEvidence, v: Vec2) {
         let (p, r, dt) = (self.p, self.r, self.horizon.dt);
         let guidance = &self.guidance;
 
@@ -262,48 +312,16 @@ impl Forecast {
                 }
             }
         }
-
         let norm_blocker = match guidance.norm {
             Norm::RobotFirst => None,
             Norm::PedestrianFirst => self.yield_blocker(v),
         };
-
-        // Human following: the user as the follow band and the lag judge them.
-        let follow_ok = self.followed.map(|u| {
-            let after = u.position() + u.velocity() * dt;
-            task::is_following(p + v * dt, after, u.velocity(), guidance.follow_distance_m)
-        });
-        let lag = self.followed.map(|u| {
-            let lost = crowdsim::env::LOST_DISTANCE;
-            let start =
-                (guidance.follow_distance_m + task::FOLLOW_BAND_HALF_WIDTH).min(lost - LAG_SPAN_MIN_M);
-            (((u.position() - p).norm() - start) / (lost - start)).clamp(0.0, 1.0)
-        });
-
-        let memory_agreement = (!recent.is_empty()).then(|| {
-            let n = recent.len().min(4);
-            let mean = recent[recent.len() - n..].iter().fold(Vec2::zeros(), |acc, a| acc + a) / n as f64;
-            let scale = 2.0 * guidance.max_speed.max(0.1);
-            1.0 - ((v - mean).norm() / scale).min(1.0)
-        });
-
-        let target = self.target;
-        ActionEvidence {
-            velocity: [v.x, v.y],
-            speed: v.norm(),
-            target_distance_now: target.map(|t| (t - p).norm()),
-            target_distance_after: target.map(|t| (t - (p + v * dt)).norm()),
-            min_separation_m: min_sep,
-            min_separation_at_s: min_sep_at,
-            collision_at_s: collision_at,
-            speed_ok: v.norm() <= guidance.max_speed + SPEED_EPS,
-            distance_ok: min_sep >= guidance.social_distance_m,
-            norm_ok: norm_blocker.is_none(),
-            norm_blocker,
-            follow_ok,
-            lag,
-            memory_agreement,
-        }
+        ev.min_separation_m = min_sep;
+        ev.min_separation_at_s = min_sep_at;
+        ev.collision_at_s = collision_at;
+        ev.distance_ok = min_sep >= guidance.social_distance_m;
+        ev.norm_ok = norm_blocker.is_none();
+        ev.norm_blocker = norm_blocker;
     }
 
     /// Pedestrian-first: the pedestrian that moving at `v` would approach inside
@@ -361,10 +379,11 @@ pub mod weights {
     pub const OUTSIDE_FOLLOW_BAND: f64 = 0.6;
 }
 
-/// The evidence folded into [0, 1]: progress and agreement with memory, multiplied down by
-/// predicted collision, intrusion into the social distance (less as an HF robot falls behind, see
-/// `lag`), a norm violation, speeding and (HF) leaving the follow band; the factors are `weights`.
-pub fn action_score(ev: &ActionEvidence, guidance: &Guidance, horizon: Horizon) -> f64 {
+/// The base of `action_score`, before any finding multiplies it down: progress (normalised by what
+/// one tick can achieve) and agreement with memory. It reads only what `Forecast::motion` gives, and
+/// `action_score` is never above it (every factor is at most 1), so a candidate whose base cannot
+/// beat a score already found cannot win either.
+pub fn base_score(ev: &ActionEvidence, guidance: &Guidance, horizon: Horizon) -> f64 {
     let vmax = guidance.max_speed;
     let stay = 1.0 - (ev.speed / vmax.max(0.1)).min(1.0);
     let progress = match (ev.target_distance_now, ev.target_distance_after) {
@@ -376,7 +395,14 @@ pub fn action_score(ev: &ActionEvidence, guidance: &Guidance, horizon: Horizon) 
         _ => stay,
     };
     let memory = ev.memory_agreement.unwrap_or(weights::MEMORY_UNKNOWN);
-    let mut score = weights::PROGRESS * progress + weights::MEMORY * memory;
+    weights::PROGRESS * progress + weights::MEMORY * memory
+}
+
+/// The evidence folded into [0, 1]: progress and agreement with memory, multiplied down by
+/// predicted collision, intrusion into the social distance (less as an HF robot falls behind, see
+/// `lag`), a norm violation, speeding and (HF) leaving the follow band; the factors are `weights`.
+pub fn action_score(ev: &ActionEvidence, guidance: &Guidance, horizon: Horizon) -> f64 {
+    let mut score = base_score(ev, guidance, horizon);
     if ev.collision_at_s.is_some() {
         score *= weights::COLLISION;
     }

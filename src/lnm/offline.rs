@@ -9,7 +9,9 @@
 //! smoothness against the current velocity, multiplied down for predicted collision, intrusion into
 //! the active social distance, advancing toward a close pedestrian under pedestrian-first, speeding
 //! and (HF) leaving the follow band. Candidates are tried in a fixed order and ties keep the first,
-//! so the same input always gives the same velocity.
+//! so the same input always gives the same velocity. The crowd is predicted once per tick
+//! (`evidence::Forecast`), and a candidate whose progress and smoothness alone cannot beat the best
+//! found so far is not judged against it.
 
 use crowdsim::Vec2;
 use serde_json::json;
@@ -19,6 +21,11 @@ use crate::lfm::evidence::{self, ActionEvidence, Forecast, Horizon};
 use crate::llm::trace::TraceClock;
 
 pub const NAME: &str = "offline planner";
+
+/// How far below the best score found a candidate's base score must be for the planner to skip it:
+/// far more than the few units in the last place that rounding can add to a score above its base,
+/// far less than any difference between two scores that matters.
+const BASE_SCORE_SLACK: f64 = 1e-9;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct OfflineLnm {
@@ -85,7 +92,14 @@ impl OfflineLnm {
         let forecast = Forecast::new(now, &input.guidance, self.horizon);
         let mut best: Option<Plan> = None;
         for v in &candidates {
-            let ev = forecast.evaluate(*v, &current);
+            let mut ev = forecast.motion(*v, &current);
+            // Its score is at most its base, so one whose base cannot beat the best found is not
+            // judged against the crowd: it would not be chosen.
+            let base = evidence::base_score(&ev, &input.guidance, self.horizon);
+            if best.as_ref().is_some_and(|b| base + BASE_SCORE_SLACK <= b.score) {
+                continue;
+            }
+            forecast.add_crowd(&mut ev, *v);
             let score = evidence::action_score(&ev, &input.guidance, self.horizon);
             if best.as_ref().is_none_or(|b| score > b.score) {
                 best = Some(Plan { velocity: *v, score, candidates: candidates.len(), evidence: ev });
