@@ -129,3 +129,56 @@ impl Lnm for OfflineLnm {
         Ok(LnmOutput { velocity: plan.velocity, trace: clock.trace("lnm", NAME, None, None, parsed) })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crowdsim::env::Env;
+    use crowdsim::scenario::Scenario;
+    use crowdsim::{Norm, Task};
+
+    use super::*;
+
+    /// The plan judging every candidate against the crowd: the highest score, ties keeping the first.
+    fn exhaustive(planner: &OfflineLnm, input: &LnmInput) -> (Vec2, f64) {
+        let now = input.now().unwrap();
+        let current = [Vec2::new(now.robot.vx, now.robot.vy)];
+        let mut best: Option<(Vec2, f64)> = None;
+        for v in planner.candidates(input).unwrap() {
+            let ev = evidence::evaluate(now, &input.guidance, v, &current, planner.horizon);
+            let score = evidence::action_score(&ev, &input.guidance, planner.horizon);
+            if best.is_none_or(|(_, s)| score > s) {
+                best = Some((v, score));
+            }
+        }
+        best.unwrap()
+    }
+
+    #[test]
+    fn skipping_the_candidates_that_cannot_win_plans_what_judging_them_all_does() {
+        let planner = OfflineLnm::default();
+        let mut ticks = 0;
+        for (task, norm, seed) in [Task::P2p, Task::Hf]
+            .into_iter()
+            .flat_map(|t| [Norm::RobotFirst, Norm::PedestrianFirst].map(|n| (t, n)))
+            .flat_map(|(t, n)| (0..4).map(move |s| (t, n, s)))
+        {
+            let mut env = Env::new(&Scenario::default_circle(), task, seed).unwrap();
+            while !env.is_done() {
+                let mut guidance = env.truth().clone();
+                guidance.norm = norm;
+                let input = LnmInput {
+                    history: vec![env.observation()],
+                    guidance,
+                    memory: String::new(),
+                    additional: String::new(),
+                };
+                let plan = planner.plan(&input).unwrap();
+                let (v, score) = exhaustive(&planner, &input);
+                assert_eq!((plan.velocity, plan.score.to_bits()), (v, score.to_bits()), "{task} seed {seed}");
+                env.step(plan.velocity);
+                ticks += 1;
+            }
+        }
+        assert!(ticks > 500, "{ticks}");
+    }
+}
