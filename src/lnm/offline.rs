@@ -9,16 +9,23 @@
 //! smoothness against the current velocity, multiplied down for predicted collision, intrusion into
 //! the active social distance, advancing toward a close pedestrian under pedestrian-first, speeding
 //! and (HF) leaving the follow band. Candidates are tried in a fixed order and ties keep the first,
-//! so the same input always gives the same velocity.
+//! so the same input always gives the same velocity. The crowd is predicted once per tick
+//! (`evidence::Forecast`), and a candidate whose progress and smoothness alone cannot beat the best
+//! found so far is not judged against it.
 
 use crowdsim::Vec2;
 use serde_json::json;
 
 use super::{Lnm, LnmError, LnmInput, LnmOutput};
-use crate::lfm::evidence::{self, ActionEvidence, Horizon};
+use crate::lfm::evidence::{self, ActionEvidence, Forecast, Horizon};
 use crate::llm::trace::TraceClock;
 
 pub const NAME: &str = "offline planner";
+
+/// How far below the best score found a candidate's base score must be for the planner to skip it:
+/// far more than the few units in the last place that rounding can add to a score above its base,
+/// far less than any difference between two scores that matters.
+const BASE_SCORE_SLACK: f64 = 1e-9;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct OfflineLnm {
@@ -82,9 +89,17 @@ impl OfflineLnm {
         // Smoothness: agreement with the velocity the robot has now.
         let current = [Vec2::new(now.robot.vx, now.robot.vy)];
         let candidates = self.candidates(input)?;
+        let forecast = Forecast::new(now, &input.guidance, self.horizon);
         let mut best: Option<Plan> = None;
         for v in &candidates {
-            let ev = evidence::evaluate(now, &input.guidance, *v, &current, self.horizon);
+            let mut ev = forecast.motion(*v, &current);
+            // Its score is at most its base, so one whose base cannot beat the best found is not
+            // judged against the crowd: it would not be chosen.
+            let base = evidence::base_score(&ev, &input.guidance, self.horizon);
+            if best.as_ref().is_some_and(|b| base + BASE_SCORE_SLACK <= b.score) {
+                continue;
+            }
+            forecast.add_crowd(&mut ev, *v);
             let score = evidence::action_score(&ev, &input.guidance, self.horizon);
             if best.as_ref().is_none_or(|b| score > b.score) {
                 best = Some(Plan { velocity: *v, score, candidates: candidates.len(), evidence: ev });
@@ -112,5 +127,58 @@ impl Lnm for OfflineLnm {
             "evidence": plan.evidence,
         });
         Ok(LnmOutput { velocity: plan.velocity, trace: clock.trace("lnm", NAME, None, None, parsed) })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crowdsim::env::Env;
+    use crowdsim::scenario::Scenario;
+    use crowdsim::{Norm, Task};
+
+    use super::*;
+
+    /// The plan judging every candidate against the crowd: the highest score, ties keeping the first.
+    fn exhaustive(planner: &OfflineLnm, input: &LnmInput) -> (Vec2, f64) {
+        let now = input.now().unwrap();
+        let current = [Vec2::new(now.robot.vx, now.robot.vy)];
+        let mut best: Option<(Vec2, f64)> = None;
+        for v in planner.candidates(input).unwrap() {
+            let ev = evidence::evaluate(now, &input.guidance, v, &current, planner.horizon);
+            let score = evidence::action_score(&ev, &input.guidance, planner.horizon);
+            if best.is_none_or(|(_, s)| score > s) {
+                best = Some((v, score));
+            }
+        }
+        best.unwrap()
+    }
+
+    #[test]
+    fn skipping_the_candidates_that_cannot_win_plans_what_judging_them_all_does() {
+        let planner = OfflineLnm::default();
+        let mut ticks = 0;
+        for (task, norm, seed) in [Task::P2p, Task::Hf]
+            .into_iter()
+            .flat_map(|t| [Norm::RobotFirst, Norm::PedestrianFirst].map(|n| (t, n)))
+            .flat_map(|(t, n)| (0..4).map(move |s| (t, n, s)))
+        {
+            let mut env = Env::new(&Scenario::default_circle(), task, seed).unwrap();
+            while !env.is_done() {
+                let mut guidance = env.truth().clone();
+                guidance.norm = norm;
+                let input = LnmInput {
+                    history: vec![env.observation()],
+                    guidance,
+                    memory: String::new(),
+                    additional: String::new(),
+                };
+                let plan = planner.plan(&input).unwrap();
+                let (v, score) = exhaustive(&planner, &input);
+                assert_eq!((plan.velocity, plan.score.to_bits()), (v, score.to_bits()), "{task} seed {seed}");
+                env.step(plan.velocity);
+                ticks += 1;
+            }
+        }
+        assert!(ticks > 500, "{ticks}");
     }
 }
