@@ -106,13 +106,6 @@ pub fn hri_prompt(prompts: &Prompts, input: &LnmInput, cfg: &S2tConfig) -> Resul
     Ok(prompts.render(PromptId::Lnm, &slots)?)
 }
 
-/// Whether `hri_prompt` renders with `prompts`, without describing a scene: how it fails depends on
-/// the template alone (a slot it lacks or adds), never on the input.
-pub fn check_hri_prompt(prompts: &Prompts) -> Result<(), LnmError> {
-    prompts.render(PromptId::Lnm, &HRI_SLOTS.map(|slot| (slot, "")))?;
-    Ok(())
-}
-
 /// The speed of `straight_line`'s velocity as a share of the limit: a margin for a small model that
 /// copies it rounded ("-0.98" written back as "-1.0" is over a 1 m/s limit, and refused).
 const STRAIGHT_LINE_SHARE: f64 = 0.9;

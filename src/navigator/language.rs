@@ -188,13 +188,15 @@ impl LanguageNavigator {
     }
 }
 
-/// T_HRI as the LFM is shown it: rendered for an LFM that reads it; for one that does not (the
-/// offline LFM), empty once it is known to render, so the cycle falls back exactly when it would.
+/// T_HRI as the LFM is shown it: rendered for an LFM that reads it, empty for one that does not
+/// (the offline LFM). Nothing is lost by not rendering it: the templates are checked when they are
+/// loaded (`Prompts::load`), so rendering fails only for an input with no observation, and the
+/// cycle has returned before this for one.
 fn lfm_prompt(blocks: &Blocks, input: &LnmInput) -> Result<String, lnm::LnmError> {
     if blocks.lfm.reads_lnm_prompt() {
         lnm::hri_prompt(&blocks.prompts, input, &blocks.s2t)
     } else {
-        lnm::check_hri_prompt(&blocks.prompts).map(|()| String::new())
+        Ok(String::new())
     }
 }
 
