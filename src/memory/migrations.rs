@@ -20,8 +20,8 @@ macro_rules! embed {
     };
 }
 
-pub const SQLITE: Embedded = embed!("sqlite": "0001_memory.sql", "0002_demonstrations.sql", "0003_seq_reservations.sql", "0004_leases.sql", "0005_handover.sql", "0006_kinematics.sql", "0007_step_twists.sql");
-pub const POSTGRES: Embedded = embed!("postgres": "0001_memory.sql", "0002_demonstrations.sql", "0003_seq_reservations.sql", "0004_leases.sql", "0005_handover.sql", "0006_kinematics.sql", "0007_step_twists.sql");
+pub const SQLITE: Embedded = embed!("sqlite": "0001_memory.sql", "0002_demonstrations.sql", "0003_seq_reservations.sql", "0004_leases.sql", "0005_handover.sql", "0006_kinematics.sql", "0007_step_twists.sql", "0008_steps_appended.sql");
+pub const POSTGRES: Embedded = embed!("postgres": "0001_memory.sql", "0002_demonstrations.sql", "0003_seq_reservations.sql", "0004_leases.sql", "0005_handover.sql", "0006_kinematics.sql", "0007_step_twists.sql", "0008_steps_appended.sql");
 
 impl Embedded {
     /// The migrations, as sqlx would resolve them from the folder.
@@ -84,7 +84,7 @@ mod tests {
     #[test]
     fn files_read_as_sqlx_reads_a_folder() {
         let migrations = SQLITE.migrations().unwrap();
-        assert_eq!(migrations.iter().map(|m| m.version).collect::<Vec<_>>(), [1, 2, 3, 4, 5, 6, 7]);
+        assert_eq!(migrations.iter().map(|m| m.version).collect::<Vec<_>>(), [1, 2, 3, 4, 5, 6, 7, 8]);
         assert_eq!(migrations[2].description, "seq reservations");
         assert_eq!(migrations[0].migration_type, MigrationType::Simple);
         assert!(!migrations[0].no_tx);

@@ -6,9 +6,10 @@
 //! `Store` is the transactional side: what the API acknowledges (episodes, guidance, feedback) is
 //! committed by these calls before they return. Steps and LLM-call records, which arrive at control
 //! rate, go through `writer::StepWriter`, a batching task off the control path. Every statement binds
-//! its values; no SQL is ever built from text. The statements are written once, in the SQL both
-//! dialects read (`$n` placeholders, `ON CONFLICT`, `RETURNING`), and compiled once per backend by
-//! `on_pool!`, so each is type-checked against its own driver. Nothing here assumes that this
+//! its values; no value is ever written into SQL text. The statements are written once, in the SQL
+//! both dialects read (`$n` placeholders, `ON CONFLICT`, `RETURNING`), and compiled once per backend
+//! by `on_pool!`, so each is type-checked against its own driver; the one exception is the steps'
+//! multi-row INSERT, made from placeholders alone, once per row count and backend. Nothing here assumes that this
 //! process is the database's only client: every change is one statement or one transaction.
 
 pub mod demos;
@@ -37,7 +38,7 @@ pub use records::{
     Channel, EpisodeRow, EpisodeStatus, FeedbackRecord, FeedbackRow, GuidanceVersionRow, LlmCallRow,
     StepRecord, StepRow,
 };
-pub use writer::{StepTrail, StepWriter};
+pub use writer::{StepTrail, StepWriter, WriterSettings};
 
 /// Connections one server keeps to a PostgreSQL server: the step writer's transaction, the
 /// acknowledged writes and the reads of a busy replica at once, while three replicas stay far below
@@ -525,43 +526,44 @@ impl Store {
         Ok(seq.map(|s| s as u64))
     }
 
+    /// Writes a batch of steps in one transaction, in multi-row statements of `STEP_CHUNKS` rows
+    /// (one round trip to the driver per statement, not per step).
     pub(crate) async fn insert_steps(&self, steps: &[StepRecord]) -> Result<(), MemoryError> {
         on_pool!(self, pool => {
             let mut tx = pool.begin().await?;
-            for s in steps {
-                let [rl_vx, rl_vy] = split(s.sources.rl);
-                let [lm_vx, lm_vy] = split(s.sources.lm);
-                let [w_rl, w_lm] = split(s.sources.weights);
-                // DO NOTHING: a step re-sent after a writer retry must not fail the whole batch.
-                sqlx::query(
-                    "INSERT INTO steps (episode_id, seq, t, observation, guidance_version, rl_vx, rl_vy,
-                        lm_vx, lm_vy, w_rl, w_lm, lm_age_s, vx, vy, linear_x, linear_y, angular_z, safety,
-                        latency_us, created_at_ms)
-                     VALUES ($1, $2, $3, $4, $5, $6, $7, $8, $9, $10, $11, $12, $13, $14, $15, $16, $17, $18, $19, $20)
-                     ON CONFLICT DO NOTHING",
-                )
-                .bind(&*s.episode_id)
-                .bind(s.seq as i64)
-                .bind(s.t)
-                .bind(&s.observation_json)
-                .bind(i64::from(s.guidance_version))
-                .bind(rl_vx)
-                .bind(rl_vy)
-                .bind(lm_vx)
-                .bind(lm_vy)
-                .bind(w_rl)
-                .bind(w_lm)
-                .bind(s.sources.lm_age_s)
-                .bind(s.vx)
-                .bind(s.vy)
-                .bind(s.twist.linear_x)
-                .bind(s.twist.linear_y)
-                .bind(s.twist.angular_z)
-                .bind(s.safety.as_str())
-                .bind(s.latency_us as i64)
-                .bind(s.created_at_ms)
-                .execute(&mut *tx)
-                .await?;
+            let mut rest = steps;
+            while !rest.is_empty() {
+                let rows = STEP_CHUNKS.iter().copied().find(|&c| c <= rest.len()).unwrap_or(1);
+                let (chunk, tail) = rest.split_at(rows);
+                let mut query = sqlx::query(steps_insert_sql(pool, rows));
+                for s in chunk {
+                    let [rl_vx, rl_vy] = split(s.sources.rl);
+                    let [lm_vx, lm_vy] = split(s.sources.lm);
+                    let [w_rl, w_lm] = split(s.sources.weights);
+                    query = query
+                        .bind(&*s.episode_id)
+                        .bind(s.seq as i64)
+                        .bind(s.t)
+                        .bind(&s.observation_json)
+                        .bind(i64::from(s.guidance_version))
+                        .bind(rl_vx)
+                        .bind(rl_vy)
+                        .bind(lm_vx)
+                        .bind(lm_vy)
+                        .bind(w_rl)
+                        .bind(w_lm)
+                        .bind(s.sources.lm_age_s)
+                        .bind(s.vx)
+                        .bind(s.vy)
+                        .bind(s.twist.linear_x)
+                        .bind(s.twist.linear_y)
+                        .bind(s.twist.angular_z)
+                        .bind(s.safety.as_str())
+                        .bind(s.latency_us as i64)
+                        .bind(s.created_at_ms);
+                }
+                query.execute(&mut *tx).await?;
+                rest = tail;
             }
             tx.commit().await?;
         });
@@ -745,6 +747,45 @@ fn json<T: serde::Serialize + ?Sized>(v: &T) -> String {
     serde_json::to_string(v).unwrap_or_else(|_| "null".to_string())
 }
 
+/// The sizes of the steps' multi-row INSERT, largest first: a batch is cut into statements of these
+/// sizes, so each connection prepares and caches four step statements, whatever the batch.
+const STEP_CHUNKS: [usize; 4] = [64, 16, 4, 1];
+
+/// The steps INSERT for `rows` rows (one of `STEP_CHUNKS`) on the backend of `pool`, made once from
+/// placeholders only. DO NOTHING: a step re-sent after a writer retry must not fail the whole batch.
+/// SQLite's placeholders are anonymous (`?`): SQLite finds a numbered one's name by walking a list,
+/// which the driver does for every parameter, so a statement of 1,280 `$n` would bind in quadratic
+/// time.
+fn steps_insert_sql<DB: sqlx::Database>(_pool: &sqlx::Pool<DB>, rows: usize) -> &'static str {
+    const COLUMNS: usize = 20;
+    static SQLITE: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+    static POSTGRES: std::sync::OnceLock<Vec<String>> = std::sync::OnceLock::new();
+    let numbered = DB::NAME != <sqlx::Sqlite as sqlx::Database>::NAME;
+    let all = if numbered { &POSTGRES } else { &SQLITE }.get_or_init(|| {
+        STEP_CHUNKS
+            .iter()
+            .map(|&n| {
+                let values: Vec<String> = (0..n)
+                    .map(|r| {
+                        let row: Vec<String> = (1..=COLUMNS)
+                            .map(|c| if numbered { format!("${}", r * COLUMNS + c) } else { "?".to_string() })
+                            .collect();
+                        format!("({})", row.join(", "))
+                    })
+                    .collect();
+                format!(
+                    "INSERT INTO steps (episode_id, seq, t, observation, guidance_version, rl_vx, rl_vy, \
+                     lm_vx, lm_vy, w_rl, w_lm, lm_age_s, vx, vy, linear_x, linear_y, angular_z, safety, \
+                     latency_us, created_at_ms) VALUES {} ON CONFLICT DO NOTHING",
+                    values.join(", ")
+                )
+            })
+            .collect()
+    });
+    let i = STEP_CHUNKS.iter().position(|&c| c == rows).expect("a size of STEP_CHUNKS");
+    &all[i]
+}
+
 fn split(v: Option<[f64; 2]>) -> [Option<f64>; 2] {
     match v {
         Some([a, b]) => [Some(a), Some(b)],
@@ -780,5 +821,57 @@ mod tests {
         store.close().await;
         let mode = std::fs::metadata(&path).unwrap().permissions().mode();
         assert_eq!(mode & 0o777, 0o600, "{mode:o}");
+    }
+
+    /// Steps stored in the WITHOUT ROWID table of versions 1 to 7 come through the move to the rowid
+    /// table whole and in order, and the moved table keeps the (episode, seq) key: a step stored
+    /// twice is kept once.
+    #[tokio::test]
+    async fn steps_stored_before_the_rowid_table_keep_their_order_and_their_key() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("v7.db");
+        let options = SqliteConnectOptions::new().filename(&path).create_if_missing(true);
+        let pool = SqlitePoolOptions::new().max_connections(1).connect_with(options).await.unwrap();
+        let before = migrations::Embedded(&migrations::SQLITE.0[..7]);
+        before.migrator().await.unwrap().run(&pool).await.unwrap();
+        sqlx::query(
+            "INSERT INTO episodes (id, token_sha256, task, method, mode, llm, landmarks, status, created_at_ms)
+             VALUES ('e1', 'x', 'p2p', 'salm', 'realtime', 'offline', '{}', 'active', 0)",
+        )
+        .execute(&pool)
+        .await
+        .unwrap();
+        for seq in [2i64, 0, 1] {
+            sqlx::query(
+                "INSERT INTO steps (episode_id, seq, t, observation, guidance_version, vx, vy, safety,
+                    latency_us, created_at_ms) VALUES ('e1', $1, $2, $3, 1, 0.5, 0.0, 'none', 10, 0)",
+            )
+            .bind(seq)
+            .bind(seq as f64 * 0.25)
+            .bind(r#"{"t":0.0,"robot":{"px":0,"py":0,"vx":0,"vy":0,"radius":0.3},"humans":[]}"#)
+            .execute(&pool)
+            .await
+            .unwrap();
+        }
+        pool.close().await;
+
+        let store = Store::open(&path).await.unwrap();
+        let Pool::Sqlite(pool) = &store.pool else { unreachable!("an SQLite store") };
+        let steps = store.steps("e1", None, 10).await.unwrap();
+        assert_eq!(steps.iter().map(|s| s.seq).collect::<Vec<_>>(), [0, 1, 2]);
+        assert_eq!(steps[2].t, 0.5);
+        let rowid: (i64,) =
+            sqlx::query_as("SELECT rowid FROM steps WHERE seq = 2").fetch_one(pool).await.unwrap();
+        assert!(rowid.0 > 0, "a rowid table");
+        let again = sqlx::query(
+            "INSERT INTO steps (episode_id, seq, t, observation, guidance_version, vx, vy, safety,
+                latency_us, created_at_ms) VALUES ('e1', 2, 9.0, '{}', 1, 0.5, 0.0, 'none', 10, 0)
+             ON CONFLICT DO NOTHING",
+        )
+        .execute(pool)
+        .await
+        .unwrap();
+        assert_eq!(again.rows_affected(), 0, "the key is kept");
+        store.close().await;
     }
 }
