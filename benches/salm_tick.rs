@@ -25,6 +25,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use crowdsim::env::Env;
@@ -34,7 +35,7 @@ use salm::control::{Decision, Method, Mode, Navigator};
 use salm::fusion::{decoder, safety};
 use salm::lfm::{Lfm, LfmError, LfmInput, LfmOutput};
 use salm::lnm::{Lnm, LnmError, LnmInput, LnmOutput};
-use salm::memory::{NewEpisode, StepRecord, StepWriter, Store};
+use salm::memory::{NewEpisode, StepRecord, StepWriter, Store, WriterSettings};
 use salm::navigator::{self, LanguageBlocks, NavigatorConfig};
 use salm::rlnm::{RlnmConfig, RlnmEngine, RlnmPolicy};
 
@@ -295,8 +296,15 @@ fn salm_tick(c: &mut Criterion) {
         };
         store.create_episode(&episode, &rec.ticks[0].guidance).await.expect("episode row");
         let settings = salm::config::Settings::default();
-        let (writer, _task) =
-            StepWriter::spawn(store.clone(), settings.step_queue, settings.step_batch, None);
+        let (writer, _task) = StepWriter::spawn(
+            store.clone(),
+            WriterSettings {
+                queue: settings.step_queue,
+                batch: settings.step_batch,
+                commit_interval: Duration::ZERO,
+                flush_bound: None,
+            },
+        );
         (writer, store)
     });
     let episode_id: Arc<str> = "bench".into();

@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, OnceLock};
+use std::time::Duration;
 
 use metrics_exporter_prometheus::{Matcher, PrometheusBuilder, PrometheusHandle};
 use tokio::sync::watch;
@@ -20,7 +21,7 @@ use crate::guidance::offline::OfflineParser;
 use crate::llm::config::LlmBackend;
 use crate::llm::prompts::Prompts;
 use crate::memory::demos::DemoBank;
-use crate::memory::{DbLocation, MemoryError, StepWriter, Store};
+use crate::memory::{DbLocation, MemoryError, StepWriter, Store, WriterSettings};
 use crate::metric_names;
 use crate::navigator::LanguageBlocks;
 
@@ -114,8 +115,15 @@ impl Server {
         let store = Store::connect(&settings.db)
             .await
             .map_err(|source| AppError::Db { db: settings.db.clone(), source })?;
-        let (writer, writer_task) =
-            StepWriter::spawn(store.clone(), settings.step_queue, settings.step_batch, settings.step_flush());
+        let (writer, writer_task) = StepWriter::spawn(
+            store.clone(),
+            WriterSettings {
+                queue: settings.step_queue,
+                batch: settings.step_batch,
+                commit_interval: Duration::from_millis(settings.step_commit_ms),
+                flush_bound: settings.step_flush(),
+            },
+        );
         let (blocks, language) = language_blocks(settings, backend, &writer)?;
         parsers.entry(backend.name().to_string()).or_insert_with(|| blocks.parser.clone());
         let default_llm = backend.name().to_string();

@@ -189,8 +189,12 @@ settings! {
         command_valid_for_s: f64 = DEFAULT_COMMAND_VALID_FOR_S, "SALM_COMMAND_VALID_FOR_S";
         /// Capacity of the step writer's queue; steps beyond it are dropped and counted.
         step_queue: usize = 16_384, "SALM_STEP_QUEUE";
-        /// Most steps written in one SQLite transaction.
+        /// Most steps written in one database transaction.
         step_batch: usize = 512, "SALM_STEP_BATCH";
+        /// Least time between the starts of two step transactions, milliseconds: the steps of every
+        /// episode that arrive meanwhile share one commit. 0: the next transaction starts as soon as
+        /// the last ends. Below `step_flush_ms` (when that is set), or commands would wait for it.
+        step_commit_ms: u64 = 20, "SALM_STEP_COMMIT_MS";
         /// The loss window, milliseconds: no command leaves while one of its episode's steps
         /// submitted longer ago than this is not yet committed, so a crash loses at most the steps
         /// of the last this-many milliseconds of commands. When the database falls that far behind,
@@ -377,6 +381,9 @@ impl Settings {
         {
             return invalid("cors_allow_origin", &reason);
         }
+        if self.step_flush_ms > 0 && self.step_commit_ms >= self.step_flush_ms {
+            return invalid("step_commit_ms", "must be below step_flush_ms (or step_flush_ms 0)");
+        }
         if self.lease_ms < 100 {
             return invalid("lease_ms", "must be at least 100");
         }
@@ -459,6 +466,16 @@ mod tests {
         let e = s.check().unwrap_err().to_string();
         assert_eq!(e, format!("setting `max_feedback_chars`: must be at most {MAX_SENTENCE_CHARS}"));
         s.max_feedback_chars = 500;
+        s.check().unwrap();
+    }
+
+    #[test]
+    fn a_commit_interval_as_long_as_the_loss_window_is_refused() {
+        let mut s = Settings::default();
+        s.step_commit_ms = s.step_flush_ms;
+        let e = s.check().unwrap_err().to_string();
+        assert_eq!(e, "setting `step_commit_ms`: must be below step_flush_ms (or step_flush_ms 0)");
+        s.step_flush_ms = 0;
         s.check().unwrap();
     }
 

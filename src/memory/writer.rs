@@ -1,5 +1,7 @@
 //! The batching writer: one task that takes steps and LLM-call records off the control path and
-//! writes them to the database in transactions of up to `batch` rows (and 1 MiB of observations).
+//! writes them to the database in transactions of up to `batch` rows (and 1 MiB of observations),
+//! at most one every `commit_interval`: a transaction's fixed cost (the commit, its WAL pages) is
+//! shared by every step that arrived meanwhile instead of paid per step.
 //! Submitting never waits: the queue is bounded, and a full queue drops the record and counts it
 //! (`salm_steps_dropped_total`) rather than slow a command. Transactions are fair: they take the
 //! waiting episodes' oldest steps in turn, so an episode that floods the writer waits behind its own
@@ -37,6 +39,21 @@ struct Settle {
     index: u64,
 }
 
+/// How the writer batches and how far it may fall behind.
+#[derive(Clone, Copy, Debug)]
+pub struct WriterSettings {
+    /// Records held at once; a step beyond it is dropped and counted.
+    pub queue: usize,
+    /// Most steps in one transaction.
+    pub batch: usize,
+    /// Least time from one transaction's start to the next's (zero: the next starts at once); a
+    /// flush or a close waits for it at most once.
+    pub commit_interval: Duration,
+    /// The loss window the trails hold their episodes' commands to (`None`: commands never wait
+    /// for the database).
+    pub flush_bound: Option<Duration>,
+}
+
 /// A handle to the writer task; cheap to clone, one per episode actor and one per LLM sink.
 #[derive(Clone)]
 pub struct StepWriter {
@@ -45,16 +62,11 @@ pub struct StepWriter {
 }
 
 impl StepWriter {
-    /// Starts the writer task on the current runtime. `flush_bound` is the loss window the trails
-    /// hold their episodes' commands to (`None`: commands never wait for the database).
-    pub fn spawn(
-        store: Store,
-        queue: usize,
-        batch: usize,
-        flush_bound: Option<Duration>,
-    ) -> (StepWriter, JoinHandle<()>) {
+    /// Starts the writer task on the current runtime.
+    pub fn spawn(store: Store, settings: WriterSettings) -> (StepWriter, JoinHandle<()>) {
+        let WriterSettings { queue, batch, commit_interval, flush_bound } = settings;
         let (tx, rx) = mpsc::channel(queue);
-        let task = tokio::spawn(run(store, rx, batch.max(1), queue));
+        let task = tokio::spawn(run(store, rx, batch.max(1), queue, commit_interval));
         (StepWriter { tx, flush_bound }, task)
     }
 
@@ -251,10 +263,12 @@ impl Backlog {
     }
 }
 
-/// The writer task. Takes what is queued (up to `capacity` steps held at once), writes one fair
-/// transaction, and again; a flush or a close first writes everything taken before it.
-async fn run(store: Store, mut rx: mpsc::Receiver<Msg>, rows: usize, capacity: usize) {
+/// The writer task. Once `interval` has passed since the last transaction began, takes what is
+/// queued (up to `capacity` steps held at once), writes one fair transaction, and again; a flush or
+/// a close first writes everything taken before it.
+async fn run(store: Store, mut rx: mpsc::Receiver<Msg>, rows: usize, capacity: usize, interval: Duration) {
     let mut backlog = Backlog::default();
+    let mut last_write: Option<Instant> = None;
     loop {
         let mut barrier = None;
         if backlog.is_empty() {
@@ -263,12 +277,21 @@ async fn run(store: Store, mut rx: mpsc::Receiver<Msg>, rows: usize, capacity: u
                 None => break,
             }
         }
+        // Asleep until the interval is up, not woken by each step that arrives meanwhile; a flush
+        // that arrives then waits the rest of the interval at most.
+        if let Some(due) = last_write.map(|at| at + interval).filter(|due| *due > Instant::now())
+            && barrier.is_none()
+            && backlog.steps < rows
+        {
+            tokio::time::sleep_until(due.into()).await;
+        }
         while barrier.is_none() && backlog.steps < capacity {
             match rx.try_recv() {
                 Ok(msg) => barrier = backlog.take(msg),
                 Err(_) => break,
             }
         }
+        last_write = Some(Instant::now());
         match barrier {
             None => write(&store, &mut backlog.next_batch(rows)).await,
             Some(Barrier::Flush(ack)) => {

@@ -16,6 +16,7 @@ use salm::llm::{CallOutcome, CallRole, CallSink, LlmCallRecord};
 use salm::memory::demos::{Demonstration, Situation};
 use salm::memory::{
     Channel, DbLocation, EpisodeStatus, FeedbackRecord, NewEpisode, StepRecord, StepWriter, Store,
+    WriterSettings,
 };
 
 /// Runs each case on both backends: `$case(&Store, &DbLocation)`, the location for cases that open
@@ -53,6 +54,8 @@ on_both_backends!(
     an_episode_and_its_feedback_read_back_as_written,
     guidance_versions_and_feedback_page_after_their_cursors,
     steps_from_the_writer_page_by_sequence_number_and_a_resent_step_is_kept_once,
+    a_transaction_of_many_episodes_steps_is_written_whole,
+    steps_that_arrive_within_the_commit_interval_wait_for_it_and_a_flush_ends_the_wait,
     a_seq_reservation_only_grows_until_it_is_released,
     retention_deletes_only_episodes_that_ended_before_the_cutoff,
     demonstrations_read_back_as_written,
@@ -167,13 +170,18 @@ async fn guidance_versions_and_feedback_page_after_their_cursors(store: &Store, 
     assert_eq!(store.guidance_versions_after("ep1", None, u32::MAX).await.unwrap().len(), 5);
 }
 
+/// A writer with `queue` and `batch`, committing as soon as it can and holding no command.
+fn writer_settings(queue: usize, batch: usize) -> WriterSettings {
+    WriterSettings { queue, batch, commit_interval: std::time::Duration::ZERO, flush_bound: None }
+}
+
 async fn steps_from_the_writer_page_by_sequence_number_and_a_resent_step_is_kept_once(
     store: &Store,
     _: &DbLocation,
 ) {
     let landmarks = BTreeMap::new();
     store.create_episode(&episode("ep1", &landmarks, 1), &Guidance::default_for(Task::P2p)).await.unwrap();
-    let (writer, task) = StepWriter::spawn(store.clone(), 64, 4, None);
+    let (writer, task) = StepWriter::spawn(store.clone(), writer_settings(64, 4));
     for seq in 0..10 {
         assert!(writer.submit(step("ep1", seq)));
     }
@@ -215,6 +223,74 @@ async fn steps_from_the_writer_page_by_sequence_number_and_a_resent_step_is_kept
     assert_eq!((c.role.as_str(), c.outcome.as_str(), c.latency_ms, c.attempts), ("guidance", "ok", 20, 1));
     assert_eq!((c.prompt_tokens, c.completion_tokens, c.error.as_deref()), (Some(3), None, None));
     assert!(store.llm_calls_since(11).await.unwrap().is_empty());
+}
+
+/// One transaction of 203 steps from three episodes, written in statements of several sizes
+/// (the writer's multi-row INSERT), reads back step for step, every value in its column.
+async fn a_transaction_of_many_episodes_steps_is_written_whole(store: &Store, _: &DbLocation) {
+    let landmarks = BTreeMap::new();
+    let ids = ["ep1", "ep2", "ep3"];
+    for id in ids {
+        store.create_episode(&episode(id, &landmarks, 1), &Guidance::default_for(Task::P2p)).await.unwrap();
+    }
+    let (writer, task) = StepWriter::spawn(store.clone(), writer_settings(1024, 512));
+    let mut sent = 0;
+    for seq in 0..68 {
+        for (k, id) in ids.iter().enumerate() {
+            if seq == 67 && k > 0 {
+                break;
+            }
+            let vx = seq as f64 + k as f64 / 10.0;
+            assert!(writer.submit(StepRecord { vx, latency_us: sent, ..step(id, seq) }));
+            sent += 1;
+        }
+    }
+    assert_eq!(sent, 202);
+    assert!(writer.submit(StepRecord { vx: -1.0, ..step("ep2", 5) }), "a step sent twice");
+    writer.close().await.unwrap();
+    task.await.unwrap();
+    for (k, id) in ids.iter().enumerate() {
+        let all = store.steps(id, None, 1000).await.unwrap();
+        let want = if k == 0 { 68 } else { 67 };
+        assert_eq!(all.iter().map(|s| s.seq).collect::<Vec<_>>(), (0..want).collect::<Vec<_>>(), "{id}");
+        for s in &all {
+            assert_eq!(s.vx, s.seq as f64 + k as f64 / 10.0, "{id} step {}: its own row", s.seq);
+            assert_eq!(s.latency_us, 3 * s.seq + k as u64, "{id} step {}", s.seq);
+            assert_eq!((s.t, s.vy, s.guidance_version), (s.seq as f64 * 0.25, 0.2, 1));
+        }
+    }
+}
+
+/// With a commit interval, a step that arrives just after a transaction waits for the interval to
+/// pass; a flush waits for it too, and then everything is written.
+async fn steps_that_arrive_within_the_commit_interval_wait_for_it_and_a_flush_ends_the_wait(
+    store: &Store,
+    _: &DbLocation,
+) {
+    let landmarks = BTreeMap::new();
+    store.create_episode(&episode("ep1", &landmarks, 1), &Guidance::default_for(Task::P2p)).await.unwrap();
+    let settings =
+        WriterSettings { commit_interval: std::time::Duration::from_secs(3), ..writer_settings(64, 16) };
+    let (writer, task) = StepWriter::spawn(store.clone(), settings);
+    assert!(writer.submit(step("ep1", 0)));
+    let first = std::time::Instant::now();
+    while store.steps("ep1", None, 10).await.unwrap().is_empty() {
+        assert!(first.elapsed() < std::time::Duration::from_secs(2), "the first step waits for nothing");
+        tokio::time::sleep(std::time::Duration::from_millis(5)).await;
+    }
+    assert!(writer.submit(step("ep1", 1)));
+    tokio::time::sleep(std::time::Duration::from_millis(200)).await;
+    if first.elapsed() < std::time::Duration::from_secs(3) {
+        assert_eq!(store.steps("ep1", None, 10).await.unwrap().len(), 1, "the second waits for the interval");
+    }
+    writer.flush().await.unwrap();
+    assert_eq!(
+        store.steps("ep1", None, 10).await.unwrap().len(),
+        2,
+        "a flush writes it once the interval is up"
+    );
+    writer.close().await.unwrap();
+    task.await.unwrap();
 }
 
 async fn a_seq_reservation_only_grows_until_it_is_released(store: &Store, _: &DbLocation) {
@@ -297,7 +373,7 @@ async fn of_two_replicas_racing_for_a_free_lease_exactly_one_wins(store: &Store,
 async fn retention_deletes_only_episodes_that_ended_before_the_cutoff(store: &Store, _: &DbLocation) {
     let landmarks = BTreeMap::new();
     let mut g = Guidance::default_for(Task::P2p);
-    let (writer, task) = StepWriter::spawn(store.clone(), 64, 16, None);
+    let (writer, task) = StepWriter::spawn(store.clone(), writer_settings(64, 16));
     for (id, ended) in [("old", Some(100)), ("recent", Some(5_000)), ("live", None)] {
         g.version = 1;
         store.create_episode(&episode(id, &landmarks, 1), &g).await.unwrap();
