@@ -34,6 +34,13 @@ type FeedbackResult = Result<FeedbackReply, EpisodeError>;
 /// of a robot at 4 Hz).
 const SEQ_BLOCK: u64 = 1024;
 
+/// Most people in an observation whose decision runs on the actor's own task. Up to here a decision
+/// is a fraction of a millisecond of CPU (the default SALM pipeline's on 11 people: about 0.1 ms
+/// beside its model's run, which has a thread of its own), less than the two thread hops of the
+/// blocking pool cost under load; a larger crowd's decision goes to the blocking pool
+/// (`decide_apart`), so that it cannot hold up the sockets and episodes sharing a runtime worker.
+const INLINE_DECISION_PEOPLE: usize = 32;
+
 pub(super) enum Control {
     Feedback { text: String, channel: Channel, reply: Option<oneshot::Sender<FeedbackResult>> },
     Attach { reply: oneshot::Sender<Attachment> },
@@ -528,7 +535,7 @@ impl Actor {
 
     /// Decides one observation. Without a reserved step number (storage failed) the observation
     /// gets no command: the robot is told (`internal`), and the next observation tries again.
-    async fn step(&mut self, obs: Observation, received: Instant) {
+    async fn step(&mut self, mut obs: Observation, received: Instant) {
         if !self.reserve_seq().await {
             self.push(Outbound::Error(Notice {
                 code: ErrorCode::Internal,
@@ -540,9 +547,17 @@ impl Actor {
             }));
             return;
         }
-        let navigator = self.navigator.take().expect("the navigator is back after every decision");
-        let (navigator, obs, decision) = decide_apart(navigator, obs, self.guidance().clone()).await;
-        self.navigator = Some(navigator);
+        let decision = if obs.humans.len() <= INLINE_DECISION_PEOPLE {
+            let guidance = self.history.last().expect("an episode always has a guidance version");
+            let navigator = self.navigator.as_mut().expect("the navigator is back after every decision");
+            navigator.decide(&obs, guidance).await
+        } else {
+            let navigator = self.navigator.take().expect("the navigator is back after every decision");
+            let (navigator, obs_back, decision) = decide_apart(navigator, obs, self.guidance().clone()).await;
+            self.navigator = Some(navigator);
+            obs = obs_back;
+            decision
+        };
         let latency = received.elapsed();
         let guidance_version = self.guidance().version;
         let twist = decision.twist(obs.robot.theta);
@@ -699,8 +714,9 @@ impl Actor {
     }
 }
 
-/// Runs one decision on the blocking pool and hands the navigator back. A decision can be CPU-heavy
-/// (hundreds of humans through a planner or a model's features); on a runtime worker it would hold
+/// Runs one decision on the blocking pool and hands the navigator back: the decisions of crowds
+/// larger than `INLINE_DECISION_PEOPLE`, which can be CPU-heavy (hundreds of humans through a
+/// planner or a model's features); on a runtime worker it would hold
 /// up every socket and episode queued on that worker until it ended, while on a thread of its own
 /// the OS shares the cores among all of them. The decision may still await (a model's inference
 /// thread, a lockstep language cycle): it is driven by the runtime's handle from that thread.
