@@ -91,11 +91,66 @@ impl GraphSpec {
 }
 
 /// What one operation produced.
+/// A thought's structured value: JSON, or a value written as JSON only when it is read as JSON (the
+/// trace served, or compared). The checklists' evidence is the second kind: no later thought reads
+/// it as JSON, and building and dropping its JSON tree every cycle was a tenth of a busy server's
+/// decision time.
+#[derive(Clone)]
+pub enum ThoughtValue {
+    Json(Value),
+    Deferred(Arc<dyn Fn() -> Value + Send + Sync>),
+}
+
+impl ThoughtValue {
+    /// `value` kept as it is, written as JSON (as `serde_json::to_value` writes it) when read.
+    pub fn deferred<T: Serialize + Send + Sync + 'static>(value: T) -> Self {
+        ThoughtValue::Deferred(Arc::new(move || serde_json::to_value(&value).unwrap_or(Value::Null)))
+    }
+
+    /// The value as JSON.
+    pub fn to_json(&self) -> std::borrow::Cow<'_, Value> {
+        match self {
+            ThoughtValue::Json(v) => std::borrow::Cow::Borrowed(v),
+            ThoughtValue::Deferred(f) => std::borrow::Cow::Owned(f()),
+        }
+    }
+}
+
+impl Default for ThoughtValue {
+    fn default() -> Self {
+        ThoughtValue::Json(Value::Null)
+    }
+}
+
+impl From<Value> for ThoughtValue {
+    fn from(v: Value) -> Self {
+        ThoughtValue::Json(v)
+    }
+}
+
+impl PartialEq for ThoughtValue {
+    fn eq(&self, other: &Self) -> bool {
+        self.to_json() == other.to_json()
+    }
+}
+
+impl std::fmt::Debug for ThoughtValue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        std::fmt::Debug::fmt(&*self.to_json(), f)
+    }
+}
+
+impl Serialize for ThoughtValue {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        self.to_json().serialize(serializer)
+    }
+}
+
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ThoughtOut {
     pub text: String,
     pub score: Option<f64>,
-    pub value: Value,
+    pub value: ThoughtValue,
     pub prompt: Option<String>,
     pub raw_answer: Option<String>,
 }
@@ -123,7 +178,7 @@ pub struct Thought {
     pub text: String,
     pub score: Option<f64>,
     #[schema(value_type = Object)]
-    pub value: Value,
+    pub value: ThoughtValue,
     pub prompt: Option<String>,
     pub raw_answer: Option<String>,
     pub error: Option<String>,
@@ -324,7 +379,7 @@ fn pending_thought(node: &NodeSpec) -> Thought {
         status: ThoughtStatus::Pending,
         text: String::new(),
         score: None,
-        value: Value::Null,
+        value: ThoughtValue::default(),
         prompt: None,
         raw_answer: None,
         error: None,

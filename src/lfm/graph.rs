@@ -18,11 +18,13 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crowdsim::{Observation, Vec2};
-use serde_json::{Value, json};
+use serde_json::json;
 use tokio::time::Instant;
 
 use super::evidence::{self, ActionEvidence, Forecast, Horizon, PairEvidence};
-use super::got::{self, GraphSpec, NodeId, NodeSpec, Operation, Operations, Thought, ThoughtOut};
+use super::got::{
+    self, GraphSpec, NodeId, NodeSpec, Operation, Operations, Thought, ThoughtOut, ThoughtValue,
+};
 use super::{LfmError, LfmInput, LfmOutput};
 
 pub const CHECKLIST_RL: NodeId = 0;
@@ -207,13 +209,13 @@ impl<J: Judge> Operations for LfmOperations<J> {
                 let ev = s.evidence(action);
                 Ok(ThoughtOut {
                     text: evidence::checklist(action.label(), ev, g, s.horizon),
-                    value: serde_json::to_value(ev).unwrap_or(Value::Null),
+                    value: ThoughtValue::deferred(ev.clone()),
                     ..Default::default()
                 })
             }
             CHECKLIST_PAIR => Ok(ThoughtOut {
                 text: evidence::pair_checklist(&s.pair, g, s.horizon),
-                value: serde_json::to_value(&s.pair).unwrap_or(Value::Null),
+                value: ThoughtValue::deferred(s.pair.clone()),
                 ..Default::default()
             }),
             SCORE_RL | SCORE_LM => {
@@ -235,7 +237,7 @@ impl<J: Judge> Operations for LfmOperations<J> {
                         refined.text, w[0], w[1]
                     ),
                     score: Some(fused),
-                    value: json!({"s1": w[0], "s2": w[1]}),
+                    value: json!({"s1": w[0], "s2": w[1]}).into(),
                     prompt: refined.prompt,
                     raw_answer: refined.raw_answer,
                 })
@@ -260,7 +262,7 @@ fn aggregate(s: &Scene, score_rl: &Thought, score_lm: &Thought) -> ThoughtOut {
             w[1]
         ),
         score: Some(fused),
-        value: json!({"s1": w[0], "s2": w[1], "score_rl": a, "score_lm": b}),
+        value: json!({"s1": w[0], "s2": w[1], "score_rl": a, "score_lm": b}).into(),
         ..Default::default()
     }
 }
@@ -288,7 +290,7 @@ pub async fn run<J: Judge>(
     let scene = Arc::new(Scene::new(input, horizon, Instant::now() + deadline)?);
     let ops = Arc::new(LfmOperations { scene, judge });
     let trace = got::execute(&paper_graph(), ops, deadline, backend).await?;
-    let v = &trace.thoughts[KEEP_BEST].value;
+    let v = trace.thoughts[KEEP_BEST].value.to_json();
     let w = match (v["s1"].as_f64(), v["s2"].as_f64()) {
         (Some(s1), Some(s2)) => normalise([s1, s2]).map_err(LfmError::NoWeights)?,
         _ => return Err(LfmError::NoWeights(v.to_string())),

@@ -107,13 +107,13 @@ impl Judge for NumericJudge {
         Ok(ThoughtOut {
             text: format!("{} scores {score:.3}: {}", action.label(), reasons(scene.evidence(action))),
             score: Some(score),
-            value: json!({"score": score}),
+            value: json!({"score": score}).into(),
             ..Default::default()
         })
     }
 
     async fn refine(&self, scene: &Scene, aggregate: &Thought, _pair: &Thought) -> Result<Refined, String> {
-        let v = &aggregate.value;
+        let v = aggregate.value.to_json();
         let (Some(s1), Some(s2)) = (v["s1"].as_f64(), v["s2"].as_f64()) else {
             return Err(format!("aggregate carries no weights: {v}"));
         };

@@ -184,7 +184,7 @@ impl Judge for LlmJudge {
         Ok(ThoughtOut {
             text: format!("{} scores {score:.3}: {why}", action.label()),
             score: Some(score),
-            value: json!({"score": score}),
+            value: json!({"score": score}).into(),
             prompt: Some(user),
             raw_answer: Some(raw),
         })
@@ -192,7 +192,7 @@ impl Judge for LlmJudge {
 
     async fn refine(&self, scene: &Scene, aggregate: &Thought, pair: &Thought) -> Result<Refined, String> {
         let (pair_text, aggregate_text) = if self.compact {
-            let v = &aggregate.value;
+            let v = aggregate.value.to_json();
             let n = |k: &str| v.get(k).and_then(Value::as_f64).unwrap_or(0.0);
             (
                 evidence::pair_line(&scene.pair, &scene.input.guidance),
