@@ -93,8 +93,8 @@ impl GraphSpec {
 /// What one operation produced.
 /// A thought's structured value: JSON, or a value written as JSON only when it is read as JSON (the
 /// trace served, or compared). The checklists' evidence is the second kind: no later thought reads
-/// it as JSON, and building and dropping its JSON tree every cycle was a tenth of a busy server's
-/// decision time.
+/// it as JSON, and building and dropping its JSON tree every cycle was about a tenth of the runtime
+/// workers' time in a busy server's profile.
 #[derive(Clone)]
 pub enum ThoughtValue {
     Json(Value),
