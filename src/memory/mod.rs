@@ -9,8 +9,9 @@
 //! its values; no value is ever written into SQL text. The statements are written once, in the SQL
 //! both dialects read (`$n` placeholders, `ON CONFLICT`, `RETURNING`), and compiled once per backend
 //! by `on_pool!`, so each is type-checked against its own driver; the one exception is the steps'
-//! multi-row INSERT, made from placeholders alone, once per row count and backend. Nothing here assumes that this
-//! process is the database's only client: every change is one statement or one transaction.
+//! multi-row INSERT, made from placeholders alone, once per row count and backend. Nothing here
+//! assumes that this process is the database's only client: every change is one statement or one
+//! transaction.
 
 pub mod demos;
 mod location;
