@@ -50,6 +50,37 @@ pub async fn serve(
     metrics::gauge!(metric_names::WS_CONNECTIONS).increment(1.0);
     loop {
         tokio::select! {
+            // Writing before reading: every command waiting goes out before the next frame is
+            // read, so the outbox only fills when the client stops reading (what a dropped command
+            // means), never because a burst of observations kept this task reading.
+            biased;
+            _ = shutdown.changed() => {
+                let _ = tx.send(close(GOING_AWAY, "server shutting down")).await;
+                break;
+            }
+            out = outbox.recv() => match out {
+                Some(Outbound::Moved) => {
+                    let _ = send(&mut tx, &ServerFrame::from(Outbound::Moved)).await;
+                    let _ = tx.send(close(SERVICE_RESTART, "episode moved to another replica")).await;
+                    break;
+                }
+                Some(out) => {
+                    if send(&mut tx, &ServerFrame::from(out)).await.is_err() {
+                        break;
+                    }
+                }
+                // The actor had no room to say it moved (a robot that stopped reading): the close
+                // still says so once the queue is read out.
+                None if episode.counters.moved.load(std::sync::atomic::Ordering::Relaxed) => {
+                    let _ = send(&mut tx, &ServerFrame::from(Outbound::Moved)).await;
+                    let _ = tx.send(close(SERVICE_RESTART, "episode moved to another replica")).await;
+                    break;
+                }
+                None => {
+                    let _ = tx.send(close(TAKEN_OVER, "replaced by a newer connection, or the episode ended")).await;
+                    break;
+                }
+            },
             _ = sleep_until(paused), if paused.is_some() => paused = next_pause(&mut allowance),
             incoming = rx.next(), if paused.is_none() => {
                 paused = next_pause(&mut allowance);
@@ -81,33 +112,6 @@ pub async fn serve(
                         break;
                     }
                 }
-            }
-            out = outbox.recv() => match out {
-                Some(Outbound::Moved) => {
-                    let _ = send(&mut tx, &ServerFrame::from(Outbound::Moved)).await;
-                    let _ = tx.send(close(SERVICE_RESTART, "episode moved to another replica")).await;
-                    break;
-                }
-                Some(out) => {
-                    if send(&mut tx, &ServerFrame::from(out)).await.is_err() {
-                        break;
-                    }
-                }
-                // The actor had no room to say it moved (a robot that stopped reading): the close
-                // still says so once the queue is read out.
-                None if episode.counters.moved.load(std::sync::atomic::Ordering::Relaxed) => {
-                    let _ = send(&mut tx, &ServerFrame::from(Outbound::Moved)).await;
-                    let _ = tx.send(close(SERVICE_RESTART, "episode moved to another replica")).await;
-                    break;
-                }
-                None => {
-                    let _ = tx.send(close(TAKEN_OVER, "replaced by a newer connection, or the episode ended")).await;
-                    break;
-                }
-            },
-            _ = shutdown.changed() => {
-                let _ = tx.send(close(GOING_AWAY, "server shutting down")).await;
-                break;
             }
         }
         // One frame per scheduling turn: a client that keeps the socket full of heavy frames would

@@ -85,25 +85,51 @@ async fn feedback_by_websocket_and_by_rest_both_arrive_as_guidance_frames() {
 async fn a_burst_of_observations_is_answered_for_the_newest_and_the_rest_are_counted() {
     let t = common::start().await;
     let (id, token) = t.create_p2p().await;
-    let mut ws = t.ws(&id, &token).await;
+    let ws = t.ws(&id, &token).await;
+    use futures_util::{SinkExt, StreamExt};
+    use std::time::Duration;
+    use tokio_tungstenite::tungstenite::Message;
     let n = 200;
-    for i in 0..n {
-        send(&mut ws, &observation(i as f64 * 0.01, 10)).await;
-    }
+    // The robot reads while it sends, as a robot does: a client that only wrote would fill its
+    // receive window with commands, and the server would then drop commands (counted apart) too.
+    let (mut sink, mut stream) = ws.split();
+    let sender = async {
+        for i in 0..n {
+            let frame = observation(i as f64 * 0.01, 10).to_string();
+            sink.send(Message::Text(frame.into())).await.unwrap();
+        }
+    };
     // The last observation is always answered; earlier ones may have been replaced.
-    let mut last_t = -1.0;
-    let mut commands = 0;
-    while last_t < (n - 1) as f64 * 0.01 - 1e-9 {
-        let cmd = next_of(&mut ws, "command").await;
-        let t_cmd = cmd["t"].as_f64().unwrap();
-        assert!(t_cmd > last_t, "commands answer observations in order");
-        last_t = t_cmd;
-        commands += 1;
-    }
+    let reader = async {
+        let mut last_t = -1.0;
+        let mut commands = 0u64;
+        while last_t < (n - 1) as f64 * 0.01 - 1e-9 {
+            let msg = tokio::time::timeout(Duration::from_secs(5), stream.next())
+                .await
+                .expect("a frame within 5 s")
+                .expect("the connection is open")
+                .expect("a readable frame");
+            let Message::Text(text) = msg else { continue };
+            let frame: Value = serde_json::from_str(text.as_str()).unwrap();
+            if frame["type"] != "command" {
+                continue;
+            }
+            let t_cmd = frame["t"].as_f64().unwrap();
+            assert!(t_cmd > last_t, "commands answer observations in order");
+            last_t = t_cmd;
+            commands += 1;
+        }
+        commands
+    };
+    let ((), commands) = tokio::join!(sender, reader);
     let view: Value = t.get_json(&format!("/v1/episodes/{id}"), &token).await;
     let counters = &view["counters"];
     assert_eq!(counters["observations"], n, "counters: {counters}");
-    assert_eq!(counters["commands"].as_u64().unwrap(), commands);
+    assert_eq!(
+        counters["commands"].as_u64().unwrap(),
+        commands,
+        "a reading client loses no command: {counters}"
+    );
     assert_eq!(counters["dropped_observations"].as_u64().unwrap() + commands, n as u64);
     t.server.shutdown().await;
 }
