@@ -70,6 +70,10 @@ pub const PLANNER_YIELD_ZONE: task::YieldZone = task::YIELD_ZONE.widened(YIELD_S
 const LAG_SPAN_MIN_M: f64 = 0.5;
 /// Slack on the speed limit for rounding in JSON answers.
 pub const SPEED_EPS: f64 = 1e-6;
+/// Metres by which a human's closest approach over the horizon must clear a finding before
+/// `Forecast::add_crowd` skips them: far above the rounding of the sub-steps' positions (1e-14 m at
+/// tens of metres), far below any distance the findings tell apart.
+const SKIP_SLACK: f64 = 1e-9;
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ActionEvidence {
@@ -275,6 +279,12 @@ impl Forecast {
     /// The crowd's findings about holding `v`, into `ev` (from `motion`): predicted separation and
     /// collision, and pedestrian-first.
     pub fn add_crowd(&self, ev: &mut ActionEvidence, v: Vec2) {
+        self.crowd_findings(ev, v, true);
+    }
+
+    /// `add_crowd`, skipping the humans that cannot change a finding when `skip` is set (the
+    /// tests compare the two).
+    fn crowd_findings(&self, ev: &mut ActionEvidence, v: Vec2, skip: bool) {
         let (p, r, dt) = (self.p, self.r, self.horizon.dt);
         let guidance = &self.guidance;
 
@@ -288,7 +298,20 @@ impl Forecast {
         let mut min_sep = f64::INFINITY;
         let mut min_sep_at = 0.0;
         let mut collision_at = None;
+        let span = robot.len() as f64 * dt;
         for h in &self.humans {
+            // A human whose closest approach over the whole horizon (the relative motion is one
+            // segment) cannot change a finding is skipped: no collision, and no gap below the
+            // smallest so far. `SKIP_SLACK` covers the sub-steps' own rounding, so what is skipped
+            // would have changed nothing, to the bit.
+            if skip && let Some(&(start, _)) = h.at.first() {
+                let closest = crowdsim::geometry::closest_approach(p, v, start, h.velocity, span);
+                let gap = closest - r - h.radius - SKIP_SLACK;
+                let no_collision = collision_at.is_some() || gap >= 0.0;
+                if no_collision && (h.is_user || gap >= min_sep) {
+                    continue;
+                }
+            }
             let rel_v = (h.velocity - v) * dt;
             for (k, (&(ph, ph_next), &(pr, pr_next))) in h.at.iter().zip(&robot).enumerate() {
                 let t0 = k as f64 * dt;
@@ -735,6 +758,38 @@ mod tests {
         obs.user_id = Some(9);
         let t = target_after_tick(&obs, &g, 0.25).unwrap();
         assert!((t - Vec2::new(-aim, 0.0)).norm() < 1e-9, "{t:?}");
+    }
+
+    #[test]
+    fn skipping_the_humans_that_cannot_change_a_finding_finds_what_checking_them_all_does() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for scene in 0..400 {
+            let humans: Vec<HumanState> = (0..rng.random_range(0..16))
+                .map(|id| HumanState {
+                    id,
+                    px: rng.random_range(-6.0..6.0),
+                    py: rng.random_range(-6.0..6.0),
+                    vx: rng.random_range(-1.0..1.0),
+                    vy: rng.random_range(-1.0..1.0),
+                    radius: rng.random_range(0.2..0.4),
+                })
+                .collect();
+            let mut obs = obs_with(humans);
+            let mut g = if scene % 2 == 0 { p2p_to(4.0, 1.0) } else { Guidance::default_for(Task::Hf) };
+            if scene % 2 == 1 && !obs.humans.is_empty() {
+                g.user_id = Some(0);
+                obs.user_id = Some(0);
+            }
+            let forecast = Forecast::new(&obs, &g, Horizon::default());
+            for _ in 0..20 {
+                let v = Vec2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+                let mut all = forecast.motion(v, &[]);
+                forecast.crowd_findings(&mut all, v, false);
+                let fast = forecast.evaluate(v, &[]);
+                assert_eq!(fast, all, "scene {scene}, v {v:?}");
+            }
+        }
     }
 
     #[test]
