@@ -146,9 +146,70 @@ impl Serialize for ThoughtValue {
     }
 }
 
+/// A thought's text: written when the thought is computed, or (`Deferred`) only when it is read
+/// (the trace served, a later thought's prompt). The offline thoughts' texts are the second kind:
+/// no offline thought reads another's text, and writing every number of every thought out as text
+/// each cycle was most of the formatting in a server's decisions.
+#[derive(Clone)]
+pub enum ThoughtText {
+    Owned(String),
+    Deferred(Arc<dyn Fn() -> String + Send + Sync>),
+}
+
+impl ThoughtText {
+    /// A text that `write` writes when it is read (each time it is read).
+    pub fn deferred(write: impl Fn() -> String + Send + Sync + 'static) -> Self {
+        ThoughtText::Deferred(Arc::new(write))
+    }
+
+    /// The text.
+    pub fn to_text(&self) -> std::borrow::Cow<'_, str> {
+        match self {
+            ThoughtText::Owned(s) => std::borrow::Cow::Borrowed(s),
+            ThoughtText::Deferred(f) => std::borrow::Cow::Owned(f()),
+        }
+    }
+}
+
+impl Default for ThoughtText {
+    fn default() -> Self {
+        ThoughtText::Owned(String::new())
+    }
+}
+
+impl From<String> for ThoughtText {
+    fn from(s: String) -> Self {
+        ThoughtText::Owned(s)
+    }
+}
+
+impl From<&str> for ThoughtText {
+    fn from(s: &str) -> Self {
+        ThoughtText::Owned(s.to_string())
+    }
+}
+
+impl PartialEq for ThoughtText {
+    fn eq(&self, other: &Self) -> bool {
+        self.to_text() == other.to_text()
+    }
+}
+
+impl std::fmt::Debug for ThoughtText {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        std::fmt::Debug::fmt(&*self.to_text(), f)
+    }
+}
+
+impl Serialize for ThoughtText {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(&self.to_text())
+    }
+}
+
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ThoughtOut {
-    pub text: String,
+    pub text: ThoughtText,
     pub score: Option<f64>,
     pub value: ThoughtValue,
     pub prompt: Option<String>,
@@ -175,7 +236,8 @@ pub struct Thought {
     pub layer: u8,
     pub inputs: Vec<NodeId>,
     pub status: ThoughtStatus,
-    pub text: String,
+    #[schema(value_type = String)]
+    pub text: ThoughtText,
     pub score: Option<f64>,
     #[schema(value_type = Object)]
     pub value: ThoughtValue,
@@ -356,12 +418,11 @@ fn keep_best(inputs: &[Arc<Thought>]) -> ThoughtOut {
             best = t;
         }
     }
+    let (name, score) = (best.name.clone(), best.score);
     ThoughtOut {
-        text: format!(
-            "kept `{}` (score {})",
-            best.name,
-            best.score.map_or("none".into(), |s| format!("{s:.3}"))
-        ),
+        text: ThoughtText::deferred(move || {
+            format!("kept `{name}` (score {})", score.map_or("none".into(), |s| format!("{s:.3}")))
+        }),
         score: best.score,
         value: best.value.clone(),
         prompt: None,
@@ -377,7 +438,7 @@ fn pending_thought(node: &NodeSpec) -> Thought {
         layer: node.layer,
         inputs: node.deps.clone(),
         status: ThoughtStatus::Pending,
-        text: String::new(),
+        text: ThoughtText::default(),
         score: None,
         value: ThoughtValue::default(),
         prompt: None,
@@ -468,7 +529,7 @@ mod tests {
         assert!(trace.thoughts.iter().all(|t| t.status == ThoughtStatus::Done));
         let best = &trace.thoughts[3];
         assert_eq!(best.score, Some(3.0)); // s: scores of a (0) + b (1) + its id (2)
-        assert!(best.text.contains("`s`"));
+        assert!(best.text.to_text().contains("`s`"));
     }
 
     #[tokio::test]

@@ -23,7 +23,7 @@ use tokio::time::Instant;
 
 use super::evidence::{self, ActionEvidence, Forecast, Horizon, PairEvidence};
 use super::got::{
-    self, GraphSpec, NodeId, NodeSpec, Operation, Operations, Thought, ThoughtOut, ThoughtValue,
+    self, GraphSpec, NodeId, NodeSpec, Operation, Operations, Thought, ThoughtOut, ThoughtText, ThoughtValue,
 };
 use super::{LfmError, LfmInput, LfmOutput};
 
@@ -172,7 +172,7 @@ fn finite(a: Vec2, name: &'static str) -> Result<Vec2, LfmError> {
 pub struct Refined {
     /// Unnormalised weights, each finite and in [0, 1], not both zero.
     pub weights: [f64; 2],
-    pub text: String,
+    pub text: ThoughtText,
     pub prompt: Option<String>,
     pub raw_answer: Option<String>,
 }
@@ -202,22 +202,30 @@ struct LfmOperations<J> {
 impl<J: Judge> Operations for LfmOperations<J> {
     async fn run(&self, node: &NodeSpec, inputs: &[Arc<Thought>]) -> Result<ThoughtOut, String> {
         let s = &self.scene;
-        let g = &s.input.guidance;
         match node.id {
             CHECKLIST_RL | CHECKLIST_LM => {
                 let action = if node.id == CHECKLIST_RL { Action::Rl } else { Action::Lm };
                 let ev = s.evidence(action);
+                let scene = Arc::clone(s);
                 Ok(ThoughtOut {
-                    text: evidence::checklist(action.label(), ev, g, s.horizon),
+                    text: ThoughtText::deferred(move || {
+                        let ev = scene.evidence(action);
+                        evidence::checklist(action.label(), ev, &scene.input.guidance, scene.horizon)
+                    }),
                     value: ThoughtValue::deferred(ev.clone()),
                     ..Default::default()
                 })
             }
-            CHECKLIST_PAIR => Ok(ThoughtOut {
-                text: evidence::pair_checklist(&s.pair, g, s.horizon),
-                value: ThoughtValue::deferred(s.pair.clone()),
-                ..Default::default()
-            }),
+            CHECKLIST_PAIR => {
+                let scene = Arc::clone(s);
+                Ok(ThoughtOut {
+                    text: ThoughtText::deferred(move || {
+                        evidence::pair_checklist(&scene.pair, &scene.input.guidance, scene.horizon)
+                    }),
+                    value: ThoughtValue::deferred(s.pair.clone()),
+                    ..Default::default()
+                })
+            }
             SCORE_RL | SCORE_LM => {
                 let action = if node.id == SCORE_RL { Action::Rl } else { Action::Lm };
                 let out = self.judge.score(s, action, &inputs[0], &inputs[1]).await?;
@@ -231,11 +239,16 @@ impl<J: Judge> Operations for LfmOperations<J> {
                 let refined = self.judge.refine(s, &inputs[0], &inputs[1]).await?;
                 let w = normalise(refined.weights)?;
                 let fused = s.fused_score(w);
+                let why = refined.text;
                 Ok(ThoughtOut {
-                    text: format!(
-                        "{}\nrefined weights s1={:.3}, s2={:.3}; fused action scores {fused:.3}",
-                        refined.text, w[0], w[1]
-                    ),
+                    text: ThoughtText::deferred(move || {
+                        format!(
+                            "{}\nrefined weights s1={:.3}, s2={:.3}; fused action scores {fused:.3}",
+                            why.to_text(),
+                            w[0],
+                            w[1]
+                        )
+                    }),
                     score: Some(fused),
                     value: json!({"s1": w[0], "s2": w[1]}).into(),
                     prompt: refined.prompt,
@@ -253,14 +266,18 @@ fn aggregate(s: &Scene, score_rl: &Thought, score_lm: &Thought) -> ThoughtOut {
     let (a, b) = (score_rl.score.unwrap_or(0.0), score_lm.score.unwrap_or(0.0));
     let w = if a + b > 1e-9 { [a / (a + b), b / (a + b)] } else { [1.0, 0.0] };
     let fused = s.fused_score(w);
+    let (text_rl, text_lm) = (score_rl.text.clone(), score_lm.text.clone());
     ThoughtOut {
-        text: format!(
-            "a_RL scored {a:.3} ({}); a_LM scored {b:.3} ({}).\nweights from the scores: s1={:.3}, s2={:.3}; the fused action scores {fused:.3}",
-            score_rl.text.lines().next().unwrap_or(""),
-            score_lm.text.lines().next().unwrap_or(""),
-            w[0],
-            w[1]
-        ),
+        text: ThoughtText::deferred(move || {
+            let first = |t: &ThoughtText| t.to_text().lines().next().unwrap_or("").to_string();
+            format!(
+                "a_RL scored {a:.3} ({}); a_LM scored {b:.3} ({}).\nweights from the scores: s1={:.3}, s2={:.3}; the fused action scores {fused:.3}",
+                first(&text_rl),
+                first(&text_lm),
+                w[0],
+                w[1]
+            )
+        }),
         score: Some(fused),
         value: json!({"s1": w[0], "s2": w[1], "score_rl": a, "score_lm": b}).into(),
         ..Default::default()

@@ -21,7 +21,7 @@ pub mod openai;
 
 use crowdsim::{Guidance, Observation, Vec2};
 
-pub use got::{GotError, GraphTrace, Thought, ThoughtValue};
+pub use got::{GotError, GraphTrace, Thought, ThoughtText, ThoughtValue};
 pub use offline::OfflineLfm;
 pub use openai::OpenAiLfm;
 

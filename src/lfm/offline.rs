@@ -12,7 +12,7 @@ use crowdsim::Task;
 use serde_json::json;
 
 use super::evidence::{ActionEvidence, Horizon};
-use super::got::{Thought, ThoughtOut};
+use super::got::{Thought, ThoughtOut, ThoughtText};
 use super::graph::{self, Action, Judge, Refined, Scene};
 use super::{Lfm, LfmError, LfmInput, LfmOutput};
 
@@ -104,8 +104,11 @@ impl Judge for NumericJudge {
         _pair: &Thought,
     ) -> Result<ThoughtOut, String> {
         let score = scene.score_of(action);
+        let ev = scene.evidence(action).clone();
         Ok(ThoughtOut {
-            text: format!("{} scores {score:.3}: {}", action.label(), reasons(scene.evidence(action))),
+            text: ThoughtText::deferred(move || {
+                format!("{} scores {score:.3}: {}", action.label(), reasons(&ev))
+            }),
             score: Some(score),
             value: json!({"score": score}).into(),
             ..Default::default()
@@ -134,17 +137,19 @@ impl Judge for NumericJudge {
                 best = (w, score);
             }
         }
-        let text = if best.0 == start {
-            format!(
-                "kept the starting blend s1={:.2}, s2={:.2} (fused action scores {kept:.3}): no weight pair, the aggregate's included, scores more than {REFINE_MARGIN} higher",
-                start[0], start[1]
-            )
-        } else {
-            format!(
-                "the starting blend scores {kept:.3}; searched a_LM's share in steps of 1/{REFINE_GRID}: s1={:.2}, s2={:.2} makes the fused action score {:.3}",
-                best.0[0], best.0[1], best.1
-            )
-        };
+        let text = ThoughtText::deferred(move || {
+            if best.0 == start {
+                format!(
+                    "kept the starting blend s1={:.2}, s2={:.2} (fused action scores {kept:.3}): no weight pair, the aggregate's included, scores more than {REFINE_MARGIN} higher",
+                    start[0], start[1]
+                )
+            } else {
+                format!(
+                    "the starting blend scores {kept:.3}; searched a_LM's share in steps of 1/{REFINE_GRID}: s1={:.2}, s2={:.2} makes the fused action score {:.3}",
+                    best.0[0], best.0[1], best.1
+                )
+            }
+        });
         Ok(Refined { weights: best.0, text, prompt: None, raw_answer: None })
     }
 }

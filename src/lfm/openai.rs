@@ -167,7 +167,7 @@ impl Judge for LlmJudge {
                 evidence::pair_line(&scene.pair, g),
             )
         } else {
-            (own.text.clone(), pair.text.clone())
+            (own.text.to_text().into_owned(), pair.text.to_text().into_owned())
         };
         let slots = [
             ("lnm_prompt", scene.input.lnm_prompt.as_str()),
@@ -182,7 +182,7 @@ impl Judge for LlmJudge {
             })
             .await?;
         Ok(ThoughtOut {
-            text: format!("{} scores {score:.3}: {why}", action.label()),
+            text: format!("{} scores {score:.3}: {why}", action.label()).into(),
             score: Some(score),
             value: json!({"score": score}).into(),
             prompt: Some(user),
@@ -205,7 +205,7 @@ impl Judge for LlmJudge {
                 ),
             )
         } else {
-            (pair.text.clone(), aggregate.text.clone())
+            (pair.text.to_text().into_owned(), aggregate.text.to_text().into_owned())
         };
         let slots = [
             ("lnm_prompt", scene.input.lnm_prompt.as_str()),
@@ -220,6 +220,6 @@ impl Judge for LlmJudge {
                 Ok((w, rationale(obj)?))
             })
             .await?;
-        Ok(Refined { weights, text: why, prompt: Some(user), raw_answer: Some(raw) })
+        Ok(Refined { weights, text: why.into(), prompt: Some(user), raw_answer: Some(raw) })
     }
 }

@@ -101,8 +101,9 @@ async fn the_offline_lfm_is_deterministic_and_keeps_every_thought() {
     let a = OfflineLfm::default().weigh(&input).await.unwrap();
     let b = OfflineLfm::default().weigh(&input).await.unwrap();
     assert_eq!(a.weights, b.weights);
-    let texts =
-        |o: &salm::lfm::LfmOutput| o.graph.thoughts.iter().map(|t| t.text.clone()).collect::<Vec<_>>();
+    let texts = |o: &salm::lfm::LfmOutput| {
+        o.graph.thoughts.iter().map(|t| t.text.to_text().into_owned()).collect::<Vec<_>>()
+    };
     assert_eq!(texts(&a), texts(&b));
     assert!((a.weights[0] + a.weights[1] - 1.0).abs() < 1e-12);
     assert!(a.weights.iter().all(|w| (0.0..=1.0).contains(w)));
@@ -121,7 +122,7 @@ async fn the_offline_lfm_is_deterministic_and_keeps_every_thought() {
         ]
     );
     assert!(a.graph.thoughts.iter().all(|t| t.status == ThoughtStatus::Done));
-    assert!(a.graph.thoughts[0].text.contains("predicted minimum gap"));
+    assert!(a.graph.thoughts[0].text.to_text().contains("predicted minimum gap"));
     assert_eq!(a.graph.backend, "offline");
 }
 
