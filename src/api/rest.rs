@@ -91,6 +91,11 @@ pub struct Health {
     pub status: String,
 }
 
+/// Each WebSocket's read buffer, bytes: the protocol layer zero-fills its free part before every
+/// read, and its default (128 KiB) made that a few percent of a busy server's time and 128 MiB for
+/// 1,000 robots. An observation is a few KiB; a larger frame is read in several reads.
+const WS_READ_BUFFER_BYTES: usize = 8 * 1024;
+
 #[utoipa::path(post, path = "/v1/episodes", tag = "episodes", request_body = CreateEpisode,
     responses(
         (status = 201, description = "Episode created and stored", body = CreatedEpisode),
@@ -401,6 +406,7 @@ pub async fn open_stream(
     Ok(upgrade
         .max_message_size(limits.max_bytes)
         .max_frame_size(limits.max_bytes)
+        .read_buffer_size(WS_READ_BUFFER_BYTES)
         .on_upgrade(move |socket| super::socket::serve(socket, episode, limits, shutdown)))
 }
 
@@ -448,6 +454,7 @@ pub async fn watch_episode(
     Ok(upgrade
         .max_message_size(limits.max_bytes)
         .max_frame_size(limits.max_bytes)
+        .read_buffer_size(WS_READ_BUFFER_BYTES)
         .on_upgrade(move |socket| super::viewer::serve(socket, episode, watcher, limits, shutdown)))
 }
 
