@@ -17,7 +17,7 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use crowdsim::{Observation, Vec2};
+use crowdsim::Vec2;
 use serde_json::json;
 use tokio::time::Instant;
 
@@ -92,7 +92,6 @@ impl Action {
 #[derive(Debug)]
 pub struct Scene {
     pub input: LfmInput,
-    pub now: Observation,
     pub horizon: Horizon,
     pub rl: ActionEvidence,
     pub lm: ActionEvidence,
@@ -108,11 +107,11 @@ pub struct Scene {
 
 impl Scene {
     pub fn new(input: &LfmInput, horizon: Horizon, deadline: Instant) -> Result<Self, LfmError> {
-        let now = input.history.last().ok_or(LfmError::NoObservation)?.clone();
+        let now = input.history.last().ok_or(LfmError::NoObservation)?;
         let a_rl = finite(input.a_rl, "a_RL")?;
         let a_lm = finite(input.a_lm, "a_LM")?;
         let (g, recent) = (&input.guidance, input.recent_actions.as_slice());
-        let forecast = Forecast::new(&now, g, horizon);
+        let forecast = Forecast::new(now, g, horizon);
         let (rl, lm) = (forecast.evaluate(a_rl, recent), forecast.evaluate(a_lm, recent));
         let pair = forecast.evaluate_pair(a_rl, a_lm, recent);
         // The three actions already judged, with the same memory the fused ones are.
@@ -123,7 +122,6 @@ impl Scene {
             lm,
             pair,
             input: input.clone(),
-            now,
             horizon,
             deadline,
             forecast,

@@ -19,6 +19,8 @@ pub mod graph;
 pub mod offline;
 pub mod openai;
 
+use std::sync::Arc;
+
 use crowdsim::{Guidance, Observation, Vec2};
 
 pub use got::{GotError, GraphTrace, Thought, ThoughtText, ThoughtValue};
@@ -28,7 +30,7 @@ pub use openai::OpenAiLfm;
 #[derive(Debug, Clone, PartialEq)]
 pub struct LfmInput {
     /// Observations, oldest first; the last one is now.
-    pub history: Vec<Observation>,
+    pub history: Arc<[Observation]>,
     pub guidance: Guidance,
     pub a_rl: Vec2,
     pub a_lm: Vec2,

@@ -13,6 +13,8 @@
 pub mod offline;
 pub mod openai;
 
+use std::sync::Arc;
+
 use crowdsim::{Guidance, Observation, Vec2};
 
 use crate::llm::prompts::{PromptError, PromptId, Prompts};
@@ -24,8 +26,8 @@ pub use openai::OpenAiLnm;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct LnmInput {
-    /// Observations, oldest first; the last one is now.
-    pub history: Vec<Observation>,
+    /// Observations, oldest first; the last one is now. Shared: the LFM's input holds the same.
+    pub history: Arc<[Observation]>,
     pub guidance: Guidance,
     /// T_H: demonstrations first, then the episode's own executed history, as text (memory's job).
     pub memory: String,
@@ -40,7 +42,7 @@ impl LnmInput {
 
     /// The tick measured from the last two observations, else the default control tick.
     pub fn time_step(&self) -> f64 {
-        match self.history.as_slice() {
+        match &self.history[..] {
             [.., a, b] if (b.t - a.t).is_finite() && b.t > a.t && b.t - a.t <= 2.0 => b.t - a.t,
             _ => crowdsim::CONTROL_TICK_S,
         }

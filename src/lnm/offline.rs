@@ -167,7 +167,7 @@ mod tests {
                 let mut guidance = env.truth().clone();
                 guidance.norm = norm;
                 let input = LnmInput {
-                    history: vec![env.observation()],
+                    history: vec![env.observation()].into(),
                     guidance,
                     memory: String::new(),
                     additional: String::new(),

@@ -172,7 +172,7 @@ impl LanguageNavigator {
 
     fn cycle_inputs(&self, obs: &Observation, guidance: &Guidance) -> (LnmInput, Vec<Vec2>) {
         let input = LnmInput {
-            history: self.history.iter().cloned().collect(),
+            history: self.history.iter().cloned().collect::<Vec<_>>().into(),
             guidance: guidance.clone(),
             memory: self.memory_text(obs, guidance),
             additional: String::new(),

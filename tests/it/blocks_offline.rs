@@ -33,7 +33,12 @@ fn to_goal(x: f64, y: f64) -> Guidance {
 }
 
 fn lnm_input(o: Observation, g: &Guidance) -> LnmInput {
-    LnmInput { history: vec![o], guidance: g.clone(), memory: String::new(), additional: String::new() }
+    LnmInput {
+        history: vec![o].into(),
+        guidance: g.clone(),
+        memory: String::new(),
+        additional: String::new(),
+    }
 }
 
 async fn plan(o: Observation, g: &Guidance) -> Vec2 {
@@ -43,7 +48,7 @@ async fn plan(o: Observation, g: &Guidance) -> Vec2 {
 
 fn lfm_input(o: Observation, g: &Guidance, a_rl: [f64; 2], a_lm: [f64; 2]) -> LfmInput {
     LfmInput {
-        history: vec![o],
+        history: vec![o].into(),
         guidance: g.clone(),
         a_rl: Vec2::new(a_rl[0], a_rl[1]),
         a_lm: Vec2::new(a_lm[0], a_lm[1]),
@@ -297,7 +302,7 @@ fn successes(task: Task, seeds: u64) -> usize {
                 history.remove(0);
             }
             let input = LnmInput {
-                history: history.clone(),
+                history: history.clone().into(),
                 guidance: env.truth().clone(),
                 memory: String::new(),
                 additional: String::new(),

@@ -49,7 +49,7 @@ fn p2p_guidance() -> Guidance {
 
 fn lnm_input() -> LnmInput {
     LnmInput {
-        history: vec![scene()],
+        history: vec![scene()].into(),
         guidance: p2p_guidance(),
         memory: "t=1.75s executed (0.50,0.00)".into(),
         additional: String::new(),
@@ -196,7 +196,7 @@ async fn a_malformed_or_failed_parser_answer_keeps_the_guidance() {
 
 fn lfm_input() -> LfmInput {
     LfmInput {
-        history: vec![scene()],
+        history: vec![scene()].into(),
         guidance: p2p_guidance(),
         a_rl: crowdsim::Vec2::new(1.0, 0.0),
         a_lm: crowdsim::Vec2::new(0.5, 0.5),
