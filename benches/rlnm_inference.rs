@@ -56,7 +56,7 @@ fn inference(c: &mut Criterion) {
     let mut rlnm = RlnmModel::load(&root.join("models/rlnm.onnx"), &library, 1).expect("model loads");
     let pool = inputs();
     let mut group = c.benchmark_group("rlnm_inference");
-    for batch in [1usize, 32] {
+    for batch in [1usize, 2, 4, 8, 16, 32] {
         let refs: Vec<&Features> = (0..batch).map(|i| &pool[i % pool.len()]).collect();
         group.throughput(Throughput::Elements(batch as u64));
         group.bench_function(format!("batch_{batch}"), |b| b.iter(|| rlnm.run(&refs).expect("inference")));

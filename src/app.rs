@@ -238,6 +238,7 @@ async fn navigation(
         cadrl: &settings.cadrl_model,
         srnn: &settings.srnn_model,
         library: settings.ort_library.as_deref(),
+        batch_wait: std::time::Duration::from_micros(settings.rlnm_batch_wait_us),
     };
     for problem in navigator::load_models(&Method::ALL, paths, &mut nav_cfg) {
         tracing::warn!("{problem}; the methods that need this model are unavailable");

@@ -160,7 +160,7 @@ impl CadrlEngine {
     /// Takes ownership of a loaded model and starts its thread.
     pub fn new(model: CadrlModel) -> Result<Self, CadrlError> {
         let info = Arc::new(model.info().clone());
-        let thread = ModelThread::start("cadrl", &info.path, model, 1)
+        let thread = ModelThread::start("cadrl", &info.path, model, crate::onnx::Batching::SINGLE)
             .map_err(|e| CadrlError::Inference(format!("cannot start the model's thread: {e}")))?;
         Ok(Self { thread, info })
     }

@@ -147,6 +147,9 @@ macro_rules! settings {
 /// and a second stops the base (Nav2's velocity smoother and twist_mux time their inputs out the
 /// same way).
 pub const DEFAULT_COMMAND_VALID_FOR_S: f64 = 2.0 * crowdsim::CONTROL_TICK_S;
+/// The longest `rlnm_batch_wait_us`: a command's wait for a batch stays well inside a control tick.
+pub const MAX_BATCH_WAIT_US: u64 = 20_000;
+
 /// The longest lifetime a command may be given: a robot driving blind for longer is not stopped by
 /// it in any useful sense.
 pub const MAX_COMMAND_VALID_FOR_S: f64 = 10.0;
@@ -195,6 +198,11 @@ settings! {
         /// episode that arrive meanwhile share one commit. 0: the next transaction starts as soon as
         /// the last ends. Below `step_flush_ms` (when that is set), or commands would wait for it.
         step_commit_ms: u64 = 20, "SALM_STEP_COMMIT_MS";
+        /// Microseconds the RLNM's (and NaviSTAR's) inference thread may wait for more episodes'
+        /// calls to join a batch, while they arrive faster than one per this: under load a batch of
+        /// several costs far less per decision than each alone; a robot alone never waits. 0: take
+        /// what has arrived.
+        rlnm_batch_wait_us: u64 = 0, "SALM_RLNM_BATCH_WAIT_US";
         /// The loss window, milliseconds: no command leaves while one of its episode's steps
         /// submitted longer ago than this is not yet committed, so a crash loses at most the steps
         /// of the last this-many milliseconds of commands. When the database falls that far behind,
@@ -350,6 +358,9 @@ impl Settings {
         {
             return invalid("command_valid_for_s", "must be in (0, 10] seconds");
         }
+        if self.rlnm_batch_wait_us > MAX_BATCH_WAIT_US {
+            return invalid("rlnm_batch_wait_us", "must be at most 20000 (20 ms)");
+        }
         for (name, v) in [
             ("step_queue", self.step_queue),
             ("step_batch", self.step_batch),
@@ -466,6 +477,15 @@ mod tests {
         let e = s.check().unwrap_err().to_string();
         assert_eq!(e, format!("setting `max_feedback_chars`: must be at most {MAX_SENTENCE_CHARS}"));
         s.max_feedback_chars = 500;
+        s.check().unwrap();
+    }
+
+    #[test]
+    fn a_batch_wait_beyond_twenty_milliseconds_is_refused() {
+        let mut s = Settings { rlnm_batch_wait_us: MAX_BATCH_WAIT_US + 1, ..Settings::default() };
+        let e = s.check().unwrap_err().to_string();
+        assert_eq!(e, "setting `rlnm_batch_wait_us`: must be at most 20000 (20 ms)");
+        s.rlnm_batch_wait_us = MAX_BATCH_WAIT_US;
         s.check().unwrap();
     }
 

@@ -13,6 +13,7 @@ use std::collections::BTreeMap;
 use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
 use std::sync::{Mutex, mpsc};
+use std::time::{Duration, Instant};
 
 use ort::session::Session;
 use tokio::sync::oneshot;
@@ -189,12 +190,12 @@ impl<M: Serve> Clone for ModelThread<M> {
 }
 
 impl<M: Serve> ModelThread<M> {
-    /// Starts the thread `{kind}-{file stem of path}` that owns `model` and answers its calls, at
-    /// most `max_batch` (at least one) at a time: whatever has arrived, without waiting for more.
-    pub fn start(kind: &str, path: &Path, model: M, max_batch: usize) -> std::io::Result<Self> {
+    /// Starts the thread `{kind}-{file stem of path}` that owns `model` and answers its calls in
+    /// batches as `batching` says.
+    pub fn start(kind: &str, path: &Path, model: M, batching: Batching) -> std::io::Result<Self> {
         let name = format!("{kind}-{}", path.file_stem().and_then(|s| s.to_str()).unwrap_or("model"));
         let (tx, rx) = mpsc::channel();
-        std::thread::Builder::new().name(name).spawn(move || serve(model, rx, max_batch.max(1)))?;
+        std::thread::Builder::new().name(name).spawn(move || serve(model, rx, batching))?;
         Ok(Self { tx })
     }
 
@@ -206,10 +207,62 @@ impl<M: Serve> ModelThread<M> {
     }
 }
 
-fn serve<M: Serve>(mut model: M, rx: mpsc::Receiver<(M::Call, Reply<M>)>, max_batch: usize) {
+/// How a model's thread forms its batches: every call that has arrived, at most `max_batch` (at
+/// least one); and while calls arrive faster than one per `wait`, it waits up to `wait` from the
+/// first call of a batch for more to join it. ONNX Runtime's cost per call falls steeply with the
+/// batch (the RLNM's: 140 us alone, 65 us each in a batch of 8; docs/server.md), so under load a
+/// short wait buys back far more model time than it adds to a command's latency; a robot alone never
+/// waits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Batching {
+    pub max_batch: usize,
+    pub wait: Duration,
+}
+
+impl Batching {
+    /// One call at a time.
+    pub const SINGLE: Batching = Batching { max_batch: 1, wait: Duration::ZERO };
+}
+
+/// The rate calls arrive at, counted over windows of `RATE_WINDOW`.
+const RATE_WINDOW: Duration = Duration::from_millis(100);
+
+/// Whether calls are arriving faster than one per `wait`: the count of the last full window of
+/// `RATE_WINDOW` against the window's length.
+struct Arrivals {
+    window_start: Instant,
+    in_window: u32,
+    busy: bool,
+}
+
+impl Arrivals {
+    fn new() -> Self {
+        Self { window_start: Instant::now(), in_window: 0, busy: false }
+    }
+
+    /// Counts `n` calls that arrived by `now`; true while the last full window saw more than one
+    /// call per `wait`.
+    fn count(&mut self, n: u32, now: Instant, wait: Duration) -> bool {
+        let elapsed = now.saturating_duration_since(self.window_start);
+        if elapsed >= RATE_WINDOW {
+            // Calls per `wait` in the window just ended (windows with no call at all count as idle).
+            let per_wait = f64::from(self.in_window) * wait.as_secs_f64() / elapsed.as_secs_f64();
+            self.busy = per_wait > 1.0;
+            self.window_start = now;
+            self.in_window = 0;
+        }
+        self.in_window += n;
+        self.busy
+    }
+}
+
+fn serve<M: Serve>(mut model: M, rx: mpsc::Receiver<(M::Call, Reply<M>)>, batching: Batching) {
+    let max_batch = batching.max_batch.max(1);
     let mut calls = Vec::with_capacity(max_batch);
     let mut replies: Vec<Reply<M>> = Vec::with_capacity(max_batch);
+    let mut arrivals = Arrivals::new();
     while let Ok((call, reply)) = rx.recv() {
+        let first = Instant::now();
         calls.push(call);
         replies.push(reply);
         while calls.len() < max_batch {
@@ -219,6 +272,20 @@ fn serve<M: Serve>(mut model: M, rx: mpsc::Receiver<(M::Call, Reply<M>)>, max_ba
                     replies.push(reply);
                 }
                 Err(_) => break,
+            }
+        }
+        if arrivals.count(calls.len() as u32, first, batching.wait) && !batching.wait.is_zero() {
+            let until = first + batching.wait;
+            while calls.len() < max_batch {
+                let left = until.saturating_duration_since(Instant::now());
+                match rx.recv_timeout(left) {
+                    Ok((call, reply)) => {
+                        calls.push(call);
+                        replies.push(reply);
+                        arrivals.in_window += 1;
+                    }
+                    Err(_) => break,
+                }
             }
         }
         let batch = std::mem::take(&mut calls);
@@ -266,7 +333,8 @@ mod tests {
         let (started, batches) = mpsc::channel();
         let (go, wait) = mpsc::channel();
         let model = Doubler { started, go: wait };
-        let thread = ModelThread::start("test", Path::new("x/doubler.onnx"), model, 8).unwrap();
+        let batching = Batching { max_batch: 8, wait: Duration::ZERO };
+        let thread = ModelThread::start("test", Path::new("x/doubler.onnx"), model, batching).unwrap();
         let first = tokio::spawn({
             let t = thread.clone();
             async move { t.call(1).await }
@@ -294,6 +362,51 @@ mod tests {
         assert_eq!(batches.recv().unwrap(), 1);
         go.send(()).unwrap();
         assert_eq!(next.await.unwrap(), Ok(42), "the model answers after a panic");
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn while_calls_arrive_faster_than_one_per_wait_a_batch_waits_for_more() {
+        let (started, batches) = mpsc::channel();
+        let (go, wait) = mpsc::channel();
+        let model = Doubler { started, go: wait };
+        let batching = Batching { max_batch: 16, wait: Duration::from_millis(400) };
+        let thread = ModelThread::start("test", Path::new("x/doubler.onnx"), model, batching).unwrap();
+        let call = |k: u32| {
+            let t = thread.clone();
+            tokio::spawn(async move { t.call(k).await })
+        };
+        let first = call(1);
+        assert_eq!(batches.recv().unwrap(), 1, "before any rate is known, a call runs at once");
+        // Ten calls queue while the first runs; a window of the rate passes meanwhile.
+        let queued: Vec<_> = (2..12).map(call).collect();
+        tokio::time::sleep(RATE_WINDOW + Duration::from_millis(20)).await;
+        go.send(()).unwrap();
+        assert_eq!(first.await.unwrap(), Ok(2));
+        // Calls now arrive faster than one per 400 ms: the next batch waits, and a call made
+        // during the wait joins it.
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        let late = call(12);
+        assert_eq!(batches.recv().unwrap(), 11, "the ten queued calls and the one made meanwhile");
+        go.send(()).unwrap();
+        for (k, t) in (2..12).zip(queued) {
+            assert_eq!(t.await.unwrap(), Ok(2 * k));
+        }
+        assert_eq!(late.await.unwrap(), Ok(24));
+    }
+
+    #[test]
+    fn calls_are_busy_only_while_the_last_window_saw_more_than_one_per_wait() {
+        let wait = Duration::from_millis(1);
+        let t0 = Instant::now();
+        let mut a = Arrivals { window_start: t0, in_window: 0, busy: false };
+        let at = |ms: u64| t0 + Duration::from_millis(ms);
+        assert!(!a.count(1, at(0), wait), "no window has ended yet");
+        assert!(!a.count(150, at(99), wait));
+        // 151 calls in 100 ms: 1.5 per millisecond.
+        assert!(a.count(1, at(100), wait));
+        assert!(a.count(1, at(150), wait), "busy until the next window ends");
+        // Two calls in the 900 ms since: idle again.
+        assert!(!a.count(1, at(1000), wait));
     }
 
     #[test]

@@ -203,7 +203,7 @@ impl SrnnEngine {
     /// Takes ownership of a loaded model and starts its thread.
     pub fn new(model: SrnnModel) -> Result<Self, SrnnError> {
         let info = Arc::new(model.info().clone());
-        let thread = ModelThread::start("srnn", &info.path, model, 1)
+        let thread = ModelThread::start("srnn", &info.path, model, crate::onnx::Batching::SINGLE)
             .map_err(|e| SrnnError::Inference(format!("cannot start the model's thread: {e}")))?;
         Ok(Self { thread, info })
     }

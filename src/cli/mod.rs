@@ -91,6 +91,8 @@ impl ModelArgs {
             cadrl: &self.cadrl_model,
             srnn: &self.srnn_model,
             library: self.ort_library.as_deref(),
+            // The harness runs its episodes in process, each call answered as it comes.
+            batch_wait: std::time::Duration::ZERO,
         }
     }
 }

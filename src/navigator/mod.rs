@@ -104,7 +104,7 @@ pub enum BuildError {
     Unavailable { method: Method, reason: String },
 }
 
-/// Where the ONNX models are.
+/// Where the ONNX models are, and how the policies' threads batch.
 #[derive(Debug, Clone, Copy)]
 pub struct ModelPaths<'a> {
     pub rlnm: &'a Path,
@@ -113,6 +113,9 @@ pub struct ModelPaths<'a> {
     pub srnn: &'a Path,
     /// The ONNX Runtime library (`None`: `ORT_DYLIB_PATH`).
     pub library: Option<&'a Path>,
+    /// How long the RLNM's and NaviSTAR's threads may wait to fill a batch while calls arrive
+    /// faster than one per this (`onnx::Batching`); zero: never.
+    pub batch_wait: std::time::Duration,
 }
 
 /// Loads the models a set of methods needs (each at most once) into `cfg`; a relative path is found
@@ -131,6 +134,7 @@ pub fn load_models(methods: &[Method], paths: ModelPaths, cfg: &mut NavigatorCon
     let load = |path: &Path| {
         let mut rlnm_cfg = RlnmConfig::new(crate::onnx::locate(path));
         rlnm_cfg.library = paths.library.map(Path::to_path_buf);
+        rlnm_cfg.batch_wait = paths.batch_wait;
         rlnm::load(&rlnm_cfg).map_err(|e| report(e.to_string())).ok()
     };
     cfg.rlnm = needed(Model::Rlnm).then(|| load(paths.rlnm)).flatten();

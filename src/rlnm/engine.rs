@@ -8,7 +8,7 @@ use crowdsim::features::Features;
 
 use super::RlnmError;
 use super::model::{ModelInfo, PolicyOutput, RlnmModel};
-use crate::onnx::{CallError, ModelThread, Serve};
+use crate::onnx::{Batching, CallError, ModelThread, Serve};
 
 impl Serve for RlnmModel {
     type Call = Features;
@@ -36,9 +36,9 @@ pub struct RlnmEngine {
 
 impl RlnmEngine {
     /// Takes ownership of a loaded model and starts its thread.
-    pub fn start(model: RlnmModel, max_batch: usize) -> Result<Self, RlnmError> {
+    pub fn start(model: RlnmModel, batching: Batching) -> Result<Self, RlnmError> {
         let info = model.info().clone();
-        let thread = ModelThread::start("rlnm", &info.path, model, max_batch)
+        let thread = ModelThread::start("rlnm", &info.path, model, batching)
             .map_err(|e| RlnmError::Inference(format!("cannot start the inference thread: {e}")))?;
         Ok(Self { thread, info })
     }

@@ -16,6 +16,7 @@ pub mod model;
 pub mod policy;
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 pub use engine::RlnmEngine;
 pub use model::{ModelInfo, PolicyOutput, RlnmModel};
@@ -54,11 +55,14 @@ pub struct RlnmConfig {
     pub threads: usize,
     /// Largest micro-batch the inference thread forms.
     pub max_batch: usize,
+    /// How long the thread may wait for a batch to fill while calls arrive faster than one per
+    /// this; zero: it takes what has arrived (`onnx::Batching`).
+    pub batch_wait: Duration,
 }
 
 impl RlnmConfig {
     pub fn new(model: impl Into<PathBuf>) -> Self {
-        Self { model: model.into(), library: None, threads: 1, max_batch: 64 }
+        Self { model: model.into(), library: None, threads: 1, max_batch: 64, batch_wait: Duration::ZERO }
     }
 }
 
@@ -67,7 +71,7 @@ impl RlnmConfig {
 pub fn load(cfg: &RlnmConfig) -> Result<RlnmEngine, RlnmError> {
     let library = crate::onnx::library_path(cfg.library.as_deref())?;
     let model = RlnmModel::load(&cfg.model, &library, cfg.threads)?;
-    RlnmEngine::start(model, cfg.max_batch)
+    RlnmEngine::start(model, crate::onnx::Batching { max_batch: cfg.max_batch, wait: cfg.batch_wait })
 }
 
 /// `path` resolved against `root` when relative (settings name models relative to the repository).
