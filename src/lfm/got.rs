@@ -90,123 +90,98 @@ impl GraphSpec {
     }
 }
 
-/// What one operation produced.
-/// A thought's structured value: JSON, or a value written as JSON only when it is read as JSON (the
-/// trace served, or compared). The checklists' evidence is the second kind: no later thought reads
-/// it as JSON, and building and dropping its JSON tree every cycle was about a tenth of the runtime
-/// workers' time in a busy server's profile.
+/// A part of a thought written when the thought is computed (`Now`), or only when it is read
+/// (`OnRead`: the trace served, compared, or a later thought's prompt), each time it is read.
 #[derive(Clone)]
-pub enum ThoughtValue {
-    Json(Value),
-    Deferred(Arc<dyn Fn() -> Value + Send + Sync>),
+pub enum Written<T> {
+    Now(T),
+    OnRead(Arc<dyn Fn() -> T + Send + Sync>),
 }
 
-impl ThoughtValue {
-    /// `value` kept as it is, written as JSON (as `serde_json::to_value` writes it) when read.
-    pub fn deferred<T: Serialize + Send + Sync + 'static>(value: T) -> Self {
-        ThoughtValue::Deferred(Arc::new(move || serde_json::to_value(&value).unwrap_or(Value::Null)))
-    }
-
-    /// The value as JSON.
-    pub fn to_json(&self) -> std::borrow::Cow<'_, Value> {
+impl<T: Clone> Written<T> {
+    /// What it is now, written if it is written on reading.
+    pub fn get(&self) -> std::borrow::Cow<'_, T> {
         match self {
-            ThoughtValue::Json(v) => std::borrow::Cow::Borrowed(v),
-            ThoughtValue::Deferred(f) => std::borrow::Cow::Owned(f()),
+            Written::Now(v) => std::borrow::Cow::Borrowed(v),
+            Written::OnRead(f) => std::borrow::Cow::Owned(f()),
         }
     }
 }
 
-impl Default for ThoughtValue {
+impl<T: Default> Default for Written<T> {
     fn default() -> Self {
-        ThoughtValue::Json(Value::Null)
+        Written::Now(T::default())
     }
 }
 
-impl From<Value> for ThoughtValue {
-    fn from(v: Value) -> Self {
-        ThoughtValue::Json(v)
+impl<T> From<T> for Written<T> {
+    fn from(v: T) -> Self {
+        Written::Now(v)
     }
 }
 
-impl PartialEq for ThoughtValue {
+impl<T: Clone + PartialEq> PartialEq for Written<T> {
     fn eq(&self, other: &Self) -> bool {
-        self.to_json() == other.to_json()
+        self.get() == other.get()
     }
 }
 
-impl std::fmt::Debug for ThoughtValue {
+impl<T: Clone + std::fmt::Debug> std::fmt::Debug for Written<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        std::fmt::Debug::fmt(&*self.to_json(), f)
+        std::fmt::Debug::fmt(&*self.get(), f)
     }
 }
 
-impl Serialize for ThoughtValue {
+impl<T: Clone + Serialize> Serialize for Written<T> {
     fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        self.to_json().serialize(serializer)
+        self.get().serialize(serializer)
     }
 }
 
-/// A thought's text: written when the thought is computed, or (`Deferred`) only when it is read
-/// (the trace served, a later thought's prompt). The offline thoughts' texts are the second kind:
-/// no offline thought reads another's text, and writing every number of every thought out as text
-/// each cycle was most of the formatting in a server's decisions.
-#[derive(Clone)]
-pub enum ThoughtText {
-    Owned(String),
-    Deferred(Arc<dyn Fn() -> String + Send + Sync>),
+/// A thought's structured value. The checklists' evidence is written as JSON only on reading: no
+/// later thought reads it as JSON, and building and dropping its JSON tree every cycle was about a
+/// tenth of the runtime workers' time in a busy server's profile.
+pub type ThoughtValue = Written<Value>;
+
+impl ThoughtValue {
+    /// `value` kept as it is, written as JSON (as `serde_json::to_value` writes it) when read.
+    pub fn deferred<T: Serialize + Send + Sync + 'static>(value: T) -> Self {
+        Written::OnRead(Arc::new(move || serde_json::to_value(&value).unwrap_or(Value::Null)))
+    }
+
+    /// The value as JSON.
+    pub fn to_json(&self) -> std::borrow::Cow<'_, Value> {
+        self.get()
+    }
 }
+
+/// A thought's text. The offline thoughts' texts are written only on reading: no offline thought
+/// reads another's text, and writing every number of every thought out as text each cycle was most
+/// of the formatting in a server's decisions.
+pub type ThoughtText = Written<String>;
 
 impl ThoughtText {
-    /// A text that `write` writes when it is read (each time it is read).
+    /// A text that `write` writes when it is read.
     pub fn deferred(write: impl Fn() -> String + Send + Sync + 'static) -> Self {
-        ThoughtText::Deferred(Arc::new(write))
+        Written::OnRead(Arc::new(write))
     }
 
     /// The text.
     pub fn to_text(&self) -> std::borrow::Cow<'_, str> {
         match self {
-            ThoughtText::Owned(s) => std::borrow::Cow::Borrowed(s),
-            ThoughtText::Deferred(f) => std::borrow::Cow::Owned(f()),
+            Written::Now(s) => std::borrow::Cow::Borrowed(s),
+            Written::OnRead(f) => std::borrow::Cow::Owned(f()),
         }
-    }
-}
-
-impl Default for ThoughtText {
-    fn default() -> Self {
-        ThoughtText::Owned(String::new())
-    }
-}
-
-impl From<String> for ThoughtText {
-    fn from(s: String) -> Self {
-        ThoughtText::Owned(s)
     }
 }
 
 impl From<&str> for ThoughtText {
     fn from(s: &str) -> Self {
-        ThoughtText::Owned(s.to_string())
+        Written::Now(s.to_string())
     }
 }
 
-impl PartialEq for ThoughtText {
-    fn eq(&self, other: &Self) -> bool {
-        self.to_text() == other.to_text()
-    }
-}
-
-impl std::fmt::Debug for ThoughtText {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        std::fmt::Debug::fmt(&*self.to_text(), f)
-    }
-}
-
-impl Serialize for ThoughtText {
-    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        serializer.serialize_str(&self.to_text())
-    }
-}
-
+/// What one operation produced.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ThoughtOut {
     pub text: ThoughtText,

@@ -23,7 +23,7 @@ use std::sync::Arc;
 
 use crowdsim::{Guidance, Observation, Vec2};
 
-pub use got::{GotError, GraphTrace, Thought, ThoughtText, ThoughtValue};
+pub use got::{GotError, GraphTrace, Thought, ThoughtText, ThoughtValue, Written};
 pub use offline::OfflineLfm;
 pub use openai::OpenAiLfm;
 
