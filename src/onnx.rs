@@ -245,7 +245,8 @@ impl Arrivals {
     fn count(&mut self, n: u32, now: Instant, wait: Duration) -> bool {
         let elapsed = now.saturating_duration_since(self.window_start);
         if elapsed >= RATE_WINDOW {
-            // Calls per `wait` in the window just ended (windows with no call at all count as idle).
+            // Calls per `wait` in the window just ended; a window stretches over a spell without
+            // calls, so after one the rate is low.
             let per_wait = f64::from(self.in_window) * wait.as_secs_f64() / elapsed.as_secs_f64();
             self.busy = per_wait > 1.0;
             self.window_start = now;
