@@ -62,6 +62,9 @@ impl Lnm for Tap<dyn Lnm> {
     fn name(&self) -> String {
         self.inner.name()
     }
+    fn reads_prompt(&self) -> bool {
+        self.inner.reads_prompt()
+    }
     async fn act(&self, input: &LnmInput) -> Result<LnmOutput, LnmError> {
         self.seen.lock().expect("tap").lnm.push(input.clone());
         self.inner.act(input).await
@@ -72,6 +75,9 @@ impl Lnm for Tap<dyn Lnm> {
 impl Lfm for Tap<dyn Lfm> {
     fn name(&self) -> String {
         self.inner.name()
+    }
+    fn reads_lnm_prompt(&self) -> bool {
+        self.inner.reads_lnm_prompt()
     }
     async fn weigh(&self, input: &LfmInput) -> Result<LfmOutput, LfmError> {
         self.seen.lock().expect("tap").lfm.push(input.clone());

@@ -169,6 +169,10 @@ pub struct Forecast {
     r: f64,
     target: Option<Vec2>,
     humans: Vec<Predicted>,
+    /// Every human's sub-steps, human after human (`steps` each): at sub-step k the position at
+    /// `k dt` and at `(k + 1) dt`. One allocation for the whole crowd.
+    at: Vec<(Vec2, Vec2)>,
+    steps: usize,
     /// The user as the follow band judges them (HF only).
     followed: Option<HumanState>,
 }
@@ -180,8 +184,6 @@ struct Predicted {
     velocity: Vec2,
     radius: f64,
     is_user: bool,
-    /// At sub-step k: the position at `k dt` and at `(k + 1) dt`.
-    at: Vec<(Vec2, Vec2)>,
     /// Pedestrian-first: the position now and one tick later (`yield_blocker`).
     now_and_next: [Vec2; 2],
 }
@@ -191,25 +193,25 @@ impl Forecast {
         let dt = horizon.dt;
         let steps = horizon.steps_for(guidance.task);
         let user = obs.user_id.or(guidance.user_id);
+        let at = obs
+            .humans
+            .iter()
+            .flat_map(|h| {
+                (0..steps).map(move |k| {
+                    let ph = h.position() + h.velocity() * (k as f64 * dt);
+                    (ph, ph + h.velocity() * dt)
+                })
+            })
+            .collect();
         let humans = obs
             .humans
             .iter()
-            .map(|h| {
-                let at = (0..steps)
-                    .map(|k| {
-                        let ph = h.position() + h.velocity() * (k as f64 * dt);
-                        (ph, ph + h.velocity() * dt)
-                    })
-                    .collect();
-                let now_and_next = [0.0, dt].map(|t| h.position() + h.velocity() * t);
-                Predicted {
-                    id: h.id,
-                    velocity: h.velocity(),
-                    radius: h.radius,
-                    is_user: Some(h.id) == user,
-                    at,
-                    now_and_next,
-                }
+            .map(|h| Predicted {
+                id: h.id,
+                velocity: h.velocity(),
+                radius: h.radius,
+                is_user: Some(h.id) == user,
+                now_and_next: [0.0, dt].map(|t| h.position() + h.velocity() * t),
             })
             .collect();
         let followed = match guidance.task {
@@ -223,6 +225,8 @@ impl Forecast {
             r: obs.robot.radius,
             target: target_after_tick(obs, guidance, dt),
             humans,
+            at,
+            steps,
             followed,
         }
     }
@@ -288,23 +292,16 @@ impl Forecast {
         let (p, r, dt) = (self.p, self.r, self.horizon.dt);
         let guidance = &self.guidance;
 
-        // The robot holding `v`: where it is at each sub-step and one sub-step later.
-        let robot: Vec<(Vec2, Vec2)> = (0..self.horizon.steps_for(guidance.task))
-            .map(|k| {
-                let pr = p + v * (k as f64 * dt);
-                (pr, pr + v * dt)
-            })
-            .collect();
         let mut min_sep = f64::INFINITY;
         let mut min_sep_at = 0.0;
         let mut collision_at = None;
-        let span = robot.len() as f64 * dt;
-        for h in &self.humans {
+        let span = self.steps as f64 * dt;
+        for (h, at) in self.humans.iter().zip(self.at.chunks_exact(self.steps.max(1))) {
             // A human whose closest approach over the whole horizon (the relative motion is one
             // segment) cannot change a finding is skipped: no collision, and no gap below the
             // smallest so far. `SKIP_SLACK` covers the sub-steps' own rounding, so what is skipped
             // would have changed nothing, to the bit.
-            if skip && let Some(&(start, _)) = h.at.first() {
+            if skip && let Some(&(start, _)) = at.first() {
                 let closest = crowdsim::geometry::closest_approach(p, v, start, h.velocity, span);
                 let gap = closest - r - h.radius - SKIP_SLACK;
                 let no_collision = collision_at.is_some() || gap >= 0.0;
@@ -313,8 +310,11 @@ impl Forecast {
                 }
             }
             let rel_v = (h.velocity - v) * dt;
-            for (k, (&(ph, ph_next), &(pr, pr_next))) in h.at.iter().zip(&robot).enumerate() {
+            for (k, &(ph, ph_next)) in at.iter().enumerate() {
                 let t0 = k as f64 * dt;
+                // The robot holding `v`: where it is at the sub-step and one sub-step later.
+                let pr = p + v * t0;
+                let pr_next = pr + v * dt;
                 // Collision: the swept check over the whole sub-step, the present included (only
                 // the first one found is kept).
                 if collision_at.is_none() {

@@ -39,7 +39,8 @@ pub struct NodeSpec {
     pub op: Operation,
     /// The paper's layer (1 to 4), for display.
     pub layer: u8,
-    pub deps: Vec<NodeId>,
+    /// Shared with every trace of the graph (`Thought::inputs`).
+    pub deps: Arc<[NodeId]>,
 }
 
 /// A graph of operations. Nodes can only depend on nodes added before them, so every graph is
@@ -76,7 +77,7 @@ impl GraphSpec {
         if op == Operation::KeepBest && deps.is_empty() {
             return Err(GraphError::EmptyKeepBest(name));
         }
-        self.nodes.push(NodeSpec { id, name, op, layer, deps: deps.to_vec() });
+        self.nodes.push(NodeSpec { id, name, op, layer, deps: deps.into() });
         Ok(id)
     }
 
@@ -90,70 +91,12 @@ impl GraphSpec {
     }
 }
 
-/// A part of a thought written when the thought is computed (`Now`), or only when it is read
-/// (`OnRead`: the trace served, compared, or a later thought's prompt), each time it is read.
-#[derive(Clone)]
-pub enum Written<T> {
-    Now(T),
-    OnRead(Arc<dyn Fn() -> T + Send + Sync>),
-}
-
-impl<T: Clone> Written<T> {
-    /// What it is now, written if it is written on reading.
-    pub fn get(&self) -> std::borrow::Cow<'_, T> {
-        match self {
-            Written::Now(v) => std::borrow::Cow::Borrowed(v),
-            Written::OnRead(f) => std::borrow::Cow::Owned(f()),
-        }
-    }
-}
-
-impl<T: Default> Default for Written<T> {
-    fn default() -> Self {
-        Written::Now(T::default())
-    }
-}
-
-impl<T> From<T> for Written<T> {
-    fn from(v: T) -> Self {
-        Written::Now(v)
-    }
-}
-
-impl<T: Clone + PartialEq> PartialEq for Written<T> {
-    fn eq(&self, other: &Self) -> bool {
-        self.get() == other.get()
-    }
-}
-
-impl<T: Clone + std::fmt::Debug> std::fmt::Debug for Written<T> {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        std::fmt::Debug::fmt(&*self.get(), f)
-    }
-}
-
-impl<T: Clone + Serialize> Serialize for Written<T> {
-    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
-        self.get().serialize(serializer)
-    }
-}
+pub use crate::llm::trace::Written;
 
 /// A thought's structured value. The checklists' evidence is written as JSON only on reading: no
 /// later thought reads it as JSON, and building and dropping its JSON tree every cycle was about a
 /// tenth of the runtime workers' time in a busy server's profile.
 pub type ThoughtValue = Written<Value>;
-
-impl ThoughtValue {
-    /// `value` kept as it is, written as JSON (as `serde_json::to_value` writes it) when read.
-    pub fn deferred<T: Serialize + Send + Sync + 'static>(value: T) -> Self {
-        Written::OnRead(Arc::new(move || serde_json::to_value(&value).unwrap_or(Value::Null)))
-    }
-
-    /// The value as JSON.
-    pub fn to_json(&self) -> std::borrow::Cow<'_, Value> {
-        self.get()
-    }
-}
 
 /// A thought's text. The offline thoughts' texts are written only on reading: no offline thought
 /// reads another's text, and writing every number of every thought out as text each cycle was most
@@ -206,10 +149,12 @@ pub enum ThoughtStatus {
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Thought {
     pub id: NodeId,
-    pub name: String,
+    #[schema(value_type = String)]
+    pub name: &'static str,
     pub op: Operation,
     pub layer: u8,
-    pub inputs: Vec<NodeId>,
+    #[schema(value_type = Vec<NodeId>)]
+    pub inputs: Arc<[NodeId]>,
     pub status: ThoughtStatus,
     #[schema(value_type = String)]
     pub text: ThoughtText,
@@ -315,7 +260,7 @@ pub async fn execute(
             Err(reason) => {
                 t.status = ThoughtStatus::Failed;
                 t.error = Some(reason.clone());
-                let node = t.name.clone();
+                let node = t.name.to_string();
                 drop(running);
                 settle(&mut trace, done);
                 cancel_unfinished(&mut trace, "another thought failed");
@@ -393,7 +338,7 @@ fn keep_best(inputs: &[Arc<Thought>]) -> ThoughtOut {
             best = t;
         }
     }
-    let (name, score) = (best.name.clone(), best.score);
+    let (name, score) = (best.name, best.score);
     ThoughtOut {
         text: ThoughtText::deferred(move || {
             format!("kept `{name}` (score {})", score.map_or("none".into(), |s| format!("{s:.3}")))
@@ -408,7 +353,7 @@ fn keep_best(inputs: &[Arc<Thought>]) -> ThoughtOut {
 fn pending_thought(node: &NodeSpec) -> Thought {
     Thought {
         id: node.id,
-        name: node.name.to_string(),
+        name: node.name,
         op: node.op,
         layer: node.layer,
         inputs: node.deps.clone(),
@@ -439,12 +384,8 @@ fn fill(t: &mut Thought, out: ThoughtOut) -> Thought {
 }
 
 fn running_names(trace: &GraphTrace) -> String {
-    let names: Vec<&str> = trace
-        .thoughts
-        .iter()
-        .filter(|t| t.status == ThoughtStatus::Running)
-        .map(|t| t.name.as_str())
-        .collect();
+    let names: Vec<&str> =
+        trace.thoughts.iter().filter(|t| t.status == ThoughtStatus::Running).map(|t| t.name).collect();
     names.join(", ")
 }
 

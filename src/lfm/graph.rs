@@ -14,7 +14,7 @@
 //! weight pair a thought proposes is scored by code as the fused action it would execute, which is
 //! what KeepBest compares.
 
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, LazyLock, Mutex};
 use std::time::Duration;
 
 use crowdsim::Vec2;
@@ -35,6 +35,9 @@ pub const SCORE_LM: NodeId = 4;
 pub const AGGREGATE: NodeId = 5;
 pub const REFINE: NodeId = 6;
 pub const KEEP_BEST: NodeId = 7;
+
+/// The graph above, built once (`paper_graph`).
+static PAPER_GRAPH: LazyLock<GraphSpec> = LazyLock::new(paper_graph);
 
 /// The graph above. Node ids are the constants of this module.
 pub fn paper_graph() -> GraphSpec {
@@ -248,7 +251,7 @@ impl<J: Judge> Operations for LfmOperations<J> {
                         )
                     }),
                     score: Some(fused),
-                    value: json!({"s1": w[0], "s2": w[1]}).into(),
+                    value: ThoughtValue::on_read(move || json!({"s1": w[0], "s2": w[1]})),
                     prompt: refined.prompt,
                     raw_answer: refined.raw_answer,
                 })
@@ -277,7 +280,7 @@ fn aggregate(s: &Scene, score_rl: &Thought, score_lm: &Thought) -> ThoughtOut {
             )
         }),
         score: Some(fused),
-        value: json!({"s1": w[0], "s2": w[1], "score_rl": a, "score_lm": b}).into(),
+        value: ThoughtValue::on_read(move || json!({"s1": w[0], "s2": w[1], "score_rl": a, "score_lm": b})),
         ..Default::default()
     }
 }
@@ -304,7 +307,7 @@ pub async fn run<J: Judge>(
 ) -> Result<LfmOutput, LfmError> {
     let scene = Arc::new(Scene::new(input, horizon, Instant::now() + deadline)?);
     let ops = Arc::new(LfmOperations { scene, judge });
-    let trace = got::execute(&paper_graph(), ops, deadline, backend).await?;
+    let trace = got::execute(&PAPER_GRAPH, ops, deadline, backend).await?;
     let v = trace.thoughts[KEEP_BEST].value.to_json();
     let w = match (v["s1"].as_f64(), v["s2"].as_f64()) {
         (Some(s1), Some(s2)) => normalise([s1, s2]).map_err(LfmError::NoWeights)?,

@@ -12,7 +12,7 @@ use crowdsim::Task;
 use serde_json::json;
 
 use super::evidence::{ActionEvidence, Horizon};
-use super::got::{Thought, ThoughtOut, ThoughtText};
+use super::got::{Thought, ThoughtOut, ThoughtText, ThoughtValue};
 use super::graph::{self, Action, Judge, Refined, Scene};
 use super::{Lfm, LfmError, LfmInput, LfmOutput};
 
@@ -110,7 +110,7 @@ impl Judge for NumericJudge {
                 format!("{} scores {score:.3}: {}", action.label(), reasons(&ev))
             }),
             score: Some(score),
-            value: json!({"score": score}).into(),
+            value: ThoughtValue::on_read(move || json!({"score": score})),
             ..Default::default()
         })
     }

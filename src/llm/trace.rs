@@ -4,6 +4,8 @@
 
 use std::time::{Instant, SystemTime};
 
+use std::sync::Arc;
+
 use serde::Serialize;
 
 #[derive(Debug, Clone, PartialEq, Serialize, utoipa::ToSchema)]
@@ -18,7 +20,7 @@ pub struct BlockTrace {
     pub raw_answer: Option<String>,
     /// What the block made of it (its output, and for the offline planner its scoring).
     #[schema(value_type = Object)]
-    pub parsed: serde_json::Value,
+    pub parsed: Written<serde_json::Value>,
     /// Wall-clock start, milliseconds since the Unix epoch.
     pub started_at_ms: u64,
     pub latency_ms: f64,
@@ -52,16 +54,85 @@ impl TraceClock {
         backend: &str,
         prompt: Option<String>,
         raw_answer: Option<String>,
-        parsed: serde_json::Value,
+        parsed: impl Into<Written<serde_json::Value>>,
     ) -> BlockTrace {
         BlockTrace {
             block: block.to_string(),
             backend: backend.to_string(),
             prompt,
             raw_answer,
-            parsed,
+            parsed: parsed.into(),
             started_at_ms: self.started_at_ms(),
             latency_ms: self.elapsed_ms(),
         }
+    }
+}
+
+/// A part of a trace written when its block computes it (`Now`), or only when it is read (`OnRead`:
+/// the trace served or compared, or a later thought's prompt), each time it is read. A trace is kept
+/// until the next cycle replaces it and is rarely read, so what is written on reading costs nothing
+/// in the cycles nobody looks at.
+#[derive(Clone)]
+pub enum Written<T> {
+    Now(T),
+    OnRead(Arc<dyn Fn() -> T + Send + Sync>),
+}
+
+impl<T> Written<T> {
+    /// What `write` writes, each time it is read.
+    pub fn on_read(write: impl Fn() -> T + Send + Sync + 'static) -> Self {
+        Written::OnRead(Arc::new(write))
+    }
+}
+
+impl<T: Clone> Written<T> {
+    /// What it is now, written if it is written on reading.
+    pub fn get(&self) -> std::borrow::Cow<'_, T> {
+        match self {
+            Written::Now(v) => std::borrow::Cow::Borrowed(v),
+            Written::OnRead(f) => std::borrow::Cow::Owned(f()),
+        }
+    }
+}
+
+impl<T: Default> Default for Written<T> {
+    fn default() -> Self {
+        Written::Now(T::default())
+    }
+}
+
+impl<T> From<T> for Written<T> {
+    fn from(v: T) -> Self {
+        Written::Now(v)
+    }
+}
+
+impl<T: Clone + PartialEq> PartialEq for Written<T> {
+    fn eq(&self, other: &Self) -> bool {
+        self.get() == other.get()
+    }
+}
+
+impl<T: Clone + std::fmt::Debug> std::fmt::Debug for Written<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        std::fmt::Debug::fmt(&*self.get(), f)
+    }
+}
+
+impl<T: Clone + Serialize> Serialize for Written<T> {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        self.get().serialize(serializer)
+    }
+}
+
+impl Written<serde_json::Value> {
+    /// `value` kept as it is, written as JSON (as `serde_json::to_value` writes it) when read.
+    pub fn deferred<T: Serialize + Send + Sync + 'static>(value: T) -> Self {
+        Written::OnRead(Arc::new(move || serde_json::to_value(&value).unwrap_or(serde_json::Value::Null)))
+    }
+
+    /// The value as JSON.
+    pub fn to_json(&self) -> std::borrow::Cow<'_, serde_json::Value> {
+        self.get()
     }
 }

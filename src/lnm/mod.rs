@@ -26,7 +26,8 @@ pub use openai::OpenAiLnm;
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct LnmInput {
-    /// Observations, oldest first; the last one is now. Shared: the LFM's input holds the same.
+    /// Observations, oldest first; the last one is now (the last two only, when no block reads a
+    /// prompt: `Lnm::reads_prompt`). Shared: the LFM's input holds the same.
     pub history: Arc<[Observation]>,
     pub guidance: Guidance,
     /// T_H: demonstrations first, then the episode's own executed history, as text (memory's job).
@@ -82,6 +83,13 @@ impl LnmError {
 pub trait Lnm: Send + Sync {
     /// `offline planner` or `openai:<model>`, as shown in traces.
     fn name(&self) -> String;
+
+    /// Whether `act` reads more than the last two observations and the guidance: a prompt's
+    /// history and memory text (`LnmInput::memory`). One that does not (the offline planner) is
+    /// given the last two observations and no memory text, unless the LFM reads the prompt.
+    fn reads_prompt(&self) -> bool {
+        true
+    }
 
     async fn act(&self, input: &LnmInput) -> Result<LnmOutput, LnmError>;
 }

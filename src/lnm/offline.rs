@@ -18,7 +18,7 @@ use serde_json::json;
 
 use super::{Lnm, LnmError, LnmInput, LnmOutput};
 use crate::lfm::evidence::{self, ActionEvidence, Forecast, Horizon};
-use crate::llm::trace::TraceClock;
+use crate::llm::trace::{TraceClock, Written};
 
 pub const NAME: &str = "offline planner";
 
@@ -116,17 +116,25 @@ impl Lnm for OfflineLnm {
         NAME.to_string()
     }
 
+    /// It plans from the latest observation, and the tick from the last two.
+    fn reads_prompt(&self) -> bool {
+        false
+    }
+
     async fn act(&self, input: &LnmInput) -> Result<LnmOutput, LnmError> {
         let clock = TraceClock::start();
-        let plan = self.plan(input)?;
-        let parsed = json!({
-            "vx": plan.velocity.x,
-            "vy": plan.velocity.y,
-            "score": plan.score,
-            "candidates": plan.candidates,
-            "evidence": plan.evidence,
+        let Plan { velocity, score, candidates, evidence } = self.plan(input)?;
+        // The scoring is written out only when the trace is read.
+        let parsed = Written::on_read(move || {
+            json!({
+                "vx": velocity.x,
+                "vy": velocity.y,
+                "score": score,
+                "candidates": candidates,
+                "evidence": evidence,
+            })
         });
-        Ok(LnmOutput { velocity: plan.velocity, trace: clock.trace("lnm", NAME, None, None, parsed) })
+        Ok(LnmOutput { velocity, trace: clock.trace("lnm", NAME, None, None, parsed) })
     }
 }
 

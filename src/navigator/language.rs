@@ -98,6 +98,13 @@ struct Blocks {
     s2t: S2tConfig,
 }
 
+impl Blocks {
+    /// Whether a block of the cycle reads the LNM's prompt: the LNM itself, or the LFM (T_HRI).
+    fn reads_prompt(&self, fusion: Fusion) -> bool {
+        self.lnm.reads_prompt() || (fusion == Fusion::Lfm && self.lfm.reads_lnm_prompt())
+    }
+}
+
 pub struct LanguageNavigator {
     method: Method,
     fusion: Fusion,
@@ -171,10 +178,13 @@ impl LanguageNavigator {
     }
 
     fn cycle_inputs(&self, obs: &Observation, guidance: &Guidance) -> (LnmInput, Vec<Vec2>) {
+        // Blocks that read no prompt (the offline ones) read the last two observations at most.
+        let prompted = self.blocks.reads_prompt(self.fusion);
+        let skip = if prompted { 0 } else { self.history.len().saturating_sub(2) };
         let input = LnmInput {
-            history: self.history.iter().cloned().collect::<Vec<_>>().into(),
+            history: self.history.iter().skip(skip).cloned().collect(),
             guidance: guidance.clone(),
-            memory: self.memory_text(obs, guidance),
+            memory: if prompted { self.memory_text(obs, guidance) } else { String::new() },
             additional: String::new(),
         };
         (input, self.recent_actions.iter().copied().collect())

@@ -112,7 +112,7 @@ async fn the_offline_lfm_is_deterministic_and_keeps_every_thought() {
     assert_eq!(texts(&a), texts(&b));
     assert!((a.weights[0] + a.weights[1] - 1.0).abs() < 1e-12);
     assert!(a.weights.iter().all(|w| (0.0..=1.0).contains(w)));
-    let names: Vec<&str> = a.graph.thoughts.iter().map(|t| t.name.as_str()).collect();
+    let names: Vec<&str> = a.graph.thoughts.iter().map(|t| t.name).collect();
     assert_eq!(
         names,
         [

@@ -9,7 +9,7 @@ pub fn output(backend: &str, [vx, vy]: [f64; 2], latency_ms: f64) -> LnmOutput {
         backend: backend.into(),
         prompt: None,
         raw_answer: None,
-        parsed: serde_json::Value::Null,
+        parsed: serde_json::Value::Null.into(),
         started_at_ms: 0,
         latency_ms,
     };
