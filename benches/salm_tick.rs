@@ -12,7 +12,9 @@
 //!   the LFM, then the graph of thoughts with its evidence), `decoder_safety` (ageing, fusion, the
 //!   acceleration limit and `safety::filter`), `memory_write` (the step record with its observation
 //!   JSON, submitted to the batching writer and committed to SQLite; 64 steps a transaction, figure
-//!   per step).
+//!   per step);
+//! * `frame_decode`: a tick's observation as its WebSocket frame (`robot_client::observation_frame`),
+//!   decoded and checked (`api::ws::decode`), as the server does before the episode sees it.
 //!
 //! Run: `ORT_DYLIB_PATH=$(scripts/ort-lib) cargo bench --bench salm_tick`
 //!
@@ -225,6 +227,26 @@ fn salm_tick(c: &mut Criterion) {
             })
         });
     }
+
+    // The WebSocket frame of each recorded observation, as the robot client writes it, decoded and
+    // checked as the server does before the observation reaches its episode.
+    let frames: Vec<String> =
+        rec.ticks.iter().map(|t| salm::robot_client::observation_frame(&t.obs)).collect();
+    let limits = salm::api::ws::FrameLimits {
+        max_bytes: 1 << 20,
+        max_humans: 256,
+        max_text_chars: 2000,
+        frames_per_s: 100,
+        watch_send_timeout: std::time::Duration::from_secs(5),
+    };
+    let mut k = 0;
+    group.bench_function("frame_decode", |b| {
+        b.iter(|| {
+            let text = &frames[k % n];
+            k += 1;
+            salm::api::ws::decode(text, &limits).expect("a recorded frame decodes")
+        })
+    });
 
     let mut policy =
         RlnmPolicy::new(Method::Salm.name(), engine.clone(), NavigatorConfig::default().robot_v_pref);

@@ -5,6 +5,9 @@
 use std::collections::HashSet;
 
 use crowdsim::Observation;
+use serde::Deserialize;
+use serde::de::value::{BorrowedStrDeserializer, MapAccessDeserializer};
+use serde::de::{DeserializeSeed, Deserializer, Error as _, MapAccess, Visitor};
 
 use super::frames::{ClientFrame, ErrorFrame};
 use crate::episode::ErrorCode;
@@ -78,12 +81,68 @@ pub fn decode(text: &str, limits: &FrameLimits) -> Result<ClientFrame, FrameErro
     if text.len() > limits.max_bytes {
         return Err(FrameError::TooLarge { size: text.len(), max: limits.max_bytes });
     }
-    let frame: ClientFrame = serde_json::from_str(text).map_err(classify)?;
+    let frame = match observation_tag_first(text) {
+        Some(obs) => ClientFrame::Observation(obs),
+        None => serde_json::from_str(text).map_err(classify)?,
+    };
     match &frame {
         ClientFrame::Observation(obs) => validate_observation(obs, limits)?,
         ClientFrame::Feedback(f) => crate::episode::check_sentence("`text`", &f.text, limits.max_text_chars)?,
     }
     Ok(frame)
+}
+
+/// The usual observation frame, `{"type":"observation",...}` with its tag first, read straight into
+/// its `Observation`; `None` for any other frame, and for any frame this read refuses. serde's
+/// internally tagged `ClientFrame` first copies a whole frame into a tree of its own (every number,
+/// every human's fields) and then reads the observation out of the tree; this skips the tree. What
+/// it reads is what the full read gives: the same derived `Observation` sees the same entries, and a
+/// second `type` entry (which the full read refuses) sends the frame to the full read, as does every
+/// error, so each refusal keeps its message.
+fn observation_tag_first(text: &str) -> Option<Observation> {
+    struct TagFirst;
+    impl<'de> Visitor<'de> for TagFirst {
+        type Value = Option<Observation>;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a frame")
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Self::Value, A::Error> {
+            if map.next_key::<&str>()? != Some("type") || map.next_value::<&str>()? != "observation" {
+                return Ok(None);
+            }
+            Observation::deserialize(MapAccessDeserializer::new(NoSecondTag(map))).map(Some)
+        }
+    }
+    let mut de = serde_json::Deserializer::from_str(text);
+    let obs = de.deserialize_map(TagFirst).ok()??;
+    de.end().ok()?;
+    Some(obs)
+}
+
+/// The rest of a frame's entries after its tag, refusing another `type` key.
+struct NoSecondTag<A>(A);
+
+impl<'de, A: MapAccess<'de>> MapAccess<'de> for NoSecondTag<A> {
+    type Error = A::Error;
+    fn next_key_seed<K: DeserializeSeed<'de>>(&mut self, seed: K) -> Result<Option<K::Value>, A::Error> {
+        self.0.next_key_seed(NotTag(seed))
+    }
+    fn next_value_seed<V: DeserializeSeed<'de>>(&mut self, seed: V) -> Result<V::Value, A::Error> {
+        self.0.next_value_seed(seed)
+    }
+}
+
+struct NotTag<K>(K);
+
+impl<'de, K: DeserializeSeed<'de>> DeserializeSeed<'de> for NotTag<K> {
+    type Value = K::Value;
+    fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<K::Value, D::Error> {
+        let key = <&'de str>::deserialize(d)?;
+        if key == "type" {
+            return Err(D::Error::custom("duplicate field `type`"));
+        }
+        self.0.deserialize(BorrowedStrDeserializer::new(key))
+    }
 }
 
 fn classify(e: serde_json::Error) -> FrameError {
@@ -176,6 +235,60 @@ mod tests {
     fn a_well_formed_observation_decodes() {
         let f = decode(&obs_json(r#"{"id":1,"px":1,"py":2,"vx":0,"vy":0,"radius":0.3}"#), &LIMITS).unwrap();
         assert!(matches!(f, ClientFrame::Observation(o) if o.humans.len() == 1 && o.t == 0.5));
+    }
+
+    #[test]
+    fn an_observation_read_with_its_tag_first_is_what_the_full_read_gives() {
+        use crowdsim::env::Env;
+        use crowdsim::scenario::Scenario;
+        let mut frames = Vec::new();
+        for seed in 0..6 {
+            let mut env = Env::new(&Scenario::default_circle(), crowdsim::Task::Hf, seed).unwrap();
+            while !env.is_done() && frames.len() < 60 * (seed as usize + 1) {
+                let obs = env.observation();
+                let body = serde_json::to_string(&obs).unwrap();
+                frames.push(format!(r#"{{"type":"observation",{}"#, &body[1..]));
+                env.step(crowdsim::Vec2::new(0.3, 0.1));
+            }
+        }
+        // Integers for doubles, a null and an absent user, unknown fields, spaces, the tag elsewhere.
+        frames.extend([
+            r#"{"type":"observation","t":1,"robot":{"px":0,"py":-0,"vx":0,"vy":0,"radius":1},"humans":[],"user_id":null}"#,
+            r#"{"type":"observation","t":0.25,"robot":{"px":1.5,"py":2,"vx":0,"vy":0,"radius":0.3},"humans":[{"id":4294967295,"px":1,"py":2,"vx":0.5,"vy":0,"radius":0.3}],"user_id":4294967295,"extra":{"a":[1,2]}}"#,
+            r#"{"type":"observation","humans":[],"robot":{"radius":0.3,"px":0,"py":0,"vx":0,"vy":0,"theta":-3.1},"t":2}"#,
+            r#"{ "type" : "observation" , "t":1,"robot":{"px":0,"py":0,"vx":0,"vy":0,"radius":1},"humans":[]}"#,
+            r#"{"t":1,"type":"observation","robot":{"px":0,"py":0,"vx":0,"vy":0,"radius":1},"humans":[]}"#,
+            r#"{"type":"feedback","text":"follow me"}"#,
+        ].map(String::from));
+        for text in &frames {
+            let fast = observation_tag_first(text).map(ClientFrame::Observation);
+            let full: ClientFrame = serde_json::from_str(text).unwrap_or_else(|e| panic!("{text}: {e}"));
+            if let Some(fast) = fast {
+                assert_eq!(format!("{fast:?}"), format!("{full:?}"), "{text}");
+            }
+            assert_eq!(decode(text, &LIMITS).map_err(|e| e.to_string()), Ok(full), "{text}");
+        }
+        assert!(observation_tag_first(&frames[0]).is_some(), "the usual frame takes the short way");
+    }
+
+    #[test]
+    fn a_frame_the_full_read_refuses_is_refused_with_its_message() {
+        let robot = r#""robot":{"px":0,"py":0,"vx":0,"vy":0,"radius":1}"#;
+        for text in [
+            format!(r#"{{"type":"observation","t":1,{robot},"humans":[],"type":"observation"}}"#),
+            format!(r#"{{"type":"observation","t":1,{robot},"humans":[],"t":2}}"#),
+            format!(r#"{{"type":"observation","t":1,{robot}}}"#),
+            format!(r#"{{"type":"observation","t":"1",{robot},"humans":[]}}"#),
+            format!(
+                r#"{{"type":"observation","t":1,{robot},"humans":[{{"id":-1,"px":0,"py":0,"vx":0,"vy":0,"radius":1}}]}}"#
+            ),
+            format!(r#"{{"type":"observation","t":1,{robot},"humans":[]}} trailing"#),
+            format!(r#"{{"type":"teleport","t":1,{robot},"humans":[]}}"#),
+        ] {
+            assert_eq!(observation_tag_first(&text), None, "{text}");
+            let full = classify(serde_json::from_str::<ClientFrame>(&text).expect_err(&text));
+            assert_eq!(decode(&text, &LIMITS).expect_err(&text).to_string(), full.to_string(), "{text}");
+        }
     }
 
     #[test]
