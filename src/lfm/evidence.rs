@@ -193,16 +193,13 @@ impl Forecast {
         let dt = horizon.dt;
         let steps = horizon.steps_for(guidance.task);
         let user = obs.user_id.or(guidance.user_id);
-        let at = obs
-            .humans
-            .iter()
-            .flat_map(|h| {
-                (0..steps).map(move |k| {
-                    let ph = h.position() + h.velocity() * (k as f64 * dt);
-                    (ph, ph + h.velocity() * dt)
-                })
-            })
-            .collect();
+        let mut at = Vec::with_capacity(obs.humans.len() * steps);
+        for h in &obs.humans {
+            at.extend((0..steps).map(|k| {
+                let ph = h.position() + h.velocity() * (k as f64 * dt);
+                (ph, ph + h.velocity() * dt)
+            }));
+        }
         let humans = obs
             .humans
             .iter()

@@ -1,6 +1,7 @@
 //! `BlockTrace`: what a block (guidance parser, LNM) did on its latest call, kept so a user can see
 //! why the robot did what it did. The server keeps the latest per episode and block and serves it;
-//! the LFM's richer trace is `lfm::GraphTrace`, one thought per graph vertex.
+//! the LFM's richer trace is `lfm::GraphTrace`, one thought per graph vertex. A part of either may be
+//! `Written` only when it is read: a trace lives until the next cycle replaces it and is seldom read.
 
 use std::time::{Instant, SystemTime};
 
