@@ -93,9 +93,10 @@ impl GraphSpec {
 
 pub use crate::llm::trace::Written;
 
-/// A thought's structured value. The checklists' evidence is written as JSON only on reading: no
-/// later thought reads it as JSON, and building and dropping its JSON tree every cycle was about a
-/// tenth of the runtime workers' time in a busy server's profile.
+/// A thought's structured value. The offline thoughts' values (the checklists' evidence, the
+/// scores, the weights) are written as JSON only on reading: building each JSON tree every cycle,
+/// and freeing it when the next cycle replaced the trace, was a large share of a busy server's
+/// worker time.
 pub type ThoughtValue = Written<Value>;
 
 /// A thought's text. The offline thoughts' texts are written only on reading: no offline thought
@@ -104,11 +105,6 @@ pub type ThoughtValue = Written<Value>;
 pub type ThoughtText = Written<String>;
 
 impl ThoughtText {
-    /// A text that `write` writes when it is read.
-    pub fn deferred(write: impl Fn() -> String + Send + Sync + 'static) -> Self {
-        Written::OnRead(Arc::new(write))
-    }
-
     /// The text.
     pub fn to_text(&self) -> std::borrow::Cow<'_, str> {
         match self {
@@ -340,7 +336,7 @@ fn keep_best(inputs: &[Arc<Thought>]) -> ThoughtOut {
     }
     let (name, score) = (best.name, best.score);
     ThoughtOut {
-        text: ThoughtText::deferred(move || {
+        text: ThoughtText::on_read(move || {
             format!("kept `{name}` (score {})", score.map_or("none".into(), |s| format!("{s:.3}")))
         }),
         score: best.score,

@@ -209,7 +209,7 @@ impl<J: Judge> Operations for LfmOperations<J> {
                 let ev = s.evidence(action);
                 let scene = Arc::clone(s);
                 Ok(ThoughtOut {
-                    text: ThoughtText::deferred(move || {
+                    text: ThoughtText::on_read(move || {
                         let ev = scene.evidence(action);
                         evidence::checklist(action.label(), ev, &scene.input.guidance, scene.horizon)
                     }),
@@ -220,7 +220,7 @@ impl<J: Judge> Operations for LfmOperations<J> {
             CHECKLIST_PAIR => {
                 let scene = Arc::clone(s);
                 Ok(ThoughtOut {
-                    text: ThoughtText::deferred(move || {
+                    text: ThoughtText::on_read(move || {
                         evidence::pair_checklist(&scene.pair, &scene.input.guidance, scene.horizon)
                     }),
                     value: ThoughtValue::deferred(s.pair.clone()),
@@ -242,7 +242,7 @@ impl<J: Judge> Operations for LfmOperations<J> {
                 let fused = s.fused_score(w);
                 let why = refined.text;
                 Ok(ThoughtOut {
-                    text: ThoughtText::deferred(move || {
+                    text: ThoughtText::on_read(move || {
                         format!(
                             "{}\nrefined weights s1={:.3}, s2={:.3}; fused action scores {fused:.3}",
                             why.to_text(),
@@ -269,7 +269,7 @@ fn aggregate(s: &Scene, score_rl: &Thought, score_lm: &Thought) -> ThoughtOut {
     let fused = s.fused_score(w);
     let (text_rl, text_lm) = (score_rl.text.clone(), score_lm.text.clone());
     ThoughtOut {
-        text: ThoughtText::deferred(move || {
+        text: ThoughtText::on_read(move || {
             let first = |t: &ThoughtText| t.to_text().lines().next().unwrap_or("").to_string();
             format!(
                 "a_RL scored {a:.3} ({}); a_LM scored {b:.3} ({}).\nweights from the scores: s1={:.3}, s2={:.3}; the fused action scores {fused:.3}",

@@ -106,7 +106,7 @@ impl Judge for NumericJudge {
         let score = scene.score_of(action);
         let ev = scene.evidence(action).clone();
         Ok(ThoughtOut {
-            text: ThoughtText::deferred(move || {
+            text: ThoughtText::on_read(move || {
                 format!("{} scores {score:.3}: {}", action.label(), reasons(&ev))
             }),
             score: Some(score),
@@ -137,7 +137,7 @@ impl Judge for NumericJudge {
                 best = (w, score);
             }
         }
-        let text = ThoughtText::deferred(move || {
+        let text = ThoughtText::on_read(move || {
             if best.0 == start {
                 format!(
                     "kept the starting blend s1={:.2}, s2={:.2} (fused action scores {kept:.3}): no weight pair, the aggregate's included, scores more than {REFINE_MARGIN} higher",
