@@ -3,9 +3,8 @@
 //! the LFM's richer trace is `lfm::GraphTrace`, one thought per graph vertex. A part of either may be
 //! `Written` only when it is read: a trace lives until the next cycle replaces it and is seldom read.
 
-use std::time::{Instant, SystemTime};
-
 use std::sync::Arc;
+use std::time::{Instant, SystemTime};
 
 use serde::Serialize;
 
@@ -129,7 +128,7 @@ impl<T: Clone + Serialize> Serialize for Written<T> {
 impl Written<serde_json::Value> {
     /// `value` kept as it is, written as JSON (as `serde_json::to_value` writes it) when read.
     pub fn deferred<T: Serialize + Send + Sync + 'static>(value: T) -> Self {
-        Written::OnRead(Arc::new(move || serde_json::to_value(&value).unwrap_or(serde_json::Value::Null)))
+        Written::on_read(move || serde_json::to_value(&value).unwrap_or(serde_json::Value::Null))
     }
 
     /// The value as JSON.
