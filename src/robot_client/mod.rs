@@ -28,6 +28,11 @@ use tokio_tungstenite::tungstenite::{self, Message, client::IntoClientRequest};
 
 type WsStream = tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
 
+/// Each WebSocket's read buffer, bytes. The protocol layer zero-fills the buffer's free part before
+/// every read: at its default (128 KiB) that was a quarter of `salm loadtest`'s CPU with 1,000
+/// robots. A command is a few hundred bytes; a larger frame is read in several reads.
+const WS_READ_BUFFER_BYTES: usize = 8 * 1024;
+
 /// Error messages a report (the robots', the flooders', the viewers') keeps; the rest are only
 /// counted.
 const ERROR_SAMPLES: usize = 10;
@@ -489,7 +494,10 @@ async fn open_ws_once(
         reason: "token is not a header value".into(),
     })?;
     req.headers_mut().insert("authorization", auth);
-    let connect = tokio_tungstenite::connect_async(req);
+    let config = tungstenite::protocol::WebSocketConfig::default().read_buffer_size(WS_READ_BUFFER_BYTES);
+    // A robot's loop sends an observation and waits for its command: no write may wait for
+    // Nagle's algorithm to gather more.
+    let connect = tokio_tungstenite::connect_async_with_config(req, Some(config), true);
     let (ws, _) = tokio::time::timeout(timeout, connect)
         .await
         .map_err(|_| ClientError::Timeout { what: what.into(), after: timeout })?
